@@ -1,0 +1,921 @@
+//! The case format (TOML): geometry as axis-aligned blocks filled on the particle lattice,
+//! materials, gravity, radius ratios, solver and output settings. All quantities in SI units.
+//!
+//! Loading applies `--set key=value` overrides (dotted paths) before deserialising, rejects
+//! unknown keys, and validates every value; errors name the file, the key and the problem.
+
+use crate::error::InputError;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A whole case, as read from the TOML file after `--set` overrides.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    /// Case name, used for the default output directory `out/<name>`. Default: file stem.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Number of space dimensions, 2 or 3.
+    pub dimension: usize,
+    /// Particle spacing l (m).
+    pub spacing: f64,
+    /// Time step Δt (s).
+    pub time_step: f64,
+    /// Simulated end time (s).
+    pub end_time: f64,
+    /// Simulated time between VTK frames (s); 0 = no frames.
+    #[serde(default)]
+    pub output_interval: f64,
+    /// Gravity vector (m/s²), `dimension` components.
+    pub gravity: Vec<f64>,
+    /// h_p / l, radius of density and pressure interactions over spacing.
+    #[serde(default = "default_pressure_radius_ratio")]
+    pub pressure_radius_ratio: f64,
+    /// h_v / l, radius of shear-viscosity interactions over spacing.
+    #[serde(default = "default_viscosity_radius_ratio")]
+    pub viscosity_radius_ratio: f64,
+    /// Wall thickness t in particle layers; block coordinates may refer to t (see [`Coord`]).
+    #[serde(default = "default_wall_layers")]
+    pub wall_layers: u32,
+    /// Linear solver settings.
+    #[serde(default)]
+    pub solver: SolverParams,
+    /// Optional fixed domain, needed for periodic directions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub domain: Option<DomainSpec>,
+    /// Materials, referred to by name from the blocks.
+    #[serde(rename = "material")]
+    pub materials: Vec<MaterialSpec>,
+    /// Blocks of particles (fluid or wall).
+    #[serde(rename = "block")]
+    pub blocks: Vec<BlockSpec>,
+}
+
+fn default_pressure_radius_ratio() -> f64 {
+    1.75
+}
+fn default_viscosity_radius_ratio() -> f64 {
+    3.5
+}
+fn default_wall_layers() -> u32 {
+    4
+}
+
+/// `[solver]`: which linear solver and when to stop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverParams {
+    /// `cg`, `jacobi-cg` (more later).
+    #[serde(default = "default_method")]
+    pub method: String,
+    /// Stop when ‖r‖₂/‖b‖₂ < tolerance.
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    /// Give up (run failure, exit 3) after this many iterations.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    /// `previous` (the previous velocity, the paper's choice), `zero`, or `extrapolate`
+    /// (2 u_n − u_{n−1}).
+    #[serde(default = "default_initial_guess")]
+    pub initial_guess: String,
+}
+
+fn default_method() -> String {
+    "jacobi-cg".to_string()
+}
+fn default_tolerance() -> f64 {
+    1e-6
+}
+fn default_max_iterations() -> usize {
+    20_000
+}
+fn default_initial_guess() -> String {
+    "previous".to_string()
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            method: default_method(),
+            tolerance: default_tolerance(),
+            max_iterations: default_max_iterations(),
+            initial_guess: default_initial_guess(),
+        }
+    }
+}
+
+/// `[domain]`: a fixed box; periodic along the flagged axes (minimum-image distances).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainSpec {
+    pub min: Vec<Coord>,
+    pub max: Vec<Coord>,
+    #[serde(default)]
+    pub periodic: Vec<bool>,
+}
+
+/// `[[material]]`: per-particle physical constants.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    pub name: String,
+    /// ρ (kg/m³).
+    pub density: f64,
+    /// μ (Pa·s).
+    pub shear_viscosity: f64,
+    /// λ (Pa·s).
+    pub bulk_viscosity: f64,
+    /// κ (Pa).
+    pub bulk_modulus: f64,
+}
+
+/// What a block's particles are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BlockKind {
+    Fluid,
+    Wall,
+}
+
+/// `[[block]]`: an axis-aligned box filled with particles at (k + ½) l from its lower corner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BlockSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub kind: BlockKind,
+    /// Name of a `[[material]]`.
+    pub material: String,
+    pub min: Vec<Coord>,
+    pub max: Vec<Coord>,
+    /// Fluid: initial velocity. Wall: translation velocity of the rigid wall (m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<Vec<f64>>,
+    /// Wall only: angular velocity (rad/s) — 1 component (about z) in 2D, 3 in 3D.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angular_velocity: Option<Vec<f64>>,
+    /// Wall only: centre of rotation at t = 0 (m); it moves with `velocity`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center: Option<Vec<Coord>>,
+}
+
+/// A coordinate: a number (m), or a string that adds a multiple of the wall thickness
+/// t = wall_layers · spacing, e.g. `"-t"`, `"0.06+t"`, `"0.04-2t"`. This keeps walls a fixed
+/// number of layers thick when `spacing` is overridden.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Coord {
+    Value(f64),
+    Expr(String),
+}
+
+// ---------------------------------------------------------------------------------------------
+// Loading: read, parse, apply `--set` overrides, deserialise, validate.
+// ---------------------------------------------------------------------------------------------
+
+/// Names accepted for `solver.method`. Solvers are appended here as they are implemented, so
+/// a typo is caught before a run starts rather than when the solver is looked up.
+pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg"];
+
+/// Names accepted for `solver.initial_guess` (see [`SolverParams::initial_guess`]).
+pub const KNOWN_INITIAL_GUESSES: &[&str] = &["previous", "zero", "extrapolate"];
+
+/// The `file` of an [`InputError`] caused by a command-line override.
+const SET_FILE: &str = "--set";
+
+/// Reads the case file at `path`, applies the `--set KEY=VALUE` overrides in order, and returns
+/// the deserialised and validated case.
+///
+/// Every failure is an [`InputError`] naming the file (or `--set`), the dotted key where it can
+/// be determined, and the problem; nothing here panics on bad input.
+pub fn load_case(path: &Path, overrides: &[String]) -> Result<Case, InputError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(&file, None, format!("cannot read the case file: {e}")))?;
+    parse_case(&text, &file, overrides)
+}
+
+/// [`load_case`] on text already in memory; `file` is only used in error messages.
+///
+/// Overrides follow the `--set` contract of interface.md:
+/// - KEY is a dotted path (`spacing`, `solver.method`, `block.0.velocity`, `gravity.1`);
+///   a numeric part indexes an array (an existing entry only), any other part names a table
+///   key. Missing intermediate tables are created, so `solver.tolerance` works without a
+///   `[solver]` table in the file. Parts are split at every `.`; quoted keys are not supported.
+/// - VALUE is parsed as a TOML value (`5e-4`, `[1.0, 0.0]`, `true`, `"cg"`, `{ a = 1 }`); if it
+///   is not one it is taken as a bare string, so `solver.method=cg` works. If a key that wants
+///   a string gets something else from a bare value (`name=2024`), the raw text is used.
+/// - Errors caused by an override — including unknown keys, wrong types and non-physical
+///   values at or below an overridden key — are reported with file `--set`.
+pub fn parse_case(text: &str, file: &str, overrides: &[String]) -> Result<Case, InputError> {
+    let base: toml::Table = toml::from_str(text).map_err(|e| {
+        InputError::new(
+            file,
+            None,
+            format!("invalid TOML: {}", e.to_string().trim_end()),
+        )
+    })?;
+    let overrides = overrides
+        .iter()
+        .map(|arg| Override::parse(arg))
+        .collect::<Result<Vec<_>, _>>()?;
+
+    // `as_string[i]`: use override i's raw text as a string instead of its TOML reading. Each
+    // retry below sets one more flag, so the loop runs at most `overrides.len() + 1` times.
+    let mut as_string = vec![false; overrides.len()];
+    loop {
+        let mut table = base.clone();
+        for (o, &raw) in overrides.iter().zip(&as_string) {
+            o.apply(&mut table, raw)?;
+        }
+        let case = match Case::deserialize(table.clone()) {
+            Ok(case) => case,
+            Err(e) => {
+                let (path, message) = locate_de_error(&e, &table);
+                let key = path.join(".");
+                if let Some(i) = blame(&overrides, &path) {
+                    let o = &overrides[i];
+                    let exact = same_path(&o.parts, &path);
+                    if exact
+                        && !as_string[i]
+                        && !o.value.is_str()
+                        && message.contains("expected a string")
+                    {
+                        as_string[i] = true;
+                        continue;
+                    }
+                    let key = if exact { o.key.as_str() } else { key.as_str() };
+                    return Err(InputError::new(SET_FILE, Some(key), message));
+                }
+                let key = (!key.is_empty()).then_some(key.as_str());
+                return Err(InputError::new(file, key, message));
+            }
+        };
+        return match case.validate(file) {
+            Ok(()) => Ok(case),
+            Err(mut e) => {
+                // A non-physical value that came from the command line is the command line's
+                // fault: say so, rather than sending the user to a file that looks fine.
+                // A `min < max` failure is reported at `.min` but may come from `.max`.
+                if let Some(key) = &e.key {
+                    let mut path: Vec<String> = key.split('.').map(str::to_string).collect();
+                    let mut blamed = blame(&overrides, &path).is_some();
+                    if path.last().is_some_and(|p| p == "min") {
+                        path.pop();
+                        path.push("max".to_string());
+                        blamed |= blame(&overrides, &path).is_some();
+                    }
+                    if blamed {
+                        e.file = SET_FILE.to_string();
+                    }
+                }
+                Err(e)
+            }
+        };
+    }
+}
+
+/// One parsed `--set KEY=VALUE`.
+struct Override {
+    /// KEY as given (trimmed), for error messages.
+    key: String,
+    /// KEY split at the dots.
+    parts: Vec<String>,
+    /// VALUE read as TOML, or as a string if it is not TOML.
+    value: toml::Value,
+    /// VALUE as given (trimmed).
+    raw: String,
+}
+
+impl Override {
+    fn parse(arg: &str) -> Result<Self, InputError> {
+        let Some((key, raw)) = arg.split_once('=') else {
+            return Err(InputError::new(
+                SET_FILE,
+                Some(arg.trim()),
+                format!("expected KEY=VALUE, got `{arg}` (no `=`)"),
+            ));
+        };
+        let key = key.trim();
+        if key.is_empty() {
+            return Err(InputError::new(
+                SET_FILE,
+                None,
+                format!("empty key in `{arg}`, expected KEY=VALUE"),
+            ));
+        }
+        let parts: Vec<String> = key.split('.').map(|p| p.trim().to_string()).collect();
+        if parts.iter().any(String::is_empty) {
+            return Err(InputError::new(
+                SET_FILE,
+                Some(key),
+                "empty part in the dotted key",
+            ));
+        }
+        let raw = raw.trim().to_string();
+        let value = toml::Value::deserialize(toml::de::ValueDeserializer::new(&raw))
+            .unwrap_or_else(|_| toml::Value::String(raw.clone()));
+        Ok(Self {
+            key: key.to_string(),
+            parts,
+            value,
+            raw,
+        })
+    }
+
+    fn apply(&self, root: &mut toml::Table, as_string: bool) -> Result<(), InputError> {
+        let value = if as_string {
+            toml::Value::String(self.raw.clone())
+        } else {
+            self.value.clone()
+        };
+        let mut node = toml::Value::Table(std::mem::take(root));
+        let result = set_path(&mut node, &self.parts, 0, value);
+        if let toml::Value::Table(t) = node {
+            *root = t;
+        }
+        result.map_err(|message| InputError::new(SET_FILE, Some(&self.key), message))
+    }
+}
+
+/// Stores `value` at `parts[i..]` below `node`, which was reached through `parts[..i]`.
+fn set_path(
+    node: &mut toml::Value,
+    parts: &[String],
+    i: usize,
+    value: toml::Value,
+) -> Result<(), String> {
+    let Some(head) = parts.get(i) else {
+        *node = value;
+        return Ok(());
+    };
+    let here = if i == 0 {
+        "the top level".to_string()
+    } else {
+        format!("`{}`", parts[..i].join("."))
+    };
+    let child = match node {
+        toml::Value::Table(table) => {
+            if !table.contains_key(head) {
+                if let Some(next) = parts.get(i + 1).filter(|p| p.parse::<usize>().is_ok()) {
+                    return Err(format!(
+                        "`{}` does not exist, so it has no entry {next}",
+                        parts[..=i].join(".")
+                    ));
+                }
+            }
+            // A missing intermediate table is created; a missing last key is inserted.
+            table
+                .entry(head.clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+        }
+        toml::Value::Array(items) => {
+            let len = items.len();
+            let index: usize = head
+                .parse()
+                .map_err(|_| format!("{here} is an array: expected an index, got `{head}`"))?;
+            items
+                .get_mut(index)
+                .ok_or_else(|| format!("index {index} is out of range: {here} has {len} entries"))?
+        }
+        other => {
+            return Err(format!(
+                "{here} is a {}, not a table, so it has no key `{head}`",
+                other.type_str()
+            ))
+        }
+    };
+    set_path(child, parts, i + 1, value)
+}
+
+/// Whether two dotted paths are the same, treating `0` and `00` as the same index.
+fn same_path<A: AsRef<str>, B: AsRef<str>>(a: &[A], b: &[B]) -> bool {
+    a.len() == b.len() && is_prefix(a, b)
+}
+
+/// Whether `prefix` is a leading part of (or equal to) `path`.
+fn is_prefix<A: AsRef<str>, B: AsRef<str>>(prefix: &[A], path: &[B]) -> bool {
+    prefix.len() <= path.len()
+        && prefix.iter().zip(path).all(|(a, b)| {
+            let (a, b) = (a.as_ref(), b.as_ref());
+            a == b || matches!((a.parse::<usize>(), b.parse::<usize>()), (Ok(x), Ok(y)) if x == y)
+        })
+}
+
+/// The last override that set `path` or a table containing it: that value is what the
+/// deserialiser or validator saw there.
+fn blame(overrides: &[Override], path: &[String]) -> Option<usize> {
+    if path.is_empty() {
+        return None;
+    }
+    overrides.iter().rposition(|o| is_prefix(&o.parts, path))
+}
+
+/// The dotted path (as parts) and message of a deserialisation error.
+///
+/// The toml crate records the keys it descended through (without array indices) and shows
+/// them as a trailing "in `a.b`" line; the index of a faulty `[[block]]`/`[[material]]` entry
+/// is found by deserialising the entries one by one, and the field of an unknown/missing-field
+/// error is taken from serde's message.
+fn locate_de_error(err: &toml::de::Error, table: &toml::Table) -> (Vec<String>, String) {
+    let mut path = de_error_keys(err);
+    let mut message = err.message().to_string();
+    if let Some(first) = path.first().cloned() {
+        if let Some(toml::Value::Array(items)) = table.get(&first) {
+            let element_error = items.iter().enumerate().find_map(|(i, item)| {
+                let result = match first.as_str() {
+                    "block" => BlockSpec::deserialize(item.clone()).map(|_| ()),
+                    "material" => MaterialSpec::deserialize(item.clone()).map(|_| ()),
+                    _ => Ok(()),
+                };
+                result.err().map(|e| (i, e))
+            });
+            if let Some((i, e)) = element_error {
+                path = vec![first, i.to_string()];
+                path.extend(de_error_keys(&e));
+                message = e.message().to_string();
+            }
+        }
+    }
+    if let Some(field) = named_field(&message) {
+        path.push(field);
+    }
+    if message.contains("untagged enum Coord") {
+        message = "expected a number or a coordinate string such as \"-t\" or \"0.06+t\"".into();
+    }
+    (path, message)
+}
+
+/// The keys of the "in `a.b`" line that toml 0.8 appends to errors without a source span.
+fn de_error_keys(err: &toml::de::Error) -> Vec<String> {
+    let shown = err.to_string();
+    shown
+        .strip_prefix(err.message())
+        .map(str::trim)
+        .and_then(|rest| rest.strip_prefix("in `"))
+        .and_then(|rest| rest.strip_suffix('`'))
+        .map(|keys| keys.split('.').map(str::to_string).collect())
+        .unwrap_or_default()
+}
+
+/// The field named by serde's "unknown field `x`, expected …" or "missing field `x`".
+fn named_field(message: &str) -> Option<String> {
+    if let Some(rest) = message.strip_prefix("unknown field `") {
+        let end = rest
+            .rfind("`, expected")
+            .or_else(|| rest.rfind("`, there are no fields"))?;
+        return Some(rest[..end].to_string());
+    }
+    let rest = message.strip_prefix("missing field `")?;
+    Some(rest.strip_suffix('`')?.to_string())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Coordinates relative to the wall thickness.
+// ---------------------------------------------------------------------------------------------
+
+impl Coord {
+    /// The coordinate in metres, with t the wall thickness ([`Case::wall_thickness`]).
+    ///
+    /// A string has the form `[NUMBER] [(+|-) [NUMBER['*']] 't']` with optional spaces, e.g.
+    /// `"-t"`, `"t"`, `"2t"`, `"0.06+t"`, `"0.04-2t"`, `"0.04 - 2*t"`, `"1e-3"`. Finiteness is
+    /// left to the caller, which knows the key to report.
+    pub fn resolve(&self, t: f64) -> Result<f64, String> {
+        match self {
+            Coord::Value(v) => Ok(*v),
+            Coord::Expr(s) => match parse_coord_expr(s) {
+                Some((constant, t_coefficient)) => Ok(constant + t_coefficient * t),
+                None => Err(format!(
+                    "cannot read the coordinate \"{s}\": expected a number, optionally followed \
+                     by + or - a multiple of the wall thickness t, such as \"-t\", \"0.06+t\" \
+                     or \"0.04-2*t\""
+                )),
+            },
+        }
+    }
+}
+
+/// Resolves every coordinate (see [`Coord::resolve`]); the error names the entry's index.
+pub fn resolve_coords(coords: &[Coord], t: f64) -> Result<Vec<f64>, String> {
+    coords
+        .iter()
+        .enumerate()
+        .map(|(i, c)| c.resolve(t).map_err(|e| format!("entry {i}: {e}")))
+        .collect()
+}
+
+/// Reads `[NUMBER] [(+|-) [NUMBER['*']] 't']` into (constant, coefficient of t). Without a
+/// leading constant the t term may have its own sign or none (`"t"`, `"-t"`, `"2t"`).
+fn parse_coord_expr(s: &str) -> Option<(f64, f64)> {
+    let mut cur = Cursor {
+        bytes: s.as_bytes(),
+        pos: 0,
+    };
+    cur.skip_spaces();
+    let sign = cur.sign().unwrap_or(1.0);
+    cur.skip_spaces();
+    let number = cur.number();
+    cur.skip_spaces();
+    if let Some(coefficient) = cur.t_term(number) {
+        // The whole expression is a multiple of t.
+        return cur.at_end().then_some((0.0, sign * coefficient));
+    }
+    let constant = sign * number?;
+    if cur.at_end() {
+        return Some((constant, 0.0));
+    }
+    let sign = cur.sign()?;
+    cur.skip_spaces();
+    let number = cur.number();
+    cur.skip_spaces();
+    let coefficient = cur.t_term(number)?;
+    cur.at_end().then_some((constant, sign * coefficient))
+}
+
+/// A position in a coordinate string, for [`parse_coord_expr`].
+struct Cursor<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+}
+
+impl Cursor<'_> {
+    fn peek(&self) -> Option<u8> {
+        self.bytes.get(self.pos).copied()
+    }
+
+    fn skip_spaces(&mut self) {
+        while self.peek().is_some_and(|b| b.is_ascii_whitespace()) {
+            self.pos += 1;
+        }
+    }
+
+    /// True at the end, trailing spaces allowed.
+    fn at_end(&mut self) -> bool {
+        self.skip_spaces();
+        self.pos == self.bytes.len()
+    }
+
+    fn sign(&mut self) -> Option<f64> {
+        let sign = match self.peek()? {
+            b'+' => 1.0,
+            b'-' => -1.0,
+            _ => return None,
+        };
+        self.pos += 1;
+        Some(sign)
+    }
+
+    fn digits(&mut self) -> usize {
+        let start = self.pos;
+        while self.peek().is_some_and(|b| b.is_ascii_digit()) {
+            self.pos += 1;
+        }
+        self.pos - start
+    }
+
+    /// An unsigned decimal number: `12`, `0.5`, `.5`, `1.`, `1e-3`, `2.5E+2`.
+    fn number(&mut self) -> Option<f64> {
+        let start = self.pos;
+        let mut count = self.digits();
+        if self.peek() == Some(b'.') {
+            self.pos += 1;
+            count += self.digits();
+        }
+        if count == 0 {
+            self.pos = start;
+            return None;
+        }
+        if matches!(self.peek(), Some(b'e' | b'E')) {
+            let mantissa_end = self.pos;
+            self.pos += 1;
+            if matches!(self.peek(), Some(b'+' | b'-')) {
+                self.pos += 1;
+            }
+            if self.digits() == 0 {
+                // Not an exponent after all (e.g. the `e` of something else): leave it.
+                self.pos = mantissa_end;
+            }
+        }
+        std::str::from_utf8(&self.bytes[start..self.pos])
+            .ok()?
+            .parse()
+            .ok()
+    }
+
+    /// `['*'] 't'` after an optional `number` (1 if absent), or None — consuming nothing —
+    /// if no t term follows. `*` needs a number before it.
+    fn t_term(&mut self, number: Option<f64>) -> Option<f64> {
+        let start = self.pos;
+        if self.peek() == Some(b'*') && number.is_some() {
+            self.pos += 1;
+            self.skip_spaces();
+        }
+        if self.peek() != Some(b't') {
+            self.pos = start;
+            return None;
+        }
+        self.pos += 1;
+        Some(number.unwrap_or(1.0))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Validation and helpers.
+// ---------------------------------------------------------------------------------------------
+
+impl Case {
+    /// The wall thickness t = wall_layers · spacing (m) that coordinate strings refer to.
+    pub fn wall_thickness(&self) -> f64 {
+        f64::from(self.wall_layers) * self.spacing
+    }
+
+    /// The case's `name`, or else the stem of its file (`cases/dam_break_2d.toml` →
+    /// `dam_break_2d`), or `case` if the path has none.
+    pub fn display_name(&self, path: &Path) -> String {
+        if let Some(name) = self.name.as_deref().filter(|n| !n.is_empty()) {
+            return name.to_string();
+        }
+        path.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .filter(|s| !s.is_empty())
+            .unwrap_or_else(|| "case".to_string())
+    }
+
+    /// The fully resolved case (defaults filled in, overrides applied) as TOML, for the
+    /// output's `case.toml`; loading it gives back an equal case.
+    ///
+    /// Serialising these plain types cannot fail in practice; should it, the text is a TOML
+    /// comment saying why, so writing `case.toml` never aborts a run.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self)
+            .unwrap_or_else(|e| format!("# the case could not be written as TOML: {e}\n"))
+    }
+
+    /// Checks every value for physical and structural sense; `file` is what the error names.
+    ///
+    /// The first problem found is returned, with the dotted key (array entries by index, e.g.
+    /// `block.1.min`) and a message saying what is wrong and what the value is.
+    pub fn validate(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
+        let dim = self.dimension;
+        if dim != 2 && dim != 3 {
+            return Err(fail("dimension", format!("must be 2 or 3, got {dim}")));
+        }
+        if let Some(name) = &self.name {
+            // The name becomes the output directory `out/<name>`.
+            if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
+                return Err(fail(
+                    "name",
+                    format!("must be a non-empty name without path separators, got {name:?}"),
+                ));
+            }
+        }
+        positive(file, "spacing", self.spacing)?;
+        positive(file, "time_step", self.time_step)?;
+        positive(file, "end_time", self.end_time)?;
+        non_negative(file, "output_interval", self.output_interval)?;
+        finite_vector(file, "gravity", &self.gravity, dim)?;
+        for (key, ratio) in [
+            ("pressure_radius_ratio", self.pressure_radius_ratio),
+            ("viscosity_radius_ratio", self.viscosity_radius_ratio),
+        ] {
+            if !(ratio.is_finite() && ratio >= 1.0) {
+                return Err(fail(key, format!("must be finite and >= 1, got {ratio:?}")));
+            }
+        }
+        self.validate_solver(file)?;
+        self.validate_materials(file)?;
+        self.validate_blocks(file)?;
+        if let Some(domain) = &self.domain {
+            let t = self.wall_thickness();
+            let min = resolve_point(file, "domain.min", &domain.min, dim, t)?;
+            let max = resolve_point(file, "domain.max", &domain.max, dim, t)?;
+            ordered(file, "domain", &min, &max)?;
+            if !domain.periodic.is_empty() && domain.periodic.len() != dim {
+                return Err(fail(
+                    "domain.periodic",
+                    format!(
+                        "must be empty or have {dim} entries (one per axis), got {}",
+                        domain.periodic.len()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_solver(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
+        let s = &self.solver;
+        if !KNOWN_SOLVERS.contains(&s.method.as_str()) {
+            return Err(fail(
+                "solver.method",
+                format!(
+                    "unknown solver {:?}, expected one of: {}",
+                    s.method,
+                    KNOWN_SOLVERS.join(", ")
+                ),
+            ));
+        }
+        if !(s.tolerance.is_finite() && s.tolerance > 0.0 && s.tolerance < 1.0) {
+            return Err(fail(
+                "solver.tolerance",
+                format!("must be finite and in (0, 1), got {:?}", s.tolerance),
+            ));
+        }
+        if s.max_iterations < 1 {
+            return Err(fail(
+                "solver.max_iterations",
+                format!("must be at least 1, got {}", s.max_iterations),
+            ));
+        }
+        if !KNOWN_INITIAL_GUESSES.contains(&s.initial_guess.as_str()) {
+            return Err(fail(
+                "solver.initial_guess",
+                format!(
+                    "unknown initial guess {:?}, expected one of: {}",
+                    s.initial_guess,
+                    KNOWN_INITIAL_GUESSES.join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_materials(&self, file: &str) -> Result<(), InputError> {
+        if self.materials.is_empty() {
+            return Err(InputError::new(
+                file,
+                Some("material"),
+                "at least one [[material]] is needed",
+            ));
+        }
+        for (i, m) in self.materials.iter().enumerate() {
+            if let Some(j) = self.materials[..i].iter().position(|o| o.name == m.name) {
+                return Err(InputError::new(
+                    file,
+                    Some(&format!("material.{i}.name")),
+                    format!("duplicate material name {:?} (also material.{j})", m.name),
+                ));
+            }
+            positive(file, &format!("material.{i}.density"), m.density)?;
+            for (field, value) in [
+                ("shear_viscosity", m.shear_viscosity),
+                ("bulk_viscosity", m.bulk_viscosity),
+                ("bulk_modulus", m.bulk_modulus),
+            ] {
+                non_negative(file, &format!("material.{i}.{field}"), value)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_blocks(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: String, message: String| InputError::new(file, Some(&key), message);
+        if self.blocks.is_empty() {
+            return Err(InputError::new(
+                file,
+                Some("block"),
+                "at least one [[block]] is needed",
+            ));
+        }
+        let dim = self.dimension;
+        let t = self.wall_thickness();
+        for (i, b) in self.blocks.iter().enumerate() {
+            let key = |field: &str| format!("block.{i}.{field}");
+            if !self.materials.iter().any(|m| m.name == b.material) {
+                let known: Vec<&str> = self.materials.iter().map(|m| m.name.as_str()).collect();
+                return Err(fail(
+                    key("material"),
+                    format!(
+                        "no [[material]] is named {:?} (known: {})",
+                        b.material,
+                        known.join(", ")
+                    ),
+                ));
+            }
+            let min = resolve_point(file, &key("min"), &b.min, dim, t)?;
+            let max = resolve_point(file, &key("max"), &b.max, dim, t)?;
+            ordered(file, &format!("block.{i}"), &min, &max)?;
+            if let Some(v) = &b.velocity {
+                finite_vector(file, &key("velocity"), v, dim)?;
+            }
+            if b.kind != BlockKind::Wall {
+                for (field, given) in [
+                    ("angular_velocity", b.angular_velocity.is_some()),
+                    ("center", b.center.is_some()),
+                ] {
+                    if given {
+                        return Err(fail(
+                            key(field),
+                            format!(
+                                "is only allowed on blocks of kind \"wall\", this one is {:?}",
+                                b.kind
+                            ),
+                        ));
+                    }
+                }
+            }
+            if let Some(w) = &b.angular_velocity {
+                let n = if dim == 2 { 1 } else { 3 };
+                finite_vector(file, &key("angular_velocity"), w, n)?;
+            }
+            if let Some(c) = &b.center {
+                resolve_point(file, &key("center"), c, dim, t)?;
+            }
+        }
+        if !self.blocks.iter().any(|b| b.kind == BlockKind::Fluid) {
+            return Err(InputError::new(
+                file,
+                Some("block"),
+                "no block of kind \"fluid\": there is nothing to simulate",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `value` must be finite and > 0.
+fn positive(file: &str, key: &str, value: f64) -> Result<(), InputError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::new(
+            file,
+            Some(key),
+            format!("must be finite and > 0, got {value:?}"),
+        ))
+    }
+}
+
+/// `value` must be finite and ≥ 0.
+fn non_negative(file: &str, key: &str, value: f64) -> Result<(), InputError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::new(
+            file,
+            Some(key),
+            format!("must be finite and >= 0, got {value:?}"),
+        ))
+    }
+}
+
+/// `values` must have exactly `len` finite entries.
+fn finite_vector(file: &str, key: &str, values: &[f64], len: usize) -> Result<(), InputError> {
+    if values.len() != len {
+        return Err(InputError::new(
+            file,
+            Some(key),
+            format!("must have {len} entries, got {} ({values:?})", values.len()),
+        ));
+    }
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(k) => Err(InputError::new(
+            file,
+            Some(key),
+            format!("entry {k} must be finite, got {:?}", values[k]),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Resolves a point of `dim` coordinates, which must all be finite.
+fn resolve_point(
+    file: &str,
+    key: &str,
+    coords: &[Coord],
+    dim: usize,
+    t: f64,
+) -> Result<Vec<f64>, InputError> {
+    let fail = |message: String| InputError::new(file, Some(key), message);
+    if coords.len() != dim {
+        return Err(fail(format!(
+            "must have {dim} entries (dimension = {dim}), got {}",
+            coords.len()
+        )));
+    }
+    let point = resolve_coords(coords, t).map_err(fail)?;
+    match point.iter().position(|v| !v.is_finite()) {
+        Some(k) => Err(fail(format!(
+            "entry {k} must be finite, got {:?} (from {:?})",
+            point[k], coords[k]
+        ))),
+        None => Ok(point),
+    }
+}
+
+/// A box `prefix` must have min < max on every axis; the error names `prefix.min`.
+fn ordered(file: &str, prefix: &str, min: &[f64], max: &[f64]) -> Result<(), InputError> {
+    match min.iter().zip(max).position(|(lo, hi)| lo >= hi) {
+        Some(axis) => Err(InputError::new(
+            file,
+            Some(&format!("{prefix}.min")),
+            format!(
+                "min must be < max on every axis, but on axis {axis} min = {:?} and max = {:?}",
+                min[axis], max[axis]
+            ),
+        )),
+        None => Ok(()),
+    }
+}

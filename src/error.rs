@@ -1,0 +1,106 @@
+//! Error types and the exit codes of the command-line contract (interface.md).
+//!
+//! Invalid input exits with 2 and names the file, the key and the problem; a run that
+//! fails after it started exits with 3 and says where (step, time, residual) — whatever it
+//! had written stays valid.
+
+use std::fmt;
+
+/// Exit code for invalid input (unreadable file, bad TOML, unknown key, non-physical value…).
+pub const EXIT_INPUT: i32 = 2;
+/// Exit code for a run that failed after it started (no convergence, NaN/inf, I/O failure).
+pub const EXIT_RUN: i32 = 3;
+
+/// Something wrong with what the user gave us. Nothing is written when this is raised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputError {
+    /// The file the problem is in (or `--set` for command-line overrides).
+    pub file: String,
+    /// The dotted key path, when the problem is tied to one key.
+    pub key: Option<String>,
+    /// What is wrong, in words.
+    pub message: String,
+}
+
+impl InputError {
+    pub fn new(file: impl Into<String>, key: Option<&str>, message: impl Into<String>) -> Self {
+        Self {
+            file: file.into(),
+            key: key.map(str::to_string),
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.key {
+            Some(k) => write!(f, "{}: key `{}`: {}", self.file, k, self.message),
+            None => write!(f, "{}: {}", self.file, self.message),
+        }
+    }
+}
+
+impl std::error::Error for InputError {}
+
+/// A failure during a run: the solver did not converge, a non-finite value appeared, or an
+/// output could not be written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunError {
+    pub message: String,
+}
+
+impl RunError {
+    pub fn new(message: impl Into<String>) -> Self {
+        Self {
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// Any error `mph` reports to the user, with its exit code.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MphError {
+    Input(InputError),
+    Run(RunError),
+}
+
+impl MphError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            MphError::Input(_) => EXIT_INPUT,
+            MphError::Run(_) => EXIT_RUN,
+        }
+    }
+}
+
+impl fmt::Display for MphError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MphError::Input(e) => write!(f, "invalid input: {e}"),
+            MphError::Run(e) => write!(f, "run failed: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for MphError {}
+
+impl From<InputError> for MphError {
+    fn from(e: InputError) -> Self {
+        MphError::Input(e)
+    }
+}
+
+impl From<RunError> for MphError {
+    fn from(e: RunError) -> Self {
+        MphError::Run(e)
+    }
+}

@@ -1,0 +1,154 @@
+//! The files of one run (interface.md): `steps.csv` (flushed every step), VTK frames with
+//! their `particles.pvd`, `--dump-system` folders. Every whole-file write is atomic, so a run
+//! killed at any moment leaves every completed file readable.
+
+use super::mtx::{write_mtx_coordinate, write_mtx_vector};
+use super::vtk::{write_pvd, write_vtu, PointData};
+use crate::particles::Kind;
+use crate::simulation::{Simulation, StepReport};
+use crate::vecd;
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Columns of `steps.csv`; the first eleven are the interface contract.
+pub const STEPS_HEADER: &str = "step,time,iterations,rel_residual,kinetic_energy,potential_energy,\
+elastic_energy,dissipated_energy,max_speed,front_x,step_seconds,neighbor_seconds,assembly_seconds,\
+setup_seconds,solve_seconds,energy_budget_residual";
+
+/// `steps.csv`, one row per step, flushed after each row.
+pub struct StepsCsv {
+    file: BufWriter<File>,
+}
+
+impl StepsCsv {
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let mut file = BufWriter::new(File::create(path)?);
+        writeln!(file, "{STEPS_HEADER}")?;
+        file.flush()?;
+        Ok(Self { file })
+    }
+
+    /// Appends the row of one step. `dissipated_total` is the cumulative dissipation and
+    /// `budget_residual` = E(t) + dissipated − E(0).
+    pub fn append(
+        &mut self,
+        r: &StepReport,
+        dissipated_total: f64,
+        budget_residual: f64,
+    ) -> io::Result<()> {
+        let t = &r.times;
+        writeln!(
+            self.file,
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            r.step,
+            r.time,
+            r.solve.iterations,
+            r.solve.rel_residual,
+            r.energies.kinetic,
+            r.energies.potential,
+            r.energies.elastic,
+            dissipated_total,
+            r.max_speed,
+            r.front_x,
+            t.total(),
+            t.neighbors,
+            t.assembly,
+            t.setup,
+            t.solve,
+            budget_residual
+        )?;
+        self.file.flush()
+    }
+}
+
+/// The VTK frames written so far and the `.pvd` that lists them.
+pub struct Frames {
+    dir: PathBuf,
+    frames: Vec<(f64, String)>,
+}
+
+impl Frames {
+    pub fn new(out_dir: &Path) -> io::Result<Self> {
+        std::fs::create_dir_all(out_dir.join("frames"))?;
+        Ok(Self {
+            dir: out_dir.to_path_buf(),
+            frames: Vec::new(),
+        })
+    }
+
+    pub fn count(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Writes the current particle state as `frames/particles_<step>.vtu` and rewrites the
+    /// `.pvd` so it always lists exactly the frames on disk.
+    pub fn write<const D: usize>(&mut self, sim: &Simulation<D>) -> io::Result<()> {
+        let name = format!("frames/particles_{:06}.vtu", sim.step);
+        let p = &sim.particles;
+        let points: Vec<[f64; 3]> = p.x.iter().map(vecd::to3).collect();
+        let velocity: Vec<[f64; 3]> = p.u.iter().map(vecd::to3).collect();
+        let material: Vec<i32> = p.material.iter().map(|&m| m as i32).collect();
+        let kind: Vec<i32> = p
+            .kind
+            .iter()
+            .map(|&k| if k == Kind::Fluid { 0 } else { 1 })
+            .collect();
+        let id: Vec<i32> = p.id.iter().map(|&i| i as i32).collect();
+        write_vtu(
+            &self.dir.join(&name),
+            &points,
+            &[
+                ("velocity", PointData::Vector3(&velocity)),
+                ("pressure", PointData::Scalar(&p.pressure)),
+                ("strain", PointData::Scalar(&p.strain)),
+                ("material", PointData::Int(&material)),
+                ("type", PointData::Int(&kind)),
+                ("id", PointData::Int(&id)),
+            ],
+        )?;
+        self.frames.push((sim.time(), name));
+        write_pvd(&self.dir.join("particles.pvd"), &self.frames)
+    }
+}
+
+/// Writes `dir/system_<step>/` with A, b, x0, x in Matrix Market format and `rows.csv`
+/// mapping each scalar row to its particle, so outside tools can check or solve the system.
+pub fn dump_system<const D: usize>(sim: &Simulation<D>, out_dir: &Path) -> io::Result<PathBuf> {
+    let dir = out_dir.join(format!("system_{}", sim.step));
+    std::fs::create_dir_all(&dir)?;
+    let (a, b) = sim.system();
+    let n = a.scalar_rows();
+    let about = format!(
+        "mph step {} t = {:e} s: A U = b for the fluid velocities ({} per particle, rows in rows.csv)",
+        sim.step,
+        sim.time(),
+        D
+    );
+    write_mtx_coordinate(&dir.join("A.mtx"), n, n, &a.scalar_triplets(), &about)?;
+    write_mtx_vector(&dir.join("b.mtx"), b, &about)?;
+    write_mtx_vector(&dir.join("x0.mtx"), &sim.last_x0, &about)?;
+    write_mtx_vector(&dir.join("x.mtx"), &sim.last_x, &about)?;
+    super::atomic::write_atomic(&dir.join("rows.csv"), |w| {
+        writeln!(w, "row,particle,component,x,y,z,material")?;
+        for (r, &pi) in sim.fluid.particle.iter().enumerate() {
+            let pi = pi as usize;
+            let x = vecd::to3(&sim.particles.x[pi]);
+            for c in 0..D {
+                writeln!(
+                    w,
+                    "{},{},{},{:e},{:e},{:e},{}",
+                    r * D + c,
+                    sim.particles.id[pi],
+                    c,
+                    x[0],
+                    x[1],
+                    x[2],
+                    sim.particles.material[pi]
+                )?;
+            }
+        }
+        Ok(())
+    })?;
+    Ok(dir)
+}

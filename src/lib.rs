@@ -1,0 +1,20 @@
+//! `mph`: Moving Particle Hydrodynamics for incompressible, highly viscous free-surface flow
+//! (MPH-I), with an implicit velocity solve per time step.
+//!
+//! The modules mirror the method (see `docs/architecture.md`): [`kernel`] (§3), [`neighbor`]
+//! (buckets), [`physics`] (§4–§5 operators and assembly), [`linalg`] (block CSR, CG),
+//! [`simulation`] (the time step), [`case`] (input), [`io`] (outputs).
+
+pub mod case;
+pub mod error;
+pub mod io;
+pub mod kernel;
+pub mod linalg;
+pub mod neighbor;
+pub mod particles;
+pub mod physics;
+pub mod run;
+pub mod setup;
+pub mod simulation;
+pub mod solver;
+pub mod vecd;

@@ -1,0 +1,139 @@
+//! A square sparse matrix of D×D blocks in CSR layout: one column index per block, so the
+//! index traffic of the SpMV is 1/D² of scalar CSR.
+
+use rayon::prelude::*;
+
+/// One D×D block, row-major: `b[r][c]`.
+pub type Block<const D: usize> = [[f64; D]; D];
+
+#[derive(Debug, Clone, Default)]
+pub struct BlockCsr<const D: usize> {
+    /// Number of block rows (= block columns).
+    pub n: usize,
+    /// Blocks of row i are `row_ptr[i]..row_ptr[i + 1]`, columns sorted increasing.
+    pub row_ptr: Vec<usize>,
+    pub col: Vec<u32>,
+    pub val: Vec<Block<D>>,
+}
+
+impl<const D: usize> BlockCsr<D> {
+    /// Number of scalar rows.
+    pub fn scalar_rows(&self) -> usize {
+        self.n * D
+    }
+
+    pub fn block_count(&self) -> usize {
+        self.col.len()
+    }
+
+    /// Index of block (i, j) if stored.
+    pub fn find(&self, i: usize, j: usize) -> Option<usize> {
+        let lo = self.row_ptr[i];
+        let hi = self.row_ptr[i + 1];
+        self.col[lo..hi]
+            .binary_search(&(j as u32))
+            .ok()
+            .map(|k| lo + k)
+    }
+
+    /// y ← A x (scalar vectors of length n·D), parallel over block rows.
+    pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
+        debug_assert_eq!(x.len(), self.n * D);
+        debug_assert_eq!(y.len(), self.n * D);
+        const ROWS: usize = 256;
+        let row_block = |(chunk, yc): (usize, &mut [f64])| {
+            let first = chunk * ROWS;
+            for (local, yi) in yc.chunks_exact_mut(D).enumerate() {
+                let i = first + local;
+                let mut acc = [0.0; D];
+                for k in self.row_ptr[i]..self.row_ptr[i + 1] {
+                    let j = self.col[k] as usize;
+                    let b = &self.val[k];
+                    let xj = &x[j * D..j * D + D];
+                    for r in 0..D {
+                        let mut s = 0.0;
+                        for c in 0..D {
+                            s += b[r][c] * xj[c];
+                        }
+                        acc[r] += s;
+                    }
+                }
+                yi.copy_from_slice(&acc);
+            }
+        };
+        if self.n <= 4 * ROWS {
+            // Too small to pay for waking the thread pool.
+            y.chunks_mut(ROWS * D).enumerate().for_each(row_block);
+        } else {
+            y.par_chunks_mut(ROWS * D).enumerate().for_each(row_block);
+        }
+    }
+
+    /// The scalar diagonal (length n·D).
+    pub fn diagonal(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.resize(self.n * D, 0.0);
+        for i in 0..self.n {
+            if let Some(k) = self.find(i, i) {
+                for r in 0..D {
+                    out[i * D + r] = self.val[k][r][r];
+                }
+            }
+        }
+    }
+
+    /// All scalar entries (row, col, value), 0-based, in row-major order, zeros skipped.
+    pub fn scalar_triplets(&self) -> Vec<(usize, usize, f64)> {
+        let mut out = Vec::with_capacity(self.col.len() * D * D);
+        for i in 0..self.n {
+            for r in 0..D {
+                for k in self.row_ptr[i]..self.row_ptr[i + 1] {
+                    let j = self.col[k] as usize;
+                    for c in 0..D {
+                        let v = self.val[k][r][c];
+                        if v != 0.0 {
+                            out.push((i * D + r, j * D + c, v));
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// max |A_ij − A_ji| over stored entries, relative to max |A_ij|: 0 for a symmetric matrix.
+    pub fn asymmetry(&self) -> f64 {
+        let mut worst: f64 = 0.0;
+        let mut largest: f64 = 0.0;
+        for i in 0..self.n {
+            for k in self.row_ptr[i]..self.row_ptr[i + 1] {
+                let j = self.col[k] as usize;
+                let b = &self.val[k];
+                match self.find(j, i) {
+                    Some(t) => {
+                        let bt = &self.val[t];
+                        for r in 0..D {
+                            for c in 0..D {
+                                worst = worst.max((b[r][c] - bt[c][r]).abs());
+                                largest = largest.max(b[r][c].abs());
+                            }
+                        }
+                    }
+                    None => {
+                        for row in b.iter() {
+                            for v in row.iter() {
+                                worst = worst.max(v.abs());
+                                largest = largest.max(v.abs());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if largest == 0.0 {
+            0.0
+        } else {
+            worst / largest
+        }
+    }
+}

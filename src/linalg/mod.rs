@@ -1,0 +1,11 @@
+//! Linear algebra for the implicit velocity system: the d×d block-sparse matrix, vector
+//! kernels with deterministic reductions, the operator/preconditioner traits and CG.
+
+pub mod block_csr;
+pub mod cg;
+pub mod ops;
+pub mod precond;
+
+pub use block_csr::BlockCsr;
+pub use cg::{cg, CgError, CgInfo, CgParams, CgWorkspace};
+pub use precond::{Identity, Jacobi, LinearOperator, Preconditioner};

@@ -1,0 +1,70 @@
+//! The operator and preconditioner traits CG is written against, and the two simplest
+//! preconditioners (none, Jacobi). A multigrid preconditioner is one more implementation.
+
+use super::block_csr::BlockCsr;
+use rayon::prelude::*;
+
+/// y ← A x for a symmetric positive definite A.
+pub trait LinearOperator: Sync {
+    /// Number of scalar unknowns.
+    fn size(&self) -> usize;
+    fn apply(&self, x: &[f64], y: &mut [f64]);
+}
+
+impl<const D: usize> LinearOperator for BlockCsr<D> {
+    fn size(&self) -> usize {
+        self.scalar_rows()
+    }
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        self.spmv(x, y)
+    }
+}
+
+/// z ← M⁻¹ r for a symmetric positive definite M (so preconditioned CG stays valid).
+pub trait Preconditioner: Sync {
+    fn apply(&self, r: &[f64], z: &mut [f64]);
+}
+
+/// No preconditioning: plain CG, the paper's baseline.
+pub struct Identity;
+
+impl Preconditioner for Identity {
+    fn apply(&self, r: &[f64], z: &mut [f64]) {
+        z.copy_from_slice(r);
+    }
+}
+
+/// Point Jacobi: divide by the diagonal of A.
+#[derive(Debug, Clone, Default)]
+pub struct Jacobi {
+    inv_diag: Vec<f64>,
+}
+
+impl Jacobi {
+    pub fn new<const D: usize>(a: &BlockCsr<D>) -> Self {
+        let mut j = Self::default();
+        j.update(a);
+        j
+    }
+
+    /// Recomputes the inverse diagonal for a new matrix, reusing the buffer.
+    pub fn update<const D: usize>(&mut self, a: &BlockCsr<D>) {
+        a.diagonal(&mut self.inv_diag);
+        for d in self.inv_diag.iter_mut() {
+            *d = if *d > 0.0 { 1.0 / *d } else { 1.0 };
+        }
+    }
+}
+
+impl Preconditioner for Jacobi {
+    fn apply(&self, r: &[f64], z: &mut [f64]) {
+        z.par_chunks_mut(super::ops::CHUNK)
+            .zip(r.par_chunks(super::ops::CHUNK))
+            .zip(self.inv_diag.par_chunks(super::ops::CHUNK))
+            .for_each(|((zc, rc), dc)| {
+                for ((zi, ri), di) in zc.iter_mut().zip(rc).zip(dc) {
+                    *zi = ri * di;
+                }
+            });
+    }
+}

@@ -1,0 +1,110 @@
+//! The `mph` command line (interface.md).
+
+use clap::{Parser, Subcommand};
+use mph::error::{MphError, EXIT_INPUT};
+use mph::run::{run, RunOptions};
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "mph",
+    version,
+    about = "MPH-I: implicit particle solver for viscous free-surface flow"
+)]
+struct Cli {
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case to its end time and write steps.csv, frames, summary.json.
+    Run {
+        /// The case file (TOML).
+        case: PathBuf,
+        /// Output directory (default: out/<case name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a case key, e.g. --set spacing=5e-4 --set solver.method=cg.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// No progress bar and no summary on stdout.
+        #[arg(long)]
+        quiet: bool,
+        /// Write the linear system of these steps (comma-separated) as Matrix Market.
+        #[arg(long, value_delimiter = ',', value_name = "STEP[,STEP...]")]
+        dump_system: Vec<usize>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(EXIT_INPUT as u8)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
+            eprintln!("mph: cannot start {n} threads: {e}");
+            return ExitCode::from(EXIT_INPUT as u8);
+        }
+    }
+    match cli.command {
+        Command::Run {
+            case,
+            out,
+            set,
+            quiet,
+            dump_system,
+        } => {
+            let opts = RunOptions {
+                case_path: case,
+                out_dir: out,
+                overrides: set,
+                quiet,
+                dump_steps: dump_system.into_iter().collect::<BTreeSet<_>>(),
+            };
+            match run(&opts) {
+                Ok(s) => {
+                    if !quiet {
+                        println!(
+                            "mph: {} steps to t = {:.4} s, {} fluid particles, {} solver iterations \
+                             ({:.1} per step), {:.2} s wall; energy budget residual {:.3e} \
+                             ({:.2e} of dissipated); output in {}",
+                            s.steps,
+                            s.final_time,
+                            s.n_fluid,
+                            s.total_iterations,
+                            s.total_iterations as f64 / s.steps.max(1) as f64,
+                            s.wall_seconds,
+                            s.budget_residual(),
+                            if s.dissipated > 0.0 { s.budget_residual() / s.dissipated } else { 0.0 },
+                            s.out_dir.display()
+                        );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
+            }
+        }
+    }
+}
+
+fn report(e: &MphError) -> ExitCode {
+    eprintln!("mph: {e}");
+    ExitCode::from(e.exit_code() as u8)
+}

@@ -1,0 +1,196 @@
+//! Turning a validated [`Case`] into a ready-to-run [`Simulation`]: lattice-filled blocks,
+//! the material table, wall motions, the domain and the solver.
+
+use crate::case::{resolve_coords, BlockKind, Case};
+use crate::error::{InputError, MphError};
+use crate::linalg::CgParams;
+use crate::neighbor::Domain;
+use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
+use crate::physics::Model;
+use crate::simulation::{InitialGuess, Simulation};
+use crate::solver::{LinearSolver, Method};
+use crate::vecd::Vector;
+
+/// Builds the simulation of a case whose `dimension` is D. `file` names the case in errors.
+pub fn build_simulation<const D: usize>(
+    case: &Case,
+    file: &str,
+) -> Result<Simulation<D>, MphError> {
+    let err = |key: &str, msg: String| MphError::Input(InputError::new(file, Some(key), msg));
+    let l = case.spacing;
+    let t = case.wall_thickness();
+    let materials: Vec<Material> = case
+        .materials
+        .iter()
+        .map(|m| Material {
+            name: m.name.clone(),
+            density: m.density,
+            shear_viscosity: m.shear_viscosity,
+            bulk_viscosity: m.bulk_viscosity,
+            bulk_modulus: m.bulk_modulus,
+        })
+        .collect();
+    let gravity: Vector<D> =
+        vector(&case.gravity).ok_or_else(|| err("gravity", format!("needs {D} components")))?;
+    let model = Model::new(
+        l,
+        case.time_step,
+        gravity,
+        case.pressure_radius_ratio,
+        case.viscosity_radius_ratio,
+        materials,
+    );
+
+    let mut particles = Particles::<D>::default();
+    // Motion 0 is the shared fixed wall; moving walls get their own entry.
+    let mut walls = vec![WallMotion::<D>::fixed()];
+    for (b, block) in case.blocks.iter().enumerate() {
+        let key = |k: &str| format!("block.{b}.{k}");
+        let lo = resolve_coords(&block.min, t).map_err(|m| err(&key("min"), m))?;
+        let hi = resolve_coords(&block.max, t).map_err(|m| err(&key("max"), m))?;
+        let (lo, hi): (Vector<D>, Vector<D>) = match (vector(&lo), vector(&hi)) {
+            (Some(a), Some(c)) => (a, c),
+            _ => return Err(err(&key("min"), format!("needs {D} components"))),
+        };
+        let material = model
+            .materials
+            .iter()
+            .position(|m| m.name == block.material)
+            .ok_or_else(|| {
+                err(
+                    &key("material"),
+                    format!("no material named `{}`", block.material),
+                )
+            })? as u16;
+        let velocity: Vector<D> = match &block.velocity {
+            Some(v) => {
+                vector(v).ok_or_else(|| err(&key("velocity"), format!("needs {D} components")))?
+            }
+            None => [0.0; D],
+        };
+        let (kind, motion) = match block.kind {
+            BlockKind::Fluid => (Kind::Fluid, NO_MOTION),
+            BlockKind::Wall => {
+                let omega = match &block.angular_velocity {
+                    None => [0.0; 3],
+                    Some(w) if D == 2 && w.len() == 1 => [0.0, 0.0, w[0]],
+                    Some(w) if D == 3 && w.len() == 3 => [w[0], w[1], w[2]],
+                    Some(_) => {
+                        return Err(err(
+                            &key("angular_velocity"),
+                            "needs 1 component in 2D, 3 in 3D".into(),
+                        ))
+                    }
+                };
+                let center: Vector<D> = match &block.center {
+                    Some(c) => {
+                        let c = resolve_coords(c, t).map_err(|m| err(&key("center"), m))?;
+                        vector(&c)
+                            .ok_or_else(|| err(&key("center"), format!("needs {D} components")))?
+                    }
+                    None => [0.0; D],
+                };
+                let m = WallMotion {
+                    velocity,
+                    omega,
+                    center,
+                };
+                if m.is_fixed() {
+                    (Kind::Wall, 0)
+                } else {
+                    walls.push(m);
+                    (Kind::Wall, (walls.len() - 1) as u16)
+                }
+            }
+        };
+        let initial_u = if kind == Kind::Fluid {
+            velocity
+        } else {
+            [0.0; D]
+        };
+        fill_box(&lo, &hi, l, |x| {
+            particles.push(x, initial_u, kind, material, motion)
+        });
+    }
+    if particles.fluid_count() == 0 {
+        return Err(MphError::Input(InputError::new(
+            file,
+            Some("block"),
+            "the blocks contain no fluid particle (is every fluid block thinner than half a spacing?)",
+        )));
+    }
+
+    let domain = match &case.domain {
+        None => None,
+        Some(d) => {
+            let lo = resolve_coords(&d.min, t).map_err(|m| err("domain.min", m))?;
+            let hi = resolve_coords(&d.max, t).map_err(|m| err("domain.max", m))?;
+            let mut periodic = [false; D];
+            for (k, p) in d.periodic.iter().enumerate().take(D) {
+                periodic[k] = *p;
+            }
+            match (vector(&lo), vector(&hi)) {
+                (Some(min), Some(max)) => Some(Domain { min, max, periodic }),
+                _ => return Err(err("domain.min", format!("needs {D} components"))),
+            }
+        }
+    };
+
+    let method = Method::from_name(&case.solver.method).ok_or_else(|| {
+        err(
+            "solver.method",
+            format!("unknown solver `{}`", case.solver.method),
+        )
+    })?;
+    let initial_guess = InitialGuess::from_name(&case.solver.initial_guess).ok_or_else(|| {
+        err(
+            "solver.initial_guess",
+            format!("unknown initial guess `{}`", case.solver.initial_guess),
+        )
+    })?;
+    let solver = LinearSolver::new(
+        method,
+        CgParams {
+            tolerance: case.solver.tolerance,
+            max_iterations: case.solver.max_iterations,
+        },
+    );
+    Simulation::new(model, particles, walls, domain, solver, initial_guess).map_err(MphError::Run)
+}
+
+fn vector<const D: usize>(v: &[f64]) -> Option<Vector<D>> {
+    if v.len() == D {
+        Some(std::array::from_fn(|k| v[k]))
+    } else {
+        None
+    }
+}
+
+/// Calls `f` with every lattice point (k + ½) l inside the box [lo, hi].
+pub fn fill_box<const D: usize>(
+    lo: &Vector<D>,
+    hi: &Vector<D>,
+    l: f64,
+    mut f: impl FnMut(Vector<D>),
+) {
+    // Count of k with (k + ½) l < extent; the small slack absorbs round-off in extent / l.
+    let counts: [usize; D] = std::array::from_fn(|k| {
+        let n = ((hi[k] - lo[k]) / l - 0.5 - 1e-9).ceil();
+        if n > 0.0 {
+            n as usize
+        } else {
+            0
+        }
+    });
+    let total: usize = counts.iter().product();
+    for idx in 0..total {
+        let mut rem = idx;
+        let mut x = [0.0; D];
+        for k in 0..D {
+            let c = rem % counts[k];
+            rem /= counts[k];
+            x[k] = lo[k] + (c as f64 + 0.5) * l;
+        }
+        f(x);
+    }
+}

@@ -1,0 +1,317 @@
+//! The time loop of method.md §5: move, find neighbours, strain, assemble, solve.
+//! [`Simulation`] owns all state and buffers; [`Simulation::step`] advances one Δt.
+
+use crate::error::RunError;
+use crate::linalg::block_csr::BlockCsr;
+use crate::neighbor::{Domain, Grid, Neighbors};
+use crate::particles::{Kind, Particles, WallMotion, NO_MOTION};
+use crate::physics::energy::{energies, Energies};
+use crate::physics::operators;
+use crate::physics::{assemble, Assembly, FluidIndex, Model};
+use crate::solver::{LinearSolver, SolveReport};
+use crate::vecd::{self, Vector};
+use std::time::Instant;
+
+/// How the solver's initial guess is formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InitialGuess {
+    /// The previous velocity (the paper's choice).
+    Previous,
+    Zero,
+    /// 2 uₙ − uₙ₋₁.
+    Extrapolate,
+}
+
+impl InitialGuess {
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "previous" => Some(Self::Previous),
+            "zero" => Some(Self::Zero),
+            "extrapolate" => Some(Self::Extrapolate),
+            _ => None,
+        }
+    }
+}
+
+/// Wall-clock seconds spent in each phase of a step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Moving particles, bucket sort, neighbour lists.
+    pub neighbors: f64,
+    /// Strain.
+    pub strain: f64,
+    /// Assembly of A and b.
+    pub assembly: f64,
+    /// Preconditioner setup.
+    pub setup: f64,
+    /// CG iterations.
+    pub solve: f64,
+    /// Pressure, energies, diagnostics.
+    pub post: f64,
+}
+
+impl PhaseTimes {
+    pub fn total(&self) -> f64 {
+        self.neighbors + self.strain + self.assembly + self.setup + self.solve + self.post
+    }
+
+    pub fn add(&mut self, o: &PhaseTimes) {
+        self.neighbors += o.neighbors;
+        self.strain += o.strain;
+        self.assembly += o.assembly;
+        self.setup += o.setup;
+        self.solve += o.solve;
+        self.post += o.post;
+    }
+}
+
+/// What one step did and the state it reached.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepReport {
+    pub step: usize,
+    /// Simulated time at the end of the step (s).
+    pub time: f64,
+    pub solve: SolveReport,
+    pub energies: Energies,
+    /// Energy dissipated in this step, Δt · 2R(u_{n+1}) (J or J/m).
+    pub dissipated: f64,
+    pub max_speed: f64,
+    /// Largest x of any fluid particle (m).
+    pub front_x: f64,
+    pub times: PhaseTimes,
+}
+
+/// The whole state of a run.
+pub struct Simulation<const D: usize> {
+    pub model: Model<D>,
+    pub particles: Particles<D>,
+    pub walls: Vec<WallMotion<D>>,
+    pub domain: Option<Domain<D>>,
+    pub grid: Grid<D>,
+    pub nbrs: Neighbors<D>,
+    pub fluid: FluidIndex,
+    pub assembly: Assembly<D>,
+    pub solver: LinearSolver,
+    pub initial_guess: InitialGuess,
+    /// Completed steps.
+    pub step: usize,
+    /// Σ of the dissipated energy so far (J or J/m).
+    pub dissipated_total: f64,
+    /// Solver unknowns of the last step: initial guess and solution (length D · rows).
+    pub last_x0: Vec<f64>,
+    pub last_x: Vec<f64>,
+}
+
+impl<const D: usize> Simulation<D> {
+    /// Sets up a run from particles at t = 0: sorts them, finds neighbours and computes the
+    /// strain and pressure of the initial state (for frame 0 and the first energies).
+    pub fn new(
+        model: Model<D>,
+        particles: Particles<D>,
+        walls: Vec<WallMotion<D>>,
+        domain: Option<Domain<D>>,
+        solver: LinearSolver,
+        initial_guess: InitialGuess,
+    ) -> Result<Self, RunError> {
+        let mut sim = Self {
+            model,
+            particles,
+            walls,
+            domain,
+            grid: Grid::default(),
+            nbrs: Neighbors::default(),
+            fluid: FluidIndex::default(),
+            assembly: Assembly::default(),
+            solver,
+            initial_guess,
+            step: 0,
+            dissipated_total: 0.0,
+            last_x0: Vec::new(),
+            last_x: Vec::new(),
+        };
+        sim.set_wall_velocities();
+        sim.update_neighbors()?;
+        operators::strain(&sim.model, &sim.nbrs, &mut sim.particles.strain);
+        sim.update_pressure();
+        Ok(sim)
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.model.dt
+    }
+
+    pub fn energies(&self) -> Energies {
+        energies(&self.model, &self.particles)
+    }
+
+    pub fn max_speed(&self) -> f64 {
+        (0..self.particles.len())
+            .filter(|&i| self.particles.kind[i] == Kind::Fluid)
+            .map(|i| vecd::norm(&self.particles.u[i]))
+            .fold(0.0, f64::max)
+    }
+
+    pub fn front_x(&self) -> f64 {
+        (0..self.particles.len())
+            .filter(|&i| self.particles.kind[i] == Kind::Fluid)
+            .map(|i| self.particles.x[i][0])
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// The system of the last step: A and b.
+    pub fn system(&self) -> (&BlockCsr<D>, &[f64]) {
+        (&self.assembly.matrix, &self.assembly.rhs)
+    }
+
+    fn set_wall_velocities(&mut self) {
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            if p.motion[i] != NO_MOTION {
+                p.u[i] = self.walls[p.motion[i] as usize].velocity_at(&p.x[i]);
+            }
+        }
+    }
+
+    fn update_neighbors(&mut self) -> Result<(), RunError> {
+        let rc = self.model.coupling_radius();
+        let order = self
+            .grid
+            .build(&self.particles.x, rc, self.domain.as_ref())?;
+        self.particles.permute(&order);
+        self.fluid.build(&self.particles);
+        let kinds = &self.particles.kind;
+        let hp = self.model.kp.radius;
+        // Walls only need their pressure-radius neighbours (strain, C, D); fluid particles
+        // need every particle they couple to through A.
+        self.nbrs.build(
+            &self.grid,
+            &self.particles.x,
+            self.domain.as_ref(),
+            |i| if kinds[i] == Kind::Fluid { rc } else { hp },
+            hp,
+        );
+        Ok(())
+    }
+
+    fn update_pressure(&mut self) {
+        self.particles.pressure =
+            operators::pressure(&self.model, &self.particles, &self.nbrs, &self.particles.u);
+    }
+
+    /// Advances one time step Δt.
+    pub fn step(&mut self) -> Result<StepReport, RunError> {
+        let dt = self.model.dt;
+        let mut times = PhaseTimes::default();
+        let t0 = Instant::now();
+
+        // 1. Move: symplectic Euler for fluid, rigid motion for walls.
+        {
+            let p = &mut self.particles;
+            for i in 0..p.len() {
+                if p.kind[i] == Kind::Fluid {
+                    let u = p.u[i];
+                    vecd::axpy(&mut p.x[i], dt, &u);
+                } else if p.motion[i] != NO_MOTION {
+                    let w = &self.walls[p.motion[i] as usize];
+                    if !w.is_fixed() {
+                        p.x[i] = w.advance_point(&p.x[i], dt);
+                    }
+                }
+                if let Some(d) = &self.domain {
+                    d.wrap(&mut p.x[i]);
+                }
+            }
+            for w in &mut self.walls {
+                w.advance_center(dt);
+            }
+        }
+        self.set_wall_velocities();
+
+        // 2. Buckets and neighbour lists.
+        self.update_neighbors()?;
+        times.neighbors = t0.elapsed().as_secs_f64();
+
+        // 3. Strain at the new positions.
+        let t1 = Instant::now();
+        operators::strain(&self.model, &self.nbrs, &mut self.particles.strain);
+        times.strain = t1.elapsed().as_secs_f64();
+
+        // 4–5. u* = u + Δt g and the implicit system.
+        let t2 = Instant::now();
+        assemble(
+            &self.model,
+            &self.particles,
+            &self.nbrs,
+            &self.fluid,
+            &mut self.assembly,
+        );
+        times.assembly = t2.elapsed().as_secs_f64();
+
+        let rows = self.fluid.rows();
+        let mut x = vec![0.0; rows * D];
+        for (r, &pi) in self.fluid.particle.iter().enumerate() {
+            let pi = pi as usize;
+            let guess: Vector<D> = match self.initial_guess {
+                InitialGuess::Previous => self.particles.u[pi],
+                InitialGuess::Zero => [0.0; D],
+                InitialGuess::Extrapolate => std::array::from_fn(|k| {
+                    2.0 * self.particles.u[pi][k] - self.particles.u_prev[pi][k]
+                }),
+            };
+            x[r * D..r * D + D].copy_from_slice(&guess);
+        }
+        self.last_x0.clone_from(&x);
+        let step = self.step + 1;
+        let time = step as f64 * dt;
+        let solve = self
+            .solver
+            .solve(&self.assembly.matrix, &self.assembly.rhs, &mut x)
+            .map_err(|e| {
+                RunError::new(format!(
+                    "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
+                ))
+            })?;
+        times.setup = solve.setup_seconds;
+        times.solve = solve.solve_seconds;
+
+        // 6. New fluid velocities.
+        let t3 = Instant::now();
+        for (r, &pi) in self.fluid.particle.iter().enumerate() {
+            let pi = pi as usize;
+            self.particles.u_prev[pi] = self.particles.u[pi];
+            self.particles.u[pi] = std::array::from_fn(|k| x[r * D + k]);
+        }
+        self.last_x = x;
+        self.step = step;
+        self.update_pressure();
+        let dissipated = dt
+            * operators::dissipation_rate(
+                &self.model,
+                &self.particles,
+                &self.nbrs,
+                &self.particles.u,
+            );
+        self.dissipated_total += dissipated;
+        let energies = self.energies();
+        let report = StepReport {
+            step,
+            time,
+            solve,
+            energies,
+            dissipated,
+            max_speed: self.max_speed(),
+            front_x: self.front_x(),
+            times: PhaseTimes {
+                post: t3.elapsed().as_secs_f64(),
+                ..times
+            },
+        };
+        if !report.max_speed.is_finite() || !energies.mechanical().is_finite() {
+            return Err(RunError::new(format!(
+                "step {step} (t = {time:.6e} s): non-finite velocity or energy"
+            )));
+        }
+        Ok(report)
+    }
+}
