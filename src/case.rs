@@ -40,6 +40,9 @@ pub struct Case {
     /// Linear solver settings.
     #[serde(default)]
     pub solver: SolverParams,
+    /// `[multigrid]`: overrides of the multigrid preset chosen by `solver.method`.
+    #[serde(default, skip_serializing_if = "MultigridSpec::is_empty")]
+    pub multigrid: MultigridSpec,
     /// Optional fixed domain, needed for periodic directions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub domain: Option<DomainSpec>,
@@ -101,6 +104,47 @@ impl Default for SolverParams {
             max_iterations: default_max_iterations(),
             initial_guess: default_initial_guess(),
         }
+    }
+}
+
+/// `[multigrid]`: every key optional; absent keys keep the preset of the solver method
+/// (see `docs/solver.md`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MultigridSpec {
+    /// `jacobi`, `l1-jacobi` or `chebyshev`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smoother: Option<String>,
+    /// Jacobi sweeps per pre- and per post-smoothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweeps: Option<usize>,
+    /// Smoother damping ω (default: 4 / (3 ρ(D⁻¹A)) for Jacobi, 1 for l1-Jacobi).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chebyshev_degree: Option<usize>,
+    /// Chebyshev smoothing interval [ρ/ratio, ρ].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chebyshev_ratio: Option<f64>,
+    /// `v` or `w`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle: Option<String>,
+    /// How many of the finest transfers use the smoothed prolongator.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smoothed_levels: Option<usize>,
+    /// Solve directly once a level has at most this many particles/cells.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coarsest_size: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_levels: Option<usize>,
+    /// Power iterations for spectral estimates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub power_iterations: Option<usize>,
+}
+
+impl MultigridSpec {
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
     }
 }
 
@@ -175,7 +219,7 @@ pub enum Coord {
 
 /// Names accepted for `solver.method`. Solvers are appended here as they are implemented, so
 /// a typo is caught before a run starts rather than when the solver is looked up.
-pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg"];
+pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg", "mgcg", "sa-cheb-mgcg"];
 
 /// Names accepted for `solver.initial_guess` (see [`SolverParams::initial_guess`]).
 pub const KNOWN_INITIAL_GUESSES: &[&str] = &["previous", "zero", "extrapolate"];
@@ -684,6 +728,7 @@ impl Case {
             }
         }
         self.validate_solver(file)?;
+        self.validate_multigrid(file)?;
         self.validate_materials(file)?;
         self.validate_blocks(file)?;
         if let Some(domain) = &self.domain {
@@ -698,6 +743,54 @@ impl Case {
                         "must be empty or have {dim} entries (one per axis), got {}",
                         domain.periodic.len()
                     ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_multigrid(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
+        let m = &self.multigrid;
+        if let Some(s) = &m.smoother {
+            if !["jacobi", "l1-jacobi", "chebyshev"].contains(&s.as_str()) {
+                return Err(fail(
+                    "multigrid.smoother",
+                    format!("unknown smoother {s:?}; known: jacobi, l1-jacobi, chebyshev"),
+                ));
+            }
+        }
+        if let Some(c) = &m.cycle {
+            if c != "v" && c != "w" {
+                return Err(fail(
+                    "multigrid.cycle",
+                    format!("must be \"v\" or \"w\", got {c:?}"),
+                ));
+            }
+        }
+        for (key, v) in [
+            ("multigrid.sweeps", m.sweeps),
+            ("multigrid.chebyshev_degree", m.chebyshev_degree),
+            ("multigrid.coarsest_size", m.coarsest_size),
+            ("multigrid.power_iterations", m.power_iterations),
+        ] {
+            if v == Some(0) {
+                return Err(fail(key, "must be at least 1".into()));
+            }
+        }
+        if let Some(d) = m.damping {
+            if !(d.is_finite() && d > 0.0 && d < 2.0) {
+                return Err(fail(
+                    "multigrid.damping",
+                    format!("must be in (0, 2), got {d:?}"),
+                ));
+            }
+        }
+        if let Some(r) = m.chebyshev_ratio {
+            if !(r.is_finite() && r > 1.0) {
+                return Err(fail(
+                    "multigrid.chebyshev_ratio",
+                    format!("must be finite and > 1, got {r:?}"),
                 ));
             }
         }

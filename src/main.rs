@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use mph::error::{MphError, EXIT_INPUT};
 use mph::run::{run, RunOptions};
+use mph::scaling::{run_scaling, ScalingOptions, SCALING_HEADER};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,6 +40,30 @@ enum Command {
         /// Write the linear system of these steps (comma-separated) as Matrix Market.
         #[arg(long, value_delimiter = ',', value_name = "STEP[,STEP...]")]
         dump_system: Vec<usize>,
+    },
+    /// The paper's Fig. 3 study: iterations of each solver on the same system, per spacing.
+    Scaling {
+        case: PathBuf,
+        /// Particle spacings (m), comma-separated; Δt/l is kept as in the case.
+        #[arg(long, value_delimiter = ',', required = true)]
+        spacings: Vec<f64>,
+        /// Solvers to compare, comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "cg,jacobi-cg,mgcg,sa-cheb-mgcg"
+        )]
+        solvers: Vec<String>,
+        /// Simulated time of the compared system (default: the case's end time; 0: first step).
+        #[arg(long)]
+        at_time: Option<f64>,
+        /// Output directory (default: out/scaling).
+        #[arg(long, default_value = "out/scaling")]
+        out: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        #[arg(long)]
+        quiet: bool,
     },
 }
 
@@ -95,6 +120,51 @@ fn main() -> ExitCode {
                             if s.dissipated > 0.0 { s.budget_residual() / s.dissipated } else { 0.0 },
                             s.out_dir.display()
                         );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
+            }
+        }
+        Command::Scaling {
+            case,
+            spacings,
+            solvers,
+            at_time,
+            out,
+            set,
+            quiet,
+        } => {
+            let opts = ScalingOptions {
+                case_path: case,
+                spacings,
+                solvers,
+                at_time,
+                out_dir: out.clone(),
+                overrides: set,
+                quiet,
+            };
+            match run_scaling(&opts) {
+                Ok(rows) => {
+                    if !quiet {
+                        println!("{SCALING_HEADER}");
+                        for r in &rows {
+                            println!(
+                                "{:e},{},{},{},{},{:.2e},{:.4},{:.4},{:.0},{},{}",
+                                r.spacing,
+                                r.n_fluid,
+                                r.unknowns,
+                                r.solver,
+                                r.iterations,
+                                r.rel_residual,
+                                r.setup_seconds,
+                                r.solve_seconds,
+                                r.peak_rss_mb,
+                                r.step,
+                                r.converged
+                            );
+                        }
+                        println!("mph: wrote {}/scaling.csv and scaling.png", out.display());
                     }
                     ExitCode::SUCCESS
                 }

@@ -8,7 +8,7 @@ use crate::neighbor::Domain;
 use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
 use crate::physics::Model;
 use crate::simulation::{InitialGuess, Simulation};
-use crate::solver::{LinearSolver, Method};
+use crate::solver::{multigrid_params, LinearSolver, Method};
 use crate::vecd::Vector;
 
 /// Builds the simulation of a case whose `dimension` is D. `file` names the case in errors.
@@ -154,6 +154,7 @@ pub fn build_simulation<const D: usize>(
             tolerance: case.solver.tolerance,
             max_iterations: case.solver.max_iterations,
         },
+        multigrid_params(method, &case.multigrid),
     );
     Simulation::new(model, particles, walls, domain, solver, initial_guess).map_err(MphError::Run)
 }

@@ -164,6 +164,18 @@ impl<const D: usize> Simulation<D> {
         (&self.assembly.matrix, &self.assembly.rhs)
     }
 
+    /// Background cell coordinates of every block row (fluid particle).
+    pub fn row_cells(&self) -> Vec<[u32; D]> {
+        self.fluid
+            .particle
+            .iter()
+            .map(|&p| {
+                let c = self.grid.coords(self.grid.cell_of[p as usize] as usize);
+                std::array::from_fn(|k| c[k] as u32)
+            })
+            .collect()
+    }
+
     fn set_wall_velocities(&mut self) {
         let p = &mut self.particles;
         for i in 0..p.len() {
@@ -201,10 +213,32 @@ impl<const D: usize> Simulation<D> {
 
     /// Advances one time step Δt.
     pub fn step(&mut self) -> Result<StepReport, RunError> {
+        let mut times = self.prepare_step()?;
+        let mut x = std::mem::take(&mut self.last_x);
+        x.clone_from(&self.last_x0);
+        let step = self.step + 1;
+        let time = step as f64 * self.model.dt;
+        let rows = self.fluid.rows();
+        let cells = self.row_cells();
+        let solve = self
+            .solver
+            .solve(&self.assembly.matrix, &cells, &self.assembly.rhs, &mut x)
+            .map_err(|e| {
+                RunError::new(format!(
+                    "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
+                ))
+            })?;
+        times.setup = solve.setup_seconds;
+        times.solve = solve.solve_seconds;
+        self.finish_step(x, solve, times)
+    }
+
+    /// Steps 1–5 of method.md §5 up to the linear system: move, buckets, strain, assembly of
+    /// A and b, and the initial guess in `last_x0`. Then solve, and call [`Self::finish_step`].
+    pub fn prepare_step(&mut self) -> Result<PhaseTimes, RunError> {
         let dt = self.model.dt;
         let mut times = PhaseTimes::default();
         let t0 = Instant::now();
-
         // 1. Move: symplectic Euler for fluid, rigid motion for walls.
         {
             let p = &mut self.particles;
@@ -261,20 +295,20 @@ impl<const D: usize> Simulation<D> {
             };
             x[r * D..r * D + D].copy_from_slice(&guess);
         }
-        self.last_x0.clone_from(&x);
+        self.last_x0 = x;
+        Ok(times)
+    }
+
+    /// Step 6 and the diagnostics: takes the solution `x` of the prepared system.
+    pub fn finish_step(
+        &mut self,
+        x: Vec<f64>,
+        solve: SolveReport,
+        times: PhaseTimes,
+    ) -> Result<StepReport, RunError> {
+        let dt = self.model.dt;
         let step = self.step + 1;
         let time = step as f64 * dt;
-        let solve = self
-            .solver
-            .solve(&self.assembly.matrix, &self.assembly.rhs, &mut x)
-            .map_err(|e| {
-                RunError::new(format!(
-                    "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
-                ))
-            })?;
-        times.setup = solve.setup_seconds;
-        times.solve = solve.solve_seconds;
-
         // 6. New fluid velocities.
         let t3 = Instant::now();
         for (r, &pi) in self.fluid.particle.iter().enumerate() {

@@ -1,8 +1,10 @@
 //! Choosing and running the linear solver of a step by name (`[solver] method`). A new
-//! preconditioner is a new variant here and one file implementing
+//! preconditioner is a new variant here and one type implementing
 //! [`Preconditioner`](crate::linalg::Preconditioner); the physics does not change.
 
+use crate::case::MultigridSpec;
 use crate::linalg::{cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi};
+use crate::multigrid::{Cycle, MgPreconditioner, Multigrid, MultigridParams, SmootherKind};
 use std::time::Instant;
 
 /// The solvers `mph` offers.
@@ -12,21 +14,80 @@ pub enum Method {
     Cg,
     /// CG preconditioned by the diagonal of A.
     JacobiCg,
+    /// The paper's bucket-based geometric multigrid (BMG) preconditioned CG: piecewise-
+    /// constant cell transfers, damped Jacobi (ω = 4/(3ρ(D⁻¹A))), V-cycle.
+    Mgcg,
+    /// BMG with the smoothed bucket prolongator and Chebyshev smoothing.
+    SaChebMgcg,
 }
 
 impl Method {
-    pub const ALL: &'static [Method] = &[Method::Cg, Method::JacobiCg];
+    pub const ALL: &'static [Method] = &[
+        Method::Cg,
+        Method::JacobiCg,
+        Method::Mgcg,
+        Method::SaChebMgcg,
+    ];
 
     pub fn name(&self) -> &'static str {
         match self {
             Method::Cg => "cg",
             Method::JacobiCg => "jacobi-cg",
+            Method::Mgcg => "mgcg",
+            Method::SaChebMgcg => "sa-cheb-mgcg",
         }
     }
 
     pub fn from_name(name: &str) -> Option<Method> {
         Method::ALL.iter().copied().find(|m| m.name() == name)
     }
+
+    /// The multigrid preset of this method, if it is a multigrid method.
+    pub fn multigrid_preset(&self) -> Option<MultigridParams> {
+        match self {
+            Method::Cg | Method::JacobiCg => None,
+            Method::Mgcg => Some(MultigridParams::paper()),
+            Method::SaChebMgcg => Some(MultigridParams::smoothed_chebyshev()),
+        }
+    }
+}
+
+/// The preset of `method` with the keys of a `[multigrid]` table applied.
+pub fn multigrid_params(method: Method, spec: &MultigridSpec) -> Option<MultigridParams> {
+    let mut p = method.multigrid_preset()?;
+    if let Some(s) = spec.smoother.as_deref().and_then(SmootherKind::from_name) {
+        p.smoother = s;
+    }
+    if let Some(v) = spec.sweeps {
+        p.sweeps = v;
+    }
+    if spec.damping.is_some() {
+        p.damping = spec.damping;
+    }
+    if let Some(v) = spec.chebyshev_degree {
+        p.chebyshev_degree = v;
+    }
+    if let Some(v) = spec.chebyshev_ratio {
+        p.chebyshev_ratio = v;
+    }
+    match spec.cycle.as_deref() {
+        Some("v") => p.cycle = Cycle::V,
+        Some("w") => p.cycle = Cycle::W,
+        _ => {}
+    }
+    if let Some(v) = spec.smoothed_levels {
+        p.smoothed_levels = v;
+    }
+    if let Some(v) = spec.coarsest_size {
+        p.coarsest_size = v;
+    }
+    if let Some(v) = spec.max_levels {
+        p.max_levels = v;
+    }
+    if let Some(v) = spec.power_iterations {
+        p.power_iterations = v;
+    }
+    Some(p)
 }
 
 /// What one solve cost and achieved.
@@ -38,6 +99,8 @@ pub struct SolveReport {
     pub setup_seconds: f64,
     /// The iterations (s).
     pub solve_seconds: f64,
+    /// Levels of the multigrid hierarchy (0 without multigrid).
+    pub levels: usize,
 }
 
 /// A solver with its reusable workspace.
@@ -45,34 +108,57 @@ pub struct SolveReport {
 pub struct LinearSolver {
     pub method: Method,
     pub params: CgParams,
+    pub multigrid: Option<MultigridParams>,
     workspace: CgWorkspace,
     jacobi: Jacobi,
+    /// The hierarchy of the last multigrid solve (for inspection and logging).
+    pub last_hierarchy: Option<String>,
 }
 
 impl LinearSolver {
-    pub fn new(method: Method, params: CgParams) -> Self {
+    pub fn new(method: Method, params: CgParams, multigrid: Option<MultigridParams>) -> Self {
         Self {
             method,
             params,
+            multigrid: multigrid.or_else(|| method.multigrid_preset()),
             workspace: CgWorkspace::default(),
             jacobi: Jacobi::default(),
+            last_hierarchy: None,
         }
     }
 
-    /// Solves A x = b from the initial guess in x.
+    /// Solves A x = b from the initial guess in x. `cells` gives the background cell of each
+    /// block row (the multigrid's first aggregation).
     pub fn solve<const D: usize>(
         &mut self,
         a: &BlockCsr<D>,
+        cells: &[[u32; D]],
         b: &[f64],
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
         let t0 = Instant::now();
-        let precond: &dyn crate::linalg::Preconditioner = match self.method {
-            Method::Cg => &Identity,
-            Method::JacobiCg => {
+        let mut identity = Identity;
+        let mut hierarchy;
+        let mut mg_pre;
+        let mut levels = 0;
+        let precond: &mut dyn crate::linalg::Preconditioner = match (self.method, &self.multigrid) {
+            (Method::Cg, _) => &mut identity,
+            (Method::JacobiCg, _) => {
                 self.jacobi.update(a);
-                &self.jacobi
+                &mut self.jacobi
             }
+            (_, Some(params)) => {
+                hierarchy = Multigrid::build(a, cells, params)
+                    .map_err(|_| CgError::NotPositiveDefinite { iterations: 0 })?;
+                levels = hierarchy.levels.len() + 1;
+                self.last_hierarchy = Some(hierarchy.to_string());
+                mg_pre = MgPreconditioner {
+                    fine: a,
+                    mg: &mut hierarchy,
+                };
+                &mut mg_pre
+            }
+            (_, None) => &mut identity,
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -82,6 +168,7 @@ impl LinearSolver {
             rel_residual: info.rel_residual,
             setup_seconds,
             solve_seconds: t1.elapsed().as_secs_f64(),
+            levels,
         })
     }
 }

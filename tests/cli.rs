@@ -107,13 +107,25 @@ fn dumped_system_is_symmetric_and_solved_by_the_dumped_solution() {
         ax[i] += v * x[j];
         dense.insert((i, j), v);
     }
-    let rnorm: f64 = ax.iter().zip(&b).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
+    let rnorm: f64 = ax
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (p - q).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let bnorm: f64 = b.iter().map(|v| v * v).sum::<f64>().sqrt();
-    assert!(rnorm / bnorm < 1e-9, "dumped x solves the dumped system: {}", rnorm / bnorm);
+    assert!(
+        rnorm / bnorm < 1e-9,
+        "dumped x solves the dumped system: {}",
+        rnorm / bnorm
+    );
     let amax = a.iter().map(|t| t.2.abs()).fold(0.0, f64::max);
     for (&(i, j), &v) in &dense {
         let vt = dense.get(&(j, i)).copied().unwrap_or(0.0);
-        assert!((v - vt).abs() <= 1e-12 * amax, "A[{i},{j}] = {v} but A[{j},{i}] = {vt}");
+        assert!(
+            (v - vt).abs() <= 1e-12 * amax,
+            "A[{i},{j}] = {v} but A[{j},{i}] = {vt}"
+        );
     }
     let rows = std::fs::read_to_string(dir.join("rows.csv")).unwrap();
     assert_eq!(rows.lines().count(), 801);
@@ -162,7 +174,10 @@ fn non_converged_solve_is_exit_3_and_keeps_earlier_output() {
     assert_eq!(o.status.code(), Some(3));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("step 1"), "message names the step: {err}");
-    assert!(err.contains("residual"), "message gives the residual: {err}");
+    assert!(
+        err.contains("residual"),
+        "message gives the residual: {err}"
+    );
     // What was written before the failure is intact and parseable.
     let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
     assert_eq!(steps.lines().count(), 1, "header only: no step completed");

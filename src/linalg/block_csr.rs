@@ -8,8 +8,10 @@ pub type Block<const D: usize> = [[f64; D]; D];
 
 #[derive(Debug, Clone, Default)]
 pub struct BlockCsr<const D: usize> {
-    /// Number of block rows (= block columns).
+    /// Number of block rows.
     pub n: usize,
+    /// Number of block columns (= `n` for the square system matrices).
+    pub ncols: usize,
     /// Blocks of row i are `row_ptr[i]..row_ptr[i + 1]`, columns sorted increasing.
     pub row_ptr: Vec<usize>,
     pub col: Vec<u32>,
@@ -38,7 +40,7 @@ impl<const D: usize> BlockCsr<D> {
 
     /// y ← A x (scalar vectors of length n·D), parallel over block rows.
     pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
-        debug_assert_eq!(x.len(), self.n * D);
+        debug_assert_eq!(x.len(), self.ncols * D);
         debug_assert_eq!(y.len(), self.n * D);
         const ROWS: usize = 256;
         let row_block = |(chunk, yc): (usize, &mut [f64])| {

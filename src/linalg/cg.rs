@@ -86,7 +86,7 @@ impl CgWorkspace {
 /// Solves A x = b by preconditioned CG, starting from the x given.
 pub fn cg(
     a: &dyn LinearOperator,
-    m: &dyn Preconditioner,
+    m: &mut dyn Preconditioner,
     b: &[f64],
     x: &mut [f64],
     params: &CgParams,

@@ -2,7 +2,9 @@
 //! kernels with deterministic reductions, the operator/preconditioner traits and CG.
 
 pub mod block_csr;
+pub mod block_ops;
 pub mod cg;
+pub mod dense;
 pub mod ops;
 pub mod precond;
 

@@ -21,15 +21,16 @@ impl<const D: usize> LinearOperator for BlockCsr<D> {
 }
 
 /// z ← M⁻¹ r for a symmetric positive definite M (so preconditioned CG stays valid).
-pub trait Preconditioner: Sync {
-    fn apply(&self, r: &[f64], z: &mut [f64]);
+pub trait Preconditioner {
+    /// `&mut self` so a preconditioner can keep its work vectors between applications.
+    fn apply(&mut self, r: &[f64], z: &mut [f64]);
 }
 
 /// No preconditioning: plain CG, the paper's baseline.
 pub struct Identity;
 
 impl Preconditioner for Identity {
-    fn apply(&self, r: &[f64], z: &mut [f64]) {
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) {
         z.copy_from_slice(r);
     }
 }
@@ -57,7 +58,7 @@ impl Jacobi {
 }
 
 impl Preconditioner for Jacobi {
-    fn apply(&self, r: &[f64], z: &mut [f64]) {
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) {
         z.par_chunks_mut(super::ops::CHUNK)
             .zip(r.par_chunks(super::ops::CHUNK))
             .zip(self.inv_diag.par_chunks(super::ops::CHUNK))

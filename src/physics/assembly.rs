@@ -204,6 +204,7 @@ fn build_pattern<const D: usize>(
         })
         .collect();
     matrix.n = rows;
+    matrix.ncols = rows;
     matrix.row_ptr.clear();
     matrix.row_ptr.reserve(rows + 1);
     matrix.row_ptr.push(0);

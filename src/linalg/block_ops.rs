@@ -1,0 +1,131 @@
+//! Products and transposes of block CSR matrices, for the Galerkin coarse operators
+//! A_c = Pᵀ A P of the multigrid. Rows are computed independently with a dense column map,
+//! in a fixed order, so results are deterministic and the cost is O(flops).
+
+use super::block_csr::{Block, BlockCsr};
+use rayon::prelude::*;
+
+/// Bᵀ, with every block transposed.
+pub fn transpose<const D: usize>(a: &BlockCsr<D>) -> BlockCsr<D> {
+    let mut counts = vec![0usize; a.ncols + 1];
+    for &c in &a.col {
+        counts[c as usize + 1] += 1;
+    }
+    for c in 0..a.ncols {
+        counts[c + 1] += counts[c];
+    }
+    let row_ptr = counts.clone();
+    let mut next = counts;
+    let mut col = vec![0u32; a.col.len()];
+    let mut val = vec![[[0.0; D]; D]; a.col.len()];
+    // Rows of A in increasing order, so the columns of each row of Aᵀ come out sorted.
+    for i in 0..a.n {
+        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
+            let c = a.col[k] as usize;
+            let slot = next[c];
+            next[c] += 1;
+            col[slot] = i as u32;
+            val[slot] = transpose_block(&a.val[k]);
+        }
+    }
+    BlockCsr {
+        n: a.ncols,
+        ncols: a.n,
+        row_ptr,
+        col,
+        val,
+    }
+}
+
+#[inline]
+pub fn transpose_block<const D: usize>(b: &Block<D>) -> Block<D> {
+    std::array::from_fn(|r| std::array::from_fn(|c| b[c][r]))
+}
+
+#[inline]
+fn mul_add<const D: usize>(acc: &mut Block<D>, a: &Block<D>, b: &Block<D>) {
+    for r in 0..D {
+        for k in 0..D {
+            let ark = a[r][k];
+            for c in 0..D {
+                acc[r][c] += ark * b[k][c];
+            }
+        }
+    }
+}
+
+/// C = A B.
+pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D> {
+    assert_eq!(a.ncols, b.n, "inner dimensions of a block product");
+    let ncols = b.ncols;
+    const ROWS: usize = 64;
+    let chunks: Vec<(Vec<usize>, Vec<u32>, Vec<Block<D>>)> = (0..a.n.div_ceil(ROWS))
+        .into_par_iter()
+        .map_init(
+            || vec![u32::MAX; ncols],
+            |slot, chunk| {
+                let lo = chunk * ROWS;
+                let hi = (lo + ROWS).min(a.n);
+                let mut lens = Vec::with_capacity(hi - lo);
+                let mut cols: Vec<u32> = Vec::new();
+                let mut vals: Vec<Block<D>> = Vec::new();
+                for i in lo..hi {
+                    let start = cols.len();
+                    for ka in a.row_ptr[i]..a.row_ptr[i + 1] {
+                        let j = a.col[ka] as usize;
+                        let aij = &a.val[ka];
+                        for kb in b.row_ptr[j]..b.row_ptr[j + 1] {
+                            let c = b.col[kb] as usize;
+                            let s = slot[c];
+                            let idx = if s == u32::MAX {
+                                slot[c] = (cols.len() - start) as u32;
+                                cols.push(c as u32);
+                                vals.push([[0.0; D]; D]);
+                                cols.len() - 1
+                            } else {
+                                start + s as usize
+                            };
+                            mul_add(&mut vals[idx], aij, &b.val[kb]);
+                        }
+                    }
+                    // Sort the row by column and reset the map.
+                    let mut perm: Vec<usize> = (start..cols.len()).collect();
+                    perm.sort_unstable_by_key(|&t| cols[t]);
+                    let sorted_cols: Vec<u32> = perm.iter().map(|&t| cols[t]).collect();
+                    let sorted_vals: Vec<Block<D>> = perm.iter().map(|&t| vals[t]).collect();
+                    for &c in &sorted_cols {
+                        slot[c as usize] = u32::MAX;
+                    }
+                    cols.truncate(start);
+                    vals.truncate(start);
+                    cols.extend_from_slice(&sorted_cols);
+                    vals.extend_from_slice(&sorted_vals);
+                    lens.push(sorted_cols.len());
+                }
+                (lens, cols, vals)
+            },
+        )
+        .collect();
+    let mut out = BlockCsr {
+        n: a.n,
+        ncols,
+        row_ptr: Vec::with_capacity(a.n + 1),
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    out.row_ptr.push(0);
+    for (lens, cols, vals) in chunks {
+        for l in lens {
+            let last = *out.row_ptr.last().unwrap_or(&0);
+            out.row_ptr.push(last + l);
+        }
+        out.col.extend_from_slice(&cols);
+        out.val.extend_from_slice(&vals);
+    }
+    out
+}
+
+/// The Galerkin product Pᵀ A P (with `pt` = Pᵀ precomputed).
+pub fn galerkin<const D: usize>(pt: &BlockCsr<D>, a: &BlockCsr<D>, p: &BlockCsr<D>) -> BlockCsr<D> {
+    multiply(pt, &multiply(a, p))
+}

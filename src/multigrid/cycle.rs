@@ -1,0 +1,73 @@
+//! The multigrid cycle as a CG preconditioner: z = B r with B symmetric positive definite
+//! (same smoother before and after the coarse correction, exact coarsest solve).
+
+use super::hierarchy::{LevelWork, Multigrid};
+use super::params::Cycle;
+use crate::linalg::block_csr::BlockCsr;
+use crate::linalg::Preconditioner;
+
+/// Binds a hierarchy to the fine matrix it was built for (the fine matrix is not copied).
+pub struct MgPreconditioner<'a, const D: usize> {
+    pub fine: &'a BlockCsr<D>,
+    pub mg: &'a mut Multigrid<D>,
+}
+
+impl<const D: usize> Preconditioner for MgPreconditioner<'_, D> {
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) {
+        let mg = &mut *self.mg;
+        let mut work = std::mem::take(&mut mg.work);
+        cycle(mg, self.fine, 0, &mut work, r, z);
+        mg.work = work;
+    }
+}
+
+/// x ← B_k b on level k, starting from x = 0.
+fn cycle<const D: usize>(
+    mg: &Multigrid<D>,
+    a: &BlockCsr<D>,
+    k: usize,
+    work: &mut [LevelWork],
+    b: &[f64],
+    x: &mut [f64],
+) {
+    if k == mg.levels.len() {
+        x.copy_from_slice(b);
+        mg.coarse.solve_in_place(x);
+        return;
+    }
+    let level = &mg.levels[k];
+    let coarse_op = &mg.ops[k];
+    let (w, deeper) = work.split_first_mut().expect("one work entry per level");
+    let n = b.len();
+    let nc = coarse_op.scalar_rows();
+    w.r.resize(n, 0.0);
+    for v in [&mut w.bc, &mut w.xc, &mut w.rc, &mut w.ec] {
+        v.resize(nc, 0.0);
+    }
+
+    x.fill(0.0);
+    level.smoother.apply(a, b, x, true, &mut w.smoother);
+    a.spmv(x, &mut w.r);
+    for (ri, bi) in w.r.iter_mut().zip(b) {
+        *ri = bi - *ri;
+    }
+    level.pt.spmv(&w.r, &mut w.bc);
+    cycle(mg, coarse_op, k + 1, deeper, &w.bc, &mut w.xc);
+    if mg.params.cycle == Cycle::W && k + 1 < mg.levels.len() {
+        // Second coarse correction: B_c = 2B − B A_c B, still symmetric.
+        coarse_op.spmv(&w.xc, &mut w.rc);
+        for (ri, bi) in w.rc.iter_mut().zip(&w.bc) {
+            *ri = bi - *ri;
+        }
+        cycle(mg, coarse_op, k + 1, deeper, &w.rc, &mut w.ec);
+        for (xi, ei) in w.xc.iter_mut().zip(&w.ec) {
+            *xi += ei;
+        }
+    }
+    // x += P x_c, reusing r as the prolongated correction.
+    level.p.spmv(&w.xc, &mut w.r);
+    for (xi, ci) in x.iter_mut().zip(&w.r) {
+        *xi += ci;
+    }
+    level.smoother.apply(a, b, x, false, &mut w.smoother);
+}

@@ -1,0 +1,217 @@
+//! Building the bucket hierarchy every time step: aggregation by cells, the (optionally
+//! smoothed) prolongators, Galerkin coarse operators and the coarsest Cholesky factor.
+//! Every part is O(N): one pass over the rows to aggregate, sparse products whose rows
+//! have a bounded number of blocks.
+
+use super::params::MultigridParams;
+use super::smoother::{spectral_radius, Smoother, SmootherWork};
+use crate::linalg::block_csr::BlockCsr;
+use crate::linalg::block_ops::{galerkin, multiply, transpose};
+use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
+use std::fmt;
+
+/// One level k < L: its transfer from level k + 1 and its smoother.
+#[derive(Debug, Clone)]
+pub struct Level<const D: usize> {
+    /// Prolongation from level k + 1 to level k (rows n_k, columns n_{k+1}).
+    pub p: BlockCsr<D>,
+    /// Restriction Pᵀ.
+    pub pt: BlockCsr<D>,
+    pub smoother: Smoother,
+}
+
+/// Work vectors of a level, reused across cycles and steps.
+#[derive(Debug, Clone, Default)]
+pub struct LevelWork {
+    pub r: Vec<f64>,
+    pub bc: Vec<f64>,
+    pub xc: Vec<f64>,
+    pub rc: Vec<f64>,
+    pub ec: Vec<f64>,
+    pub smoother: SmootherWork,
+}
+
+/// The hierarchy for one matrix.
+#[derive(Debug, Clone)]
+pub struct Multigrid<const D: usize> {
+    pub params: MultigridParams,
+    /// Levels 0..L−1 (level 0 is the fine matrix, not stored here).
+    pub levels: Vec<Level<D>>,
+    /// Operators of levels 1..=L (index k − 1).
+    pub ops: Vec<BlockCsr<D>>,
+    /// Dense factor of the coarsest operator (level L; the fine matrix if L = 0).
+    pub coarse: Cholesky,
+    pub work: Vec<LevelWork>,
+    /// Block rows and blocks of every level, 0..=L.
+    pub sizes: Vec<(usize, usize)>,
+}
+
+/// Groups nodes by their cell coordinates shifted right by `shift` bits (0: same cell,
+/// 1: 2^d cells merge). Returns the aggregate of each node and the coordinates of each
+/// aggregate, aggregates numbered in increasing order of their linear key.
+pub fn aggregate<const D: usize>(cells: &[[u32; D]], shift: u32) -> (Vec<u32>, Vec<[u32; D]>) {
+    let keys: Vec<[u32; D]> = cells
+        .iter()
+        .map(|c| std::array::from_fn(|k| c[k] >> shift))
+        .collect();
+    // Order by the highest axis first, then lower ones (matches the grid's linear index).
+    let order_key = |c: &[u32; D]| -> [u32; D] { std::array::from_fn(|k| c[D - 1 - k]) };
+    let mut order: Vec<u32> = (0..cells.len() as u32).collect();
+    order.sort_by_key(|&i| (order_key(&keys[i as usize]), i));
+    let mut agg = vec![0u32; cells.len()];
+    let mut coarse: Vec<[u32; D]> = Vec::new();
+    for &i in &order {
+        let key = keys[i as usize];
+        if coarse.last() != Some(&key) {
+            coarse.push(key);
+        }
+        agg[i as usize] = (coarse.len() - 1) as u32;
+    }
+    (agg, coarse)
+}
+
+/// Piecewise-constant prolongation: row i holds the identity block in column agg[i].
+pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> BlockCsr<D> {
+    let mut eye = [[0.0; D]; D];
+    for (r, row) in eye.iter_mut().enumerate() {
+        row[r] = 1.0;
+    }
+    BlockCsr {
+        n: agg.len(),
+        ncols: n_coarse,
+        row_ptr: (0..=agg.len()).collect(),
+        col: agg.to_vec(),
+        val: vec![eye; agg.len()],
+    }
+}
+
+/// P = (I − ω D⁻¹ A) P₀ with ω = 4 / (3 ρ(D⁻¹A)): one damped-Jacobi step applied to the
+/// aggregation, so coarse basis functions are smooth instead of piecewise constant.
+pub fn smooth_prolongator<const D: usize>(
+    a: &BlockCsr<D>,
+    p0: &BlockCsr<D>,
+    power_iterations: usize,
+) -> BlockCsr<D> {
+    let mut diag = Vec::new();
+    a.diagonal(&mut diag);
+    let inv: Vec<f64> = diag
+        .iter()
+        .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+        .collect();
+    let omega = 4.0 / (3.0 * spectral_radius(a, &inv, power_iterations));
+    let mut ap = multiply(a, p0);
+    for i in 0..ap.n {
+        for k in ap.row_ptr[i]..ap.row_ptr[i + 1] {
+            for r in 0..D {
+                let s = -omega * inv[i * D + r];
+                for c in 0..D {
+                    ap.val[k][r][c] *= s;
+                }
+            }
+            // + P₀: the identity block in the row's aggregate column.
+            if ap.col[k] == p0.col[i] {
+                for r in 0..D {
+                    ap.val[k][r][r] += 1.0;
+                }
+            }
+        }
+    }
+    ap
+}
+
+fn dense<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
+    let n = a.scalar_rows();
+    let mut m = vec![0.0; n * n];
+    for i in 0..a.n {
+        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
+            let j = a.col[k] as usize;
+            for r in 0..D {
+                for c in 0..D {
+                    m[(i * D + r) * n + j * D + c] = a.val[k][r][c];
+                }
+            }
+        }
+    }
+    m
+}
+
+impl<const D: usize> Multigrid<D> {
+    /// Builds the hierarchy of `a`, whose row i lies in background cell `cells[i]`.
+    pub fn build(
+        a: &BlockCsr<D>,
+        cells: &[[u32; D]],
+        params: &MultigridParams,
+    ) -> Result<Self, NotPositiveDefinite> {
+        let mut levels = Vec::new();
+        let mut ops: Vec<BlockCsr<D>> = Vec::new();
+        let mut sizes = vec![(a.n, a.block_count())];
+        let mut node_cells = cells.to_vec();
+        loop {
+            let current = ops.last().unwrap_or(a);
+            let k = levels.len();
+            if current.n <= params.coarsest_size || k >= params.max_levels {
+                break;
+            }
+            // Level 0 → 1 groups particles by cell; further levels merge 2^d cells.
+            let shift = if k == 0 { 0 } else { 1 };
+            let (agg, coarse_cells) = aggregate(&node_cells, shift);
+            if coarse_cells.len() >= current.n {
+                break;
+            }
+            let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
+            let p = if k < params.smoothed_levels {
+                smooth_prolongator(current, &p0, params.power_iterations)
+            } else {
+                p0
+            };
+            let pt = transpose(&p);
+            let coarse = galerkin(&pt, current, &p);
+            let smoother = Smoother::new(current, params);
+            sizes.push((coarse.n, coarse.block_count()));
+            levels.push(Level { p, pt, smoother });
+            ops.push(coarse);
+            node_cells = coarse_cells;
+        }
+        let coarse = Cholesky::factor(
+            dense(ops.last().unwrap_or(a)),
+            ops.last().unwrap_or(a).scalar_rows(),
+        )?;
+        let work = vec![LevelWork::default(); levels.len()];
+        Ok(Self {
+            params: params.clone(),
+            levels,
+            ops,
+            coarse,
+            work,
+            sizes,
+        })
+    }
+
+    /// Σ blocks over all levels / blocks of the fine matrix.
+    pub fn operator_complexity(&self) -> f64 {
+        let total: usize = self.sizes.iter().map(|s| s.1).sum();
+        total as f64 / self.sizes[0].1.max(1) as f64
+    }
+}
+
+impl<const D: usize> fmt::Display for Multigrid<D> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "level   rows(blocks)   nonzero blocks   blocks/row   rho(D^-1 A)"
+        )?;
+        for (k, (n, nnz)) in self.sizes.iter().enumerate() {
+            let rho = self
+                .levels
+                .get(k)
+                .map(|l| l.smoother.rho)
+                .unwrap_or(f64::NAN);
+            writeln!(
+                f,
+                "{k:>5} {n:>14} {nnz:>16} {:>12.1} {rho:>13.2}",
+                *nnz as f64 / (*n).max(1) as f64
+            )?;
+        }
+        write!(f, "operator complexity {:.2}", self.operator_complexity())
+    }
+}

@@ -1,0 +1,87 @@
+//! Every tunable number of the multigrid, with the presets behind the solver names.
+
+/// The relaxation used on every level but the coarsest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SmootherKind {
+    /// Damped point Jacobi, x ← x + ω D⁻¹ r. The paper's choice. With `damping` = None the
+    /// damping is ω = 4 / (3 ρ(D⁻¹A)), ρ from power iteration: the textbook ω = 2/3 diverges
+    /// here because ρ(D⁻¹A) ≈ 5 (solver-notes.md).
+    Jacobi,
+    /// l1-Jacobi: divide by Σ_j |a_ij| (convergent for any SPD matrix with ω ≤ 1... 2).
+    L1Jacobi,
+    /// Chebyshev polynomial in D⁻¹A of the given degree on [ρ/ratio, ρ].
+    Chebyshev,
+}
+
+impl SmootherKind {
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "jacobi" => Some(Self::Jacobi),
+            "l1-jacobi" => Some(Self::L1Jacobi),
+            "chebyshev" => Some(Self::Chebyshev),
+            _ => None,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Jacobi => "jacobi",
+            Self::L1Jacobi => "l1-jacobi",
+            Self::Chebyshev => "chebyshev",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cycle {
+    V,
+    W,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MultigridParams {
+    pub smoother: SmootherKind,
+    /// Jacobi sweeps per pre- (and per post-) smoothing.
+    pub sweeps: usize,
+    /// Smoother damping; None = automatic (see [`SmootherKind`]).
+    pub damping: Option<f64>,
+    pub chebyshev_degree: usize,
+    /// Chebyshev interval [ρ/ratio, ρ].
+    pub chebyshev_ratio: f64,
+    pub cycle: Cycle,
+    /// Smooth the piecewise-constant bucket prolongator once: P = (I − ω D⁻¹A) P₀ with
+    /// ω = 4/(3ρ(D⁻¹A)), on the first `smoothed_levels` transfers.
+    pub smoothed_levels: usize,
+    /// Solve directly once a level has at most this many block rows.
+    pub coarsest_size: usize,
+    pub max_levels: usize,
+    /// Power iterations for the spectral estimates.
+    pub power_iterations: usize,
+}
+
+impl MultigridParams {
+    /// The paper's BMG: piecewise-constant transfers, 2 sweeps of damped Jacobi, V-cycle.
+    pub fn paper() -> Self {
+        Self {
+            smoother: SmootherKind::Jacobi,
+            sweeps: 2,
+            damping: None,
+            chebyshev_degree: 3,
+            chebyshev_ratio: 30.0,
+            cycle: Cycle::V,
+            smoothed_levels: 0,
+            coarsest_size: 128,
+            max_levels: 25,
+            power_iterations: 15,
+        }
+    }
+
+    /// Smoothed bucket prolongator with Chebyshev smoothing (solver-notes.md).
+    pub fn smoothed_chebyshev() -> Self {
+        Self {
+            smoother: SmootherKind::Chebyshev,
+            smoothed_levels: 1,
+            ..Self::paper()
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! `mph scaling`: the paper's Fig. 3 study. For each spacing (Δt/l kept as in the case) the
+//! case runs to the requested time with its own solver; the linear system of the step that
+//! reaches that time is then solved by every listed solver from the same initial guess.
+
+use crate::case::{load_case, Case};
+use crate::error::{InputError, MphError, RunError};
+use crate::io::atomic::write_atomic;
+use crate::setup::build_simulation;
+use crate::simulation::Simulation;
+use crate::solver::{multigrid_params, LinearSolver, Method};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, Default)]
+pub struct ScalingOptions {
+    pub case_path: PathBuf,
+    pub spacings: Vec<f64>,
+    pub solvers: Vec<String>,
+    /// Simulated time of the compared system; None = the case's end time; 0 = first step.
+    pub at_time: Option<f64>,
+    pub out_dir: PathBuf,
+    pub overrides: Vec<String>,
+    pub quiet: bool,
+}
+
+/// One solve of the study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScalingRow {
+    pub spacing: f64,
+    pub n_fluid: usize,
+    pub unknowns: usize,
+    pub solver: String,
+    pub iterations: usize,
+    pub rel_residual: f64,
+    pub setup_seconds: f64,
+    pub solve_seconds: f64,
+    /// Peak resident memory of the process so far (MB).
+    pub peak_rss_mb: f64,
+    /// Step whose system was solved, and its time.
+    pub step: usize,
+    pub converged: bool,
+}
+
+pub const SCALING_HEADER: &str = "spacing,n_fluid,unknowns,solver,iterations,rel_residual,setup_seconds,solve_seconds,peak_rss_mb,step,converged";
+
+/// Peak resident set size of this process (MB), from /proc; 0 where unavailable.
+pub fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<f64>().ok())
+        })
+        .map(|kb| kb / 1024.0)
+        .unwrap_or(0.0)
+}
+
+pub fn run_scaling(opts: &ScalingOptions) -> Result<Vec<ScalingRow>, MphError> {
+    let file = opts.case_path.display().to_string();
+    let base = load_case(&opts.case_path, &opts.overrides)?;
+    let methods: Vec<Method> = opts
+        .solvers
+        .iter()
+        .map(|s| {
+            Method::from_name(s).ok_or_else(|| {
+                MphError::Input(InputError::new(
+                    "--solvers",
+                    None,
+                    format!(
+                        "unknown solver `{s}`; known: {}",
+                        Method::ALL
+                            .iter()
+                            .map(|m| m.name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ))
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    if opts.spacings.is_empty() || opts.spacings.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
+        return Err(
+            InputError::new("--spacings", None, "give positive spacings, e.g. 1e-3,5e-4").into(),
+        );
+    }
+    let dt_per_l = base.time_step / base.spacing;
+    let at_time = opts.at_time.unwrap_or(base.end_time);
+    std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
+        InputError::new(
+            file.clone(),
+            None,
+            format!(
+                "cannot create output directory {}: {e}",
+                opts.out_dir.display()
+            ),
+        )
+    })?;
+    let mut rows = Vec::new();
+    for &l in &opts.spacings {
+        let mut over = opts.overrides.clone();
+        over.push(format!("spacing={l:e}"));
+        over.push(format!("time_step={:e}", l * dt_per_l));
+        over.push("output_interval=0".into());
+        let case = load_case(&opts.case_path, &over)?;
+        let new_rows = match case.dimension {
+            2 => study_spacing::<2>(&case, &file, at_time, &methods, opts.quiet)?,
+            _ => study_spacing::<3>(&case, &file, at_time, &methods, opts.quiet)?,
+        };
+        rows.extend(new_rows);
+        write_csv(&opts.out_dir.join("scaling.csv"), &rows)
+            .map_err(|e| RunError::new(format!("writing scaling.csv: {e}")))?;
+    }
+    if let Err(e) = crate::plot::scaling_plot(&opts.out_dir.join("scaling.png"), &rows, &base) {
+        eprintln!("mph: warning: scaling.png not written: {e}");
+    }
+    Ok(rows)
+}
+
+fn study_spacing<const D: usize>(
+    case: &Case,
+    file: &str,
+    at_time: f64,
+    methods: &[Method],
+    quiet: bool,
+) -> Result<Vec<ScalingRow>, MphError> {
+    let mut sim: Simulation<D> = build_simulation(case, file)?;
+    let target_step = ((at_time / case.time_step).round() as usize).max(1);
+    let start = Instant::now();
+    while sim.step + 1 < target_step {
+        let r = sim.step()?;
+        if !quiet && (r.step % 50 == 0) {
+            eprintln!(
+                "  l = {:e}: step {}/{} ({} it, {:.0} s)",
+                case.spacing,
+                r.step,
+                target_step,
+                r.solve.iterations,
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+    sim.prepare_step()?;
+    let cells = sim.row_cells();
+    let (a, b) = sim.system();
+    let mut rows = Vec::new();
+    for &m in methods {
+        let mut solver =
+            LinearSolver::new(m, sim.solver.params, multigrid_params(m, &case.multigrid));
+        let mut x = sim.last_x0.clone();
+        let res = solver.solve(a, &cells, b, &mut x);
+        let (iterations, rel_residual, setup, solve, converged) = match res {
+            Ok(r) => (
+                r.iterations,
+                r.rel_residual,
+                r.setup_seconds,
+                r.solve_seconds,
+                true,
+            ),
+            Err(crate::linalg::CgError::NotConverged {
+                iterations,
+                rel_residual,
+            }) => (iterations, rel_residual, f64::NAN, f64::NAN, false),
+            Err(_) => (0, f64::NAN, f64::NAN, f64::NAN, false),
+        };
+        let row = ScalingRow {
+            spacing: case.spacing,
+            n_fluid: sim.fluid.rows(),
+            unknowns: sim.fluid.rows() * D,
+            solver: m.name().to_string(),
+            iterations,
+            rel_residual,
+            setup_seconds: setup,
+            solve_seconds: solve,
+            peak_rss_mb: peak_rss_mb(),
+            step: target_step,
+            converged,
+        };
+        if !quiet {
+            eprintln!(
+                "l = {:e}  n_fluid = {}  {:>14}: {:>5} iterations, residual {:.2e}, setup {:.3} s, solve {:.3} s",
+                row.spacing, row.n_fluid, row.solver, row.iterations, row.rel_residual, setup, solve
+            );
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+fn write_csv(path: &Path, rows: &[ScalingRow]) -> std::io::Result<()> {
+    write_atomic(path, |w| {
+        writeln!(w, "{SCALING_HEADER}")?;
+        for r in rows {
+            writeln!(
+                w,
+                "{:e},{},{},{},{},{:e},{:e},{:e},{:.1},{},{}",
+                r.spacing,
+                r.n_fluid,
+                r.unknowns,
+                r.solver,
+                r.iterations,
+                r.rel_residual,
+                r.setup_seconds,
+                r.solve_seconds,
+                r.peak_rss_mb,
+                r.step,
+                r.converged
+            )?;
+        }
+        Ok(())
+    })
+}

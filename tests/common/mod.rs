@@ -1,0 +1,138 @@
+//! Shared helpers of the physics tests: building a simulation from case text, a tiny
+//! deterministic PRNG, and vector/matrix utilities on the fluid unknowns.
+
+// Each test binary uses a different subset of these helpers.
+#![allow(dead_code)]
+
+use mph::case::parse_case;
+use mph::linalg::BlockCsr;
+use mph::particles::Kind;
+use mph::physics::{assemble, Assembly};
+use mph::setup::build_simulation;
+use mph::simulation::Simulation;
+use mph::vecd::Vector;
+
+/// The shipped 2D dam-break case (method.md §7).
+pub const DAM_BREAK_2D: &str = include_str!("../../cases/dam_break_2d.toml");
+/// The shipped 3D dam-break case (method.md §7).
+pub const DAM_BREAK_3D: &str = include_str!("../../cases/dam_break_3d.toml");
+
+/// Builds a simulation from case text with `--set`-style overrides (`"spacing=2e-3"`).
+pub fn build<const D: usize>(text: &str, overrides: &[&str]) -> Simulation<D> {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let case = parse_case(text, "test", &overrides).unwrap_or_else(|e| panic!("bad case: {e}"));
+    assert_eq!(case.dimension, D, "case dimension");
+    build_simulation::<D>(&case, "test").unwrap_or_else(|e| panic!("cannot build: {e:?}"))
+}
+
+/// Runs `n` steps, panicking on a failed step.
+pub fn run_steps<const D: usize>(sim: &mut Simulation<D>, n: usize) {
+    for _ in 0..n {
+        sim.step().unwrap_or_else(|e| panic!("step failed: {e:?}"));
+    }
+}
+
+/// SplitMix64: a tiny deterministic PRNG, enough for random test vectors.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [−1, 1).
+    pub fn symmetric(&mut self) -> f64 {
+        2.0 * self.uniform() - 1.0
+    }
+
+    /// A vector of `n` entries uniform in [−scale, scale).
+    pub fn vector(&mut self, n: usize, scale: f64) -> Vec<f64> {
+        (0..n).map(|_| scale * self.symmetric()).collect()
+    }
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+pub fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+pub fn max_abs(a: &[f64]) -> f64 {
+    a.iter().fold(0.0, |m, v| m.max(v.abs()))
+}
+
+/// y = A x.
+pub fn matvec<const D: usize>(a: &BlockCsr<D>, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; x.len()];
+    a.spmv(x, &mut y);
+    y
+}
+
+/// Frobenius norm of A (an upper bound of its 2-norm).
+pub fn frobenius<const D: usize>(a: &BlockCsr<D>) -> f64 {
+    a.val
+        .iter()
+        .flat_map(|b| b.iter().flat_map(|row| row.iter()))
+        .map(|v| v * v)
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The fluid velocities of `u` as the solver's unknown vector (block row order).
+pub fn fluid_vector<const D: usize>(sim: &Simulation<D>, u: &[Vector<D>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(sim.fluid.rows() * D);
+    for &p in &sim.fluid.particle {
+        out.extend_from_slice(&u[p as usize]);
+    }
+    out
+}
+
+/// A per-particle velocity array: fluid velocities from the unknown vector `x`, walls their
+/// prescribed velocities (`sim.particles.u`).
+pub fn particle_velocities<const D: usize>(sim: &Simulation<D>, x: &[f64]) -> Vec<Vector<D>> {
+    let mut u = sim.particles.u.clone();
+    for (r, &p) in sim.fluid.particle.iter().enumerate() {
+        u[p as usize] = std::array::from_fn(|k| x[r * D + k]);
+    }
+    u
+}
+
+/// A and b re-assembled on the current particles (u* = current velocities + Δt g).
+pub fn reassemble<const D: usize>(sim: &Simulation<D>) -> Assembly<D> {
+    let mut out = Assembly::default();
+    assemble(&sim.model, &sim.particles, &sim.nbrs, &sim.fluid, &mut out);
+    out
+}
+
+/// Σ_fluid ρ V u and Σ_fluid ρ V |u|.
+pub fn fluid_momentum<const D: usize>(sim: &Simulation<D>) -> (Vector<D>, f64) {
+    let mut p = [0.0; D];
+    let mut scale = 0.0;
+    let v = sim.model.volume;
+    for i in 0..sim.particles.len() {
+        if sim.particles.kind[i] == Kind::Fluid {
+            let rho = sim.model.material(&sim.particles, i).density;
+            let u = &sim.particles.u[i];
+            for k in 0..D {
+                p[k] += rho * v * u[k];
+            }
+            scale += rho * v * mph::vecd::norm(u);
+        }
+    }
+    (p, scale)
+}
