@@ -140,6 +140,12 @@ pub struct MultigridSpec {
     /// Power iterations for spectral estimates.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub power_iterations: Option<usize>,
+    /// Overlapping vertex-patch smoother on the particle level.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patch_smoother: Option<bool>,
+    /// Its damping ω (default: 1/λ_max of the patch-preconditioned operator).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patch_damping: Option<f64>,
 }
 
 impl MultigridSpec {
@@ -219,7 +225,7 @@ pub enum Coord {
 
 /// Names accepted for `solver.method`. Solvers are appended here as they are implemented, so
 /// a typo is caught before a run starts rather than when the solver is looked up.
-pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg", "mgcg", "sa-cheb-mgcg"];
+pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg", "mgcg", "sa-cheb-mgcg", "patch-mgcg"];
 
 /// Names accepted for `solver.initial_guess` (see [`SolverParams::initial_guess`]).
 pub const KNOWN_INITIAL_GUESSES: &[&str] = &["previous", "zero", "extrapolate"];
@@ -782,6 +788,14 @@ impl Case {
             if !(d.is_finite() && d > 0.0 && d < 2.0) {
                 return Err(fail(
                     "multigrid.damping",
+                    format!("must be in (0, 2), got {d:?}"),
+                ));
+            }
+        }
+        if let Some(d) = m.patch_damping {
+            if !(d.is_finite() && d > 0.0 && d < 2.0) {
+                return Err(fail(
+                    "multigrid.patch_damping",
                     format!("must be in (0, 2), got {d:?}"),
                 ));
             }

@@ -5,6 +5,9 @@
 //! (buckets), [`physics`] (§4–§5 operators and assembly), [`linalg`] (block CSR, CG),
 //! [`simulation`] (the time step), [`case`] (input), [`io`] (outputs).
 
+// Index loops over the D components read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod case;
 pub mod error;
 pub mod io;

@@ -163,7 +163,10 @@ fn study_spacing<const D: usize>(
                 iterations,
                 rel_residual,
             }) => (iterations, rel_residual, f64::NAN, f64::NAN, false),
-            Err(_) => (0, f64::NAN, f64::NAN, f64::NAN, false),
+            Err(e) => {
+                eprintln!("mph: {} failed at l = {:e}: {e}", m.name(), case.spacing);
+                (0, f64::NAN, f64::NAN, f64::NAN, false)
+            }
         };
         let row = ScalingRow {
             spacing: case.spacing,
@@ -183,6 +186,11 @@ fn study_spacing<const D: usize>(
                 "l = {:e}  n_fluid = {}  {:>14}: {:>5} iterations, residual {:.2e}, setup {:.3} s, solve {:.3} s",
                 row.spacing, row.n_fluid, row.solver, row.iterations, row.rel_residual, setup, solve
             );
+        }
+        if !quiet {
+            if let Some(h) = &solver.last_hierarchy {
+                eprintln!("{h}");
+            }
         }
         rows.push(row);
     }

@@ -19,6 +19,9 @@ pub enum Method {
     Mgcg,
     /// BMG with the smoothed bucket prolongator and Chebyshev smoothing.
     SaChebMgcg,
+    /// Smoothed prolongator, overlapping vertex-patch smoother on the particles, Chebyshev on
+    /// the cells, W-cycle.
+    PatchMgcg,
 }
 
 impl Method {
@@ -27,6 +30,7 @@ impl Method {
         Method::JacobiCg,
         Method::Mgcg,
         Method::SaChebMgcg,
+        Method::PatchMgcg,
     ];
 
     pub fn name(&self) -> &'static str {
@@ -35,6 +39,7 @@ impl Method {
             Method::JacobiCg => "jacobi-cg",
             Method::Mgcg => "mgcg",
             Method::SaChebMgcg => "sa-cheb-mgcg",
+            Method::PatchMgcg => "patch-mgcg",
         }
     }
 
@@ -48,6 +53,7 @@ impl Method {
             Method::Cg | Method::JacobiCg => None,
             Method::Mgcg => Some(MultigridParams::paper()),
             Method::SaChebMgcg => Some(MultigridParams::smoothed_chebyshev()),
+            Method::PatchMgcg => Some(MultigridParams::patch_w()),
         }
     }
 }
@@ -86,6 +92,12 @@ pub fn multigrid_params(method: Method, spec: &MultigridSpec) -> Option<Multigri
     }
     if let Some(v) = spec.power_iterations {
         p.power_iterations = v;
+    }
+    if let Some(v) = spec.patch_smoother {
+        p.patch_smoother = v;
+    }
+    if spec.patch_damping.is_some() {
+        p.patch_damping = spec.patch_damping;
     }
     Some(p)
 }

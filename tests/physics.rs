@@ -33,7 +33,7 @@ fn dam_break_3d_state() -> &'static Simulation<3> {
     })
 }
 
-/// A fluid material table and gravity-free, wall-free case of one fluid block.
+/// A case of one fluid block [0, extent]^dim without walls or gravity, solved to 1e-12.
 fn free_block_case(
     dim: usize,
     spacing: f64,
@@ -41,19 +41,8 @@ fn free_block_case(
     extent: f64,
     (lambda, mu, kappa): (f64, f64, f64),
 ) -> String {
-    let (zero, min, max) = if dim == 2 {
-        (
-            "[0.0, 0.0]".to_string(),
-            "[0.0, 0.0]",
-            format!("[{extent}, {extent}]"),
-        )
-    } else {
-        (
-            "[0.0, 0.0, 0.0]".to_string(),
-            "[0.0, 0.0, 0.0]",
-            format!("[{extent}, {extent}, {extent}]"),
-        )
-    };
+    let point = |v: f64| format!("[{}]", vec![format!("{v:?}"); dim].join(", "));
+    let (zero, max) = (point(0.0), point(extent));
     format!(
         r#"
 dimension = {dim}
@@ -75,7 +64,7 @@ bulk_modulus = {kappa}
 [[block]]
 kind = "fluid"
 material = "fluid"
-min = {min}
+min = {zero}
 max = {max}
 "#
     )
@@ -105,6 +94,11 @@ fn check_spd<const D: usize>(sim: &Simulation<D>, seed: u64) -> (f64, f64, f64) 
         let s = dot(&x, &matvec(a, &y)) - dot(&y, &matvec(a, &x));
         worst_sym = worst_sym.max(s.abs() / (norm(&x) * fro * norm(&y)));
     }
+    println!(
+        "{D}D: {} fluid particles, {:.1} blocks per row",
+        a.n,
+        a.block_count() as f64 / a.n as f64
+    );
     (a.asymmetry(), worst_sym, min_ratio)
 }
 
@@ -121,7 +115,7 @@ fn matrix_is_symmetric_positive_definite_2d() {
     assert!(ratio > 1.0 - 1e-12, "uᵀAu below the mass term: {ratio}");
 }
 
-// Same as the 2D check on the 3D dam break (about 180 neighbour blocks per row).
+// Same as the 2D check on the 3D dam break (about 120 blocks per row at this state).
 #[test]
 fn matrix_is_symmetric_positive_definite_3d() {
     let (asym, sym, ratio) = check_spd(dam_break_3d_state(), 12);
@@ -137,7 +131,7 @@ fn matrix_is_symmetric_positive_definite_3d() {
 // 3. A U − b = (ρ/Δt)(U − u*) − f^p(U) − f^v(U) with the forces evaluated directly.
 // ---------------------------------------------------------------------------------------------
 
-/// max over rows of |A U − b − [(ρ/Δt)(U − u*) − f^p − f^v]|, relative to `scale(|AU|∞, |b|∞)`.
+/// Returns max over rows of |A U − b − [(ρ/Δt)(U − u*) − f^p − f^v]|, max |b| and max |A U|.
 fn consistency_error<const D: usize>(
     sim: &Simulation<D>,
     asm: &mph::physics::Assembly<D>,
@@ -452,56 +446,73 @@ fn hydrostatic_pressure_in_a_box() {
         "two-layer average off by {worst_pair} of ρg(H − y)"
     );
 }
+
 // ---------------------------------------------------------------------------------------------
 // 7. The dam break's energy budget.
 // ---------------------------------------------------------------------------------------------
 
-// The 2D dam break of §7 to t = 0.2 s: E decreases, E(t) + Σ dissipated − E(0) stays small
-// against what was dissipated (the implicit Euler step itself dissipates ½ρ|Δu|² per step
-// beyond 2R, O(Δt)), and the front advances.
+// The 2D dam break of §7 to t = 0.2 s: E decreases, the front advances, and the budget
+// residual E(t) + Σ dissipated − E(0) is < 1% of what was dissipated at 0.2 s (observed
+// 0.33%) and < 0.2% of E(0) throughout (observed 0.11%). The residual is the O(Δt) error of
+// symplectic Euler: the gravity part telescopes to Δt g·(P(t) − P(0)), printed alongside.
 #[test]
 fn dam_break_2d_energy_budget() {
     let mut sim = build::<2>(DAM_BREAK_2D, &[]);
     let e0 = sim.energies().mechanical();
     let front0 = sim.front_x();
-    let steps = (0.2 / sim.model.dt).round() as usize;
-    let (mut worst_budget, mut iterations) = (0.0f64, 0);
-    let mut front_prev = front0;
+    let (p0, _) = fluid_momentum(&sim);
+    let (dt, g) = (sim.model.dt, sim.model.gravity);
+    let steps = (0.2 / dt).round() as usize;
+    let (mut worst_budget, mut iterations, mut front_prev) = (0.0f64, 0, front0);
     for _ in 0..steps {
         let report = sim.step().expect("step");
         iterations += report.solve.iterations;
         let budget = report.energies.mechanical() + sim.dissipated_total - e0;
-        worst_budget = worst_budget.max(budget.abs() / sim.dissipated_total);
+        worst_budget = worst_budget.max(budget.abs() / e0);
         if report.step % 20 == 0 {
+            let (p, _) = fluid_momentum(&sim);
+            let gravity_term = dt * vecd::dot(&g, &vecd::sub(&p, &p0));
             println!(
-                "t = {:.2}: E − E0 = {:.4e}, dissipated {:.4e}, budget residual {:.3e} ({:.2}%), \
-                 front {:.4}, CG {}",
+                "t = {:.2}: E − E0 = {:.4e}, dissipated {:.4e}, residual {budget:.3e} ({:.2}% \
+                 of dissipated), minus Δt g·ΔP: {:.3e}, front {:.4}, CG {}",
                 report.time,
                 report.energies.mechanical() - e0,
                 sim.dissipated_total,
-                budget,
                 100.0 * budget / sim.dissipated_total,
+                budget - gravity_term,
                 report.front_x,
                 report.solve.iterations
             );
-            assert!(report.front_x >= front_prev, "front went back");
+            assert!(report.front_x >= front_prev, "the front went back");
             front_prev = report.front_x;
         }
     }
     let e = sim.energies().mechanical();
     let residual = e + sim.dissipated_total - e0;
     println!(
-        "dam break at 0.2 s: E0 = {e0:.5e}, E = {e:.5e}, dissipated {:.5e}, residual {residual:.3e} \
-         ({:.2}% of dissipated; worst over the run {:.2}%), front {front0:.4} -> {:.4}, \
-         {iterations} CG iterations",
+        "dam break at 0.2 s: E0 = {e0:.5e}, E = {e:.5e}, dissipated {:.5e}, residual \
+         {residual:.3e} = {:.2}% of dissipated (worst over the run {:.3}% of E0), front \
+         {front0:.4} -> {:.4}, {iterations} CG iterations ({:.0} per step)",
         sim.dissipated_total,
         100.0 * residual / sim.dissipated_total,
         100.0 * worst_budget,
-        sim.front_x()
+        sim.front_x(),
+        iterations as f64 / steps as f64
     );
-    assert!(e < e0);
-    assert!(residual.abs() < 0.05 * sim.dissipated_total);
+    assert!(e < e0, "mechanical energy must decrease");
+    assert!(
+        residual.abs() < 0.01 * sim.dissipated_total,
+        "budget residual {residual}"
+    );
+    assert!(worst_budget < 2e-3, "budget residual {worst_budget} of E0");
     assert!(sim.front_x() > front0 + 0.005, "the front must advance");
+    // Without the telescoped gravity term the residual nearly vanishes (observed 0.009%).
+    let (p, _) = fluid_momentum(&sim);
+    let rest = residual - dt * vecd::dot(&g, &vecd::sub(&p, &p0));
+    assert!(
+        rest.abs() < 2e-3 * sim.dissipated_total,
+        "residual − Δt g·ΔP = {rest}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -543,43 +554,54 @@ velocity = [0.01, 0.0]
 "#;
 
 // A floor translating at U = 0.01 m/s under a periodic fluid layer drags it (Couette
-// start-up): momentum in +x grows, the layer nearest the floor moves fastest but not faster
-// than U, and the wall particles carry exactly the prescribed velocity.
+// start-up): x momentum grows every step, every fluid velocity stays in (0, U), layer means
+// decrease away from the floor, and the wall particles move rigidly at exactly U.
 #[test]
 fn translating_floor_drags_the_fluid() {
     let mut sim = build::<2>(COUETTE, &[]);
-    let wall_speed = 0.01;
+    let (wall_speed, period, steps) = (0.01, 0.02, 10);
+    let wall_x0: Vec<(u32, f64)> = (0..sim.particles.len())
+        .filter(|&i| sim.particles.kind[i] == Kind::Wall)
+        .map(|i| (sim.particles.id[i], sim.particles.x[i][0]))
+        .collect();
     let mut px_prev = 0.0;
-    for _ in 0..10 {
+    for _ in 0..steps {
         sim.step().expect("step");
         let (p, _) = fluid_momentum(&sim);
         assert!(
             p[0] > px_prev,
-            "x momentum must grow: {} after {}",
-            p[0],
-            px_prev
+            "x momentum must grow: {} after {px_prev}",
+            p[0]
         );
         px_prev = p[0];
     }
-    // Mean x velocity per fluid layer, bottom first.
     let p = &sim.particles;
-    let mut layers = vec![(0.0, 0); 8];
-    for i in 0..p.len() {
-        match p.kind[i] {
-            Kind::Wall => assert_eq!(p.u[i], [wall_speed, 0.0]),
-            Kind::Fluid => {
-                let k = ((p.x[i][1] / 1e-3).floor() as usize).min(7);
-                layers[k].0 += p.u[i][0];
-                layers[k].1 += 1;
-            }
-        }
+    let shift = wall_speed * steps as f64 * sim.model.dt;
+    for &(id, x0) in &wall_x0 {
+        let i = p.id.iter().position(|&j| j == id).expect("wall particle");
+        assert_eq!(p.u[i], [wall_speed, 0.0]);
+        let moved = (p.x[i][0] - x0).rem_euclid(period);
+        assert!(
+            (moved - shift).abs() < 1e-12,
+            "wall moved {moved}, expected {shift}"
+        );
     }
-    let means: Vec<f64> = layers.iter().map(|(s, n)| s / *n as f64).collect();
+    // Mean x velocity per fluid layer, bottom first.
+    let mut layers = [(0.0, 0); 8];
+    for i in (0..p.len()).filter(|&i| p.kind[i] == Kind::Fluid) {
+        let u = p.u[i][0];
+        assert!(u > 0.0 && u < wall_speed, "fluid u_x = {u} outside (0, U)");
+        let k = ((p.x[i][1] / 1e-3).floor() as usize).min(7);
+        layers[k].0 += u;
+        layers[k].1 += 1;
+    }
+    let means: Vec<f64> = layers
+        .iter()
+        .map(|(s, n)| s / *n as f64 / wall_speed)
+        .collect();
     println!(
-        "Couette start-up after 10 steps, layer mean u_x / U: {:?}",
-        means.iter().map(|m| m / wall_speed).collect::<Vec<_>>()
+        "Couette start-up after {steps} steps, layer mean u_x / U (bottom first): {means:.4?}"
     );
-    assert!(means[0] > 0.0 && means[0] < wall_speed);
     for w in means.windows(2) {
         assert!(
             w[0] > w[1],
@@ -588,16 +610,23 @@ fn translating_floor_drags_the_fluid() {
     }
 }
 
-// A rotating wall block: each particle's velocity is ω × (x − c), so its speed equals |ω| r
-// (to 1e-12 relative) and its distance to the centre is preserved by the exact rotation.
-#[test]
-fn rotating_wall_has_speed_omega_r() {
-    let text = r#"
-dimension = 2
+/// A wall block [−3 mm, 3 mm]^D rotating with `omega` about the origin, and a small fluid
+/// block beside it, no gravity.
+fn rotating_wall_case(dim: usize, omega: &str) -> String {
+    let v = |a: f64, b: f64, c: f64| {
+        if dim == 2 {
+            format!("[{a}, {b}]")
+        } else {
+            format!("[{a}, {b}, {c}]")
+        }
+    };
+    format!(
+        r#"
+dimension = {dim}
 spacing = 1e-3
 time_step = 1e-3
 end_time = 1.0
-gravity = [0.0, 0.0]
+gravity = {zero}
 
 [[material]]
 name = "fluid"
@@ -609,47 +638,78 @@ bulk_modulus = 1e6
 [[block]]
 kind = "fluid"
 material = "fluid"
-min = [0.004, -0.003]
-max = [0.01, 0.003]
+min = {fmin}
+max = {fmax}
 
 [[block]]
 kind = "wall"
 material = "fluid"
-min = [-0.003, -0.003]
-max = [0.003, 0.003]
-angular_velocity = [-2.0]
-center = [0.0, 0.0]
-"#;
-    let mut sim = build::<2>(text, &[]);
-    let omega = 2.0;
-    let radius_of = |sim: &Simulation<2>| -> Vec<(u32, f64)> {
+min = {wmin}
+max = {wmax}
+angular_velocity = {omega}
+center = {zero}
+"#,
+        zero = v(0.0, 0.0, 0.0),
+        fmin = v(0.005, -0.002, -0.002),
+        fmax = v(0.009, 0.002, 0.002),
+        wmin = v(-0.003, -0.003, -0.003),
+        wmax = v(0.003, 0.003, 0.003),
+    )
+}
+
+/// Steps a rotating wall and checks u = ω × x for its particles, |u| = |ω| r⊥ (r⊥ the
+/// distance to the axis) and that r⊥ of each particle (by id) is preserved.
+fn check_rotating_wall<const D: usize>(omega: [f64; 3]) {
+    // 2D cases give ω_z only.
+    let given = if D == 2 { &omega[2..] } else { &omega[..] };
+    let text = rotating_wall_case(D, &format!("{given:?}"));
+    let mut sim = build::<D>(&text, &[]);
+    let w = vecd::norm(&omega);
+    let axis = vecd::scale(&omega, 1.0 / w);
+    let r_perp = |x: &Vector<D>| {
+        let x3 = vecd::to3(x);
+        vecd::norm(&vecd::sub(&x3, &vecd::scale(&axis, vecd::dot(&x3, &axis))))
+    };
+    let radii = |sim: &Simulation<D>| -> Vec<(u32, f64)> {
         let p = &sim.particles;
         let mut v: Vec<(u32, f64)> = (0..p.len())
             .filter(|&i| p.kind[i] == Kind::Wall)
-            .map(|i| (p.id[i], vecd::norm(&p.x[i])))
+            .map(|i| (p.id[i], r_perp(&p.x[i])))
             .collect();
         v.sort_by_key(|t| t.0);
         v
     };
-    let r0 = radius_of(&sim);
-    assert_eq!(r0.len(), 36);
+    let r0 = radii(&sim);
+    assert_eq!(r0.len(), 6usize.pow(D as u32));
     run_steps(&mut sim, 5);
     let p = &sim.particles;
-    for i in 0..p.len() {
-        if p.kind[i] == Kind::Wall {
-            let r = vecd::norm(&p.x[i]);
-            let speed = vecd::norm(&p.u[i]);
-            assert!(
-                (speed - omega * r).abs() <= 1e-12 * omega * r,
-                "speed {speed} vs ω r"
-            );
-            // Clockwise (ω < 0): u = ω ẑ × x.
-            let expected = [-omega * -p.x[i][1], -omega * p.x[i][0]];
-            assert!(vecd::norm(&vecd::sub(&p.u[i], &expected)) < 1e-12 * omega * r);
-        }
+    let mut worst = 0.0f64;
+    for i in (0..p.len()).filter(|&i| p.kind[i] == Kind::Wall) {
+        let r = r_perp(&p.x[i]);
+        let expected: Vector<D> = vecd::from3(&vecd::cross(&omega, &vecd::to3(&p.x[i])));
+        let speed = vecd::norm(&p.u[i]);
+        assert!(
+            (speed - w * r).abs() <= 1e-12 * w * 0.003,
+            "speed {speed} vs |ω| r {}",
+            w * r
+        );
+        worst = worst.max(vecd::norm(&vecd::sub(&p.u[i], &expected)));
     }
-    for ((id0, a), (id1, b)) in r0.iter().zip(radius_of(&sim)) {
+    assert!(worst < 1e-15, "wall velocity off ω × x by {worst}");
+    for ((id0, a), (id1, b)) in r0.iter().zip(radii(&sim)) {
         assert_eq!(*id0, id1);
-        assert!((a - b).abs() < 1e-15, "radius changed {a} -> {b}");
+        assert!(
+            (a - b).abs() < 1e-15,
+            "distance to the axis changed {a} -> {b}"
+        );
     }
+}
+
+// A rotating wall's particles move with u = ω × (x − c), so their speed is |ω| r⊥ (1e-12
+// relative: rounding), and the exact rotation keeps r⊥ (1e-15 m) after 5 steps; 2D (clockwise)
+// and 3D (tilted axis).
+#[test]
+fn rotating_wall_has_speed_omega_r() {
+    check_rotating_wall::<2>([0.0, 0.0, -2.0]);
+    check_rotating_wall::<3>([0.5, -1.0, 2.0]);
 }

@@ -46,7 +46,7 @@ fn cycle<const D: usize>(
     }
 
     x.fill(0.0);
-    level.smoother.apply(a, b, x, true, &mut w.smoother);
+    level.smoother.apply(a, b, x, true, w);
     a.spmv(x, &mut w.r);
     for (ri, bi) in w.r.iter_mut().zip(b) {
         *ri = bi - *ri;
@@ -69,5 +69,5 @@ fn cycle<const D: usize>(
     for (xi, ci) in x.iter_mut().zip(&w.r) {
         *xi += ci;
     }
-    level.smoother.apply(a, b, x, false, &mut w.smoother);
+    level.smoother.apply(a, b, x, false, w);
 }

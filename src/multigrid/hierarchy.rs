@@ -4,6 +4,7 @@
 //! have a bounded number of blocks.
 
 use super::params::MultigridParams;
+use super::patch::{PatchSmoother, PatchWork};
 use super::smoother::{spectral_radius, Smoother, SmootherWork};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose};
@@ -17,7 +18,41 @@ pub struct Level<const D: usize> {
     pub p: BlockCsr<D>,
     /// Restriction Pᵀ.
     pub pt: BlockCsr<D>,
-    pub smoother: Smoother,
+    pub smoother: LevelSmoother,
+}
+
+/// The relaxation of one level.
+#[derive(Debug, Clone)]
+pub enum LevelSmoother {
+    Point(Smoother),
+    Patch(PatchSmoother),
+}
+
+impl LevelSmoother {
+    /// Improves x for A x = b (symmetric: the same call before and after the coarse
+    /// correction).
+    pub fn apply<const D: usize>(
+        &self,
+        a: &BlockCsr<D>,
+        b: &[f64],
+        x: &mut [f64],
+        x_is_zero: bool,
+        w: &mut LevelWork,
+    ) {
+        match self {
+            LevelSmoother::Point(s) => s.apply(a, b, x, x_is_zero, &mut w.smoother),
+            LevelSmoother::Patch(s) => s.apply(a, b, x, x_is_zero, &mut w.patch),
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            LevelSmoother::Point(s) => format!("rho(D^-1 A) = {:.2}", s.rho),
+            LevelSmoother::Patch(s) => {
+                format!("{} patches, omega = {:.3}", s.patch_count(), s.omega)
+            }
+        }
+    }
 }
 
 /// Work vectors of a level, reused across cycles and steps.
@@ -29,6 +64,7 @@ pub struct LevelWork {
     pub rc: Vec<f64>,
     pub ec: Vec<f64>,
     pub smoother: SmootherWork,
+    pub patch: PatchWork,
 }
 
 /// The hierarchy for one matrix.
@@ -166,7 +202,16 @@ impl<const D: usize> Multigrid<D> {
             };
             let pt = transpose(&p);
             let coarse = galerkin(&pt, current, &p);
-            let smoother = Smoother::new(current, params);
+            let smoother = if k == 0 && params.patch_smoother {
+                LevelSmoother::Patch(PatchSmoother::new(
+                    current,
+                    cells,
+                    params.patch_damping,
+                    params.power_iterations,
+                )?)
+            } else {
+                LevelSmoother::Point(Smoother::new(current, params))
+            };
             sizes.push((coarse.n, coarse.block_count()));
             levels.push(Level { p, pt, smoother });
             ops.push(coarse);
@@ -198,17 +243,17 @@ impl<const D: usize> fmt::Display for Multigrid<D> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "level   rows(blocks)   nonzero blocks   blocks/row   rho(D^-1 A)"
+            "level   rows(blocks)   nonzero blocks   blocks/row   smoother"
         )?;
         for (k, (n, nnz)) in self.sizes.iter().enumerate() {
-            let rho = self
+            let smoother = self
                 .levels
                 .get(k)
-                .map(|l| l.smoother.rho)
-                .unwrap_or(f64::NAN);
+                .map(|l| l.smoother.describe())
+                .unwrap_or_else(|| "direct (Cholesky)".into());
             writeln!(
                 f,
-                "{k:>5} {n:>14} {nnz:>16} {:>12.1} {rho:>13.2}",
+                "{k:>5} {n:>14} {nnz:>16} {:>12.1}   {smoother}",
                 *nnz as f64 / (*n).max(1) as f64
             )?;
         }

@@ -10,6 +10,7 @@
 pub mod cycle;
 pub mod hierarchy;
 pub mod params;
+pub mod patch;
 pub mod smoother;
 
 pub use cycle::MgPreconditioner;

@@ -57,6 +57,10 @@ pub struct MultigridParams {
     pub max_levels: usize,
     /// Power iterations for the spectral estimates.
     pub power_iterations: usize,
+    /// Use the overlapping vertex-patch smoother on the particle level (level 0).
+    pub patch_smoother: bool,
+    /// Its damping ω; None = 1/λ_max(M⁻¹A) from power iteration.
+    pub patch_damping: Option<f64>,
 }
 
 impl MultigridParams {
@@ -73,6 +77,20 @@ impl MultigridParams {
             coarsest_size: 128,
             max_levels: 25,
             power_iterations: 15,
+            patch_smoother: false,
+            patch_damping: None,
+        }
+    }
+
+    /// Smoothed prolongator, vertex-patch smoother on the particles, Chebyshev on the cells,
+    /// W-cycle: the fewest iterations (solver-notes.md).
+    pub fn patch_w() -> Self {
+        Self {
+            smoother: SmootherKind::Chebyshev,
+            smoothed_levels: 1,
+            cycle: Cycle::W,
+            patch_smoother: true,
+            ..Self::paper()
         }
     }
 

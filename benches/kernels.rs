@@ -1,0 +1,91 @@
+//! Criterion benchmarks of the kernels that dominate a step, on a real 2D dam-break system
+//! (l = 2.5e-4, 6,400 fluid particles, a few steps in): block SpMV, assembly, one smoother
+//! application, hierarchy setup, one multigrid cycle.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use mph::case::load_case;
+use mph::linalg::Preconditioner;
+use mph::multigrid::smoother::{Smoother, SmootherWork};
+use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
+use mph::physics::assemble;
+use mph::setup::build_simulation;
+use mph::simulation::Simulation;
+use std::hint::black_box;
+use std::path::Path;
+
+fn dam_break(spacing: f64) -> Simulation<2> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/dam_break_2d.toml");
+    let case = load_case(
+        &path,
+        &[
+            format!("spacing={spacing:e}"),
+            format!("time_step={spacing:e}"),
+            "solver.method=sa-cheb-mgcg".into(),
+        ],
+    )
+    .expect("the 2D case loads");
+    let mut sim = build_simulation::<2>(&case, "bench").expect("the case builds");
+    for _ in 0..3 {
+        sim.step().expect("a step");
+    }
+    sim.prepare_step().expect("a prepared step");
+    sim
+}
+
+fn kernels(c: &mut Criterion) {
+    let mut sim = dam_break(2.5e-4);
+    let n = sim.assembly.matrix.scalar_rows();
+    let x: Vec<f64> = (0..n).map(|i| (i % 17) as f64 * 0.1 - 0.8).collect();
+    let mut y = vec![0.0; n];
+    let cells = sim.row_cells();
+    let mut g = c.benchmark_group("dam_break_2d_l2.5e-4");
+    g.sample_size(20);
+    g.bench_function("block_spmv", |b| {
+        b.iter(|| sim.assembly.matrix.spmv(black_box(&x), &mut y))
+    });
+    {
+        let Simulation {
+            model,
+            particles,
+            nbrs,
+            fluid,
+            assembly,
+            ..
+        } = &mut sim;
+        g.bench_function("assembly", |b| {
+            b.iter(|| assemble(model, particles, nbrs, fluid, assembly))
+        });
+    }
+    let a = &sim.assembly.matrix;
+    let rhs = &sim.assembly.rhs;
+    for (name, params) in [
+        ("paper", MultigridParams::paper()),
+        ("smoothed_chebyshev", MultigridParams::smoothed_chebyshev()),
+        ("patch_w", MultigridParams::patch_w()),
+    ] {
+        g.bench_function(format!("setup_{name}"), |b| {
+            b.iter(|| Multigrid::build(a, &cells, &params).expect("SPD"))
+        });
+        let mut mg = Multigrid::build(a, &cells, &params).expect("SPD");
+        g.bench_function(format!("cycle_{name}"), |b| {
+            let mut pre = MgPreconditioner {
+                fine: a,
+                mg: &mut mg,
+            };
+            b.iter(|| pre.apply(black_box(rhs), &mut y))
+        });
+    }
+    let cheb = Smoother::new(a, &MultigridParams::smoothed_chebyshev());
+    let mut work = SmootherWork::default();
+    g.bench_function("chebyshev3_smoother", |b| {
+        b.iter(|| {
+            let mut z = vec![0.0; n];
+            cheb.apply(a, black_box(rhs), &mut z, true, &mut work);
+            z
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, kernels);
+criterion_main!(benches);

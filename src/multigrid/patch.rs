@@ -1,0 +1,246 @@
+//! The overlapping vertex-patch smoother (additive Schwarz) for the particle level.
+//!
+//! A patch is the set of fluid particles in the 2^d background cells around one cell vertex
+//! (~50 particles, ~100 unknowns in 2D). Each patch's block of A is factored once per step
+//! (dense Cholesky, patches in parallel); one smoothing step is
+//! x ← x + ω Σ_p R_pᵀ A_p⁻¹ R_p (b − A x), which is symmetric. It removes the locally
+//! divergence-free error that point smoothers leave (solver-notes.md): the grad-div term's
+//! near-kernel is resolved exactly inside each patch.
+
+use crate::linalg::block_csr::BlockCsr;
+use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
+use crate::linalg::ops;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, Default)]
+pub struct PatchSmoother {
+    /// Rows (block rows) of each patch, sorted: `rows[start[p]..start[p + 1]]`.
+    start: Vec<usize>,
+    rows: Vec<u32>,
+    factors: Vec<Cholesky>,
+    /// For each block row, the positions in the patch-local vector (`rows` index) where its
+    /// patch solutions are found: `row_slots[row_start[i]..row_start[i + 1]]`.
+    row_start: Vec<usize>,
+    row_slots: Vec<u32>,
+    pub omega: f64,
+}
+
+/// Scratch of one patch-smoother application: patch-local solutions, residual, correction.
+#[derive(Debug, Clone, Default)]
+pub struct PatchWork {
+    local: Vec<f64>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl PatchSmoother {
+    pub fn patch_count(&self) -> usize {
+        self.factors.len()
+    }
+
+    /// Mean number of unknowns per patch.
+    pub fn mean_patch_size<const D: usize>(&self) -> f64 {
+        self.rows.len() as f64 * D as f64 / self.patch_count().max(1) as f64
+    }
+
+    /// Builds and factors the patches of `a`, whose row i lies in cell `cells[i]`.
+    /// `damping` None: ω from a power-iteration estimate of λ_max(M⁻¹A) (ω = 1/λ_max).
+    pub fn new<const D: usize>(
+        a: &BlockCsr<D>,
+        cells: &[[u32; D]],
+        damping: Option<f64>,
+        power_iterations: usize,
+    ) -> Result<Self, NotPositiveDefinite> {
+        // Rows of each non-empty cell.
+        let mut cell_index: HashMap<[u32; D], usize> = HashMap::new();
+        let mut cell_rows: Vec<Vec<u32>> = Vec::new();
+        for (i, c) in cells.iter().enumerate() {
+            let k = *cell_index.entry(*c).or_insert_with(|| {
+                cell_rows.push(Vec::new());
+                cell_rows.len() - 1
+            });
+            cell_rows[k].push(i as u32);
+        }
+        // Vertices: corners c + δ (δ ∈ {0,1}^D) of non-empty cells, in a fixed order.
+        let corners = 1usize << D;
+        let mut vertices: Vec<[u32; D]> = Vec::with_capacity(cell_rows.len() * corners);
+        for c in cell_index.keys() {
+            for m in 0..corners {
+                vertices.push(std::array::from_fn(|k| c[k] + ((m >> k) & 1) as u32));
+            }
+        }
+        vertices.sort_unstable_by_key(|v| std::array::from_fn::<u32, D, _>(|k| v[D - 1 - k]));
+        vertices.dedup();
+
+        let mut start = vec![0usize];
+        let mut rows: Vec<u32> = Vec::new();
+        for v in &vertices {
+            let before = rows.len();
+            for m in 0..corners {
+                let mut c = *v;
+                let mut inside = true;
+                for (k, ck) in c.iter_mut().enumerate() {
+                    let d = ((m >> k) & 1) as u32;
+                    if *ck < d {
+                        inside = false;
+                    } else {
+                        *ck -= d;
+                    }
+                }
+                if inside {
+                    if let Some(&ci) = cell_index.get(&c) {
+                        rows.extend_from_slice(&cell_rows[ci]);
+                    }
+                }
+            }
+            rows[before..].sort_unstable();
+            start.push(rows.len());
+        }
+
+        let n_patches = start.len() - 1;
+        let factors: Vec<Result<Cholesky, NotPositiveDefinite>> = (0..n_patches)
+            .into_par_iter()
+            .map(|p| {
+                let pr = &rows[start[p]..start[p + 1]];
+                let n = pr.len() * D;
+                let mut m = vec![0.0; n * n];
+                for (li, &i) in pr.iter().enumerate() {
+                    let i = i as usize;
+                    for k in a.row_ptr[i]..a.row_ptr[i + 1] {
+                        if let Ok(lj) = pr.binary_search(&a.col[k]) {
+                            for r in 0..D {
+                                for c in 0..D {
+                                    m[(li * D + r) * n + lj * D + c] = a.val[k][r][c];
+                                }
+                            }
+                        }
+                    }
+                }
+                Cholesky::factor(m, n)
+            })
+            .collect();
+        let factors = factors.into_iter().collect::<Result<Vec<_>, _>>()?;
+
+        // Where each row's patch solutions live.
+        let mut counts = vec![0usize; a.n + 1];
+        for &i in &rows {
+            counts[i as usize + 1] += 1;
+        }
+        for i in 0..a.n {
+            counts[i + 1] += counts[i];
+        }
+        let row_start = counts.clone();
+        let mut next = counts;
+        let mut row_slots = vec![0u32; rows.len()];
+        for (slot, &i) in rows.iter().enumerate() {
+            row_slots[next[i as usize]] = slot as u32;
+            next[i as usize] += 1;
+        }
+
+        let mut s = Self {
+            start,
+            rows,
+            factors,
+            row_start,
+            row_slots,
+            omega: 1.0,
+        };
+        s.omega = match damping {
+            Some(w) => w,
+            None => 1.0 / s.lambda_max(a, power_iterations),
+        };
+        Ok(s)
+    }
+
+    /// z = M⁻¹ r = Σ_p R_pᵀ A_p⁻¹ R_p r.
+    fn apply_inverse<const D: usize>(&self, r: &[f64], z: &mut [f64], local: &mut Vec<f64>) {
+        local.resize(self.rows.len() * D, 0.0);
+        let start = &self.start;
+        let rows = &self.rows;
+        let factors = &self.factors;
+        // Split the local vector by patch so each patch writes its own part.
+        let mut parts: Vec<&mut [f64]> = Vec::with_capacity(factors.len());
+        let mut rest = local.as_mut_slice();
+        for p in 0..factors.len() {
+            let (head, tail) = rest.split_at_mut((start[p + 1] - start[p]) * D);
+            parts.push(head);
+            rest = tail;
+        }
+        parts.into_par_iter().enumerate().for_each(|(p, loc)| {
+            for (li, &i) in rows[start[p]..start[p + 1]].iter().enumerate() {
+                let i = i as usize;
+                loc[li * D..li * D + D].copy_from_slice(&r[i * D..i * D + D]);
+            }
+            factors[p].solve_in_place(loc);
+        });
+        let local = &*local;
+        let row_start = &self.row_start;
+        let row_slots = &self.row_slots;
+        z.par_chunks_mut(D).enumerate().for_each(|(i, zi)| {
+            zi.fill(0.0);
+            for &slot in &row_slots[row_start[i]..row_start[i + 1]] {
+                let s = slot as usize * D;
+                for c in 0..D {
+                    zi[c] += local[s + c];
+                }
+            }
+        });
+    }
+
+    /// λ_max(M⁻¹A) by power iteration with the A-inner-product Rayleigh quotient.
+    fn lambda_max<const D: usize>(&self, a: &BlockCsr<D>, iterations: usize) -> f64 {
+        let mut local = Vec::new();
+        let n = a.scalar_rows();
+        let mut v: Vec<f64> = (0..n)
+            .map(|i| {
+                let h = (i as u64 + 7).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            })
+            .collect();
+        let mut av = vec![0.0; n];
+        let mut tv = vec![0.0; n];
+        let mut lambda = 1.0;
+        for _ in 0..iterations.max(1) {
+            a.spmv(&v, &mut av);
+            self.apply_inverse::<D>(&av, &mut tv, &mut local);
+            let num = ops::dot(&av, &tv);
+            let den = ops::dot(&av, &v);
+            if den > 0.0 {
+                lambda = num / den;
+            }
+            let norm = ops::norm(&tv);
+            if norm == 0.0 || !norm.is_finite() {
+                break;
+            }
+            for (vi, ti) in v.iter_mut().zip(&tv) {
+                *vi = ti / norm;
+            }
+        }
+        lambda
+    }
+
+    /// x ← x + ω M⁻¹ (b − A x); `x_is_zero` skips the residual's SpMV.
+    pub fn apply<const D: usize>(
+        &self,
+        a: &BlockCsr<D>,
+        b: &[f64],
+        x: &mut [f64],
+        x_is_zero: bool,
+        w: &mut PatchWork,
+    ) {
+        let PatchWork { local, r, z } = w;
+        r.resize(b.len(), 0.0);
+        z.resize(b.len(), 0.0);
+        if x_is_zero {
+            r.copy_from_slice(b);
+        } else {
+            a.spmv(x, r);
+            for (ri, bi) in r.iter_mut().zip(b) {
+                *ri = bi - *ri;
+            }
+        }
+        self.apply_inverse::<D>(r, z, local);
+        ops::axpy(self.omega, z, x);
+    }
+}
