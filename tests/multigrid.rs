@@ -1,0 +1,245 @@
+//! Properties the multigrid preconditioners must have for CG to be valid and useful:
+//! R = Pᵀ, Galerkin coarse operators, symmetric positive definite cycles, and iteration
+//! counts far below plain CG — on real dam-break systems (2D and 3D) and on a synthetic
+//! problem independent of the physics.
+
+mod common;
+
+use common::{build, dot, run_steps, Rng, DAM_BREAK_2D, DAM_BREAK_3D};
+use mph::linalg::block_csr::BlockCsr;
+use mph::linalg::{cg, CgParams, CgWorkspace, Identity, Preconditioner};
+use mph::multigrid::hierarchy::aggregate;
+use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
+
+fn presets() -> Vec<(&'static str, MultigridParams)> {
+    vec![
+        ("paper", MultigridParams::paper()),
+        ("smoothed_chebyshev", MultigridParams::smoothed_chebyshev()),
+        ("patch_w", MultigridParams::patch_w()),
+    ]
+}
+
+fn spmv<const D: usize>(a: &BlockCsr<D>, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; a.n * D];
+    a.spmv(x, &mut y);
+    y
+}
+
+/// Checks R = Pᵀ, A_c = Pᵀ A P (through random vectors) and symmetry on every level.
+fn check_hierarchy<const D: usize>(a: &BlockCsr<D>, mg: &Multigrid<D>, rng: &mut Rng) {
+    let mut fine = a;
+    for (k, level) in mg.levels.iter().enumerate() {
+        let coarse = &mg.ops[k];
+        // R = Pᵀ: xᵀ (P y) = (R x)ᵀ y.
+        let x = rng.vector(level.p.n * D, 1.0);
+        let y = rng.vector(level.p.ncols * D, 1.0);
+        let lhs = dot(&x, &spmv(&level.p, &y));
+        let rhs = dot(&spmv(&level.pt, &x), &y);
+        assert!(
+            (lhs - rhs).abs() <= 1e-12 * lhs.abs().max(1.0),
+            "level {k}: R ≠ Pᵀ"
+        );
+        // Galerkin: y_cᵀ A_c x_c = (P y_c)ᵀ A (P x_c).
+        let xc = rng.vector(coarse.n * D, 1.0);
+        let yc = rng.vector(coarse.n * D, 1.0);
+        let direct = dot(&yc, &spmv(coarse, &xc));
+        let through = dot(&spmv(&level.p, &yc), &spmv(fine, &spmv(&level.p, &xc)));
+        assert!(
+            (direct - through).abs() <= 1e-10 * through.abs().max(direct.abs()),
+            "level {}: A_c ≠ Pᵀ A P ({direct} vs {through})",
+            k + 1
+        );
+        assert!(
+            coarse.asymmetry() < 1e-12,
+            "level {} operator symmetric",
+            k + 1
+        );
+        fine = coarse;
+    }
+}
+
+/// B = one cycle must be symmetric and positive definite (CG's requirement).
+fn check_spd_preconditioner<const D: usize>(
+    a: &BlockCsr<D>,
+    mg: &mut Multigrid<D>,
+    rng: &mut Rng,
+    name: &str,
+) {
+    let n = a.n * D;
+    let mut pre = MgPreconditioner { fine: a, mg };
+    for _ in 0..5 {
+        let x = rng.vector(n, 1.0);
+        let y = rng.vector(n, 1.0);
+        let mut bx = vec![0.0; n];
+        let mut by = vec![0.0; n];
+        pre.apply(&x, &mut bx);
+        pre.apply(&y, &mut by);
+        let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
+        let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
+        assert!(
+            (ybx - xby).abs() <= 1e-9 * scale,
+            "{name}: cycle not symmetric: yᵀBx = {ybx}, xᵀBy = {xby}"
+        );
+        assert!(dot(&x, &bx) > 0.0, "{name}: xᵀBx ≤ 0");
+    }
+}
+
+fn iterations<const D: usize>(a: &BlockCsr<D>, pre: &mut dyn Preconditioner, b: &[f64]) -> usize {
+    let mut x = vec![0.0; b.len()];
+    let params = CgParams {
+        tolerance: 1e-6,
+        max_iterations: 5000,
+    };
+    cg(a, pre, b, &mut x, &params, &mut CgWorkspace::default())
+        .expect("CG converges")
+        .iterations
+}
+
+fn check_dam_break<const D: usize>(text: &str, overrides: &[&str], max_ratio: f64) {
+    let mut sim = build::<D>(text, overrides);
+    run_steps(&mut sim, 3);
+    sim.prepare_step().expect("prepared step");
+    let cells = sim.row_cells();
+    let (a, b) = sim.system();
+    let mut rng = Rng::new(11);
+    let plain = iterations(a, &mut Identity, b);
+    for (name, params) in presets() {
+        if D == 3 && params.patch_smoother {
+            continue; // 3D patches are ~1,000 unknowns: not a configuration we offer in 3D
+        }
+        let mut mg = Multigrid::build(a, &cells, &params).expect("SPD hierarchy");
+        assert!(!mg.levels.is_empty(), "{name}: at least two levels");
+        check_hierarchy(a, &mg, &mut rng);
+        check_spd_preconditioner(a, &mut mg, &mut rng, name);
+        let its = iterations(
+            a,
+            &mut MgPreconditioner {
+                fine: a,
+                mg: &mut mg,
+            },
+            b,
+        );
+        assert!(
+            (its as f64) < max_ratio * plain as f64,
+            "{name}: {its} iterations vs {plain} for plain CG"
+        );
+    }
+}
+
+#[test]
+fn multigrid_on_the_2d_dam_break_is_spd_and_beats_cg() {
+    // At l = 5e-4 plain CG needs ~1,000 iterations; every variant should need < 1/4 of that.
+    check_dam_break::<2>(DAM_BREAK_2D, &["spacing=5e-4", "time_step=5e-4"], 0.25);
+}
+
+#[test]
+fn multigrid_on_the_3d_dam_break_is_spd_and_beats_cg() {
+    check_dam_break::<3>(DAM_BREAK_3D, &["spacing=2e-3", "time_step=2e-3"], 0.5);
+}
+
+#[test]
+fn jacobi_damping_two_thirds_would_diverge_on_these_matrices() {
+    // solver-notes.md: ρ(D⁻¹A) ≈ 5, so ω = 2/3 gives |1 − ωρ| > 1 — the reason the
+    // damping is derived from the spectral estimate.
+    let mut sim = build::<2>(DAM_BREAK_2D, &[]);
+    run_steps(&mut sim, 2);
+    let mg = Multigrid::build(
+        &sim.assembly.matrix,
+        &sim.row_cells(),
+        &MultigridParams::paper(),
+    )
+    .expect("SPD");
+    let s = format!("{mg}");
+    let rho: f64 = s
+        .lines()
+        .nth(1)
+        .and_then(|l| l.split("= ").nth(1))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("the hierarchy prints ρ of level 0");
+    assert!(rho > 3.0 && rho < 8.0, "ρ(D⁻¹A) = {rho}");
+    assert!((1.0 - 2.0 / 3.0 * rho).abs() > 1.0);
+}
+
+#[test]
+fn aggregation_groups_cells_and_merges_2_by_2() {
+    let cells: Vec<[u32; 2]> = vec![[0, 0], [0, 0], [1, 0], [2, 0], [3, 1], [1, 1]];
+    let (agg, coarse) = aggregate(&cells, 0);
+    assert_eq!(agg, vec![0, 0, 1, 2, 4, 3]);
+    assert_eq!(coarse, vec![[0, 0], [1, 0], [2, 0], [1, 1], [3, 1]]);
+    let (agg2, coarse2) = aggregate(&coarse, 1);
+    assert_eq!(agg2, vec![0, 0, 1, 0, 1]);
+    assert_eq!(coarse2, vec![[0, 0], [1, 0]]);
+}
+
+/// A D×D-block 2D Laplacian on an m×m grid (5-point, Dirichlet) plus a small mass term,
+/// with 2×2 nodes per "cell": a problem the bucket multigrid should solve in an
+/// m-independent number of iterations.
+fn block_laplacian(m: usize) -> (BlockCsr<2>, Vec<[u32; 2]>) {
+    let n = m * m;
+    let mut a = BlockCsr::<2> {
+        n,
+        ncols: n,
+        ..Default::default()
+    };
+    a.row_ptr.push(0);
+    let id = |s: f64| [[s, 0.0], [0.0, s]];
+    for j in 0..m {
+        for i in 0..m {
+            let mut entries: Vec<(u32, [[f64; 2]; 2])> = vec![((j * m + i) as u32, id(4.0 + 1e-3))];
+            if i > 0 {
+                entries.push(((j * m + i - 1) as u32, id(-1.0)));
+            }
+            if i + 1 < m {
+                entries.push(((j * m + i + 1) as u32, id(-1.0)));
+            }
+            if j > 0 {
+                entries.push((((j - 1) * m + i) as u32, id(-1.0)));
+            }
+            if j + 1 < m {
+                entries.push((((j + 1) * m + i) as u32, id(-1.0)));
+            }
+            entries.sort_by_key(|e| e.0);
+            for (c, v) in entries {
+                a.col.push(c);
+                a.val.push(v);
+            }
+            a.row_ptr.push(a.col.len());
+        }
+    }
+    let cells = (0..n)
+        .map(|r| [((r % m) / 2) as u32, ((r / m) / 2) as u32])
+        .collect();
+    (a, cells)
+}
+
+#[test]
+fn synthetic_laplacian_iterations_do_not_grow_with_size() {
+    let mut counts = Vec::new();
+    for m in [32, 64, 128] {
+        let (a, cells) = block_laplacian(m);
+        // A smooth right-hand side: the low frequencies are what CG alone is slow on.
+        let b: Vec<f64> = (0..a.n * 2).map(|k| 1.0 + 0.1 * (k % 2) as f64).collect();
+        let plain = iterations(&a, &mut Identity, &b);
+        let mut mg = Multigrid::build(&a, &cells, &MultigridParams::smoothed_chebyshev()).unwrap();
+        let mut rng = Rng::new(3);
+        check_hierarchy(&a, &mg, &mut rng);
+        check_spd_preconditioner(&a, &mut mg, &mut rng, "laplacian");
+        let its = iterations(
+            &a,
+            &mut MgPreconditioner {
+                fine: &a,
+                mg: &mut mg,
+            },
+            &b,
+        );
+        counts.push((m, plain, its));
+    }
+    // Plain CG grows ~linearly in m; the multigrid count stays nearly flat.
+    let (_, p0, m0) = counts[0];
+    let (_, p2, m2) = counts[2];
+    assert!(
+        p2 as f64 > 2.5 * p0 as f64,
+        "plain CG should grow: {counts:?}"
+    );
+    assert!((m2 as f64) < 1.5 * m0 as f64 && m2 < 30, "{counts:?}");
+}
