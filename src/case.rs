@@ -137,9 +137,9 @@ pub struct MultigridSpec {
     pub coarsest_size: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_levels: Option<usize>,
-    /// Power iterations for spectral estimates.
+    /// Lanczos steps for the spectral estimates.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub power_iterations: Option<usize>,
+    pub spectral_iterations: Option<usize>,
     /// Overlapping vertex-patch smoother on the particle level.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub patch_smoother: Option<bool>,
@@ -778,7 +778,7 @@ impl Case {
             ("multigrid.sweeps", m.sweeps),
             ("multigrid.chebyshev_degree", m.chebyshev_degree),
             ("multigrid.coarsest_size", m.coarsest_size),
-            ("multigrid.power_iterations", m.power_iterations),
+            ("multigrid.spectral_iterations", m.spectral_iterations),
         ] {
             if v == Some(0) {
                 return Err(fail(key, "must be at least 1".into()));

@@ -22,5 +22,6 @@ pub mod run;
 pub mod scaling;
 pub mod setup;
 pub mod simulation;
+pub mod solve_system;
 pub mod solver;
 pub mod vecd;

@@ -41,6 +41,27 @@ enum Command {
         #[arg(long, value_delimiter = ',', value_name = "STEP[,STEP...]")]
         dump_system: Vec<usize>,
     },
+    /// Solve a system written by --dump-system with each listed solver.
+    SolveSystem {
+        /// A `system_<step>` directory.
+        dir: PathBuf,
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "cg,jacobi-cg,mgcg,sa-cheb-mgcg,patch-mgcg"
+        )]
+        solvers: Vec<String>,
+        #[arg(long, default_value_t = 1e-6)]
+        tolerance: f64,
+        #[arg(long, default_value_t = 20000)]
+        max_iterations: usize,
+        /// Multigrid options as in a case's [multigrid] table, e.g. --mg chebyshev_degree=4.
+        #[arg(long = "mg", value_name = "KEY=VALUE")]
+        mg: Vec<String>,
+        /// Print each hierarchy.
+        #[arg(long)]
+        verbose: bool,
+    },
     /// The paper's Fig. 3 study: iterations of each solver on the same system, per spacing.
     Scaling {
         case: PathBuf,
@@ -126,6 +147,17 @@ fn main() -> ExitCode {
                 Err(e) => report(&e),
             }
         }
+        Command::SolveSystem {
+            dir,
+            solvers,
+            tolerance,
+            max_iterations,
+            mg,
+            verbose,
+        } => match solve_system_command(&dir, &solvers, tolerance, max_iterations, &mg, verbose) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => report(&e),
+        },
         Command::Scaling {
             case,
             spacings,
@@ -172,6 +204,84 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+fn solve_system_command(
+    dir: &std::path::Path,
+    solvers: &[String],
+    tolerance: f64,
+    max_iterations: usize,
+    mg: &[String],
+    verbose: bool,
+) -> Result<(), MphError> {
+    use mph::error::InputError;
+    use mph::solver::Method;
+    let methods = solvers
+        .iter()
+        .map(|s| {
+            Method::from_name(s).ok_or_else(|| {
+                MphError::Input(InputError::new(
+                    "--solvers",
+                    None,
+                    format!("unknown solver `{s}`"),
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut table = toml::Table::new();
+    for kv in mg {
+        let (k, v) = kv.split_once('=').ok_or_else(|| {
+            MphError::Input(InputError::new("--mg", Some(kv), "expected KEY=VALUE"))
+        })?;
+        let value = format!("x = {v}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|t| t.get("x").cloned())
+            .unwrap_or_else(|| toml::Value::String(v.to_string()));
+        table.insert(k.to_string(), value);
+    }
+    let spec: mph::case::MultigridSpec = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e| MphError::Input(InputError::new("--mg", None, e.to_string())))?;
+    let params = mph::linalg::CgParams {
+        tolerance,
+        max_iterations,
+    };
+    let results = match mph::solve_system::dump_dimension(dir)? {
+        2 => mph::solve_system::solve_dump(
+            &mph::solve_system::read_dump::<2>(dir)?,
+            &methods,
+            params,
+            &spec,
+        ),
+        _ => mph::solve_system::solve_dump(
+            &mph::solve_system::read_dump::<3>(dir)?,
+            &methods,
+            params,
+            &spec,
+        ),
+    };
+    println!("solver,iterations,rel_residual,setup_seconds,solve_seconds,fallback");
+    for (m, r, h) in results {
+        match r {
+            Ok(r) => println!(
+                "{},{},{:.3e},{:.4},{:.4},{}",
+                m.name(),
+                r.iterations,
+                r.rel_residual,
+                r.setup_seconds,
+                r.solve_seconds,
+                r.fallback
+            ),
+            Err(e) => println!("{},failed: {e}", m.name()),
+        }
+        if verbose {
+            if let Some(h) = h {
+                println!("{h}");
+            }
+        }
+    }
+    Ok(())
 }
 
 fn report(e: &MphError) -> ExitCode {

@@ -135,6 +135,13 @@ fn run_dim<const D: usize>(
         let report = match sim.step() {
             Ok(r) => r,
             Err(e) => {
+                // A requested dump of the failing step is the system the user needs to see.
+                let failing = sim.step + 1;
+                if opts.dump_steps.contains(&failing) {
+                    if let Err(io) = dump_system(&sim, out_dir, failing) {
+                        eprintln!("mph: could not dump the failing system: {io}");
+                    }
+                }
                 failure = Some(MphError::Run(e));
                 break;
             }
@@ -142,6 +149,15 @@ fn run_dim<const D: usize>(
         summary.steps = report.step;
         summary.final_time = report.time;
         summary.total_iterations += report.solve.iterations;
+        if report.solve.fallback && sim.solver.fallbacks == 1 {
+            bar.suspend(|| {
+                eprintln!(
+                    "mph: warning: step {}: the multigrid cycle lost definiteness; solved with \
+                     jacobi-cg instead (counted as solver_fallbacks in summary.json)",
+                    report.step
+                )
+            });
+        }
         summary.times.add(&report.times);
         summary.final_energy = report.energies.mechanical();
         summary.dissipated = sim.dissipated_total;
@@ -151,7 +167,7 @@ fn run_dim<const D: usize>(
             break;
         }
         if opts.dump_steps.contains(&report.step) {
-            if let Err(e) = dump_system(&sim, out_dir) {
+            if let Err(e) = dump_system(&sim, out_dir, report.step) {
                 failure = Some(io_err(out_dir, e));
                 break;
             }
@@ -234,6 +250,7 @@ fn summary_json<const D: usize>(
         "steps": s.steps,
         "final_time": s.final_time,
         "total_iterations": s.total_iterations,
+        "solver_fallbacks": sim.solver.fallbacks,
         "mean_iterations": if s.steps > 0 { s.total_iterations as f64 / s.steps as f64 } else { 0.0 },
         "frames": s.frames,
         "wall_seconds": s.wall_seconds,

@@ -220,14 +220,20 @@ impl<const D: usize> Simulation<D> {
         let time = step as f64 * self.model.dt;
         let rows = self.fluid.rows();
         let cells = self.row_cells();
-        let solve = self
-            .solver
-            .solve(&self.assembly.matrix, &cells, &self.assembly.rhs, &mut x)
-            .map_err(|e| {
-                RunError::new(format!(
-                    "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
-                ))
-            })?;
+        let solve =
+            match self
+                .solver
+                .solve(&self.assembly.matrix, &cells, &self.assembly.rhs, &mut x)
+            {
+                Ok(s) => s,
+                Err(e) => {
+                    // Keep the failed iterate next to A, b and x0 for `--dump-system`.
+                    self.last_x = x;
+                    return Err(RunError::new(format!(
+                        "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
+                    )));
+                }
+            };
         times.setup = solve.setup_seconds;
         times.solve = solve.solve_seconds;
         self.finish_step(x, solve, times)

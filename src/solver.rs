@@ -90,8 +90,8 @@ pub fn multigrid_params(method: Method, spec: &MultigridSpec) -> Option<Multigri
     if let Some(v) = spec.max_levels {
         p.max_levels = v;
     }
-    if let Some(v) = spec.power_iterations {
-        p.power_iterations = v;
+    if let Some(v) = spec.spectral_iterations {
+        p.spectral_iterations = v;
     }
     if let Some(v) = spec.patch_smoother {
         p.patch_smoother = v;
@@ -113,6 +113,8 @@ pub struct SolveReport {
     pub solve_seconds: f64,
     /// Levels of the multigrid hierarchy (0 without multigrid).
     pub levels: usize,
+    /// The multigrid cycle lost definiteness and Jacobi-CG solved this system instead.
+    pub fallback: bool,
 }
 
 /// A solver with its reusable workspace.
@@ -125,6 +127,8 @@ pub struct LinearSolver {
     jacobi: Jacobi,
     /// The hierarchy of the last multigrid solve (for inspection and logging).
     pub last_hierarchy: Option<String>,
+    /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).
+    pub fallbacks: usize,
 }
 
 impl LinearSolver {
@@ -136,6 +140,7 @@ impl LinearSolver {
             workspace: CgWorkspace::default(),
             jacobi: Jacobi::default(),
             last_hierarchy: None,
+            fallbacks: 0,
         }
     }
 
@@ -174,13 +179,27 @@ impl LinearSolver {
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let info = cg(a, precond, b, x, &self.params, &mut self.workspace)?;
+        let x0 = if levels > 0 { x.to_vec() } else { Vec::new() };
+        let mut result = cg(a, precond, b, x, &self.params, &mut self.workspace);
+        let mut fallback = false;
+        if levels > 0 && matches!(result, Err(CgError::NotPositiveDefinite { .. })) {
+            // The spectral estimates behind the smoother damping are lower bounds; if one
+            // was too low the cycle can lose definiteness. Finish this step with Jacobi-CG
+            // (always SPD) instead of failing the run, and count it.
+            x.copy_from_slice(&x0);
+            self.jacobi.update(a);
+            result = cg(a, &mut self.jacobi, b, x, &self.params, &mut self.workspace);
+            self.fallbacks += 1;
+            fallback = true;
+        }
+        let info = result?;
         Ok(SolveReport {
             iterations: info.iterations,
             rel_residual: info.rel_residual,
             setup_seconds,
             solve_seconds: t1.elapsed().as_secs_f64(),
             levels,
+            fallback,
         })
     }
 }

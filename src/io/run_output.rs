@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// Columns of `steps.csv`; the first eleven are the interface contract.
 pub const STEPS_HEADER: &str = "step,time,iterations,rel_residual,kinetic_energy,potential_energy,\
 elastic_energy,dissipated_energy,max_speed,front_x,step_seconds,neighbor_seconds,assembly_seconds,\
-setup_seconds,solve_seconds,energy_budget_residual";
+setup_seconds,solve_seconds,energy_budget_residual,solver_fallback";
 
 /// `steps.csv`, one row per step, flushed after each row.
 pub struct StepsCsv {
@@ -40,7 +40,7 @@ impl StepsCsv {
         let t = &r.times;
         writeln!(
             self.file,
-            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{}",
             r.step,
             r.time,
             r.solve.iterations,
@@ -56,7 +56,8 @@ impl StepsCsv {
             t.assembly,
             t.setup,
             t.solve,
-            budget_residual
+            budget_residual,
+            u8::from(r.solve.fallback)
         )?;
         self.file.flush()
     }
@@ -114,15 +115,20 @@ impl Frames {
 
 /// Writes `dir/system_<step>/` with A, b, x0, x in Matrix Market format and `rows.csv`
 /// mapping each scalar row to its particle, so outside tools can check or solve the system.
-pub fn dump_system<const D: usize>(sim: &Simulation<D>, out_dir: &Path) -> io::Result<PathBuf> {
-    let dir = out_dir.join(format!("system_{}", sim.step));
+/// `step` is the step the system belongs to (the current one after a failed solve).
+pub fn dump_system<const D: usize>(
+    sim: &Simulation<D>,
+    out_dir: &Path,
+    step: usize,
+) -> io::Result<PathBuf> {
+    let dir = out_dir.join(format!("system_{step}"));
     std::fs::create_dir_all(&dir)?;
     let (a, b) = sim.system();
     let n = a.scalar_rows();
     let about = format!(
         "mph step {} t = {:e} s: A U = b for the fluid velocities ({} per particle, rows in rows.csv)",
-        sim.step,
-        sim.time(),
+        step,
+        step as f64 * sim.model.dt,
         D
     );
     write_mtx_coordinate(&dir.join("A.mtx"), n, n, &a.scalar_triplets(), &about)?;
@@ -130,21 +136,30 @@ pub fn dump_system<const D: usize>(sim: &Simulation<D>, out_dir: &Path) -> io::R
     write_mtx_vector(&dir.join("x0.mtx"), &sim.last_x0, &about)?;
     write_mtx_vector(&dir.join("x.mtx"), &sim.last_x, &about)?;
     super::atomic::write_atomic(&dir.join("rows.csv"), |w| {
-        writeln!(w, "row,particle,component,x,y,z,material")?;
+        writeln!(
+            w,
+            "row,particle,component,x,y,z,material,cell_i,cell_j,cell_k"
+        )?;
+        let cells = sim.row_cells();
         for (r, &pi) in sim.fluid.particle.iter().enumerate() {
             let pi = pi as usize;
             let x = vecd::to3(&sim.particles.x[pi]);
+            let mut cell = [0u32; 3];
+            cell[..D].copy_from_slice(&cells[r]);
             for c in 0..D {
                 writeln!(
                     w,
-                    "{},{},{},{:e},{:e},{:e},{}",
+                    "{},{},{},{:e},{:e},{:e},{},{},{},{}",
                     r * D + c,
                     sim.particles.id[pi],
                     c,
                     x[0],
                     x[1],
                     x[2],
-                    sim.particles.material[pi]
+                    sim.particles.material[pi],
+                    cell[0],
+                    cell[1],
+                    cell[2]
                 )?;
             }
         }

@@ -126,7 +126,7 @@ pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> Block
 pub fn smooth_prolongator<const D: usize>(
     a: &BlockCsr<D>,
     p0: &BlockCsr<D>,
-    power_iterations: usize,
+    spectral_iterations: usize,
 ) -> BlockCsr<D> {
     let mut diag = Vec::new();
     a.diagonal(&mut diag);
@@ -134,7 +134,7 @@ pub fn smooth_prolongator<const D: usize>(
         .iter()
         .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
         .collect();
-    let omega = 4.0 / (3.0 * spectral_radius(a, &inv, power_iterations));
+    let omega = 4.0 / (3.0 * spectral_radius(a, &inv, spectral_iterations));
     let mut ap = multiply(a, p0);
     for i in 0..ap.n {
         for k in ap.row_ptr[i]..ap.row_ptr[i + 1] {
@@ -196,7 +196,7 @@ impl<const D: usize> Multigrid<D> {
             }
             let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
             let p = if k < params.smoothed_levels {
-                smooth_prolongator(current, &p0, params.power_iterations)
+                smooth_prolongator(current, &p0, params.spectral_iterations)
             } else {
                 p0
             };
@@ -207,7 +207,7 @@ impl<const D: usize> Multigrid<D> {
                     current,
                     cells,
                     params.patch_damping,
-                    params.power_iterations,
+                    params.spectral_iterations,
                 )?)
             } else {
                 LevelSmoother::Point(Smoother::new(current, params))

@@ -55,8 +55,8 @@ pub struct MultigridParams {
     /// Solve directly once a level has at most this many block rows.
     pub coarsest_size: usize,
     pub max_levels: usize,
-    /// Power iterations for the spectral estimates.
-    pub power_iterations: usize,
+    /// Lanczos steps for the spectral estimates λ_max(D⁻¹A) (power iterations for patches).
+    pub spectral_iterations: usize,
     /// Use the overlapping vertex-patch smoother on the particle level (level 0).
     pub patch_smoother: bool,
     /// Its damping ω; None = 1/λ_max(M⁻¹A) from power iteration.
@@ -76,7 +76,7 @@ impl MultigridParams {
             smoothed_levels: 0,
             coarsest_size: 128,
             max_levels: 25,
-            power_iterations: 15,
+            spectral_iterations: 15,
             patch_smoother: false,
             patch_damping: None,
         }

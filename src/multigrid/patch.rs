@@ -50,7 +50,7 @@ impl PatchSmoother {
         a: &BlockCsr<D>,
         cells: &[[u32; D]],
         damping: Option<f64>,
-        power_iterations: usize,
+        spectral_iterations: usize,
     ) -> Result<Self, NotPositiveDefinite> {
         // Rows of each non-empty cell.
         let mut cell_index: HashMap<[u32; D], usize> = HashMap::new();
@@ -148,7 +148,7 @@ impl PatchSmoother {
         };
         s.omega = match damping {
             Some(w) => w,
-            None => 1.0 / s.lambda_max(a, power_iterations),
+            None => 1.0 / s.lambda_max(a, spectral_iterations),
         };
         Ok(s)
     }

@@ -36,8 +36,9 @@ impl SmootherWork {
     }
 }
 
-/// ρ(D⁻¹A) by power iteration (Rayleigh quotient vᵀAv / vᵀDv, a lower bound that converges
-/// from below), from a fixed pseudo-random start so the result is reproducible.
+/// λ_max(D⁻¹A) by `iterations` steps of Lanczos on D^{-1/2} A D^{-1/2}, from a fixed
+/// pseudo-random start (reproducible). The largest Ritz value converges much faster than a
+/// power iteration of the same cost; it is still a lower bound, so callers add a margin.
 pub fn spectral_radius<const D: usize>(
     a: &BlockCsr<D>,
     inv_diag: &[f64],
@@ -47,29 +48,86 @@ pub fn spectral_radius<const D: usize>(
     if n == 0 {
         return 1.0;
     }
-    let mut v: Vec<f64> = (0..n)
+    let sqrt_inv: Vec<f64> = inv_diag.iter().map(|d| d.sqrt()).collect();
+    let mut q: Vec<f64> = (0..n)
         .map(|i| {
             let h = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
             ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         })
         .collect();
+    let norm = ops::norm(&q);
+    q.iter_mut().for_each(|v| *v /= norm);
+    let mut q_prev = vec![0.0; n];
+    let mut tmp = vec![0.0; n];
     let mut w = vec![0.0; n];
-    let mut lambda = 1.0;
-    for _ in 0..iterations.max(1) {
-        a.spmv(&v, &mut w);
-        let vav = ops::dot(&v, &w);
-        let vdv: f64 = v.iter().zip(inv_diag).map(|(x, di)| x * x / di).sum();
-        lambda = vav / vdv;
-        for ((wi, vi), di) in w.iter().zip(v.iter_mut()).zip(inv_diag) {
-            *vi = wi * di;
+    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+    let mut beta_prev = 0.0;
+    for _ in 0..iterations.clamp(1, n) {
+        // w = S q − β_{j−1} q_{j−1}, S = D^{-1/2} A D^{-1/2}
+        for ((t, qi), si) in tmp.iter_mut().zip(&q).zip(&sqrt_inv) {
+            *t = qi * si;
         }
-        let norm = ops::norm(&v);
-        if norm == 0.0 || !norm.is_finite() {
+        a.spmv(&tmp, &mut w);
+        for (((wi, si), qp), _) in w.iter_mut().zip(&sqrt_inv).zip(&q_prev).zip(0..) {
+            *wi = *wi * si - beta_prev * qp;
+        }
+        let alpha = ops::dot(&w, &q);
+        ops::axpy(-alpha, &q, &mut w);
+        let beta = ops::norm(&w);
+        alphas.push(alpha);
+        if !(beta > 1e-14 * alpha.abs()) || !beta.is_finite() {
             break;
         }
-        v.iter_mut().for_each(|x| *x /= norm);
+        betas.push(beta);
+        std::mem::swap(&mut q_prev, &mut q);
+        for (qi, wi) in q.iter_mut().zip(&w) {
+            *qi = wi / beta;
+        }
+        beta_prev = beta;
     }
-    lambda
+    betas.truncate(alphas.len().saturating_sub(1));
+    tridiagonal_max_eigenvalue(&alphas, &betas)
+}
+
+/// Largest eigenvalue of the symmetric tridiagonal matrix (diagonal `a`, off-diagonal `b`)
+/// by bisection on the Sturm sequence count.
+fn tridiagonal_max_eigenvalue(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len();
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for i in 0..n {
+        let r = b.get(i).map_or(0.0, |v| v.abs()) + if i > 0 { b[i - 1].abs() } else { 0.0 };
+        lo = lo.min(a[i] - r);
+        hi = hi.max(a[i] + r);
+    }
+    // Number of eigenvalues below x.
+    let count_below = |x: f64| -> usize {
+        let mut count = 0;
+        let mut d = 1.0;
+        for i in 0..n {
+            let off = if i > 0 { b[i - 1] * b[i - 1] } else { 0.0 };
+            d = a[i] - x - if i > 0 { off / d } else { 0.0 };
+            if d == 0.0 {
+                d = -1e-300;
+            }
+            if d < 0.0 {
+                count += 1;
+            }
+        }
+        count
+    };
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if count_below(mid) >= n {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+        if hi - lo <= 1e-12 * hi.abs() {
+            break;
+        }
+    }
+    hi
 }
 
 impl Smoother {
@@ -80,7 +138,7 @@ impl Smoother {
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
             .collect();
-        let rho = spectral_radius(a, &inv, params.power_iterations);
+        let rho = spectral_radius(a, &inv, params.spectral_iterations);
         let mut s = Self {
             kind: params.smoother,
             inv_diag: inv,

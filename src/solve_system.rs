@@ -1,0 +1,125 @@
+//! `mph solve-system DIR`: solve a system written by `--dump-system` with any of our solvers,
+//! so solver variants can be compared (or a failure diagnosed) without re-running a case.
+
+use crate::case::MultigridSpec;
+use crate::error::{InputError, MphError};
+use crate::io::mtx::{read_mtx_coordinate, read_mtx_vector};
+use crate::linalg::block_csr::{Block, BlockCsr};
+use crate::linalg::CgParams;
+use crate::solver::{multigrid_params, LinearSolver, Method, SolveReport};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A dumped system, as read back.
+pub struct DumpedSystem<const D: usize> {
+    pub a: BlockCsr<D>,
+    pub b: Vec<f64>,
+    pub x0: Vec<f64>,
+    pub cells: Vec<[u32; D]>,
+}
+
+fn bad(dir: &Path, file: &str, msg: impl std::fmt::Display) -> MphError {
+    MphError::Input(InputError::new(
+        dir.join(file).display().to_string(),
+        None,
+        msg.to_string(),
+    ))
+}
+
+/// The dimension of a dump: the number of components per particle in `rows.csv`.
+pub fn dump_dimension(dir: &Path) -> Result<usize, MphError> {
+    let text =
+        std::fs::read_to_string(dir.join("rows.csv")).map_err(|e| bad(dir, "rows.csv", e))?;
+    let max_comp = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(2).and_then(|c| c.parse::<usize>().ok()))
+        .max()
+        .ok_or_else(|| bad(dir, "rows.csv", "no rows"))?;
+    Ok(max_comp + 1)
+}
+
+pub fn read_dump<const D: usize>(dir: &Path) -> Result<DumpedSystem<D>, MphError> {
+    let text =
+        std::fs::read_to_string(dir.join("rows.csv")).map_err(|e| bad(dir, "rows.csv", e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let cell_cols = [col("cell_i"), col("cell_j"), col("cell_k")];
+    if cell_cols[..D].iter().any(Option::is_none) {
+        return Err(bad(
+            dir,
+            "rows.csv",
+            "no cell_i/cell_j/cell_k columns (dump from an older mph?)",
+        ));
+    }
+    let mut cells = Vec::new();
+    for (k, line) in lines.enumerate() {
+        if k % D != 0 {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let mut c = [0u32; D];
+        for (a, slot) in c.iter_mut().enumerate() {
+            let idx = cell_cols[a].unwrap_or(0);
+            *slot = f
+                .get(idx)
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| bad(dir, "rows.csv", format!("line {}: bad cell index", k + 2)))?;
+        }
+        cells.push(c);
+    }
+    let (n, m, entries) =
+        read_mtx_coordinate(&dir.join("A.mtx")).map_err(|e| bad(dir, "A.mtx", e))?;
+    if n != m || n != cells.len() * D {
+        return Err(bad(
+            dir,
+            "A.mtx",
+            format!("{n}×{m} does not match {} rows.csv rows", cells.len() * D),
+        ));
+    }
+    let mut rows: Vec<BTreeMap<u32, Block<D>>> = vec![BTreeMap::new(); cells.len()];
+    for (i, j, v) in entries {
+        let blk = rows[i / D].entry((j / D) as u32).or_insert([[0.0; D]; D]);
+        blk[i % D][j % D] += v;
+    }
+    let mut a = BlockCsr::<D> {
+        n: cells.len(),
+        ncols: cells.len(),
+        ..Default::default()
+    };
+    a.row_ptr.push(0);
+    for r in rows {
+        for (c, blk) in r {
+            a.col.push(c);
+            a.val.push(blk);
+        }
+        a.row_ptr.push(a.col.len());
+    }
+    let b = read_mtx_vector(&dir.join("b.mtx")).map_err(|e| bad(dir, "b.mtx", e))?;
+    let x0 = read_mtx_vector(&dir.join("x0.mtx")).map_err(|e| bad(dir, "x0.mtx", e))?;
+    if b.len() != n || x0.len() != n {
+        return Err(bad(dir, "b.mtx", "b or x0 length differs from A"));
+    }
+    Ok(DumpedSystem { a, b, x0, cells })
+}
+
+/// Solves the dumped system with each method; returns (method, report or error text).
+pub fn solve_dump<const D: usize>(
+    sys: &DumpedSystem<D>,
+    methods: &[Method],
+    params: CgParams,
+    spec: &MultigridSpec,
+) -> Vec<(Method, Result<SolveReport, String>, Option<String>)> {
+    methods
+        .iter()
+        .map(|&m| {
+            let mut solver = LinearSolver::new(m, params, multigrid_params(m, spec));
+            let mut x = sys.x0.clone();
+            let r = solver
+                .solve(&sys.a, &sys.cells, &sys.b, &mut x)
+                .map_err(|e| e.to_string());
+            (m, r, solver.last_hierarchy.clone())
+        })
+        .collect()
+}
