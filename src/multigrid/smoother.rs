@@ -75,7 +75,7 @@ pub fn spectral_radius<const D: usize>(
         ops::axpy(-alpha, &q, &mut w);
         let beta = ops::norm(&w);
         alphas.push(alpha);
-        if !(beta > 1e-14 * alpha.abs()) || !beta.is_finite() {
+        if beta <= 1e-14 * alpha.abs() || !beta.is_finite() {
             break;
         }
         betas.push(beta);
