@@ -5,7 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use mph::case::load_case;
 use mph::linalg::Preconditioner;
-use mph::multigrid::smoother::{Smoother, SmootherWork};
+use mph::multigrid::smoother::{Smoother, SmootherWork, Spectrum};
 use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
 use mph::physics::assemble;
 use mph::setup::build_simulation;
@@ -75,7 +75,8 @@ fn kernels(c: &mut Criterion) {
             b.iter(|| pre.apply(black_box(rhs), &mut y))
         });
     }
-    let cheb = Smoother::new(a, &MultigridParams::smoothed_chebyshev());
+    let params = MultigridParams::smoothed_chebyshev();
+    let cheb = Smoother::new(a, &params, &Spectrum::of(a, params.spectral_iterations));
     let mut work = SmootherWork::default();
     g.bench_function("chebyshev3_smoother", |b| {
         b.iter(|| {

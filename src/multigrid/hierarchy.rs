@@ -5,7 +5,7 @@
 
 use super::params::MultigridParams;
 use super::patch::{PatchSmoother, PatchWork};
-use super::smoother::{spectral_radius, Smoother, SmootherWork};
+use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
@@ -126,15 +126,10 @@ pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> Block
 pub fn smooth_prolongator<const D: usize>(
     a: &BlockCsr<D>,
     p0: &BlockCsr<D>,
-    spectral_iterations: usize,
+    spectrum: &Spectrum,
 ) -> BlockCsr<D> {
-    let mut diag = Vec::new();
-    a.diagonal(&mut diag);
-    let inv: Vec<f64> = diag
-        .iter()
-        .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
-        .collect();
-    let omega = 4.0 / (3.0 * spectral_radius(a, &inv, spectral_iterations));
+    let inv = &spectrum.inv_diag;
+    let omega = 4.0 / (3.0 * spectrum.rho);
     let mut ap = multiply(a, p0);
     for i in 0..ap.n {
         for k in ap.row_ptr[i]..ap.row_ptr[i + 1] {
@@ -195,8 +190,9 @@ impl<const D: usize> Multigrid<D> {
                 break;
             }
             let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
+            let spectrum = Spectrum::of(current, params.spectral_iterations);
             let p = if k < params.smoothed_levels {
-                smooth_prolongator(current, &p0, params.spectral_iterations)
+                smooth_prolongator(current, &p0, &spectrum)
             } else {
                 p0
             };
@@ -210,7 +206,7 @@ impl<const D: usize> Multigrid<D> {
                     params.spectral_iterations,
                 )?)
             } else {
-                LevelSmoother::Point(Smoother::new(current, params))
+                LevelSmoother::Point(Smoother::new(current, params, &spectrum))
             };
             sizes.push((coarse.n, coarse.block_count()));
             levels.push(Level { p, pt, smoother });

@@ -130,15 +130,35 @@ fn tridiagonal_max_eigenvalue(a: &[f64], b: &[f64]) -> f64 {
     hi
 }
 
-impl Smoother {
-    pub fn new<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Self {
+/// D⁻¹ (scalar diagonal) and the estimate of ρ(D⁻¹A) of one level, shared by its smoother
+/// and the smoothing of its prolongator (one estimate per level and step).
+#[derive(Debug, Clone)]
+pub struct Spectrum {
+    pub inv_diag: Vec<f64>,
+    pub rho: f64,
+}
+
+impl Spectrum {
+    pub fn of<const D: usize>(a: &BlockCsr<D>, iterations: usize) -> Self {
         let mut diag = Vec::new();
         a.diagonal(&mut diag);
-        let inv: Vec<f64> = diag
+        let inv_diag: Vec<f64> = diag
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
             .collect();
-        let rho = spectral_radius(a, &inv, params.spectral_iterations);
+        let rho = spectral_radius(a, &inv_diag, iterations);
+        Self { inv_diag, rho }
+    }
+}
+
+impl Smoother {
+    pub fn new<const D: usize>(
+        a: &BlockCsr<D>,
+        params: &MultigridParams,
+        spectrum: &Spectrum,
+    ) -> Self {
+        let inv = spectrum.inv_diag.clone();
+        let rho = spectrum.rho;
         let mut s = Self {
             kind: params.smoother,
             inv_diag: inv,
