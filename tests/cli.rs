@@ -187,3 +187,46 @@ fn non_converged_solve_is_exit_3_and_keeps_earlier_output() {
     assert!(summary["status"].as_str().unwrap().starts_with("failed"));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Physics columns of steps.csv (everything but the wall-clock timings).
+fn physics_columns(steps: &str) -> Vec<String> {
+    steps
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let mut keep: Vec<&str> = f[..10].to_vec();
+            keep.extend_from_slice(&f[15..]);
+            keep.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn results_are_bit_identical_across_runs_and_thread_counts() {
+    // Reductions sum fixed chunks in a fixed order and rows are assembled independently,
+    // so neither the schedule nor the number of threads may change a single bit.
+    let mut outputs = Vec::new();
+    for (k, threads) in ["1", "2", "2"].iter().enumerate() {
+        let out = temp_dir(&format!("det{k}"));
+        let o = mph(&[
+            "--threads",
+            threads,
+            "run",
+            &case_2d(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--set",
+            "end_time=0.03",
+            "--set",
+            "output_interval=0.03",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+        let frame = std::fs::read(out.join("frames/particles_000030.vtu")).unwrap();
+        outputs.push((physics_columns(&steps), frame));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert_eq!(outputs[0], outputs[1], "1 vs 2 threads");
+    assert_eq!(outputs[1], outputs[2], "two runs with 2 threads");
+}
