@@ -32,18 +32,22 @@ impl<const D: usize> Domain<D> {
         })
     }
 
-    /// Wraps a position into [min, max) along periodic axes.
+    /// Wraps a position into [min, max) along periodic axes; returns the shift applied.
     #[inline]
-    pub fn wrap(&self, x: &mut Vector<D>) {
+    pub fn wrap(&self, x: &mut Vector<D>) -> Vector<D> {
+        let mut shift = [0.0; D];
         for k in 0..D {
             if self.periodic[k] {
                 let len = self.max[k] - self.min[k];
+                let old = x[k];
                 x[k] = self.min[k] + (x[k] - self.min[k]).rem_euclid(len);
                 if x[k] >= self.max[k] {
                     x[k] = self.min[k];
                 }
+                shift[k] = x[k] - old;
             }
         }
+        shift
     }
 
     pub fn any_periodic(&self) -> bool {

@@ -110,6 +110,9 @@ pub struct Particles<const D: usize> {
     pub strain: Vec<f64>,
     /// Pressure Ψ after the last solve (Pa).
     pub pressure: Vec<f64>,
+    /// Total shift applied by periodic wrapping (m): x + unwrap is the particle's path,
+    /// which the gravitational potential needs (it must not jump when a particle wraps).
+    pub unwrap: Vec<Vector<D>>,
 }
 
 impl<const D: usize> Particles<D> {
@@ -131,6 +134,7 @@ impl<const D: usize> Particles<D> {
         self.motion.push(motion);
         self.strain.push(0.0);
         self.pressure.push(0.0);
+        self.unwrap.push([0.0; D]);
     }
 
     pub fn fluid_count(&self) -> usize {
@@ -148,6 +152,7 @@ impl<const D: usize> Particles<D> {
         permute_vec(&mut self.id, order);
         permute_vec(&mut self.strain, order);
         permute_vec(&mut self.pressure, order);
+        permute_vec(&mut self.unwrap, order);
     }
 }
 

@@ -259,7 +259,8 @@ impl<const D: usize> Simulation<D> {
                     }
                 }
                 if let Some(d) = &self.domain {
-                    d.wrap(&mut p.x[i]);
+                    let shift = d.wrap(&mut p.x[i]);
+                    vecd::axpy(&mut p.unwrap[i], -1.0, &shift);
                 }
             }
             for w in &mut self.walls {

@@ -713,3 +713,42 @@ fn rotating_wall_has_speed_omega_r() {
     check_rotating_wall::<2>([0.0, 0.0, -2.0]);
     check_rotating_wall::<3>([0.5, -1.0, 2.0]);
 }
+
+// Gravity along a periodic axis (a fluid layer sliding along a fixed periodic floor, from
+// rest): the potential energy must follow the particles' unwrapped paths, so the energy
+// budget stays continuous instead of jumping by ρ V g L each time a particle wraps. The
+// known first-order symplectic-Euler term Δt g·(P − P0) is removed first (see the dam-break
+// test), which leaves a residual far below one wrap's jump.
+#[test]
+fn energy_budget_is_continuous_across_periodic_wrapping() {
+    let mut sim = build::<2>(
+        COUETTE,
+        &["gravity=[20.0, 0.0]", "block.1.velocity=[0.0, 0.0]"],
+    );
+    let e0 = sim.energies().mechanical();
+    let (p0, _) = fluid_momentum(&sim);
+    let g = sim.model.gravity;
+    let dt = sim.model.dt;
+    let jump = 1000.0 * sim.model.volume * 20.0 * 0.02;
+    let mut worst: f64 = 0.0;
+    for _ in 0..40 {
+        let r = sim.step().expect("step");
+        let (p, _) = fluid_momentum(&sim);
+        let residual = r.energies.mechanical() + sim.dissipated_total
+            - e0
+            - dt * vecd::dot(&g, &vecd::sub(&p, &p0));
+        worst = worst.max(residual.abs());
+    }
+    let wraps = sim.particles.unwrap.iter().filter(|u| u[0] != 0.0).count();
+    assert!(
+        wraps > 0,
+        "the test must make particles cross the periodic boundary"
+    );
+    println!("periodic budget: {wraps} particles wrapped, worst residual {worst:.3e} J/m, one wrap would jump {jump:.3e}");
+    // Observed 3.9e-5 (10 % of one jump; the implicit step's numerical dissipation) while 17
+    // wraps without the fix would add 17 jumps.
+    assert!(
+        worst < 0.25 * jump,
+        "budget residual {worst} vs wrap jump {jump}"
+    );
+}
