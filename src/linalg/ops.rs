@@ -77,3 +77,41 @@ pub fn sub_into(x: &[f64], y: &[f64], z: &mut [f64]) {
 pub fn all_finite(x: &[f64]) -> bool {
     x.par_chunks(CHUNK).all(|c| c.iter().all(|v| v.is_finite()))
 }
+
+/// Applies `f(y_i, a_i, b_i)` elementwise over fixed chunks, in parallel above one chunk.
+fn zip3_mut(y: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(&mut f64, f64, f64) + Sync) {
+    if y.len() <= CHUNK {
+        for ((yi, ai), bi) in y.iter_mut().zip(a).zip(b) {
+            f(yi, *ai, *bi);
+        }
+        return;
+    }
+    y.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(yc, (ac, bc))| {
+            for ((yi, ai), bi) in yc.iter_mut().zip(ac).zip(bc) {
+                f(yi, *ai, *bi);
+            }
+        });
+}
+
+/// x ← x + ω (r ∘ s) (a diagonally scaled correction).
+pub fn add_scaled(x: &mut [f64], omega: f64, r: &[f64], s: &[f64]) {
+    zip3_mut(x, r, s, |xi, ri, si| *xi += omega * ri * si);
+}
+
+/// d ← c1 d + c2 (r ∘ s) (the Chebyshev direction update).
+pub fn chebyshev_direction(d: &mut [f64], c1: f64, c2: f64, r: &[f64], s: &[f64]) {
+    zip3_mut(d, r, s, |di, ri, si| *di = c1 * *di + c2 * ri * si);
+}
+
+/// r ← b − r (turns A x into the residual).
+pub fn residual_from_product(b: &[f64], r: &mut [f64]) {
+    if r.len() <= CHUNK {
+        r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
+        return;
+    }
+    r.par_chunks_mut(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .for_each(|(rc, bc)| rc.iter_mut().zip(bc).for_each(|(ri, bi)| *ri = bi - *ri));
+}

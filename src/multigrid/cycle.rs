@@ -4,7 +4,7 @@
 use super::hierarchy::{LevelWork, Multigrid};
 use super::params::Cycle;
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::Preconditioner;
+use crate::linalg::{ops, Preconditioner};
 
 /// Binds a hierarchy to the fine matrix it was built for (the fine matrix is not copied).
 pub struct MgPreconditioner<'a, const D: usize> {
@@ -48,26 +48,18 @@ fn cycle<const D: usize>(
     x.fill(0.0);
     level.smoother.apply(a, b, x, true, w);
     a.spmv(x, &mut w.r);
-    for (ri, bi) in w.r.iter_mut().zip(b) {
-        *ri = bi - *ri;
-    }
+    ops::residual_from_product(b, &mut w.r);
     level.pt.spmv(&w.r, &mut w.bc);
     cycle(mg, coarse_op, k + 1, deeper, &w.bc, &mut w.xc);
     if mg.params.cycle == Cycle::W && k + 1 < mg.levels.len() {
         // Second coarse correction: B_c = 2B − B A_c B, still symmetric.
         coarse_op.spmv(&w.xc, &mut w.rc);
-        for (ri, bi) in w.rc.iter_mut().zip(&w.bc) {
-            *ri = bi - *ri;
-        }
+        ops::residual_from_product(&w.bc, &mut w.rc);
         cycle(mg, coarse_op, k + 1, deeper, &w.rc, &mut w.ec);
-        for (xi, ei) in w.xc.iter_mut().zip(&w.ec) {
-            *xi += ei;
-        }
+        ops::axpy(1.0, &w.ec, &mut w.xc);
     }
     // x += P x_c, reusing r as the prolongated correction.
     level.p.spmv(&w.xc, &mut w.r);
-    for (xi, ci) in x.iter_mut().zip(&w.r) {
-        *xi += ci;
-    }
+    ops::axpy(1.0, &w.r, x);
     level.smoother.apply(a, b, x, false, w);
 }

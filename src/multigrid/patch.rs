@@ -236,9 +236,7 @@ impl PatchSmoother {
             r.copy_from_slice(b);
         } else {
             a.spmv(x, r);
-            for (ri, bi) in r.iter_mut().zip(b) {
-                *ri = bi - *ri;
-            }
+            ops::residual_from_product(b, r);
         }
         self.apply_inverse::<D>(r, z, local);
         ops::axpy(self.omega, z, x);

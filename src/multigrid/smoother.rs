@@ -223,9 +223,7 @@ impl Smoother {
                 r.copy_from_slice(b);
             } else {
                 a.spmv(x, r);
-                for (ri, bi) in r.iter_mut().zip(b) {
-                    *ri = bi - *ri;
-                }
+                ops::residual_from_product(b, r);
             }
         };
         match self.kind {
@@ -234,9 +232,7 @@ impl Smoother {
                 for _ in 0..self.sweeps {
                     residual(x, r, zero);
                     zero = false;
-                    for ((xi, ri), di) in x.iter_mut().zip(r.iter()).zip(&self.inv_diag) {
-                        *xi += self.omega * ri * di;
-                    }
+                    ops::add_scaled(x, self.omega, r, &self.inv_diag);
                 }
             }
             SmootherKind::Chebyshev => {
@@ -246,13 +242,9 @@ impl Smoother {
                 let sigma = theta / delta;
                 let mut rho_old = 1.0 / sigma;
                 residual(x, r, x_is_zero);
-                for ((di, ri), inv) in d.iter_mut().zip(r.iter()).zip(&self.inv_diag) {
-                    *di = ri * inv / theta;
-                }
+                ops::chebyshev_direction(d, 0.0, 1.0 / theta, r, &self.inv_diag);
                 for k in 0..self.degree {
-                    for (xi, di) in x.iter_mut().zip(d.iter()) {
-                        *xi += di;
-                    }
+                    ops::axpy(1.0, d, x);
                     if k + 1 == self.degree {
                         break;
                     }
@@ -260,9 +252,7 @@ impl Smoother {
                     let rho = 1.0 / (2.0 * sigma - rho_old);
                     let c1 = rho * rho_old;
                     let c2 = 2.0 * rho / delta;
-                    for ((di, ri), inv) in d.iter_mut().zip(r.iter()).zip(&self.inv_diag) {
-                        *di = c1 * *di + c2 * ri * inv;
-                    }
+                    ops::chebyshev_direction(d, c1, c2, r, &self.inv_diag);
                     rho_old = rho;
                 }
             }
