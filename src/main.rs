@@ -85,6 +85,9 @@ enum Command {
         set: Vec<String>,
         #[arg(long)]
         quiet: bool,
+        /// Also write each compared system (Matrix Market) for `mph solve-system`.
+        #[arg(long)]
+        dump_systems: bool,
     },
 }
 
@@ -166,8 +169,10 @@ fn main() -> ExitCode {
             out,
             set,
             quiet,
+            dump_systems,
         } => {
             let opts = ScalingOptions {
+                dump_systems,
                 case_path: case,
                 spacings,
                 solvers,

@@ -22,6 +22,9 @@ pub struct ScalingOptions {
     pub out_dir: PathBuf,
     pub overrides: Vec<String>,
     pub quiet: bool,
+    /// Also write each compared system as `DIR/system_l<spacing>/` (Matrix Market, like
+    /// `--dump-system`), for `mph solve-system`.
+    pub dump_systems: bool,
 }
 
 /// One solve of the study.
@@ -106,8 +109,8 @@ pub fn run_scaling(opts: &ScalingOptions) -> Result<Vec<ScalingRow>, MphError> {
         over.push("output_interval=0".into());
         let case = load_case(&opts.case_path, &over)?;
         let new_rows = match case.dimension {
-            2 => study_spacing::<2>(&case, &file, at_time, &methods, opts.quiet)?,
-            _ => study_spacing::<3>(&case, &file, at_time, &methods, opts.quiet)?,
+            2 => study_spacing::<2>(&case, &file, at_time, &methods, opts)?,
+            _ => study_spacing::<3>(&case, &file, at_time, &methods, opts)?,
         };
         rows.extend(new_rows);
         write_csv(&opts.out_dir.join("scaling.csv"), &rows)
@@ -124,8 +127,9 @@ fn study_spacing<const D: usize>(
     file: &str,
     at_time: f64,
     methods: &[Method],
-    quiet: bool,
+    opts: &ScalingOptions,
 ) -> Result<Vec<ScalingRow>, MphError> {
+    let quiet = opts.quiet;
     let mut sim: Simulation<D> = build_simulation(case, file)?;
     let target_step = ((at_time / case.time_step).round() as usize).max(1);
     let start = Instant::now();
@@ -143,6 +147,7 @@ fn study_spacing<const D: usize>(
         }
     }
     sim.prepare_step()?;
+    let mut solution: Option<Vec<f64>> = None;
     let cells = sim.row_cells();
     let (a, b) = sim.system();
     let mut rows = Vec::new();
@@ -152,13 +157,16 @@ fn study_spacing<const D: usize>(
         let mut x = sim.last_x0.clone();
         let res = solver.solve(a, &cells, b, &mut x);
         let (iterations, rel_residual, setup, solve, converged) = match res {
-            Ok(r) => (
-                r.iterations,
-                r.rel_residual,
-                r.setup_seconds,
-                r.solve_seconds,
-                true,
-            ),
+            Ok(r) => {
+                solution.get_or_insert_with(|| x.clone());
+                (
+                    r.iterations,
+                    r.rel_residual,
+                    r.setup_seconds,
+                    r.solve_seconds,
+                    true,
+                )
+            }
             Err(crate::linalg::CgError::NotConverged {
                 iterations,
                 rel_residual,
@@ -193,6 +201,13 @@ fn study_spacing<const D: usize>(
             }
         }
         rows.push(row);
+    }
+    if opts.dump_systems {
+        let dir = opts.out_dir.join(format!("system_l{:e}", case.spacing));
+        // x.mtx: the first converged solution (the initial guess if none converged).
+        let x = solution.as_deref().unwrap_or(&sim.last_x0);
+        crate::io::run_output::dump_system_to(&sim, &dir, target_step, x)
+            .map_err(|e| RunError::new(format!("writing {}: {e}", dir.display())))?;
     }
     Ok(rows)
 }

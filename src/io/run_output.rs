@@ -122,7 +122,18 @@ pub fn dump_system<const D: usize>(
     step: usize,
 ) -> io::Result<PathBuf> {
     let dir = out_dir.join(format!("system_{step}"));
-    std::fs::create_dir_all(&dir)?;
+    dump_system_to(sim, &dir, step, &sim.last_x)?;
+    Ok(dir)
+}
+
+/// Writes the current system (of step `step`) into `dir`, with `x` as its solution.
+pub fn dump_system_to<const D: usize>(
+    sim: &Simulation<D>,
+    dir: &Path,
+    step: usize,
+    x: &[f64],
+) -> io::Result<()> {
+    std::fs::create_dir_all(dir)?;
     let (a, b) = sim.system();
     let n = a.scalar_rows();
     let about = format!(
@@ -134,7 +145,7 @@ pub fn dump_system<const D: usize>(
     write_mtx_coordinate(&dir.join("A.mtx"), n, n, &a.scalar_triplets(), &about)?;
     write_mtx_vector(&dir.join("b.mtx"), b, &about)?;
     write_mtx_vector(&dir.join("x0.mtx"), &sim.last_x0, &about)?;
-    write_mtx_vector(&dir.join("x.mtx"), &sim.last_x, &about)?;
+    write_mtx_vector(&dir.join("x.mtx"), x, &about)?;
     super::atomic::write_atomic(&dir.join("rows.csv"), |w| {
         writeln!(
             w,
@@ -164,6 +175,5 @@ pub fn dump_system<const D: usize>(
             }
         }
         Ok(())
-    })?;
-    Ok(dir)
+    })
 }

@@ -50,7 +50,7 @@ pub struct MultigridParams {
     pub chebyshev_ratio: f64,
     pub cycle: Cycle,
     /// Smooth the piecewise-constant bucket prolongator once: P = (I − ω D⁻¹A) P₀ with
-    /// ω = 4/(3ρ(D⁻¹A)), on the first `smoothed_levels` transfers.
+    /// ω = 4/(3ρ(D⁻¹A)), on the first `smoothed_levels` transfers (usize::MAX: all).
     pub smoothed_levels: usize,
     /// Solve directly once a level has at most this many block rows.
     pub coarsest_size: usize,
@@ -87,18 +87,21 @@ impl MultigridParams {
     pub fn patch_w() -> Self {
         Self {
             smoother: SmootherKind::Chebyshev,
-            smoothed_levels: 1,
+            smoothed_levels: usize::MAX,
             cycle: Cycle::W,
             patch_smoother: true,
             ..Self::paper()
         }
     }
 
-    /// Smoothed bucket prolongator with Chebyshev smoothing (solver-notes.md).
+    /// Smoothed bucket prolongator (on every level) with Chebyshev smoothing
+    /// (solver-notes.md). Smoothing only the finest transfer lets the counts grow again once
+    /// the hierarchy is deep (86 → 102 iterations from l = 1.25e-4 to 6.25e-5 at step 1;
+    /// 80 → 81 when every transfer is smoothed).
     pub fn smoothed_chebyshev() -> Self {
         Self {
             smoother: SmootherKind::Chebyshev,
-            smoothed_levels: 1,
+            smoothed_levels: usize::MAX,
             ..Self::paper()
         }
     }
