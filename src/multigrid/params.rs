@@ -98,9 +98,12 @@ impl MultigridParams {
     /// (solver-notes.md). Smoothing only the finest transfer lets the counts grow again once
     /// the hierarchy is deep (86 → 102 iterations from l = 1.25e-4 to 6.25e-5 at step 1;
     /// 80 → 81 when every transfer is smoothed).
+    /// Degree 4 rather than 3: at t = 0.2 s of the dam break 46/46/49 iterations instead of
+    /// 56/57/60 (l = 1e-3, 5e-4, 2.5e-4) for the same or less time.
     pub fn smoothed_chebyshev() -> Self {
         Self {
             smoother: SmootherKind::Chebyshev,
+            chebyshev_degree: 4,
             smoothed_levels: usize::MAX,
             ..Self::paper()
         }
