@@ -186,20 +186,7 @@ fn main() -> ExitCode {
                     if !quiet {
                         println!("{SCALING_HEADER}");
                         for r in &rows {
-                            println!(
-                                "{:e},{},{},{},{},{:.2e},{:.4},{:.4},{:.0},{},{}",
-                                r.spacing,
-                                r.n_fluid,
-                                r.unknowns,
-                                r.solver,
-                                r.iterations,
-                                r.rel_residual,
-                                r.setup_seconds,
-                                r.solve_seconds,
-                                r.peak_rss_mb,
-                                r.step,
-                                r.converged
-                            );
+                            println!("{}", r.csv_line());
                         }
                         println!("mph: wrote {}/scaling.csv and scaling.png", out.display());
                     }

@@ -216,22 +216,28 @@ fn write_csv(path: &Path, rows: &[ScalingRow]) -> std::io::Result<()> {
     write_atomic(path, |w| {
         writeln!(w, "{SCALING_HEADER}")?;
         for r in rows {
-            writeln!(
-                w,
-                "{:e},{},{},{},{},{:e},{:e},{:e},{:.1},{},{}",
-                r.spacing,
-                r.n_fluid,
-                r.unknowns,
-                r.solver,
-                r.iterations,
-                r.rel_residual,
-                r.setup_seconds,
-                r.solve_seconds,
-                r.peak_rss_mb,
-                r.step,
-                r.converged
-            )?;
+            writeln!(w, "{}", r.csv_line())?;
         }
         Ok(())
     })
+}
+
+impl ScalingRow {
+    /// The row as a line of `scaling.csv` (columns of [`SCALING_HEADER`]).
+    pub fn csv_line(&self) -> String {
+        format!(
+            "{:e},{},{},{},{},{:e},{:e},{:e},{:.1},{},{}",
+            self.spacing,
+            self.n_fluid,
+            self.unknowns,
+            self.solver,
+            self.iterations,
+            self.rel_residual,
+            self.setup_seconds,
+            self.solve_seconds,
+            self.peak_rss_mb,
+            self.step,
+            self.converged
+        )
+    }
 }
