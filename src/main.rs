@@ -62,6 +62,16 @@ enum Command {
         #[arg(long)]
         verbose: bool,
     },
+    /// Redraw scaling.png from one or more scaling.csv files.
+    PlotScaling {
+        /// scaling.csv files (rows are concatenated).
+        #[arg(required = true)]
+        csv: Vec<PathBuf>,
+        #[arg(long, default_value = "scaling.png")]
+        out: PathBuf,
+        #[arg(long, default_value = "CG iterations to |r|/|b| < 1e-6")]
+        title: String,
+    },
     /// The paper's Fig. 3 study: iterations of each solver on the same system, per spacing.
     Scaling {
         case: PathBuf,
@@ -161,6 +171,25 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => report(&e),
         },
+        Command::PlotScaling { csv, out, title } => {
+            let mut rows = Vec::new();
+            for path in &csv {
+                match mph::scaling::read_csv(path) {
+                    Ok(r) => rows.extend(r),
+                    Err(e) => {
+                        eprintln!("mph: {e}");
+                        return ExitCode::from(EXIT_INPUT as u8);
+                    }
+                }
+            }
+            match mph::plot::scaling_plot(&out, &rows, &title) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("mph: cannot draw {}: {e}", out.display());
+                    ExitCode::from(mph::error::EXIT_RUN as u8)
+                }
+            }
+        }
         Command::Scaling {
             case,
             spacings,

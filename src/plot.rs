@@ -1,12 +1,11 @@
 //! PNG plots (plotters): the scaling study's iterations against particle spacing.
 
-use crate::case::Case;
 use crate::scaling::ScalingRow;
 use plotters::prelude::*;
 use std::path::Path;
 
 /// Iterations vs spacing (log x), one line per solver: the paper's Fig. 3.
-pub fn scaling_plot(path: &Path, rows: &[ScalingRow], case: &Case) -> Result<(), String> {
+pub fn scaling_plot(path: &Path, rows: &[ScalingRow], title: &str) -> Result<(), String> {
     let mut solvers: Vec<&str> = Vec::new();
     for r in rows {
         if !solvers.contains(&r.solver.as_str()) {
@@ -28,12 +27,8 @@ pub fn scaling_plot(path: &Path, rows: &[ScalingRow], case: &Case) -> Result<(),
     }
     let root = BitMapBackend::new(path, (900, 620)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let title = format!(
-        "{}D dam break: CG iterations to |r|/|b| < {:e}",
-        case.dimension, case.solver.tolerance
-    );
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
+        .caption(title, ("sans-serif", 22))
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(64)

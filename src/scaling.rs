@@ -116,7 +116,11 @@ pub fn run_scaling(opts: &ScalingOptions) -> Result<Vec<ScalingRow>, MphError> {
         write_csv(&opts.out_dir.join("scaling.csv"), &rows)
             .map_err(|e| RunError::new(format!("writing scaling.csv: {e}")))?;
     }
-    if let Err(e) = crate::plot::scaling_plot(&opts.out_dir.join("scaling.png"), &rows, &base) {
+    let title = format!(
+        "{}D, t = {at_time} s: CG iterations to |r|/|b| < {:e}",
+        base.dimension, base.solver.tolerance
+    );
+    if let Err(e) = crate::plot::scaling_plot(&opts.out_dir.join("scaling.png"), &rows, &title) {
         eprintln!("mph: warning: scaling.png not written: {e}");
     }
     Ok(rows)
@@ -220,6 +224,34 @@ fn write_csv(path: &Path, rows: &[ScalingRow]) -> std::io::Result<()> {
         }
         Ok(())
     })
+}
+
+/// Reads a `scaling.csv` back (e.g. to plot rows gathered from several runs).
+pub fn read_csv(path: &Path) -> Result<Vec<ScalingRow>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut rows = Vec::new();
+    for (k, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || format!("{}:{}: malformed row", path.display(), k + 1);
+        if f.len() < 11 {
+            return Err(bad());
+        }
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad());
+        rows.push(ScalingRow {
+            spacing: num(0)?,
+            n_fluid: num(1)? as usize,
+            unknowns: num(2)? as usize,
+            solver: f[3].to_string(),
+            iterations: num(4)? as usize,
+            rel_residual: num(5)?,
+            setup_seconds: num(6)?,
+            solve_seconds: num(7)?,
+            peak_rss_mb: num(8)?,
+            step: num(9)? as usize,
+            converged: f[10] == "true",
+        });
+    }
+    Ok(rows)
 }
 
 impl ScalingRow {
