@@ -158,23 +158,32 @@ impl LinearSolver {
         let mut hierarchy;
         let mut mg_pre;
         let mut levels = 0;
+        let mut build_failed = false;
         let precond: &mut dyn crate::linalg::Preconditioner = match (self.method, &self.multigrid) {
             (Method::Cg, _) => &mut identity,
             (Method::JacobiCg, _) => {
                 self.jacobi.update(a);
                 &mut self.jacobi
             }
-            (_, Some(params)) => {
-                hierarchy = Multigrid::build(a, cells, params)
-                    .map_err(|_| CgError::NotPositiveDefinite { iterations: 0 })?;
-                levels = hierarchy.levels.len() + 1;
-                self.last_hierarchy = Some(hierarchy.to_string());
-                mg_pre = MgPreconditioner {
-                    fine: a,
-                    mg: &mut hierarchy,
-                };
-                &mut mg_pre
-            }
+            (_, Some(params)) => match Multigrid::build(a, cells, params) {
+                Ok(h) => {
+                    hierarchy = h;
+                    levels = hierarchy.levels.len() + 1;
+                    self.last_hierarchy = Some(hierarchy.to_string());
+                    mg_pre = MgPreconditioner {
+                        fine: a,
+                        mg: &mut hierarchy,
+                    };
+                    &mut mg_pre
+                }
+                Err(_) => {
+                    // A coarse or patch factorisation was not positive definite (round-off
+                    // on a nearly singular block): this step falls back to Jacobi-CG.
+                    build_failed = true;
+                    self.jacobi.update(a);
+                    &mut self.jacobi
+                }
+            },
             (_, None) => &mut identity,
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
@@ -189,6 +198,10 @@ impl LinearSolver {
             x.copy_from_slice(&x0);
             self.jacobi.update(a);
             result = cg(a, &mut self.jacobi, b, x, &self.params, &mut self.workspace);
+            self.fallbacks += 1;
+            fallback = true;
+        }
+        if build_failed {
             self.fallbacks += 1;
             fallback = true;
         }

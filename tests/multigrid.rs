@@ -243,3 +243,36 @@ fn synthetic_laplacian_iterations_do_not_grow_with_size() {
     );
     assert!((m2 as f64) < 1.5 * m0 as f64 && m2 < 30, "{counts:?}");
 }
+
+#[test]
+fn a_cycle_that_loses_definiteness_falls_back_to_jacobi_cg() {
+    // Jacobi damping 1.9 with ρ(D⁻¹A) ≈ 5 amplifies the top of the spectrum ~8×: the cycle is
+    // indefinite and CG breaks down. The solver must still deliver the solution, flagged.
+    use mph::solver::{LinearSolver, Method};
+    let mut sim = build::<2>(DAM_BREAK_2D, &[]);
+    run_steps(&mut sim, 2);
+    sim.prepare_step().expect("prepared step");
+    let cells = sim.row_cells();
+    let (a, b) = sim.system();
+    let params = MultigridParams {
+        damping: Some(1.9),
+        ..MultigridParams::paper()
+    };
+    let cg_params = CgParams {
+        tolerance: 1e-8,
+        max_iterations: 5000,
+    };
+    let mut solver = LinearSolver::new(Method::Mgcg, cg_params, Some(params));
+    let mut x = sim.last_x0.clone();
+    let report = solver
+        .solve(a, &cells, b, &mut x)
+        .expect("solved by the fallback");
+    assert!(report.fallback, "the fallback must be reported");
+    assert_eq!(solver.fallbacks, 1);
+    assert!(report.rel_residual < 1e-8);
+    // And the default damping does not need it.
+    let mut solver = LinearSolver::new(Method::Mgcg, cg_params, None);
+    let mut x = sim.last_x0.clone();
+    let report = solver.solve(a, &cells, b, &mut x).expect("converges");
+    assert!(!report.fallback);
+}
