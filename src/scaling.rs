@@ -89,6 +89,14 @@ pub fn run_scaling(opts: &ScalingOptions) -> Result<Vec<ScalingRow>, MphError> {
             InputError::new("--spacings", None, "give positive spacings, e.g. 1e-3,5e-4").into(),
         );
     }
+    if base.dimension == 3 && methods.contains(&Method::PatchMgcg) {
+        return Err(InputError::new(
+            "--solvers",
+            None,
+            "patch-mgcg is available in 2D only (3D vertex patches hold ~1,000 unknowns)",
+        )
+        .into());
+    }
     let dt_per_l = base.time_step / base.spacing;
     let at_time = opts.at_time.unwrap_or(base.end_time);
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| {

@@ -148,13 +148,22 @@ pub fn build_simulation<const D: usize>(
             format!("unknown initial guess `{}`", case.solver.initial_guess),
         )
     })?;
+    let mg = multigrid_params(method, &case.multigrid);
+    if D == 3 && mg.as_ref().is_some_and(|p| p.patch_smoother) {
+        // A 3D vertex patch (8 cells) holds ~1,000 unknowns: dense factors of every patch
+        // would take gigabytes already at l = 1e-3.
+        return Err(err(
+            "solver.method",
+            "the vertex-patch smoother (patch-mgcg, multigrid.patch_smoother) is available in 2D only; use sa-cheb-mgcg in 3D".into(),
+        ));
+    }
     let solver = LinearSolver::new(
         method,
         CgParams {
             tolerance: case.solver.tolerance,
             max_iterations: case.solver.max_iterations,
         },
-        multigrid_params(method, &case.multigrid),
+        mg,
     );
     Simulation::new(model, particles, walls, domain, solver, initial_guess).map_err(MphError::Run)
 }

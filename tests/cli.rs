@@ -230,3 +230,23 @@ fn results_are_bit_identical_across_runs_and_thread_counts() {
     assert_eq!(outputs[0], outputs[1], "1 vs 2 threads");
     assert_eq!(outputs[1], outputs[2], "two runs with 2 threads");
 }
+
+#[test]
+fn patch_smoother_in_3d_is_refused_with_exit_2() {
+    let case = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("cases/dam_break_3d.toml")
+        .display()
+        .to_string();
+    let out = temp_dir("patch3d");
+    let o = mph(&[
+        "run",
+        &case,
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "solver.method=patch-mgcg",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("solver.method"));
+    assert!(!out.exists());
+}
