@@ -237,18 +237,7 @@ fn solve_system_command(
 ) -> Result<(), MphError> {
     use mph::error::InputError;
     use mph::solver::Method;
-    let methods = solvers
-        .iter()
-        .map(|s| {
-            Method::from_name(s).ok_or_else(|| {
-                MphError::Input(InputError::new(
-                    "--solvers",
-                    None,
-                    format!("unknown solver `{s}`"),
-                ))
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let methods = Method::parse_list(solvers)?;
     let mut table = toml::Table::new();
     for kv in mg {
         let (k, v) = kv.split_once('=').ok_or_else(|| {

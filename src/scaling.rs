@@ -64,26 +64,7 @@ pub fn peak_rss_mb() -> f64 {
 pub fn run_scaling(opts: &ScalingOptions) -> Result<Vec<ScalingRow>, MphError> {
     let file = opts.case_path.display().to_string();
     let base = load_case(&opts.case_path, &opts.overrides)?;
-    let methods: Vec<Method> = opts
-        .solvers
-        .iter()
-        .map(|s| {
-            Method::from_name(s).ok_or_else(|| {
-                MphError::Input(InputError::new(
-                    "--solvers",
-                    None,
-                    format!(
-                        "unknown solver `{s}`; known: {}",
-                        Method::ALL
-                            .iter()
-                            .map(|m| m.name())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                ))
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let methods = Method::parse_list(&opts.solvers)?;
     if opts.spacings.is_empty() || opts.spacings.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
         return Err(
             InputError::new("--spacings", None, "give positive spacings, e.g. 1e-3,5e-4").into(),

@@ -47,6 +47,23 @@ impl Method {
         Method::ALL.iter().copied().find(|m| m.name() == name)
     }
 
+    /// Parses a `--solvers` list; an unknown name is an input error listing the known ones.
+    pub fn parse_list(names: &[String]) -> Result<Vec<Method>, crate::error::InputError> {
+        names
+            .iter()
+            .map(|s| {
+                Method::from_name(s).ok_or_else(|| {
+                    let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                    crate::error::InputError::new(
+                        "--solvers",
+                        None,
+                        format!("unknown solver `{s}`; known: {}", known.join(", ")),
+                    )
+                })
+            })
+            .collect()
+    }
+
     /// The multigrid preset of this method, if it is a multigrid method.
     pub fn multigrid_preset(&self) -> Option<MultigridParams> {
         match self {
