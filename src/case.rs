@@ -759,7 +759,7 @@ impl Case {
         let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
         let m = &self.multigrid;
         if let Some(s) = &m.smoother {
-            if !["jacobi", "l1-jacobi", "chebyshev"].contains(&s.as_str()) {
+            if crate::multigrid::SmootherKind::from_name(s).is_none() {
                 return Err(fail(
                     "multigrid.smoother",
                     format!("unknown smoother {s:?}; known: jacobi, l1-jacobi, chebyshev"),

@@ -233,3 +233,14 @@ impl LinearSolver {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn case_validation_knows_exactly_the_solvers_that_exist() {
+        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+        assert_eq!(names, crate::case::KNOWN_SOLVERS);
+    }
+}

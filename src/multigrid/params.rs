@@ -7,7 +7,7 @@ pub enum SmootherKind {
     /// damping is ω = 4 / (3 ρ(D⁻¹A)), ρ from power iteration: the textbook ω = 2/3 diverges
     /// here because ρ(D⁻¹A) ≈ 5 (solver-notes.md).
     Jacobi,
-    /// l1-Jacobi: divide by Σ_j |a_ij| (convergent for any SPD matrix with ω ≤ 1... 2).
+    /// l1-Jacobi: divide by Σ_j |a_ij| (ρ(D_l1⁻¹A) ≤ 1, so convergent for any SPD A and ω < 2).
     L1Jacobi,
     /// Chebyshev polynomial in D⁻¹A of the given degree on [ρ/ratio, ρ].
     Chebyshev,

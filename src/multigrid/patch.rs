@@ -39,11 +39,6 @@ impl PatchSmoother {
         self.factors.len()
     }
 
-    /// Mean number of unknowns per patch.
-    pub fn mean_patch_size<const D: usize>(&self) -> f64 {
-        self.rows.len() as f64 * D as f64 / self.patch_count().max(1) as f64
-    }
-
     /// Builds and factors the patches of `a`, whose row i lies in cell `cells[i]`.
     /// `damping` None: ω from a power-iteration estimate of λ_max(M⁻¹A) (ω = 1/λ_max).
     pub fn new<const D: usize>(

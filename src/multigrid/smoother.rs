@@ -157,7 +157,7 @@ impl Smoother {
         params: &MultigridParams,
         spectrum: &Spectrum,
     ) -> Self {
-        let inv = spectrum.inv_diag.clone();
+        let inv = spectrum.inv_diag.clone(); // l1-Jacobi replaces it below
         let rho = spectrum.rho;
         let mut s = Self {
             kind: params.smoother,
@@ -196,14 +196,6 @@ impl Smoother {
             }
         }
         s
-    }
-
-    /// Number of SpMVs with this level's matrix per application (for work estimates).
-    pub fn spmv_count(&self) -> usize {
-        match self.kind {
-            SmootherKind::Jacobi | SmootherKind::L1Jacobi => self.sweeps,
-            SmootherKind::Chebyshev => self.degree,
-        }
     }
 
     /// Improves x for A x = b. `x_is_zero` skips the first residual's SpMV.
