@@ -8,6 +8,7 @@
 // Index loops over the D components read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod bench;
 pub mod case;
 pub mod error;
 pub mod io;

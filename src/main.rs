@@ -1,6 +1,7 @@
 //! The `mph` command line (interface.md).
 
 use clap::{Parser, Subcommand};
+use mph::bench::{format_row, run_bench, table_header, BenchOptions};
 use mph::error::{MphError, EXIT_INPUT};
 use mph::run::{run, RunOptions};
 use mph::scaling::{run_scaling, ScalingOptions, SCALING_HEADER};
@@ -98,6 +99,28 @@ enum Command {
         /// Also write each compared system (Matrix Market) for `mph solve-system`.
         #[arg(long)]
         dump_systems: bool,
+    },
+    /// Cost per fluid particle per step by phase, per spacing and thread count, with the
+    /// fine-matrix product's memory bandwidth next to a stream copy's.
+    Bench {
+        case: PathBuf,
+        /// Particle spacings (m), comma-separated; Δt/l is kept as in the case (default: the
+        /// case's spacing).
+        #[arg(long, value_delimiter = ',')]
+        spacings: Vec<f64>,
+        /// Thread counts to run each spacing with.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads_list: Vec<usize>,
+        /// Simulated end time (default: the case's).
+        #[arg(long)]
+        end_time: Option<f64>,
+        /// Also write DIR/bench.csv.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        #[arg(long)]
+        quiet: bool,
     },
 }
 
@@ -218,6 +241,39 @@ fn main() -> ExitCode {
                             println!("{}", r.csv_line());
                         }
                         println!("mph: wrote {}/scaling.csv and scaling.png", out.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
+            }
+        }
+        Command::Bench {
+            case,
+            spacings,
+            threads_list,
+            end_time,
+            out,
+            set,
+            quiet,
+        } => {
+            let opts = BenchOptions {
+                case_path: case,
+                overrides: set,
+                spacings,
+                threads: threads_list,
+                end_time,
+                out_dir: out,
+                quiet,
+            };
+            match run_bench(&opts) {
+                Ok(rows) => {
+                    println!(
+                        "µs per fluid particle per step (mean over the run; median of steps);"
+                    );
+                    println!("solveS/setupS: solve/setup per step in fine-SpMV equivalents; SpMV/copy in GB/s");
+                    println!("{}", table_header());
+                    for r in &rows {
+                        println!("{}", format_row(r));
                     }
                     ExitCode::SUCCESS
                 }

@@ -3,8 +3,10 @@
 //! [`Preconditioner`](crate::linalg::Preconditioner); the physics does not change.
 
 use crate::case::MultigridSpec;
+use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi};
 use crate::multigrid::{Cycle, MgPreconditioner, Multigrid, MultigridParams, SmootherKind};
+use std::any::Any;
 use std::time::Instant;
 
 /// The solvers `mph` offers.
@@ -146,6 +148,41 @@ pub struct LinearSolver {
     pub last_hierarchy: Option<String>,
     /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).
     pub fallbacks: usize,
+    upper: UpperTriangle,
+}
+
+/// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
+/// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
+/// Type-erased because the solver serves 2D and 3D matrices.
+#[derive(Default)]
+struct UpperTriangle(Option<Box<dyn Any + Send + Sync>>);
+
+impl UpperTriangle {
+    fn assign<const D: usize>(&mut self, a: &BlockCsr<D>) -> &SymmetricBlockCsr<D> {
+        if !matches!(&self.0, Some(b) if b.is::<SymmetricBlockCsr<D>>()) {
+            self.0 = Some(Box::new(SymmetricBlockCsr::<D>::default()));
+        }
+        let sym = self
+            .0
+            .as_mut()
+            .and_then(|b| b.downcast_mut::<SymmetricBlockCsr<D>>())
+            .expect("storage of dimension D was just created");
+        sym.assign_upper(a);
+        sym
+    }
+}
+
+impl Clone for UpperTriangle {
+    /// Work storage only: a clone starts empty.
+    fn clone(&self) -> Self {
+        Self(None)
+    }
+}
+
+impl std::fmt::Debug for UpperTriangle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("UpperTriangle")
+    }
 }
 
 impl LinearSolver {
@@ -158,6 +195,7 @@ impl LinearSolver {
             jacobi: Jacobi::default(),
             last_hierarchy: None,
             fallbacks: 0,
+            upper: UpperTriangle::default(),
         }
     }
 
@@ -171,6 +209,7 @@ impl LinearSolver {
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
         let t0 = Instant::now();
+        let upper = self.upper.assign(a);
         let mut identity = Identity;
         let mut hierarchy;
         let mut mg_pre;
@@ -188,7 +227,7 @@ impl LinearSolver {
                     levels = hierarchy.levels.len() + 1;
                     self.last_hierarchy = Some(hierarchy.to_string());
                     mg_pre = MgPreconditioner {
-                        fine: a,
+                        fine: upper,
                         mg: &mut hierarchy,
                     };
                     &mut mg_pre
@@ -206,7 +245,7 @@ impl LinearSolver {
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let x0 = if levels > 0 { x.to_vec() } else { Vec::new() };
-        let mut result = cg(a, precond, b, x, &self.params, &mut self.workspace);
+        let mut result = cg(upper, precond, b, x, &self.params, &mut self.workspace);
         let mut fallback = false;
         if levels > 0 && matches!(result, Err(CgError::NotPositiveDefinite { .. })) {
             // The spectral estimates behind the smoother damping are lower bounds; if one
@@ -214,7 +253,14 @@ impl LinearSolver {
             // (always SPD) instead of failing the run, and count it.
             x.copy_from_slice(&x0);
             self.jacobi.update(a);
-            result = cg(a, &mut self.jacobi, b, x, &self.params, &mut self.workspace);
+            result = cg(
+                upper,
+                &mut self.jacobi,
+                b,
+                x,
+                &self.params,
+                &mut self.workspace,
+            );
             self.fallbacks += 1;
             fallback = true;
         }

@@ -43,24 +43,14 @@ impl<const D: usize> BlockCsr<D> {
         debug_assert_eq!(x.len(), self.ncols * D);
         debug_assert_eq!(y.len(), self.n * D);
         const ROWS: usize = 256;
+        let (xs, _) = x.as_chunks::<D>();
         let row_block = |(chunk, yc): (usize, &mut [f64])| {
             let first = chunk * ROWS;
-            for (local, yi) in yc.chunks_exact_mut(D).enumerate() {
+            let (yc, _) = yc.as_chunks_mut::<D>();
+            for (local, yi) in yc.iter_mut().enumerate() {
                 let i = first + local;
-                let mut acc = [0.0; D];
-                for k in self.row_ptr[i]..self.row_ptr[i + 1] {
-                    let j = self.col[k] as usize;
-                    let b = &self.val[k];
-                    let xj = &x[j * D..j * D + D];
-                    for r in 0..D {
-                        let mut s = 0.0;
-                        for c in 0..D {
-                            s += b[r][c] * xj[c];
-                        }
-                        acc[r] += s;
-                    }
-                }
-                yi.copy_from_slice(&acc);
+                let range = self.row_ptr[i]..self.row_ptr[i + 1];
+                *yi = row_times(&self.col[range.clone()], &self.val[range], xs);
             }
         };
         if self.n <= 4 * ROWS {
@@ -138,4 +128,35 @@ impl<const D: usize> BlockCsr<D> {
             worst / largest
         }
     }
+}
+
+/// Σ_k val[k] · x[col[k]] for one block row. Four partial sums, each fed by every fourth
+/// block: a single accumulator would serialise the row on the floating-point add latency
+/// (measured ~6.5 cycles per 2×2 block), four keep the multiply-add units busy. The partial
+/// sums are combined in a fixed order, so the result does not depend on threads.
+#[inline(always)]
+fn row_times<const D: usize>(col: &[u32], val: &[Block<D>], xs: &[[f64; D]]) -> [f64; D] {
+    let mut acc = [[0.0; D]; 4];
+    let (cq, c_rest) = col.as_chunks::<4>();
+    let (vq, v_rest) = val.as_chunks::<4>();
+    for (c4, v4) in cq.iter().zip(vq) {
+        for u in 0..4 {
+            let xj = &xs[c4[u] as usize];
+            let b = &v4[u];
+            for r in 0..D {
+                for c in 0..D {
+                    acc[u][r] += b[r][c] * xj[c];
+                }
+            }
+        }
+    }
+    for (u, (&j, b)) in c_rest.iter().zip(v_rest).enumerate() {
+        let xj = &xs[j as usize];
+        for r in 0..D {
+            for c in 0..D {
+                acc[u][r] += b[r][c] * xj[c];
+            }
+        }
+    }
+    std::array::from_fn(|r| (acc[0][r] + acc[1][r]) + (acc[2][r] + acc[3][r]))
 }

@@ -3,12 +3,13 @@
 
 use super::hierarchy::{LevelWork, Multigrid};
 use super::params::Cycle;
-use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::{ops, Preconditioner};
+use crate::linalg::{ops, LinearOperator, Preconditioner};
 
 /// Binds a hierarchy to the fine matrix it was built for (the fine matrix is not copied).
 pub struct MgPreconditioner<'a, const D: usize> {
-    pub fine: &'a BlockCsr<D>,
+    /// The fine operator of the cycle's residuals and smoothing (the hierarchy was built
+    /// from the same matrix, possibly in another storage).
+    pub fine: &'a dyn LinearOperator,
     pub mg: &'a mut Multigrid<D>,
 }
 
@@ -24,7 +25,7 @@ impl<const D: usize> Preconditioner for MgPreconditioner<'_, D> {
 /// x ← B_k b on level k, starting from x = 0.
 fn cycle<const D: usize>(
     mg: &Multigrid<D>,
-    a: &BlockCsr<D>,
+    a: &dyn LinearOperator,
     k: usize,
     work: &mut [LevelWork],
     b: &[f64],
@@ -46,8 +47,8 @@ fn cycle<const D: usize>(
     }
 
     x.fill(0.0);
-    level.smoother.apply(a, b, x, true, w);
-    a.spmv(x, &mut w.r);
+    level.smoother.apply::<D>(a, b, x, true, w);
+    a.apply(x, &mut w.r);
     ops::residual_from_product(b, &mut w.r);
     level.pt.spmv(&w.r, &mut w.bc);
     cycle(mg, coarse_op, k + 1, deeper, &w.bc, &mut w.xc);
@@ -61,5 +62,5 @@ fn cycle<const D: usize>(
     // x += P x_c, reusing r as the prolongated correction.
     level.p.spmv(&w.xc, &mut w.r);
     ops::axpy(1.0, &w.r, x);
-    level.smoother.apply(a, b, x, false, w);
+    level.smoother.apply::<D>(a, b, x, false, w);
 }

@@ -9,6 +9,7 @@ use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
+use crate::linalg::LinearOperator;
 use std::fmt;
 
 /// One level k < L: its transfer from level k + 1 and its smoother.
@@ -33,7 +34,7 @@ impl LevelSmoother {
     /// correction).
     pub fn apply<const D: usize>(
         &self,
-        a: &BlockCsr<D>,
+        a: &dyn LinearOperator,
         b: &[f64],
         x: &mut [f64],
         x_is_zero: bool,
@@ -41,7 +42,7 @@ impl LevelSmoother {
     ) {
         match self {
             LevelSmoother::Point(s) => s.apply(a, b, x, x_is_zero, &mut w.smoother),
-            LevelSmoother::Patch(s) => s.apply(a, b, x, x_is_zero, &mut w.patch),
+            LevelSmoother::Patch(s) => s.apply::<D>(a, b, x, x_is_zero, &mut w.patch),
         }
     }
 

@@ -9,7 +9,7 @@
 
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
-use crate::linalg::ops;
+use crate::linalg::{ops, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -218,7 +218,7 @@ impl PatchSmoother {
     /// x ← x + ω M⁻¹ (b − A x); `x_is_zero` skips the residual's SpMV.
     pub fn apply<const D: usize>(
         &self,
-        a: &BlockCsr<D>,
+        a: &dyn LinearOperator,
         b: &[f64],
         x: &mut [f64],
         x_is_zero: bool,
@@ -230,7 +230,7 @@ impl PatchSmoother {
         if x_is_zero {
             r.copy_from_slice(b);
         } else {
-            a.spmv(x, r);
+            a.apply(x, r);
             ops::residual_from_product(b, r);
         }
         self.apply_inverse::<D>(r, z, local);

@@ -5,7 +5,7 @@
 
 use super::params::{MultigridParams, SmootherKind};
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::ops;
+use crate::linalg::{ops, LinearOperator};
 
 /// A smoother set up for one level's matrix.
 #[derive(Debug, Clone)]
@@ -199,9 +199,9 @@ impl Smoother {
     }
 
     /// Improves x for A x = b. `x_is_zero` skips the first residual's SpMV.
-    pub fn apply<const D: usize>(
+    pub fn apply(
         &self,
-        a: &BlockCsr<D>,
+        a: &dyn LinearOperator,
         b: &[f64],
         x: &mut [f64],
         x_is_zero: bool,
@@ -214,7 +214,7 @@ impl Smoother {
             if zero {
                 r.copy_from_slice(b);
             } else {
-                a.spmv(x, r);
+                a.apply(x, r);
                 ops::residual_from_product(b, r);
             }
         };

@@ -1,0 +1,329 @@
+//! The system matrix stored as its upper block triangle, for the products of the solve.
+//!
+//! A is symmetric, so y = A x needs only the blocks A_ij with j ≥ i: each stored block adds
+//! A_ij x_j to y_i and A_ijᵀ x_i to y_j. That halves the bytes read per product, and the
+//! product is limited by those bytes (block CSR reads 36 B per 2×2 block, at about two thirds
+//! of this machine's read bandwidth): measured 0.26 ms instead of 0.38 ms for the 238,480-block
+//! matrix of the 2D dam break at l = 2.5e-4 on one thread.
+//!
+//! Rows are processed in chunks of a fixed number of rows, one task per chunk. A chunk owns
+//! its rows of y; its transposed contributions to rows beyond the chunk go to the chunk's own
+//! spill buffer, added afterwards in chunk order. The chunk size does not depend on the
+//! thread count, so every sum is formed in the same order: results are bit-identical for any
+//! number of threads.
+
+use super::block_csr::{Block, BlockCsr};
+use super::precond::LinearOperator;
+use rayon::prelude::*;
+use std::sync::Mutex;
+
+/// Block rows per task.
+const CHUNK_ROWS: usize = 1024;
+
+#[derive(Debug, Default)]
+pub struct SymmetricBlockCsr<const D: usize> {
+    n: usize,
+    /// Upper-triangle blocks of row i (columns ≥ i, increasing): `row_ptr[i]..row_ptr[i+1]`.
+    row_ptr: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<Block<D>>,
+    /// Rows past its end that each chunk's transposed blocks reach (same stride for all
+    /// chunks, so the spill buffer splits into equal slices).
+    spill_rows: usize,
+    /// Work space of the products (the product takes `&self`; the lock is uncontended).
+    spill: Mutex<Vec<f64>>,
+}
+
+impl<const D: usize> SymmetricBlockCsr<D> {
+    /// Takes the upper block triangle of `a`, which must be symmetric (only j ≥ i is read),
+    /// reusing this matrix's storage.
+    pub fn assign_upper(&mut self, a: &BlockCsr<D>) {
+        assert_eq!(a.n, a.ncols, "a symmetric matrix is square");
+        self.n = a.n;
+        self.row_ptr.clear();
+        self.col.clear();
+        self.val.clear();
+        self.row_ptr.push(0);
+        let mut spill_rows = 0;
+        for i in 0..a.n {
+            let (lo, hi) = (a.row_ptr[i], a.row_ptr[i + 1]);
+            let first = lo + a.col[lo..hi].partition_point(|&j| (j as usize) < i);
+            self.col.extend_from_slice(&a.col[first..hi]);
+            self.val.extend_from_slice(&a.val[first..hi]);
+            self.row_ptr.push(self.col.len());
+            if hi > first {
+                let chunk_end = ((i / CHUNK_ROWS + 1) * CHUNK_ROWS).min(a.n);
+                let reach = a.col[hi - 1] as usize + 1;
+                spill_rows = spill_rows.max(reach.saturating_sub(chunk_end));
+            }
+        }
+        self.spill_rows = spill_rows;
+        let chunks = a.n.div_ceil(CHUNK_ROWS);
+        let spill = self.spill.get_mut().unwrap_or_else(|e| e.into_inner());
+        spill.resize(chunks * spill_rows.max(1) * D, 0.0);
+    }
+
+    pub fn new(a: &BlockCsr<D>) -> Self {
+        let mut s = Self::default();
+        s.assign_upper(a);
+        s
+    }
+
+    /// Stored blocks (the upper triangle with the diagonal).
+    pub fn block_count(&self) -> usize {
+        self.col.len()
+    }
+
+    /// Bytes the product streams: blocks, column indices and row pointers.
+    pub fn bytes(&self) -> usize {
+        self.val.len() * std::mem::size_of::<Block<D>>()
+            + self.col.len() * 4
+            + self.row_ptr.len() * 8
+    }
+
+    /// y ← A x.
+    pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
+        debug_assert_eq!(x.len(), self.n * D);
+        debug_assert_eq!(y.len(), self.n * D);
+        let (xs, _) = x.as_chunks::<D>();
+        let stride = self.spill_rows.max(1) * D;
+        let mut guard = self.spill.lock().unwrap_or_else(|e| e.into_inner());
+        let spill = &mut guard[..];
+        let chunk_task = |(c, (yc, sc)): (usize, (&mut [f64], &mut [f64]))| {
+            let (yc, _) = yc.as_chunks_mut::<D>();
+            let (sc, _) = sc.as_chunks_mut::<D>();
+            chunk_product(
+                &self.row_ptr,
+                &self.col,
+                &self.val,
+                c * CHUNK_ROWS,
+                xs,
+                yc,
+                sc,
+            );
+        };
+        if self.n <= 2 * CHUNK_ROWS {
+            y.chunks_mut(CHUNK_ROWS * D)
+                .zip(spill.chunks_mut(stride))
+                .enumerate()
+                .for_each(chunk_task);
+        } else {
+            y.par_chunks_mut(CHUNK_ROWS * D)
+                .zip(spill.par_chunks_mut(stride))
+                .enumerate()
+                .for_each(chunk_task);
+        }
+        if self.spill_rows > 0 {
+            self.add_spills(spill, y);
+        }
+    }
+
+    /// Adds every chunk's spill to the rows it reaches, earlier chunks first.
+    fn add_spills(&self, spill: &[f64], y: &mut [f64]) {
+        let stride = self.spill_rows * D;
+        let add = |(t, yt): (usize, &mut [f64])| {
+            let lo_t = t * CHUNK_ROWS * D;
+            for c in 0..t {
+                // Chunk c spills onto scalar rows [end_c, end_c + stride).
+                let end_c = (c + 1) * CHUNK_ROWS * D;
+                let (from, to) = (lo_t.max(end_c), (lo_t + yt.len()).min(end_c + stride));
+                if from >= to {
+                    continue;
+                }
+                let src = &spill[c * stride + (from - end_c)..c * stride + (to - end_c)];
+                for (yv, s) in yt[from - lo_t..to - lo_t].iter_mut().zip(src) {
+                    *yv += s;
+                }
+            }
+        };
+        if self.n <= 2 * CHUNK_ROWS {
+            y.chunks_mut(CHUNK_ROWS * D).enumerate().for_each(add);
+        } else {
+            y.par_chunks_mut(CHUNK_ROWS * D).enumerate().for_each(add);
+        }
+    }
+}
+
+/// Rows first..first + y.len() of the product; contributions past the chunk go to `spill`.
+/// A free function over plain slices: through `&self` (which holds a Mutex, so is not
+/// `Freeze`) the compiler must assume every store to y may change the matrix and reloads
+/// it, which cost 30 %.
+#[inline(always)]
+fn chunk_product<const D: usize>(
+    row_ptr: &[usize],
+    col: &[u32],
+    val: &[Block<D>],
+    first: usize,
+    xs: &[[f64; D]],
+    y: &mut [[f64; D]],
+    spill: &mut [[f64; D]],
+) {
+    y.fill([0.0; D]);
+    spill.fill([0.0; D]);
+    let end = first + y.len();
+    for local in 0..y.len() {
+        let i = first + local;
+        let xi = xs[i];
+        let (mut lo, hi) = (row_ptr[i], row_ptr[i + 1]);
+        let mut acc = [0.0; D];
+        if lo < hi && col[lo] as usize == i {
+            acc = block_times(&val[lo], &xi);
+            lo += 1;
+        }
+        for k in lo..hi {
+            let j = col[k] as usize;
+            let b = &val[k];
+            add_block_times(&mut acc, b, &xs[j]);
+            // Almost always inside the chunk: a well-predicted branch (a binary search for
+            // the split point cost more than the whole row).
+            let target = if j < end {
+                &mut y[j - first]
+            } else {
+                &mut spill[j - end]
+            };
+            add_transpose_times(target, b, &xi);
+        }
+        for r in 0..D {
+            y[local][r] += acc[r];
+        }
+    }
+}
+
+#[inline(always)]
+fn block_times<const D: usize>(b: &Block<D>, x: &[f64; D]) -> [f64; D] {
+    let mut s = [0.0; D];
+    for r in 0..D {
+        let mut t = b[r][0] * x[0];
+        for c in 1..D {
+            t += b[r][c] * x[c];
+        }
+        s[r] = t;
+    }
+    s
+}
+
+/// acc += b x. The products are summed first and added once, so consecutive blocks of a row
+/// wait on one floating-point add each, not D (the row sum is a latency chain).
+#[inline(always)]
+fn add_block_times<const D: usize>(acc: &mut [f64; D], b: &Block<D>, x: &[f64; D]) {
+    let s = block_times(b, x);
+    for r in 0..D {
+        acc[r] += s[r];
+    }
+}
+
+/// acc += bᵀ x, with the same single add per component (here acc lives in memory).
+#[inline(always)]
+fn add_transpose_times<const D: usize>(acc: &mut [f64; D], b: &Block<D>, x: &[f64; D]) {
+    let mut s = [0.0; D];
+    for c in 0..D {
+        let mut t = b[0][c] * x[0];
+        for r in 1..D {
+            t += b[r][c] * x[r];
+        }
+        s[c] = t;
+    }
+    for c in 0..D {
+        acc[c] += s[c];
+    }
+}
+
+impl<const D: usize> LinearOperator for SymmetricBlockCsr<D> {
+    fn size(&self) -> usize {
+        self.n * D
+    }
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        self.spmv(x, y)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A symmetric block matrix with couplings up to `reach` rows away (random-ish values).
+    fn banded<const D: usize>(n: usize, reach: usize) -> BlockCsr<D> {
+        let value = |i: usize, j: usize, r: usize, c: usize| -> f64 {
+            let (a, b, p, q) = if i < j || (i == j && r <= c) {
+                (i, j, r, c)
+            } else {
+                (j, i, c, r)
+            };
+            let h = (a * 7919 + b * 104_729 + p * 31 + q * 17) % 1000;
+            if a == b && p == q {
+                10.0 + h as f64 * 1e-3
+            } else {
+                h as f64 * 1e-3 - 0.5
+            }
+        };
+        let mut m = BlockCsr {
+            n,
+            ncols: n,
+            row_ptr: vec![0],
+            ..Default::default()
+        };
+        for i in 0..n {
+            for j in i.saturating_sub(reach)..(i + reach + 1).min(n) {
+                if (i + j) % 3 == 0 || i == j {
+                    m.col.push(j as u32);
+                    m.val.push(std::array::from_fn(|r| {
+                        std::array::from_fn(|c| value(i, j, r, c))
+                    }));
+                }
+            }
+            m.row_ptr.push(m.col.len());
+        }
+        m
+    }
+
+    fn check<const D: usize>(n: usize, reach: usize) {
+        let a = banded::<D>(n, reach);
+        assert!(a.asymmetry() == 0.0);
+        let s = SymmetricBlockCsr::new(&a);
+        let x: Vec<f64> = (0..n * D)
+            .map(|k| ((k * 37) % 101) as f64 / 50.0 - 1.0)
+            .collect();
+        let (mut y_full, mut y_sym) = (vec![0.0; n * D], vec![1.0; n * D]);
+        a.spmv(&x, &mut y_full);
+        s.spmv(&x, &mut y_sym);
+        let scale = y_full.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (p, q) in y_full.iter().zip(&y_sym) {
+            assert!((p - q).abs() <= 1e-13 * scale, "{p} vs {q}");
+        }
+        // Repeated products reuse the spill buffer: same result bit for bit.
+        let mut again = vec![0.0; n * D];
+        s.spmv(&x, &mut again);
+        assert_eq!(again, y_sym);
+    }
+
+    #[test]
+    fn matches_the_full_product_within_one_chunk() {
+        check::<2>(100, 7);
+        check::<3>(37, 5);
+    }
+
+    #[test]
+    fn matches_the_full_product_across_chunks_and_long_reaches() {
+        // Reaches shorter and longer than a chunk, several chunks, a ragged last chunk.
+        check::<2>(5 * CHUNK_ROWS + 77, 40);
+        check::<2>(3 * CHUNK_ROWS + 5, 2 * CHUNK_ROWS + 3);
+        check::<3>(4 * CHUNK_ROWS + 1, 300);
+    }
+
+    #[test]
+    fn same_bits_with_one_and_two_threads() {
+        let a = banded::<2>(6 * CHUNK_ROWS + 11, 700);
+        let s = SymmetricBlockCsr::new(&a);
+        let x: Vec<f64> = (0..a.n * 2).map(|k| (k as f64 * 0.37).sin()).collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
+            let mut y = vec![0.0; x.len()];
+            pool.install(|| s.spmv(&x, &mut y));
+            y
+        };
+        assert_eq!(run(1), run(2));
+    }
+}
