@@ -234,6 +234,7 @@ fn summary_json<const D: usize>(
     status: &str,
 ) -> String {
     let t = &s.times;
+    let peak_rss = crate::scaling::peak_rss_mb();
     let v = serde_json::json!({
         "status": status,
         "case": case.name,
@@ -254,6 +255,10 @@ fn summary_json<const D: usize>(
         "mean_iterations": if s.steps > 0 { s.total_iterations as f64 / s.steps as f64 } else { 0.0 },
         "frames": s.frames,
         "wall_seconds": s.wall_seconds,
+        "peak_rss_mb": peak_rss,
+        "bytes_per_fluid_particle": peak_rss * 1024.0 * 1024.0 / s.n_fluid.max(1) as f64,
+        "microseconds_per_fluid_particle_step":
+            if s.steps > 0 { s.times.total() * 1e6 / (s.steps * s.n_fluid.max(1)) as f64 } else { 0.0 },
         "phase_seconds": {
             "neighbors": t.neighbors,
             "strain": t.strain,

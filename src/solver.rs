@@ -221,7 +221,8 @@ impl LinearSolver {
                 self.jacobi.update(a);
                 &mut self.jacobi
             }
-            (_, Some(params)) => match Multigrid::build(a, cells, params) {
+            (_, Some(params)) => match Multigrid::build_with_fine_operator(a, upper, cells, params)
+            {
                 Ok(h) => {
                     hierarchy = h;
                     levels = hierarchy.levels.len() + 1;

@@ -105,6 +105,38 @@ pub fn chebyshev_direction(d: &mut [f64], c1: f64, c2: f64, r: &[f64], s: &[f64]
     zip3_mut(d, r, s, |di, ri, si| *di = c1 * *di + c2 * ri * si);
 }
 
+/// One Chebyshev step fused into a single pass (three passes before): with `ax` = A x,
+/// r = b − ax, d ← c1 d + c2 (r ∘ s), x ← x + d. Same operations per entry as the separate
+/// kernels, so the same bits.
+pub fn chebyshev_step(
+    b: &[f64],
+    ax: &[f64],
+    s: &[f64],
+    c1: f64,
+    c2: f64,
+    d: &mut [f64],
+    x: &mut [f64],
+) {
+    let step = |(xc, dc): (&mut [f64], &mut [f64]), (bc, (ac, sc)): (&[f64], (&[f64], &[f64]))| {
+        for i in 0..xc.len() {
+            let r = bc[i] - ac[i];
+            dc[i] = c1 * dc[i] + c2 * r * sc[i];
+            xc[i] += dc[i];
+        }
+    };
+    if x.len() <= CHUNK {
+        step((x, d), (b, (ax, s)));
+        return;
+    }
+    x.par_chunks_mut(CHUNK)
+        .zip(d.par_chunks_mut(CHUNK))
+        .zip(
+            b.par_chunks(CHUNK)
+                .zip(ax.par_chunks(CHUNK).zip(s.par_chunks(CHUNK))),
+        )
+        .for_each(|(xd, rest)| step(xd, rest));
+}
+
 /// r ← b − r (turns A x into the residual).
 pub fn residual_from_product(b: &[f64], r: &mut [f64]) {
     if r.len() <= CHUNK {

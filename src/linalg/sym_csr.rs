@@ -6,9 +6,9 @@
 //! of this machine's read bandwidth): measured 0.26 ms instead of 0.38 ms for the 238,480-block
 //! matrix of the 2D dam break at l = 2.5e-4 on one thread.
 //!
-//! Rows are processed in chunks of a fixed number of rows, one task per chunk. A chunk owns
-//! its rows of y; its transposed contributions to rows beyond the chunk go to the chunk's own
-//! spill buffer, added afterwards in chunk order. The chunk size does not depend on the
+//! Rows are processed in chunks of a fixed number of rows, one task per chunk. Each chunk
+//! accumulates into its own window of y (its rows and the rows past them its transposed
+//! blocks reach); the windows are then summed into y in chunk order. The chunk size does not depend on the
 //! thread count, so every sum is formed in the same order: results are bit-identical for any
 //! number of threads.
 
@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use std::sync::Mutex;
 
 /// Block rows per task.
-const CHUNK_ROWS: usize = 1024;
+const CHUNK_ROWS: usize = 768;
 
 #[derive(Debug, Default)]
 pub struct SymmetricBlockCsr<const D: usize> {
@@ -27,11 +27,11 @@ pub struct SymmetricBlockCsr<const D: usize> {
     row_ptr: Vec<usize>,
     col: Vec<u32>,
     val: Vec<Block<D>>,
-    /// Rows past its end that each chunk's transposed blocks reach (same stride for all
-    /// chunks, so the spill buffer splits into equal slices).
+    /// Rows past its end that a chunk's transposed blocks reach, at most (the same window
+    /// length for all chunks, so the buffer splits into equal slices).
     spill_rows: usize,
-    /// Work space of the products (the product takes `&self`; the lock is uncontended).
-    spill: Mutex<Vec<f64>>,
+    /// One window of y per chunk (the product takes `&self`; the lock is uncontended).
+    windows: Mutex<Vec<f64>>,
 }
 
 impl<const D: usize> SymmetricBlockCsr<D> {
@@ -58,9 +58,9 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             }
         }
         self.spill_rows = spill_rows;
-        let chunks = a.n.div_ceil(CHUNK_ROWS);
-        let spill = self.spill.get_mut().unwrap_or_else(|e| e.into_inner());
-        spill.resize(chunks * spill_rows.max(1) * D, 0.0);
+        let len = a.n.div_ceil(CHUNK_ROWS) * self.window_rows() * D;
+        let windows = self.windows.get_mut().unwrap_or_else(|e| e.into_inner());
+        windows.resize(len, 0.0);
     }
 
     pub fn new(a: &BlockCsr<D>) -> Self {
@@ -86,82 +86,73 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         debug_assert_eq!(x.len(), self.n * D);
         debug_assert_eq!(y.len(), self.n * D);
         let (xs, _) = x.as_chunks::<D>();
-        let stride = self.spill_rows.max(1) * D;
-        let mut guard = self.spill.lock().unwrap_or_else(|e| e.into_inner());
-        let spill = &mut guard[..];
-        let chunk_task = |(c, (yc, sc)): (usize, (&mut [f64], &mut [f64]))| {
-            let (yc, _) = yc.as_chunks_mut::<D>();
-            let (sc, _) = sc.as_chunks_mut::<D>();
-            chunk_product(
-                &self.row_ptr,
-                &self.col,
-                &self.val,
-                c * CHUNK_ROWS,
-                xs,
-                yc,
-                sc,
-            );
+        let stride = self.window_rows() * D;
+        let mut guard = self.windows.lock().unwrap_or_else(|e| e.into_inner());
+        let windows = &mut guard[..];
+        let n = self.n;
+        let chunk_task = |(c, w): (usize, &mut [f64])| {
+            let (w, _) = w.as_chunks_mut::<D>();
+            let first = c * CHUNK_ROWS;
+            let rows = CHUNK_ROWS.min(n - first);
+            chunk_product(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
         };
-        if self.n <= 2 * CHUNK_ROWS {
-            y.chunks_mut(CHUNK_ROWS * D)
-                .zip(spill.chunks_mut(stride))
-                .enumerate()
-                .for_each(chunk_task);
+        if n <= 2 * CHUNK_ROWS {
+            windows.chunks_mut(stride).enumerate().for_each(chunk_task);
         } else {
-            y.par_chunks_mut(CHUNK_ROWS * D)
-                .zip(spill.par_chunks_mut(stride))
+            windows
+                .par_chunks_mut(stride)
                 .enumerate()
                 .for_each(chunk_task);
         }
-        if self.spill_rows > 0 {
-            self.add_spills(spill, y);
-        }
-    }
-
-    /// Adds every chunk's spill to the rows it reaches, earlier chunks first.
-    fn add_spills(&self, spill: &[f64], y: &mut [f64]) {
-        let stride = self.spill_rows * D;
-        let add = |(t, yt): (usize, &mut [f64])| {
+        let windows = &*windows;
+        let gather = |(t, yt): (usize, &mut [f64])| {
+            // The chunk's own window first, then what earlier chunks reach, in chunk order.
+            yt.copy_from_slice(&windows[t * stride..t * stride + yt.len()]);
             let lo_t = t * CHUNK_ROWS * D;
             for c in 0..t {
-                // Chunk c spills onto scalar rows [end_c, end_c + stride).
-                let end_c = (c + 1) * CHUNK_ROWS * D;
-                let (from, to) = (lo_t.max(end_c), (lo_t + yt.len()).min(end_c + stride));
-                if from >= to {
+                let lo_c = c * CHUNK_ROWS * D;
+                let to = (lo_t + yt.len()).min(lo_c + stride);
+                if lo_t >= to {
                     continue;
                 }
-                let src = &spill[c * stride + (from - end_c)..c * stride + (to - end_c)];
-                for (yv, s) in yt[from - lo_t..to - lo_t].iter_mut().zip(src) {
+                let src = &windows[c * stride + (lo_t - lo_c)..c * stride + (to - lo_c)];
+                for (yv, s) in yt.iter_mut().zip(src) {
                     *yv += s;
                 }
             }
         };
-        if self.n <= 2 * CHUNK_ROWS {
-            y.chunks_mut(CHUNK_ROWS * D).enumerate().for_each(add);
+        if n <= 2 * CHUNK_ROWS {
+            y.chunks_mut(CHUNK_ROWS * D).enumerate().for_each(gather);
         } else {
-            y.par_chunks_mut(CHUNK_ROWS * D).enumerate().for_each(add);
+            y.par_chunks_mut(CHUNK_ROWS * D)
+                .enumerate()
+                .for_each(gather);
         }
+    }
+
+    /// Rows of y a chunk's window covers: its own rows and the farthest reach past them.
+    fn window_rows(&self) -> usize {
+        CHUNK_ROWS + self.spill_rows
     }
 }
 
-/// Rows first..first + y.len() of the product; contributions past the chunk go to `spill`.
-/// A free function over plain slices: through `&self` (which holds a Mutex, so is not
-/// `Freeze`) the compiler must assume every store to y may change the matrix and reloads
-/// it, which cost 30 %.
+/// Rows first..first + rows of the product, accumulated into `w`, the window of y that
+/// starts at row `first` (own rows, then the rows the transposed blocks reach; one buffer,
+/// so the inner loop has no branch). A free function over plain slices: through `&self`
+/// (which holds a Mutex, so is not `Freeze`) the compiler must assume every store may change
+/// the matrix and reloads it, which cost 30 %.
 #[inline(always)]
 fn chunk_product<const D: usize>(
     row_ptr: &[usize],
     col: &[u32],
     val: &[Block<D>],
     first: usize,
+    rows: usize,
     xs: &[[f64; D]],
-    y: &mut [[f64; D]],
-    spill: &mut [[f64; D]],
+    w: &mut [[f64; D]],
 ) {
-    y.fill([0.0; D]);
-    spill.fill([0.0; D]);
-    let end = first + y.len();
-    for local in 0..y.len() {
+    w.fill([0.0; D]);
+    for local in 0..rows {
         let i = first + local;
         let xi = xs[i];
         let (mut lo, hi) = (row_ptr[i], row_ptr[i + 1]);
@@ -174,17 +165,10 @@ fn chunk_product<const D: usize>(
             let j = col[k] as usize;
             let b = &val[k];
             add_block_times(&mut acc, b, &xs[j]);
-            // Almost always inside the chunk: a well-predicted branch (a binary search for
-            // the split point cost more than the whole row).
-            let target = if j < end {
-                &mut y[j - first]
-            } else {
-                &mut spill[j - end]
-            };
-            add_transpose_times(target, b, &xi);
+            add_transpose_times(&mut w[j - first], b, &xi);
         }
         for r in 0..D {
-            y[local][r] += acc[r];
+            w[local][r] += acc[r];
         }
     }
 }

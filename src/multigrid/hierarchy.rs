@@ -174,6 +174,17 @@ impl<const D: usize> Multigrid<D> {
         cells: &[[u32; D]],
         params: &MultigridParams,
     ) -> Result<Self, NotPositiveDefinite> {
+        Self::build_with_fine_operator(a, a, cells, params)
+    }
+
+    /// The same, with the fine level's spectral estimate multiplying by `fine`, an operator
+    /// equal to `a` in a faster storage (the upper triangle the iterations use).
+    pub fn build_with_fine_operator(
+        a: &BlockCsr<D>,
+        fine: &dyn LinearOperator,
+        cells: &[[u32; D]],
+        params: &MultigridParams,
+    ) -> Result<Self, NotPositiveDefinite> {
         let mut levels = Vec::new();
         let mut ops: Vec<BlockCsr<D>> = Vec::new();
         let mut sizes = vec![(a.n, a.block_count())];
@@ -191,7 +202,8 @@ impl<const D: usize> Multigrid<D> {
                 break;
             }
             let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
-            let spectrum = Spectrum::of(current, params.spectral_iterations);
+            let op: &dyn LinearOperator = if k == 0 { fine } else { current };
+            let spectrum = Spectrum::with_operator(current, op, params.spectral_iterations);
             let p = if k < params.smoothed_levels {
                 smooth_prolongator(current, &p0, &spectrum)
             } else {

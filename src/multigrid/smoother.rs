@@ -39,12 +39,8 @@ impl SmootherWork {
 /// λ_max(D⁻¹A) by `iterations` steps of Lanczos on D^{-1/2} A D^{-1/2}, from a fixed
 /// pseudo-random start (reproducible). The largest Ritz value converges much faster than a
 /// power iteration of the same cost; it is still a lower bound, so callers add a margin.
-pub fn spectral_radius<const D: usize>(
-    a: &BlockCsr<D>,
-    inv_diag: &[f64],
-    iterations: usize,
-) -> f64 {
-    let n = a.scalar_rows();
+pub fn spectral_radius(a: &dyn LinearOperator, inv_diag: &[f64], iterations: usize) -> f64 {
+    let n = a.size();
     if n == 0 {
         return 1.0;
     }
@@ -67,7 +63,7 @@ pub fn spectral_radius<const D: usize>(
         for ((t, qi), si) in tmp.iter_mut().zip(&q).zip(&sqrt_inv) {
             *t = qi * si;
         }
-        a.spmv(&tmp, &mut w);
+        a.apply(&tmp, &mut w);
         for (((wi, si), qp), _) in w.iter_mut().zip(&sqrt_inv).zip(&q_prev).zip(0..) {
             *wi = *wi * si - beta_prev * qp;
         }
@@ -140,13 +136,23 @@ pub struct Spectrum {
 
 impl Spectrum {
     pub fn of<const D: usize>(a: &BlockCsr<D>, iterations: usize) -> Self {
+        Self::with_operator(a, a, iterations)
+    }
+
+    /// The same, with the products of the estimate done by `op`, an operator equal to `a`
+    /// in a faster storage.
+    pub fn with_operator<const D: usize>(
+        a: &BlockCsr<D>,
+        op: &dyn LinearOperator,
+        iterations: usize,
+    ) -> Self {
         let mut diag = Vec::new();
         a.diagonal(&mut diag);
         let inv_diag: Vec<f64> = diag
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
             .collect();
-        let rho = spectral_radius(a, &inv_diag, iterations);
+        let rho = spectral_radius(op, &inv_diag, iterations);
         Self { inv_diag, rho }
     }
 }
@@ -235,16 +241,13 @@ impl Smoother {
                 let mut rho_old = 1.0 / sigma;
                 residual(x, r, x_is_zero);
                 ops::chebyshev_direction(d, 0.0, 1.0 / theta, r, &self.inv_diag);
-                for k in 0..self.degree {
-                    ops::axpy(1.0, d, x);
-                    if k + 1 == self.degree {
-                        break;
-                    }
-                    residual(x, r, false);
+                ops::axpy(1.0, d, x);
+                for _ in 1..self.degree {
+                    a.apply(x, r);
                     let rho = 1.0 / (2.0 * sigma - rho_old);
                     let c1 = rho * rho_old;
                     let c2 = 2.0 * rho / delta;
-                    ops::chebyshev_direction(d, c1, c2, r, &self.inv_diag);
+                    ops::chebyshev_step(b, r, &self.inv_diag, c1, c2, d, x);
                     rho_old = rho;
                 }
             }
