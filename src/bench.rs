@@ -38,6 +38,9 @@ pub struct BenchRow {
     /// Whole step (phases + diagnostics), mean and median over the steps (µs/particle).
     pub step_mean: f64,
     pub step_median: f64,
+    /// CPU time of all threads over the run (µs per particle per step): on a shared machine
+    /// the wall clock includes time other processes held the cores; this does not.
+    pub cpu: f64,
     /// Solve and setup time per step in units of one fine-matrix product.
     pub solve_spmvs: f64,
     pub setup_spmvs: f64,
@@ -48,14 +51,14 @@ pub struct BenchRow {
 }
 
 pub const BENCH_HEADER: &str = "dimension,spacing,threads,n_fluid,steps,mean_iterations,\
-neighbors_us,strain_us,assembly_us,setup_us,solve_us,post_us,step_mean_us,step_median_us,\
+neighbors_us,strain_us,assembly_us,setup_us,solve_us,post_us,step_mean_us,step_median_us,cpu_us,\
 solve_spmv_equivalents,setup_spmv_equivalents,spmv_gb_s,copy_gb_s,peak_rss_mb,bytes_per_fluid_particle";
 
 impl BenchRow {
     pub fn csv_line(&self) -> String {
         let p = &self.per_particle;
         format!(
-            "{},{:e},{},{},{},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.1},{:.1},{:.2},{:.2},{:.1},{:.0}",
+            "{},{:e},{},{},{},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.1},{:.1},{:.2},{:.2},{:.1},{:.0}",
             self.dimension,
             self.spacing,
             self.threads,
@@ -70,6 +73,7 @@ impl BenchRow {
             p.post,
             self.step_mean,
             self.step_median,
+            self.cpu,
             self.solve_spmvs,
             self.setup_spmvs,
             self.spmv_gbs,
@@ -172,6 +176,7 @@ fn bench_one<const D: usize>(
     let mut step_seconds = Vec::with_capacity(steps);
     let mut iterations = 0usize;
     let start = Instant::now();
+    let cpu_start = cpu_seconds();
     for _ in 0..steps {
         let t = Instant::now();
         let r = sim.step()?;
@@ -187,6 +192,7 @@ fn bench_one<const D: usize>(
             );
         }
     }
+    let cpu = cpu_seconds() - cpu_start;
     let us = |s: f64| s * 1e6 / (steps as f64 * n_fluid.max(1) as f64);
     step_seconds.sort_by(f64::total_cmp);
     let median = step_seconds[step_seconds.len() / 2];
@@ -211,12 +217,27 @@ fn bench_one<const D: usize>(
         },
         step_mean: us(step_seconds.iter().sum()),
         step_median: median * 1e6 / n_fluid.max(1) as f64,
+        cpu: us(cpu),
         solve_spmvs: sum.solve / steps as f64 / spmv_seconds,
         setup_spmvs: sum.setup / steps as f64 / spmv_seconds,
         spmv_gbs: bandwidth(upper.bytes() + 3 * a.scalar_rows() * 8, spmv_seconds),
         copy_gbs: copy_bandwidth(),
         peak_rss_mb: peak_rss_mb(),
     })
+}
+
+/// CPU time of every thread of this process so far (s), from the scheduler's per-thread run
+/// time (ns); 0 where /proc is not available.
+pub fn cpu_seconds() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0.0;
+    };
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .sum::<f64>()
+        * 1e-9
 }
 
 /// Fastest of repeated fine products (the minimum filters out a shared machine's noise).
@@ -253,9 +274,9 @@ fn copy_bandwidth() -> f64 {
 
 pub fn table_header() -> String {
     format!(
-        "{:>3} {:>9} {:>3} {:>8} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} {:>6} | {:>6} {:>6} | {:>8}",
+        "{:>3} {:>9} {:>3} {:>8} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} | {:>6} {:>6} | {:>6} {:>6} | {:>8}",
         "D", "spacing", "thr", "fluid", "steps", "iters",
-        "neigh", "strain", "assem", "setup", "solve", "post", "step", "median",
+        "neigh", "strain", "assem", "setup", "solve", "post", "step", "median", "cpu",
         "solveS", "setupS", "SpMV", "copy", "B/part"
     )
 }
@@ -263,9 +284,9 @@ pub fn table_header() -> String {
 pub fn format_row(r: &BenchRow) -> String {
     let p = &r.per_particle;
     format!(
-        "{:>3} {:>9.3e} {:>3} {:>8} {:>5} {:>6.1} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} | {:>7.2} {:>7.2} | {:>6.0} {:>6.0} | {:>6.1} {:>6.1} | {:>8.0}",
+        "{:>3} {:>9.3e} {:>3} {:>8} {:>5} {:>6.1} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} | {:>7.2} {:>7.2} {:>7.2} | {:>6.0} {:>6.0} | {:>6.1} {:>6.1} | {:>8.0}",
         r.dimension, r.spacing, r.threads, r.n_fluid, r.steps, r.mean_iterations,
-        p.neighbors, p.strain, p.assembly, p.setup, p.solve, p.post, r.step_mean, r.step_median,
+        p.neighbors, p.strain, p.assembly, p.setup, p.solve, p.post, r.step_mean, r.step_median, r.cpu,
         r.solve_spmvs, r.setup_spmvs, r.spmv_gbs, r.copy_gbs, r.bytes_per_particle()
     )
 }

@@ -62,45 +62,22 @@ pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D>
     let chunks: Vec<(Vec<usize>, Vec<u32>, Vec<Block<D>>)> = (0..a.n.div_ceil(ROWS))
         .into_par_iter()
         .map_init(
-            || vec![u32::MAX; ncols],
-            |slot, chunk| {
+            || RowAccumulator::<D>::new(ncols),
+            |acc, chunk| {
                 let lo = chunk * ROWS;
                 let hi = (lo + ROWS).min(a.n);
                 let mut lens = Vec::with_capacity(hi - lo);
                 let mut cols: Vec<u32> = Vec::new();
                 let mut vals: Vec<Block<D>> = Vec::new();
                 for i in lo..hi {
-                    let start = cols.len();
                     for ka in a.row_ptr[i]..a.row_ptr[i + 1] {
                         let j = a.col[ka] as usize;
                         let aij = &a.val[ka];
                         for kb in b.row_ptr[j]..b.row_ptr[j + 1] {
-                            let c = b.col[kb] as usize;
-                            let s = slot[c];
-                            let idx = if s == u32::MAX {
-                                slot[c] = (cols.len() - start) as u32;
-                                cols.push(c as u32);
-                                vals.push([[0.0; D]; D]);
-                                cols.len() - 1
-                            } else {
-                                start + s as usize
-                            };
-                            mul_add(&mut vals[idx], aij, &b.val[kb]);
+                            mul_add(acc.entry(b.col[kb]), aij, &b.val[kb]);
                         }
                     }
-                    // Sort the row by column and reset the map.
-                    let mut perm: Vec<usize> = (start..cols.len()).collect();
-                    perm.sort_unstable_by_key(|&t| cols[t]);
-                    let sorted_cols: Vec<u32> = perm.iter().map(|&t| cols[t]).collect();
-                    let sorted_vals: Vec<Block<D>> = perm.iter().map(|&t| vals[t]).collect();
-                    for &c in &sorted_cols {
-                        slot[c as usize] = u32::MAX;
-                    }
-                    cols.truncate(start);
-                    vals.truncate(start);
-                    cols.extend_from_slice(&sorted_cols);
-                    vals.extend_from_slice(&sorted_vals);
-                    lens.push(sorted_cols.len());
+                    lens.push(acc.drain_sorted(&mut cols, &mut vals));
                 }
                 (lens, cols, vals)
             },
@@ -123,6 +100,50 @@ pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D>
         out.val.extend_from_slice(&vals);
     }
     out
+}
+
+/// One row of a sparse product: a dense block per column of the result, and the list of
+/// columns touched. Rows of the products here have tens of blocks out of hundreds to
+/// millions of columns; the dense array is reused for every row, so nothing is allocated or
+/// cleared per row (only the touched columns are reset).
+struct RowAccumulator<const D: usize> {
+    dense: Vec<Block<D>>,
+    touched: Vec<bool>,
+    cols: Vec<u32>,
+}
+
+impl<const D: usize> RowAccumulator<D> {
+    fn new(ncols: usize) -> Self {
+        Self {
+            dense: vec![[[0.0; D]; D]; ncols],
+            touched: vec![false; ncols],
+            cols: Vec::new(),
+        }
+    }
+
+    #[inline]
+    fn entry(&mut self, c: u32) -> &mut Block<D> {
+        let ci = c as usize;
+        if !self.touched[ci] {
+            self.touched[ci] = true;
+            self.dense[ci] = [[0.0; D]; D];
+            self.cols.push(c);
+        }
+        &mut self.dense[ci]
+    }
+
+    /// Appends the row (columns increasing) and resets; returns its length.
+    fn drain_sorted(&mut self, cols: &mut Vec<u32>, vals: &mut Vec<Block<D>>) -> usize {
+        self.cols.sort_unstable();
+        for &c in &self.cols {
+            self.touched[c as usize] = false;
+            cols.push(c);
+            vals.push(self.dense[c as usize]);
+        }
+        let len = self.cols.len();
+        self.cols.clear();
+        len
+    }
 }
 
 /// The Galerkin product Pᵀ A P (with `pt` = Pᵀ precomputed).
