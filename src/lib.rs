@@ -24,4 +24,5 @@ pub mod setup;
 pub mod simulation;
 pub mod solve_system;
 pub mod solver;
+pub mod validation;
 pub mod vecd;

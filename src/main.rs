@@ -72,6 +72,19 @@ enum Command {
         #[arg(long, default_value = "CG iterations to |r|/|b| < 1e-6")]
         title: String,
     },
+    /// Run the validation suite (docs/validation.md): CSV files, plots and the table.
+    Validate {
+        /// Case families, comma-separated: all, hydrostatic, poiseuille, couette, energy,
+        /// dam-break, gravity-current.
+        #[arg(long = "case", value_delimiter = ',', default_value = "all")]
+        cases: Vec<String>,
+        /// Coarser, shorter versions (what `cargo test` checks).
+        #[arg(long)]
+        quick: bool,
+        /// Output directory for CSV files and plots.
+        #[arg(long, default_value = "docs/validation")]
+        out: PathBuf,
+    },
     /// The paper's Fig. 3 study: iterations of each solver on the same system, per spacing.
     Scaling {
         case: PathBuf,
@@ -188,6 +201,24 @@ fn main() -> ExitCode {
                     eprintln!("mph: cannot draw {}: {e}", out.display());
                     ExitCode::from(mph::error::EXIT_RUN as u8)
                 }
+            }
+        }
+        Command::Validate { cases, quick, out } => {
+            let opts = mph::validation::suite::ValidateOptions {
+                cases,
+                quick,
+                out_dir: out.clone(),
+            };
+            match mph::validation::suite::run_validate(&opts) {
+                Ok(rows) => {
+                    println!("{}", mph::validation::suite::Row::markdown_header());
+                    for r in &rows {
+                        println!("{}", r.markdown());
+                    }
+                    eprintln!("mph: wrote CSV files and plots to {}", out.display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
             }
         }
         Command::Scaling {

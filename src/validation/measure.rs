@@ -1,0 +1,93 @@
+//! Measurements on a simulation state: layer profiles, relative L2 errors, observed orders
+//! of convergence and log–log slopes.
+
+use crate::particles::Kind;
+use crate::simulation::Simulation;
+
+/// Mean of velocity component `component` of the fluid particles in each layer of thickness
+/// l across `axis` (layer k holds particles with k l ≤ x_axis − origin < (k + 1) l).
+/// Returns (mean coordinate, mean velocity, count) per non-empty layer, lowest first.
+pub fn layer_profile<const D: usize>(
+    sim: &Simulation<D>,
+    axis: usize,
+    component: usize,
+    origin: f64,
+) -> Vec<(f64, f64, usize)> {
+    let l = sim.model.spacing;
+    let p = &sim.particles;
+    let mut layers: Vec<(f64, f64, usize)> = Vec::new();
+    for i in (0..p.len()).filter(|&i| p.kind[i] == Kind::Fluid) {
+        let k = ((p.x[i][axis] - origin) / l).floor();
+        if k < 0.0 {
+            continue;
+        }
+        let k = k as usize;
+        if layers.len() <= k {
+            layers.resize(k + 1, (0.0, 0.0, 0));
+        }
+        layers[k].0 += p.x[i][axis];
+        layers[k].1 += p.u[i][component];
+        layers[k].2 += 1;
+    }
+    layers
+        .into_iter()
+        .filter(|l| l.2 > 0)
+        .map(|(y, u, n)| (y / n as f64, u / n as f64, n))
+        .collect()
+}
+
+/// ‖value − reference‖₂ / ‖reference‖₂ over paired samples.
+pub fn l2_relative(pairs: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (v, r) in pairs {
+        num += (v - r) * (v - r);
+        den += r * r;
+    }
+    if den > 0.0 {
+        (num / den).sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
+/// Observed orders between successive resolutions: log(e_k / e_{k+1}) / log(h_k / h_{k+1}).
+pub fn observed_orders(h: &[f64], err: &[f64]) -> Vec<f64> {
+    h.windows(2)
+        .zip(err.windows(2))
+        .map(|(h, e)| (e[0] / e[1]).ln() / (h[0] / h[1]).ln())
+        .collect()
+}
+
+/// Least-squares slope of log y against log x.
+pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
+    let pts: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(x, y)| *x > 0.0 && *y > 0.0)
+        .map(|(x, y)| (x.ln(), y.ln()))
+        .collect();
+    let n = pts.len() as f64;
+    let (mx, my) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+    });
+    sxy / sxx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orders_and_slopes_of_power_laws() {
+        let h = [0.1, 0.05, 0.025];
+        let e: Vec<f64> = h.iter().map(|h| 3.0 * h * h).collect();
+        for p in observed_orders(&h, &e) {
+            assert!((p - 2.0).abs() < 1e-12);
+        }
+        let pts: Vec<(f64, f64)> = (1..10).map(|t| (t as f64, (t as f64).powf(0.2))).collect();
+        assert!((loglog_slope(&pts) - 0.2).abs() < 1e-12);
+        assert!((l2_relative([(1.1, 1.0), (2.2, 2.0)]) - 0.1).abs() < 1e-12);
+    }
+}

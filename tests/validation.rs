@@ -1,0 +1,211 @@
+//! Fast versions of the validation suite (`docs/validation.md`; the long versions and the
+//! plots come from `mph validate`). Each checks measured numbers against stated tolerances.
+
+mod common;
+
+use common::build;
+use mph::particles::Kind;
+use mph::physics::operators;
+use mph::validation::analytic::lattice_viscosity_factor;
+use mph::validation::channel::{run_channel, ChannelFlow, CHANNEL_HEIGHT, POISEUILLE_CASE};
+use mph::validation::hydrostatic::run_hydrostatic;
+
+/// A fully periodic box of fluid (no walls, no gravity) moving uniformly at `u`.
+fn periodic_box(dim: usize, u: &str) -> String {
+    let v = |a: &str| {
+        if dim == 2 {
+            format!("[{a}, {a}]")
+        } else {
+            format!("[{a}, {a}, {a}]")
+        }
+    };
+    let periodic = if dim == 2 {
+        "[true, true]"
+    } else {
+        "[true, true, true]"
+    };
+    format!(
+        r#"
+dimension = {dim}
+spacing = 1e-3
+time_step = 1e-3
+end_time = 1.0
+gravity = {zero}
+
+[domain]
+min = {zero}
+max = {max}
+periodic = {periodic}
+
+[[material]]
+name = "fluid"
+density = 1000.0
+shear_viscosity = 10.0
+bulk_viscosity = 1e4
+bulk_modulus = 1e6
+
+[[block]]
+kind = "fluid"
+material = "fluid"
+min = {zero}
+max = {max}
+velocity = {u}
+"#,
+        zero = v("0.0"),
+        max = v("0.012"),
+    )
+}
+
+/// A uniform flow through a fully periodic box stays uniform: every operator sees the same
+/// complete lattice around every particle through the minimum image, so the strain stays at
+/// its lattice value and all velocities stay equal, while the particles wrap around.
+fn check_uniform_flow<const D: usize>(u: [f64; D]) {
+    let text = periodic_box(D, &format!("{u:?}"));
+    let mut sim = build::<D>(&text, &[]);
+    let n = sim.particles.len();
+    assert_eq!(n, 12usize.pow(D as u32));
+    let mut wrapped = 0;
+    for _ in 0..40 {
+        sim.step().expect("step");
+        let p = &sim.particles;
+        for i in 0..n {
+            for k in 0..D {
+                assert!(
+                    (p.u[i][k] - u[k]).abs() < 1e-9 * 0.3,
+                    "particle {i}: u = {:?}, expected {u:?}",
+                    p.u[i]
+                );
+            }
+            assert!(
+                (p.strain[i] - p.strain[0]).abs() < 1e-12,
+                "strain {} vs {}",
+                p.strain[i],
+                p.strain[0]
+            );
+            assert!(
+                p.pressure[i].abs() < 1e-6,
+                "pressure {} in a uniform flow",
+                p.pressure[i]
+            );
+        }
+        wrapped = p
+            .unwrap
+            .iter()
+            .filter(|s| s.iter().any(|&v| v != 0.0))
+            .count();
+    }
+    assert!(wrapped > n / 2, "only {wrapped} of {n} particles wrapped");
+}
+
+#[test]
+fn periodic_uniform_flow_stays_uniform() {
+    check_uniform_flow::<2>([0.3, 0.1]);
+    check_uniform_flow::<3>([0.2, -0.1, 0.25]);
+}
+
+// The discrete viscous force of u = (y², 0) on the particles of the periodic channel (walls
+// included in the field) equals lattice_viscosity_factor · 2μ: 0.940 at h_v = 3.5 l, i.e. the
+// operator is 6 % weak on a lattice, which is the amplitude plateau of the Poiseuille profile.
+#[test]
+fn lattice_viscosity_factor_matches_the_operator() {
+    let factor = lattice_viscosity_factor(2, 3.5);
+    assert!((factor - 0.9404).abs() < 1e-4, "factor {factor}");
+    let sim = build::<2>(POISEUILLE_CASE, &[]);
+    let mu = sim.model.materials[0].shear_viscosity;
+    let u: Vec<[f64; 2]> = sim.particles.x.iter().map(|x| [x[1] * x[1], 0.0]).collect();
+    let f = operators::viscous_force(&sim.model, &sim.particles, &sim.nbrs, &u);
+    let mut checked = 0;
+    for i in (0..u.len()).filter(|&i| sim.particles.kind[i] == Kind::Fluid) {
+        let ratio = f[i][0] / (2.0 * mu);
+        assert!(
+            (ratio - factor).abs() < 1e-9,
+            "particle {i}: {ratio} vs {factor}"
+        );
+        assert!(f[i][1].abs() < 1e-9 * mu);
+        checked += 1;
+    }
+    assert_eq!(checked, 120);
+}
+
+// Plane Poiseuille at 10 and 20 particles across: the steady profile approaches the analytic
+// one with the lattice-corrected viscosity ν_eff = 0.940 ν at first order (the wall layers
+// at rest act as a slip of ~0.6 l), so against the analytic profile with ν the error falls
+// towards the 6.3 % amplitude plateau (1/0.940 − 1). Observed: 46.2 %, 25.3 % vs ν;
+// 37.9 %, 18.2 % vs ν_eff.
+#[test]
+fn poiseuille_converges_to_the_lattice_corrected_profile() {
+    let a = run_channel(ChannelFlow::Poiseuille, 10, &[]).expect("run");
+    let b = run_channel(ChannelFlow::Poiseuille, 20, &[]).expect("run");
+    let (ea, eb) = (a.steady(), b.steady());
+    println!(
+        "Poiseuille steady L2: 10 across {:.4} (ν_eff {:.4}), 20 across {:.4} (ν_eff {:.4})",
+        ea.error, ea.error_effective, eb.error, eb.error_effective
+    );
+    let order = (ea.error_effective / eb.error_effective).log2();
+    assert!((0.9..1.2).contains(&order), "order vs ν_eff {order}");
+    assert!(eb.error < ea.error && eb.error > 1.0 / a.lattice_factor - 1.0);
+    assert!(eb.error_effective < 0.2, "{}", eb.error_effective);
+    // The profile is symmetric and parabola-like: centre fastest, no cross flow.
+    let centre = eb.profile[9].1.max(eb.profile[10].1);
+    assert!(eb.profile.iter().all(|p| p.1 > 0.0 && p.1 <= centre));
+    let exact_centre = 1.0 * CHANNEL_HEIGHT * CHANNEL_HEIGHT / (8.0 * b.nu);
+    assert!(
+        centre > exact_centre,
+        "particle walls slip: centre speed is above the analytic"
+    );
+    assert!(b.cross_flow < 1e-4);
+}
+
+// Couette with the top wall translating (its particles wrap around the periodic x): the
+// steady profile is linear up to the walls' slip, converging at first order (observed 5.69 %
+// and 3.00 % at 10 and 20 across); the start-up error decays with time.
+#[test]
+fn couette_converges_and_starts_up() {
+    let a = run_channel(ChannelFlow::Couette, 10, &[]).expect("run");
+    let b = run_channel(ChannelFlow::Couette, 20, &[]).expect("run");
+    let order = (a.steady().error / b.steady().error).log2();
+    println!(
+        "Couette steady L2: {:.4}, {:.4}, order {order:.3}",
+        a.steady().error,
+        b.steady().error
+    );
+    assert!(b.steady().error < 0.035, "{}", b.steady().error);
+    assert!((0.8..1.2).contains(&order), "order {order}");
+    for w in b.snapshots.windows(2) {
+        assert!(w[1].error < w[0].error, "start-up error must decay");
+    }
+}
+
+// A 10 × 20 column settles to Ψ = ρg(H − y): two-layer averages within 2 % (observed 0.21 %);
+// single particles carry the ±ρgl/2 odd–even mode (observed 4.5 % L2, amplitude 0.50 ρgl);
+// the spurious velocity dies out (observed 1.9e-6 √(gH)).
+#[test]
+fn hydrostatic_tank_2d_at_20_layers() {
+    let r = run_hydrostatic::<2>(&[]).expect("run");
+    println!("{r:?}");
+    assert_eq!(r.depth_layers, 20);
+    assert!(
+        r.layer_error < 0.02,
+        "layer-averaged error {}",
+        r.layer_error
+    );
+    assert!(r.raw_error < 0.06, "single-particle error {}", r.raw_error);
+    assert!((0.4..0.6).contains(&r.odd_even), "odd-even {}", r.odd_even);
+    assert!(r.final_speed < 1e-5, "spurious velocity {}", r.final_speed);
+}
+
+// The same in 3D, a 6 × 6 × 12 column (observed: layer-averaged 1.45 %, single 7.1 %,
+// spurious velocity 2.4e-5 √(gH)).
+#[test]
+fn hydrostatic_tank_3d() {
+    let r = run_hydrostatic::<3>(&[]).expect("run");
+    println!("{r:?}");
+    assert_eq!(r.depth_layers, 12);
+    assert!(
+        r.layer_error < 0.02,
+        "layer-averaged error {}",
+        r.layer_error
+    );
+    assert!(r.raw_error < 0.1, "single-particle error {}", r.raw_error);
+    assert!(r.final_speed < 1e-4, "spurious velocity {}", r.final_speed);
+}
