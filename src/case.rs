@@ -196,8 +196,17 @@ pub struct BlockSpec {
     pub kind: BlockKind,
     /// Name of a `[[material]]`.
     pub material: String,
+    /// Box corners; not given when the particles come from `file`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub min: Vec<Coord>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub max: Vec<Coord>,
+    /// Instead of `min`/`max`: a particle list (CSV with header `x,y,vx,vy` or
+    /// `x,y,z,vx,vy,vz`, see `io::particle_list`), relative to the case file's directory.
+    /// Loading a case file makes the path absolute, so the resolved `case.toml` of a run
+    /// still finds it. Wall particles take their velocity from the block's rigid motion.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
     /// Fluid: initial velocity. Wall: translation velocity of the rigid wall (m/s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub velocity: Option<Vec<f64>>,
@@ -242,7 +251,29 @@ pub fn load_case(path: &Path, overrides: &[String]) -> Result<Case, InputError> 
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path)
         .map_err(|e| InputError::new(&file, None, format!("cannot read the case file: {e}")))?;
-    parse_case(&text, &file, overrides)
+    let mut case = parse_case(&text, &file, overrides)?;
+    resolve_block_files(&mut case, path, &file)?;
+    Ok(case)
+}
+
+/// Makes every block's particle `file` absolute, relative to the directory of the case file
+/// at `path`, and checks that it exists.
+pub fn resolve_block_files(case: &mut Case, path: &Path, file: &str) -> Result<(), InputError> {
+    let dir = path.parent().unwrap_or(Path::new(""));
+    for (i, b) in case.blocks.iter_mut().enumerate() {
+        if let Some(f) = &b.file {
+            let joined = dir.join(f);
+            let absolute = joined.canonicalize().map_err(|e| {
+                InputError::new(
+                    file,
+                    Some(&format!("block.{i}.file")),
+                    format!("cannot open the particle file {}: {e}", joined.display()),
+                )
+            })?;
+            b.file = Some(absolute.display().to_string());
+        }
+    }
+    Ok(())
 }
 
 /// [`load_case`] on text already in memory; `file` is only used in error messages.
@@ -901,9 +932,28 @@ impl Case {
                     ),
                 ));
             }
-            let min = resolve_point(file, &key("min"), &b.min, dim, t)?;
-            let max = resolve_point(file, &key("max"), &b.max, dim, t)?;
-            ordered(file, &format!("block.{i}"), &min, &max)?;
+            match (&b.file, b.min.is_empty() && b.max.is_empty()) {
+                (Some(_), false) => {
+                    return Err(fail(
+                        key("file"),
+                        "give either `file` or `min`/`max`, not both".into(),
+                    ))
+                }
+                (Some(_), true) => {
+                    if b.kind == BlockKind::Fluid && b.velocity.is_some() {
+                        return Err(fail(
+                            key("velocity"),
+                            "a fluid block read from `file` takes its velocities from the file"
+                                .into(),
+                        ));
+                    }
+                }
+                (None, _) => {
+                    let min = resolve_point(file, &key("min"), &b.min, dim, t)?;
+                    let max = resolve_point(file, &key("max"), &b.max, dim, t)?;
+                    ordered(file, &format!("block.{i}"), &min, &max)?;
+                }
+            }
             if let Some(v) = &b.velocity {
                 finite_vector(file, &key("velocity"), v, dim)?;
             }

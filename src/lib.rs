@@ -10,6 +10,7 @@
 
 pub mod case;
 pub mod error;
+pub mod export_grid;
 pub mod io;
 pub mod kernel;
 pub mod linalg;

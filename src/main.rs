@@ -72,6 +72,33 @@ enum Command {
         #[arg(long, default_value = "CG iterations to |r|/|b| < 1e-6")]
         title: String,
     },
+    /// Convert the authors' MphImplicit input (PARAMS.data, PARTICLES.grid) into a case.
+    Import {
+        data: PathBuf,
+        grid: PathBuf,
+        /// Output directory for case.toml and the particle lists type<N>.csv.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a particle state in the authors' .grid layout: a case at t = 0, or a frame of
+    /// a run's output directory.
+    ExportGrid {
+        /// A case file, or a run's output directory (with case.toml and frames/).
+        input: PathBuf,
+        /// The .grid file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// With a run directory: the step of the frame (default: the last).
+        #[arg(long)]
+        frame: Option<usize>,
+        /// With a case file: override a case key.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Without a [domain]: grow the bounding box by this much (m) for the periodic
+        /// bounds (default 4 h_v).
+        #[arg(long)]
+        margin: Option<f64>,
+    },
     /// Run the validation suite (docs/validation.md): CSV files, plots and the table.
     Validate {
         /// Case families, comma-separated: all, hydrostatic, poiseuille, couette, energy,
@@ -201,6 +228,56 @@ fn main() -> ExitCode {
                     eprintln!("mph: cannot draw {}: {e}", out.display());
                     ExitCode::from(mph::error::EXIT_RUN as u8)
                 }
+            }
+        }
+        Command::Import { data, grid, out } => {
+            match mph::io::mph_implicit::import(&data, &grid, &out) {
+                Ok(s) => {
+                    for n in &s.notes {
+                        eprintln!("mph: note: {n}");
+                    }
+                    let types: Vec<String> = s
+                        .types
+                        .iter()
+                        .map(|(t, n)| format!("type {t}: {n}"))
+                        .collect();
+                    println!(
+                        "mph: wrote {} ({}D; {}); run it with `mph run {}`",
+                        s.case_path.display(),
+                        s.dimension,
+                        types.join(", "),
+                        s.case_path.display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
+            }
+        }
+        Command::ExportGrid {
+            input,
+            out,
+            frame,
+            set,
+            margin,
+        } => {
+            let opts = mph::export_grid::ExportOptions {
+                input,
+                frame,
+                overrides: set,
+                margin,
+                out: out.clone(),
+            };
+            match mph::export_grid::export_grid(&opts) {
+                Ok(g) => {
+                    println!(
+                        "mph: wrote {} ({} particles, t = {})",
+                        out.display(),
+                        g.particles.len(),
+                        g.start_time
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => report(&e),
             }
         }
         Command::Validate { cases, quick, out } => {

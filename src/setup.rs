@@ -3,6 +3,7 @@
 
 use crate::case::{resolve_coords, BlockKind, Case};
 use crate::error::{InputError, MphError};
+use crate::io::particle_list::read_particle_list;
 use crate::linalg::CgParams;
 use crate::neighbor::Domain;
 use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
@@ -46,11 +47,20 @@ pub fn build_simulation<const D: usize>(
     let mut walls = vec![WallMotion::<D>::fixed()];
     for (b, block) in case.blocks.iter().enumerate() {
         let key = |k: &str| format!("block.{b}.{k}");
-        let lo = resolve_coords(&block.min, t).map_err(|m| err(&key("min"), m))?;
-        let hi = resolve_coords(&block.max, t).map_err(|m| err(&key("max"), m))?;
-        let (lo, hi): (Vector<D>, Vector<D>) = match (vector(&lo), vector(&hi)) {
-            (Some(a), Some(c)) => (a, c),
-            _ => return Err(err(&key("min"), format!("needs {D} components"))),
+        // Particles of the block: a lattice-filled box, or the list of `file`.
+        let listed = match &block.file {
+            Some(path) => Some(read_particle_list::<D>(std::path::Path::new(path))?),
+            None => None,
+        };
+        let (lo, hi): (Vector<D>, Vector<D>) = if listed.is_some() {
+            ([0.0; D], [0.0; D])
+        } else {
+            let lo = resolve_coords(&block.min, t).map_err(|m| err(&key("min"), m))?;
+            let hi = resolve_coords(&block.max, t).map_err(|m| err(&key("max"), m))?;
+            match (vector(&lo), vector(&hi)) {
+                (Some(a), Some(c)) => (a, c),
+                _ => return Err(err(&key("min"), format!("needs {D} components"))),
+            }
         };
         let material = model
             .materials
@@ -108,9 +118,18 @@ pub fn build_simulation<const D: usize>(
         } else {
             [0.0; D]
         };
-        fill_box(&lo, &hi, l, |x| {
-            particles.push(x, initial_u, kind, material, motion)
-        });
+        match listed {
+            Some(list) => {
+                for (x, u) in list {
+                    // Walls move with the block's rigid motion, not the file's velocities.
+                    let u = if kind == Kind::Fluid { u } else { [0.0; D] };
+                    particles.push(x, u, kind, material, motion);
+                }
+            }
+            None => fill_box(&lo, &hi, l, |x| {
+                particles.push(x, initial_u, kind, material, motion)
+            }),
+        }
     }
     if particles.fluid_count() == 0 {
         return Err(MphError::Input(InputError::new(

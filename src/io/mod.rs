@@ -5,6 +5,8 @@
 //! stays valid: a reader must never find a half-written file under its final name.
 
 pub mod atomic;
+pub mod mph_implicit;
 pub mod mtx;
+pub mod particle_list;
 pub mod run_output;
 pub mod vtk;

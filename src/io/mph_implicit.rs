@@ -1,0 +1,613 @@
+//! The file formats of the authors' reference code (Kondo's public MphImplicit): a parameter
+//! file `*.data` and a particle file `*.grid`. [`import`] converts a pair into our case format
+//! (`case.toml` plus one particle list per particle type); [`write_grid`] writes a particle
+//! state in the `.grid` layout, so results can be compared particle by particle.
+//!
+//! `.grid`: line 1 the start time; line 2 `count spacing xmin xmax ymin ymax zmin zmax` (the
+//! domain is periodic with these bounds, on every axis); then `type x y z vx vy vz` per
+//! particle. Types 0, 1 are fluids, 2, 3 walls (rigid motion from `Wall2`/`Wall3` of the
+//! `.data`); 4, 5 (the authors' further walls and solids) are refused. A file whose particles
+//! all have z = 0 and vz = 0 is 2D.
+//!
+//! `.data`: `Key value…` per line, `#` starts a comment. Per-type keys have four values (types
+//! 0–3). Everything that would change the physics but that `mph` does not model is refused
+//! with a message naming the file, the line, the key and the value: non-zero `SurfaceTension`
+//! of a type present in the grid. `RadiusRatioA` (the attraction radius) and
+//! `InteractionRatio(TypeN)` (the type-pair factors of the attraction) only act through
+//! surface tension, so with zero coefficients they are accepted and have no effect.
+//! `OutputInterval` (the authors' text output) is accepted and ignored: `steps.csv` has every
+//! step.
+
+use crate::case::{BlockKind, BlockSpec, Case, Coord, DomainSpec, MaterialSpec, SolverParams};
+use crate::error::{InputError, MphError, RunError};
+use crate::io::atomic::write_atomic;
+use crate::io::particle_list::write_particle_list;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// One particle of a `.grid` file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridParticle {
+    pub kind: u32,
+    pub x: [f64; 3],
+    pub v: [f64; 3],
+}
+
+/// A whole `.grid` file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    pub start_time: f64,
+    pub spacing: f64,
+    /// [min, max] per axis.
+    pub bounds: [[f64; 2]; 3],
+    pub particles: Vec<GridParticle>,
+}
+
+impl Grid {
+    /// 2 if every particle has z = 0 and vz = 0, else 3.
+    pub fn dimension(&self) -> usize {
+        if self
+            .particles
+            .iter()
+            .all(|p| p.x[2] == 0.0 && p.v[2] == 0.0)
+        {
+            2
+        } else {
+            3
+        }
+    }
+}
+
+fn numbers(
+    file: &str,
+    line: usize,
+    text: &str,
+    want: usize,
+    what: &str,
+) -> Result<Vec<f64>, InputError> {
+    let key = format!("line {line}");
+    let values: Vec<f64> = text
+        .split_whitespace()
+        .map(str::parse::<f64>)
+        .collect::<Result<_, _>>()
+        .map_err(|e| {
+            InputError::new(
+                file,
+                Some(&key),
+                format!("{what}: not a number in {text:?}: {e}"),
+            )
+        })?;
+    if values.len() != want {
+        return Err(InputError::new(
+            file,
+            Some(&key),
+            format!(
+                "{what}: expected {want} values, got {} in {text:?}",
+                values.len()
+            ),
+        ));
+    }
+    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+        return Err(InputError::new(
+            file,
+            Some(&key),
+            format!("{what}: {v} is not finite"),
+        ));
+    }
+    Ok(values)
+}
+
+/// Parses a `.grid` file; `file` names it in errors.
+pub fn parse_grid(text: &str, file: &str) -> Result<Grid, InputError> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (n1, l1) = lines.next().ok_or_else(|| {
+        InputError::new(file, None, "empty file: expected the start time on line 1")
+    })?;
+    let start_time = numbers(file, n1 + 1, l1, 1, "the start time")?[0];
+    let (n2, l2) = lines.next().ok_or_else(|| {
+        InputError::new(
+            file,
+            None,
+            "expected `count spacing xmin xmax ymin ymax zmin zmax` on line 2",
+        )
+    })?;
+    let head = numbers(
+        file,
+        n2 + 1,
+        l2,
+        8,
+        "`count spacing xmin xmax ymin ymax zmin zmax`",
+    )?;
+    let key2 = format!("line {}", n2 + 1);
+    if head[0] < 0.0 || head[0].fract() != 0.0 {
+        return Err(InputError::new(
+            file,
+            Some(&key2),
+            format!("the particle count must be a whole number, got {}", head[0]),
+        ));
+    }
+    let count = head[0] as usize;
+    let spacing = head[1];
+    if spacing <= 0.0 {
+        return Err(InputError::new(
+            file,
+            Some(&key2),
+            format!("the spacing must be > 0, got {spacing}"),
+        ));
+    }
+    let bounds = [[head[2], head[3]], [head[4], head[5]], [head[6], head[7]]];
+    let mut particles = Vec::with_capacity(count);
+    for (n, line) in lines {
+        let v = numbers(file, n + 1, line, 7, "particle `type x y z vx vy vz`")?;
+        if v[0] < 0.0 || v[0].fract() != 0.0 || v[0] > 1e6 {
+            return Err(InputError::new(
+                file,
+                Some(&format!("line {}", n + 1)),
+                format!("the particle type must be a whole number, got {}", v[0]),
+            ));
+        }
+        particles.push(GridParticle {
+            kind: v[0] as u32,
+            x: [v[1], v[2], v[3]],
+            v: [v[4], v[5], v[6]],
+        });
+    }
+    if particles.len() != count {
+        return Err(InputError::new(
+            file,
+            Some(&key2),
+            format!(
+                "line 2 announces {count} particles, the file lists {}",
+                particles.len()
+            ),
+        ));
+    }
+    Ok(Grid {
+        start_time,
+        spacing,
+        bounds,
+        particles,
+    })
+}
+
+/// Writes `grid` in the `.grid` layout (numbers in shortest round-trip form).
+pub fn write_grid(path: &Path, grid: &Grid) -> std::io::Result<()> {
+    write_atomic(path, |w| {
+        writeln!(w, "{:?}", grid.start_time)?;
+        let b = &grid.bounds;
+        writeln!(
+            w,
+            "{} {:?} {:?} {:?} {:?} {:?} {:?} {:?}",
+            grid.particles.len(),
+            grid.spacing,
+            b[0][0],
+            b[0][1],
+            b[1][0],
+            b[1][1],
+            b[2][0],
+            b[2][1]
+        )?;
+        for p in &grid.particles {
+            writeln!(
+                w,
+                "{} {:?} {:?} {:?} {:?} {:?} {:?}",
+                p.kind, p.x[0], p.x[1], p.x[2], p.v[0], p.v[1], p.v[2]
+            )?;
+        }
+        Ok(())
+    })
+}
+
+/// Rigid motion of a wall type (`Wall2`/`Wall3`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WallParams {
+    pub center: [f64; 3],
+    pub velocity: [f64; 3],
+    pub omega: [f64; 3],
+}
+
+/// The parameters of a `.data` file, with the line each came from.
+#[derive(Debug, Clone, Default)]
+pub struct Params {
+    /// key → (values, line number).
+    entries: BTreeMap<String, (Vec<String>, usize)>,
+    file: String,
+}
+
+/// Keys of `.data` files and their number of values.
+const KEYS: &[(&str, usize)] = &[
+    ("Dt", 1),
+    ("OutputInterval", 1),
+    ("VtkOutputInterval", 1),
+    ("EndTime", 1),
+    ("RadiusRatioA", 1),
+    ("RadiusRatioP", 1),
+    ("RadiusRatioV", 1),
+    ("Density", 4),
+    ("BulkModulus", 4),
+    ("BulkViscosity", 4),
+    ("ShearViscosity", 4),
+    ("SurfaceTension", 4),
+    ("InteractionRatio(Type0)", 4),
+    ("InteractionRatio(Type1)", 4),
+    ("InteractionRatio(Type2)", 4),
+    ("InteractionRatio(Type3)", 4),
+    ("Gravity", 3),
+    ("Wall2", 12),
+    ("Wall3", 12),
+];
+
+impl Params {
+    /// Parses a `.data` file; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, InputError> {
+        let mut entries = BTreeMap::new();
+        for (n, raw) in text.lines().enumerate() {
+            let line = raw.split('#').next().unwrap_or("");
+            let mut tokens = line.split_whitespace();
+            let Some(key) = tokens.next() else { continue };
+            let values: Vec<String> = tokens.map(str::to_string).collect();
+            let at = format!("line {}: {key}", n + 1);
+            let Some(&(_, want)) = KEYS.iter().find(|(k, _)| *k == key) else {
+                let known: Vec<&str> = KEYS.iter().map(|k| k.0).collect();
+                return Err(InputError::new(
+                    file,
+                    Some(&at),
+                    format!("unknown key (mph cannot tell whether it changes the physics); known keys: {}", known.join(", ")),
+                ));
+            };
+            if values.len() != want {
+                return Err(InputError::new(
+                    file,
+                    Some(&at),
+                    format!("expected {want} values, got {}: {values:?}", values.len()),
+                ));
+            }
+            if let Some((_, first)) = entries.insert(key.to_string(), (values, n + 1)) {
+                return Err(InputError::new(
+                    file,
+                    Some(&at),
+                    format!("given twice (also on line {first})"),
+                ));
+            }
+        }
+        Ok(Self {
+            entries,
+            file: file.to_string(),
+        })
+    }
+
+    fn err(&self, key: &str, message: impl Into<String>) -> InputError {
+        let at = match self.entries.get(key) {
+            Some((_, line)) => format!("line {line}: {key}"),
+            None => key.to_string(),
+        };
+        InputError::new(&self.file, Some(&at), message)
+    }
+
+    /// The numbers of `key`, or None if absent.
+    fn values(&self, key: &str) -> Result<Option<Vec<f64>>, InputError> {
+        let Some((values, _)) = self.entries.get(key) else {
+            return Ok(None);
+        };
+        values
+            .iter()
+            .map(|v| {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| self.err(key, format!("not a finite number: {v:?}")))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
+    }
+
+    fn required(&self, key: &str) -> Result<Vec<f64>, InputError> {
+        self.values(key)?
+            .ok_or_else(|| InputError::new(&self.file, Some(key), "missing (required)"))
+    }
+
+    fn scalar_or(&self, key: &str, default: f64) -> Result<f64, InputError> {
+        Ok(self.values(key)?.map(|v| v[0]).unwrap_or(default))
+    }
+
+    /// `Wall2`/`Wall3`: `Center x y z Velocity vx vy vz Omega wx wy wz`.
+    fn wall(&self, key: &str) -> Result<Option<WallParams>, InputError> {
+        let Some((tokens, _)) = self.entries.get(key) else {
+            return Ok(None);
+        };
+        let mut out = WallParams::default();
+        for (label, slot, at) in [("Center", 0, 0), ("Velocity", 1, 4), ("Omega", 2, 8)] {
+            if tokens[at] != label {
+                return Err(self.err(key, format!("expected `Center x y z Velocity vx vy vz Omega wx wy wz`, found {:?} where `{label}` belongs", tokens[at])));
+            }
+            let mut v = [0.0; 3];
+            for k in 0..3 {
+                let t = &tokens[at + 1 + k];
+                v[k] = t
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| self.err(key, format!("{label}: not a finite number: {t:?}")))?;
+            }
+            match slot {
+                0 => out.center = v,
+                1 => out.velocity = v,
+                _ => out.omega = v,
+            }
+        }
+        Ok(Some(out))
+    }
+}
+
+/// What [`import`] wrote.
+#[derive(Debug, Clone)]
+pub struct ImportSummary {
+    pub case_path: PathBuf,
+    pub dimension: usize,
+    /// (type, particle count) of each type present.
+    pub types: Vec<(u32, usize)>,
+    /// Accepted keys that have no effect, with why.
+    pub notes: Vec<String>,
+}
+
+/// What [`convert`] makes of a `.data`/`.grid` pair.
+#[derive(Debug, Clone)]
+pub struct Converted {
+    pub case: Case,
+    /// (file name `type<N>.csv`, its particles) per block.
+    pub lists: Vec<(String, Vec<GridParticle>)>,
+    /// Accepted keys that have no effect, with why.
+    pub notes: Vec<String>,
+}
+
+/// Builds the case (with `file` blocks named `type<N>.csv`) for a parameter set and grid, and
+/// the particle list of each block. `data_file`/`grid_file` name the inputs in errors.
+pub fn convert(
+    params: &Params,
+    grid: &Grid,
+    name: &str,
+    grid_file: &str,
+) -> Result<Converted, InputError> {
+    let dim = grid.dimension();
+    let mut notes = Vec::new();
+    let mut by_type: BTreeMap<u32, Vec<GridParticle>> = BTreeMap::new();
+    for (i, p) in grid.particles.iter().enumerate() {
+        let line = format!("line {}", i + 3);
+        match p.kind {
+            0..=3 => {}
+            4 | 5 => return Err(InputError::new(grid_file, Some(&line), format!("particle type {} (the authors' extra walls/solids) is not supported: only types 0, 1 (fluid) and 2, 3 (walls with Wall2/Wall3 motion) can be imported", p.kind))),
+            k => return Err(InputError::new(grid_file, Some(&line), format!("unknown particle type {k}: expected 0–3"))),
+        }
+        for k in 0..dim {
+            let [lo, hi] = grid.bounds[k];
+            if !(p.x[k] >= lo && p.x[k] < hi) {
+                return Err(InputError::new(grid_file, Some(&line), format!("particle at {:?} lies outside the periodic domain [{lo}, {hi}) on axis {k}", p.x)));
+            }
+        }
+        by_type.entry(p.kind).or_default().push(*p);
+    }
+    if !by_type.keys().any(|&k| k <= 1) {
+        return Err(InputError::new(
+            grid_file,
+            None,
+            "no fluid particle (type 0 or 1)",
+        ));
+    }
+    let dt = params.required("Dt")?[0];
+    if dt <= 0.0 {
+        return Err(params.err("Dt", format!("must be > 0, got {dt}")));
+    }
+    let end = params.required("EndTime")?[0];
+    if end <= grid.start_time {
+        return Err(params.err(
+            "EndTime",
+            format!(
+                "must be later than the grid's start time {}, got {end}",
+                grid.start_time
+            ),
+        ));
+    }
+    let ratio_p = params.scalar_or("RadiusRatioP", 1.75)?;
+    let ratio_v = params.scalar_or("RadiusRatioV", 3.5)?;
+    let density = params.required("Density")?;
+    let kappa = params.required("BulkModulus")?;
+    let lambda = params.required("BulkViscosity")?;
+    let mu = params.required("ShearViscosity")?;
+    let sigma = params.values("SurfaceTension")?.unwrap_or(vec![0.0; 4]);
+    for &k in by_type.keys() {
+        let s = sigma[k as usize];
+        if s != 0.0 {
+            return Err(params.err("SurfaceTension", format!("type {k} has surface tension {s}, but mph does not model surface tension (the attraction force); set it to 0 to run without it")));
+        }
+    }
+    if params.values("RadiusRatioA")?.is_some() {
+        notes.push("RadiusRatioA: the attraction radius only acts through surface tension, which is 0: no effect".into());
+    }
+    if (0..4).any(|k| {
+        params
+            .entries
+            .contains_key(&format!("InteractionRatio(Type{k})"))
+    }) {
+        notes.push("InteractionRatio(TypeN): only scales the attraction (surface tension), which is 0: no effect".into());
+    }
+    if params.entries.contains_key("OutputInterval") {
+        notes.push("OutputInterval: the authors' text output; steps.csv has every step".into());
+    }
+    let gravity = params.required("Gravity")?;
+    if dim == 2 && gravity[2] != 0.0 {
+        return Err(params.err(
+            "Gravity",
+            format!(
+                "the grid is 2D (all z = 0) but gravity has z component {}",
+                gravity[2]
+            ),
+        ));
+    }
+    // The periodic axes must hold 3 buckets (cells of max(2 h_p, h_v)).
+    let reach = (2.0 * ratio_p).max(ratio_v) * grid.spacing;
+    for k in 0..dim {
+        let extent = grid.bounds[k][1] - grid.bounds[k][0];
+        if extent < 3.0 * reach {
+            return Err(InputError::new(grid_file, Some("line 2"), format!("the periodic domain is {extent} m long on axis {k}, shorter than 3 interaction reaches ({} m); mph needs at least that", 3.0 * reach)));
+        }
+    }
+    let cut = |v: &[f64]| v[..dim].to_vec();
+    let mut materials = Vec::new();
+    let mut blocks = Vec::new();
+    let mut lists = Vec::new();
+    for (&k, list) in &by_type {
+        let i = k as usize;
+        let mname = format!("type{k}");
+        materials.push(MaterialSpec {
+            name: mname.clone(),
+            density: density[i],
+            shear_viscosity: mu[i],
+            bulk_viscosity: lambda[i],
+            bulk_modulus: kappa[i],
+        });
+        let file = format!("{mname}.csv");
+        let mut block = BlockSpec {
+            name: Some(format!("type {k}")),
+            kind: if k <= 1 {
+                BlockKind::Fluid
+            } else {
+                BlockKind::Wall
+            },
+            material: mname,
+            min: Vec::new(),
+            max: Vec::new(),
+            file: Some(file.clone()),
+            velocity: None,
+            angular_velocity: None,
+            center: None,
+        };
+        if k >= 2 {
+            let key = format!("Wall{k}");
+            if let Some(w) = params.wall(&key)? {
+                if dim == 2 && (w.velocity[2] != 0.0 || w.omega[0] != 0.0 || w.omega[1] != 0.0) {
+                    return Err(params.err(
+                        &key,
+                        "a 2D grid allows only in-plane velocity and Omega about z",
+                    ));
+                }
+                if w.velocity.iter().chain(&w.omega).any(|&v| v != 0.0) {
+                    block.velocity = Some(cut(&w.velocity));
+                    block.angular_velocity = Some(if dim == 2 {
+                        vec![w.omega[2]]
+                    } else {
+                        w.omega.to_vec()
+                    });
+                    block.center = Some(cut(&w.center).into_iter().map(Coord::Value).collect());
+                }
+            }
+        }
+        blocks.push(block);
+        lists.push((file, list.clone()));
+    }
+    let case = Case {
+        name: Some(name.to_string()),
+        dimension: dim,
+        spacing: grid.spacing,
+        time_step: dt,
+        end_time: end - grid.start_time,
+        output_interval: params.scalar_or("VtkOutputInterval", 0.0)?,
+        gravity: cut(&gravity),
+        pressure_radius_ratio: ratio_p,
+        viscosity_radius_ratio: ratio_v,
+        wall_layers: 4,
+        solver: SolverParams {
+            method: "sa-cheb-mgcg".into(),
+            ..SolverParams::default()
+        },
+        multigrid: Default::default(),
+        domain: Some(DomainSpec {
+            min: (0..dim).map(|k| Coord::Value(grid.bounds[k][0])).collect(),
+            max: (0..dim).map(|k| Coord::Value(grid.bounds[k][1])).collect(),
+            periodic: vec![true; dim],
+        }),
+        materials,
+        blocks,
+    };
+    Ok(Converted { case, lists, notes })
+}
+
+/// `mph import PARAMS.data PARTICLES.grid --out DIR`: writes `DIR/case.toml` and
+/// `DIR/type<N>.csv`. Nothing is written if the inputs are refused.
+pub fn import(data: &Path, grid: &Path, out_dir: &Path) -> Result<ImportSummary, MphError> {
+    let data_file = data.display().to_string();
+    let grid_file = grid.display().to_string();
+    let read = |p: &Path, f: &str| {
+        std::fs::read_to_string(p)
+            .map_err(|e| MphError::Input(InputError::new(f, None, format!("cannot read: {e}"))))
+    };
+    let params = Params::parse(&read(data, &data_file)?, &data_file)?;
+    let g = parse_grid(&read(grid, &grid_file)?, &grid_file)?;
+    let name = data
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty() && s != "." && s != "..")
+        .unwrap_or_else(|| "imported".into());
+    let Converted { case, lists, notes } = convert(&params, &g, &name, &grid_file)?;
+    case.validate(&format!("{data_file} (converted)"))?;
+    std::fs::create_dir_all(out_dir).map_err(|e| {
+        MphError::Input(InputError::new(
+            out_dir.display().to_string(),
+            None,
+            format!("cannot create the output directory: {e}"),
+        ))
+    })?;
+    let dim = case.dimension;
+    let write_err = |p: &Path, e: std::io::Error| {
+        MphError::Run(RunError::new(format!(
+            "could not write {}: {e}",
+            p.display()
+        )))
+    };
+    let mut types = Vec::new();
+    for (file, list) in &lists {
+        let path = out_dir.join(file);
+        let result = if dim == 2 {
+            let v: Vec<([f64; 2], [f64; 2])> = list
+                .iter()
+                .map(|p| ([p.x[0], p.x[1]], [p.v[0], p.v[1]]))
+                .collect();
+            write_particle_list::<2>(&path, &v)
+        } else {
+            let v: Vec<([f64; 3], [f64; 3])> = list.iter().map(|p| (p.x, p.v)).collect();
+            write_particle_list::<3>(&path, &v)
+        };
+        result.map_err(|e| write_err(&path, e))?;
+        types.push((list[0].kind, list.len()));
+    }
+    let case_path = out_dir.join("case.toml");
+    let mut text = format!(
+        "# Imported by `mph import` from {data_file} and {grid_file}.\n# The grid's start time {} is t = 0 here; end_time = EndTime − start time.\n",
+        g.start_time
+    );
+    for n in &notes {
+        text.push_str(&format!("# {n}\n"));
+    }
+    text.push_str(&case.to_toml_string());
+    write_atomic(&case_path, |w| w.write_all(text.as_bytes()))
+        .map_err(|e| write_err(&case_path, e))?;
+    Ok(ImportSummary {
+        case_path,
+        dimension: dim,
+        types,
+        notes,
+    })
+}
+
+/// The `.grid` type of a particle: N for a material named `type<N>` (an imported case), else
+/// 0 for fluid and 2 for walls.
+pub fn grid_type(material_name: &str, fluid: bool) -> u32 {
+    material_name
+        .strip_prefix("type")
+        .and_then(|n| n.parse::<u32>().ok())
+        .filter(|&n| n <= 5 && (n <= 1) == fluid)
+        .unwrap_or(if fluid { 0 } else { 2 })
+}
