@@ -209,3 +209,103 @@ fn hydrostatic_tank_3d() {
     assert!(r.raw_error < 0.1, "single-particle error {}", r.raw_error);
     assert!(r.final_speed < 1e-4, "spurious velocity {}", r.final_speed);
 }
+
+// The rotating drum (a rotating wall ring): the generator reproduces the shipped case files,
+// and after 3 ms (18 e-folds of the slowest mode) the fluid turns rigidly with the wall
+// (observed: angular velocity 1.0003 ω, interior L2 error vs ω × x 0.024 %), its spin-up
+// decaying at the analytic rate α₁²ν/R² within 5 % (observed 1.1 % faster).
+#[test]
+fn rotating_drum_spins_up_to_solid_body_rotation() {
+    use mph::validation::drum::{run_drum, write_drum_case};
+    let dir = std::env::temp_dir().join(format!("mph-drum-{}", std::process::id()));
+    write_drum_case(&dir).expect("write");
+    for f in ["case.toml", "fluid.csv", "wall.csv"] {
+        let shipped = std::fs::read_to_string(format!("cases/validation/rotating_drum_2d/{f}"))
+            .expect("shipped drum case");
+        assert_eq!(
+            std::fs::read_to_string(dir.join(f)).unwrap(),
+            shipped,
+            "{f} differs"
+        );
+    }
+    let r = run_drum(&dir, &["end_time=0.003".to_string()]).expect("run");
+    let spin = r.spin_up.last().unwrap().1;
+    println!(
+        "drum: Ω/ω = {spin:.6}, L2 {:.3e} (interior {:.3e}), decay rate ratio {:.4}",
+        r.error, r.error_interior, r.decay_rate_ratio
+    );
+    assert!((spin - 1.0).abs() < 1e-3, "fluid angular velocity {spin} ω");
+    assert!(
+        r.error_interior < 2e-3,
+        "interior error {}",
+        r.error_interior
+    );
+    assert!(
+        (r.decay_rate_ratio - 1.0).abs() < 0.05,
+        "decay rate {}",
+        r.decay_rate_ratio
+    );
+}
+
+// The 3D dam break at l = 2e-3 to 0.05 s: the energy budget closes (E + dissipated − E0 within
+// 5 % of the dissipation and 1 % of E0; observed 3.6 % and 0.3 %; the O(Δt) residual is
+// large against the little dissipated this early: `mph validate --case energy` reports
+// 0.88 % of the dissipation at 0.2 s).
+#[test]
+fn dam_break_3d_energy_budget_closes() {
+    use mph::validation::dam_break::{run_dam_break, DAM_BREAK_3D_CASE, DAM_BREAK_3D_FILE};
+    let set: Vec<String> = ["spacing=2e-3", "time_step=2e-3", "end_time=0.05"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let run = run_dam_break::<3>(DAM_BREAK_3D_CASE, DAM_BREAK_3D_FILE, &set, 5).expect("run");
+    let last = run.samples.last().unwrap();
+    let residual = run.residual(last);
+    println!(
+        "3D budget at {} s: residual {residual:.3e}, dissipated {:.3e}",
+        last.time, last.dissipated
+    );
+    assert!(last.energy < run.initial_energy());
+    assert!(
+        residual.abs() < 0.05 * last.dissipated,
+        "residual {residual}"
+    );
+    assert!(
+        residual.abs() < 0.01 * run.initial_energy(),
+        "residual {residual}"
+    );
+}
+
+// The 2D dam break front and column height at l = 2e-3, 1e-3, 5e-4 to 0.1 s: the largest
+// difference between successive resolutions shrinks.
+#[test]
+fn dam_break_front_and_height_converge() {
+    use mph::validation::dam_break::{max_difference, run_dam_break_2d};
+    let runs: Vec<_> = [2e-3, 1e-3, 5e-4]
+        .iter()
+        .map(|&l| run_dam_break_2d(l, 0.1).expect("run"))
+        .collect();
+    let d1 = max_difference(&runs[0], &runs[1]);
+    let d2 = max_difference(&runs[1], &runs[2]);
+    println!("dam break differences: 2e-3/1e-3 {d1:?}, 1e-3/5e-4 {d2:?}");
+    assert!(d2.0 < d1.0 && d2.1 < d1.1, "{d1:?} then {d2:?}");
+}
+
+// The late-time gravity current (about a minute): `mph validate --case gravity-current`
+// measured slope 0.251 over [2.5, 5] s and prefactor 1.393 (Huppert 1.411).
+#[test]
+#[ignore = "long: ~1 min; run with --ignored"]
+fn gravity_current_approaches_huppert() {
+    use mph::validation::dam_break::{
+        huppert_fit, run_dam_break, GRAVITY_CURRENT_CASE, GRAVITY_CURRENT_FILE,
+    };
+    let run = run_dam_break::<2>(GRAVITY_CURRENT_CASE, GRAVITY_CURRENT_FILE, &[], 10).expect("run");
+    let fit = huppert_fit(&run);
+    println!("{fit:?}");
+    assert!((fit.slope - 0.2).abs() < 0.08, "slope {}", fit.slope);
+    assert!(
+        (fit.prefactor / 1.411 - 1.0).abs() < 0.05,
+        "prefactor {}",
+        fit.prefactor
+    );
+}

@@ -58,6 +58,18 @@ pub fn observed_orders(h: &[f64], err: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Least-squares slope of y against x.
+pub fn linear_slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+    });
+    sxy / sxx
+}
+
 /// Least-squares slope of log y against log x.
 pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
     let pts: Vec<(f64, f64)> = points

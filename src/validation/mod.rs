@@ -6,6 +6,7 @@ pub mod analytic;
 pub mod channel;
 pub mod chart;
 pub mod dam_break;
+pub mod drum;
 pub mod hydrostatic;
 pub mod measure;
 pub mod suite;

@@ -23,6 +23,7 @@ pub const VALIDATION_CASES: &[&str] = &[
     "energy",
     "dam-break",
     "gravity-current",
+    "drum",
 ];
 
 /// One row of the validation table.
@@ -143,6 +144,7 @@ pub fn run_validate(opts: &ValidateOptions) -> Result<Vec<Row>, MphError> {
             "energy" => energy(out, opts.quick, &command)?,
             "dam-break" => dam_break_convergence(out, opts.quick, &command)?,
             "gravity-current" => gravity_current(out, opts.quick, &command)?,
+            "drum" => drum(out, &command)?,
             _ => unreachable!("names come from VALIDATION_CASES"),
         });
     }
@@ -449,7 +451,7 @@ fn energy_rows(run: &DamBreakRun, case: &str, command: &str, rows: &mut Vec<Row>
     ));
     rows.push(row(
         case,
-        "numerical dissipation E0 − E − dissipated (share of the total loss E0 − E)",
+        "numerical dissipation E0 − E − dissipated, / (E0 − E) (< 0: E falls by less than the Rayleigh dissipation)",
         "0",
         format!("{:.3e} J", -residual),
         pct(-residual / (e0 - last.energy)),
@@ -684,5 +686,96 @@ fn gravity_current(out: &Path, quick: bool, command: &str) -> Result<Vec<Row>, M
         format!("l = {:.0e}", run.spacing),
         command,
     ));
+    Ok(rows)
+}
+
+fn drum(out: &Path, command: &str) -> Result<Vec<Row>, MphError> {
+    let r = super::drum::run_drum(&out.join("rotating_drum_2d"), &[])?;
+    let case = "rotating drum 2D (rotating wall)";
+    let res = format!(
+        "R = {} l, {} fluid, t = {:.2} s",
+        super::drum::DRUM_RADIUS / super::drum::DRUM_SPACING,
+        r.fluid,
+        r.time
+    );
+    let final_spin = r.spin_up.last().map(|s| s.1).unwrap_or(0.0);
+
+    let rows = vec![
+        row(
+            case,
+            "u vs ω × x, all fluid particles, L2 rel.",
+            "ω × x",
+            pct(r.error),
+            pct(r.error),
+            res.clone(),
+            command,
+        ),
+        row(
+            case,
+            "u vs ω × x, r < R − 3l, L2 rel.",
+            "ω × x",
+            pct(r.error_interior),
+            pct(r.error_interior),
+            res.clone(),
+            command,
+        ),
+        row(
+            case,
+            "fluid angular velocity Σ x×u / Σ|x|², / ω",
+            "1",
+            format!("{final_spin:.5}"),
+            pct(final_spin - 1.0),
+            res.clone(),
+            command,
+        ),
+        row(
+            case,
+            "spin-up: decay rate of 1 − Ω/ω, / α₁²ν/R²",
+            "1",
+            format!("{:.3}", r.decay_rate_ratio),
+            pct(r.decay_rate_ratio - 1.0),
+            res,
+            command,
+        ),
+    ];
+    let lines: Vec<String> = r
+        .spin_up
+        .iter()
+        .map(|s| format!("{},{}", s.0, s.1))
+        .collect();
+    write_csv(
+        &out.join("drum_spin_up.csv"),
+        "time,fluid_omega_over_omega",
+        &lines,
+    )?;
+    let lines: Vec<String> = r
+        .profile
+        .iter()
+        .map(|p| format!("{},{},{}", p.0, p.1, p.2))
+        .collect();
+    write_csv(&out.join("drum_profile.csv"), "r,u_theta,omega_r", &lines)?;
+    plot(
+        &out.join("drum.png"),
+        "Rotating drum: azimuthal velocity at t = 0.02 s",
+        "r (m)",
+        "u_θ (m/s)",
+        &[
+            Series::markers(
+                "MPH-I particles",
+                r.profile.iter().map(|p| (p.0, p.1)).collect(),
+            ),
+            Series::line(
+                "solid body ω r",
+                r.profile.iter().map(|p| (p.0, p.2)).collect(),
+            ),
+        ],
+    )?;
+    plot(
+        &out.join("drum_spin_up.png"),
+        "Rotating drum: spin-up of the fluid",
+        "t (s)",
+        "fluid angular velocity / ω",
+        &[Series::line("Σ x×u / Σ|x|² / ω", r.spin_up.clone())],
+    )?;
     Ok(rows)
 }
