@@ -291,10 +291,10 @@ fn dam_break_front_and_height_converge() {
     assert!(d2.0 < d1.0 && d2.1 < d1.1, "{d1:?} then {d2:?}");
 }
 
-// The late-time gravity current (about a minute): `mph validate --case gravity-current`
-// measured slope 0.251 over [2.5, 5] s and prefactor 1.393 (Huppert 1.411).
+// The late-time gravity current to 20 s (~3.5 min): `mph validate --case gravity-current`
+// measured slope 0.212 over [10, 20] s and prefactor 1.430 (Huppert 1.411).
 #[test]
-#[ignore = "long: ~1 min; run with --ignored"]
+#[ignore = "long: ~3.5 min; run with --ignored"]
 fn gravity_current_approaches_huppert() {
     use mph::validation::dam_break::{
         huppert_fit, run_dam_break, GRAVITY_CURRENT_CASE, GRAVITY_CURRENT_FILE,
@@ -302,9 +302,9 @@ fn gravity_current_approaches_huppert() {
     let run = run_dam_break::<2>(GRAVITY_CURRENT_CASE, GRAVITY_CURRENT_FILE, &[], 10).expect("run");
     let fit = huppert_fit(&run);
     println!("{fit:?}");
-    assert!((fit.slope - 0.2).abs() < 0.08, "slope {}", fit.slope);
+    assert!((fit.slope - 0.2).abs() < 0.03, "slope {}", fit.slope);
     assert!(
-        (fit.prefactor / 1.411 - 1.0).abs() < 0.05,
+        (fit.prefactor / 1.411 - 1.0).abs() < 0.03,
         "prefactor {}",
         fit.prefactor
     );

@@ -595,13 +595,13 @@ fn dam_break_convergence(out: &Path, quick: bool, command: &str) -> Result<Vec<R
 }
 
 fn gravity_current(out: &Path, quick: bool, command: &str) -> Result<Vec<Row>, MphError> {
-    let end = if quick { 1.0 } else { 5.0 };
-    let run = run_dam_break::<2>(
-        GRAVITY_CURRENT_CASE,
-        GRAVITY_CURRENT_FILE,
-        &[format!("end_time={end}")],
-        10,
-    )?;
+    // The case's own end time (20 s); --quick stops at 5 s.
+    let set: Vec<String> = if quick {
+        vec!["end_time=5".into()]
+    } else {
+        Vec::new()
+    };
+    let run = run_dam_break::<2>(GRAVITY_CURRENT_CASE, GRAVITY_CURRENT_FILE, &set, 10)?;
     let fit = huppert_fit(&run);
     let case = "viscous gravity current (Huppert 1982)";
     let res = format!("l = {:.0e}, t = {:.1} s", run.spacing, fit.time);
