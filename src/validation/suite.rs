@@ -209,7 +209,7 @@ fn hydrostatic(out: &Path, quick: bool, command: &str) -> Result<Vec<Row>, MphEr
         ));
         if l == 1e-3 {
             series.push(Series::line(
-                "ρ g (H − y)",
+                "ρ g (H − y), 2D",
                 r.profile.iter().map(|p| (p.2, p.0)).collect(),
             ));
         }
@@ -222,6 +222,10 @@ fn hydrostatic(out: &Path, quick: bool, command: &str) -> Result<Vec<Row>, MphEr
     series.push(Series::markers(
         format!("3D, H = {} l (layer means)", r3.depth_layers),
         r3.profile.iter().map(|p| (p.1, p.0)).collect(),
+    ));
+    series.push(Series::line(
+        "ρ g (H − z), 3D",
+        r3.profile.iter().map(|p| (p.2, p.0)).collect(),
     ));
     write_csv(
         &out.join("hydrostatic.csv"),
