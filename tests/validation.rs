@@ -309,3 +309,19 @@ fn gravity_current_approaches_huppert() {
         fit.prefactor
     );
 }
+
+// `mph validate` refuses an unknown case family with exit code 2 and names the known ones.
+#[test]
+fn validate_rejects_unknown_cases() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mph"))
+        .args(["validate", "--case", "poiseuile", "--out"])
+        .arg(std::env::temp_dir().join(format!("mph-validate-{}", std::process::id())))
+        .output()
+        .expect("run mph");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("poiseuile") && err.contains("poiseuille, couette"),
+        "{err}"
+    );
+}

@@ -44,14 +44,16 @@ impl Row {
     }
 
     pub fn markdown(&self) -> String {
+        // A `|` inside a cell (|u|, |ΔE|) would end the cell.
+        let e = |s: &str| s.replace('|', "\\|");
         format!(
             "| {} | {} | {} | {} | {} | {} | `{}` |",
-            self.case,
-            self.quantity,
-            self.reference,
-            self.value,
-            self.error,
-            self.resolution,
+            e(&self.case),
+            e(&self.quantity),
+            e(&self.reference),
+            e(&self.value),
+            e(&self.error),
+            e(&self.resolution),
             self.command
         )
     }
