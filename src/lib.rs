@@ -11,6 +11,7 @@
 pub mod bench;
 pub mod case;
 pub mod error;
+pub mod export_grid;
 pub mod io;
 pub mod kernel;
 pub mod linalg;
@@ -25,4 +26,5 @@ pub mod setup;
 pub mod simulation;
 pub mod solve_system;
 pub mod solver;
+pub mod validation;
 pub mod vecd;
