@@ -47,18 +47,20 @@ pub struct BenchRow {
     /// Effective bandwidth of the fine product (upper-triangle storage) and of a stream copy.
     pub spmv_gbs: f64,
     pub copy_gbs: f64,
+    /// A copy of as many bytes as the matrix (cache-resident when the matrix is).
+    pub copy_same_gbs: f64,
     pub peak_rss_mb: f64,
 }
 
 pub const BENCH_HEADER: &str = "dimension,spacing,threads,n_fluid,steps,mean_iterations,\
 neighbors_us,strain_us,assembly_us,setup_us,solve_us,post_us,step_mean_us,step_median_us,cpu_us,\
-solve_spmv_equivalents,setup_spmv_equivalents,spmv_gb_s,copy_gb_s,peak_rss_mb,bytes_per_fluid_particle";
+solve_spmv_equivalents,setup_spmv_equivalents,spmv_gb_s,copy_gb_s,copy_same_size_gb_s,peak_rss_mb,bytes_per_fluid_particle";
 
 impl BenchRow {
     pub fn csv_line(&self) -> String {
         let p = &self.per_particle;
         format!(
-            "{},{:e},{},{},{},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.1},{:.1},{:.2},{:.2},{:.1},{:.0}",
+            "{},{:e},{},{},{},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.1},{:.1},{:.2},{:.2},{:.2},{:.1},{:.0}",
             self.dimension,
             self.spacing,
             self.threads,
@@ -78,6 +80,7 @@ impl BenchRow {
             self.setup_spmvs,
             self.spmv_gbs,
             self.copy_gbs,
+            self.copy_same_gbs,
             self.peak_rss_mb,
             self.bytes_per_particle()
         )
@@ -221,7 +224,8 @@ fn bench_one<const D: usize>(
         solve_spmvs: sum.solve / steps as f64 / spmv_seconds,
         setup_spmvs: sum.setup / steps as f64 / spmv_seconds,
         spmv_gbs: bandwidth(upper.bytes() + 3 * a.scalar_rows() * 8, spmv_seconds),
-        copy_gbs: copy_bandwidth(),
+        copy_gbs: copy_bandwidth(1 << 25),
+        copy_same_gbs: copy_bandwidth(upper.bytes() / 8),
         peak_rss_mb: peak_rss_mb(),
     })
 }
@@ -253,10 +257,11 @@ fn spmv_time<const D: usize>(a: &SymmetricBlockCsr<D>, n: usize) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// A parallel copy of 256 MB, far beyond the caches: bytes read + written per second.
-fn copy_bandwidth() -> f64 {
+/// A parallel copy of n doubles (2^25 = 256 MB: far beyond the caches), bytes read +
+/// written per second, fastest of 5.
+fn copy_bandwidth(n: usize) -> f64 {
     use rayon::prelude::*;
-    let n = 1 << 25;
+    let n = n.max(1);
     let src = vec![1.0f64; n];
     let mut dst = vec![0.0f64; n];
     let best = (0..5)
@@ -274,19 +279,19 @@ fn copy_bandwidth() -> f64 {
 
 pub fn table_header() -> String {
     format!(
-        "{:>3} {:>9} {:>3} {:>8} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} | {:>6} {:>6} | {:>6} {:>6} | {:>8}",
+        "{:>3} {:>9} {:>3} {:>8} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} | {:>6} {:>6} | {:>6} {:>6} {:>6} | {:>8}",
         "D", "spacing", "thr", "fluid", "steps", "iters",
         "neigh", "strain", "assem", "setup", "solve", "post", "step", "median", "cpu",
-        "solveS", "setupS", "SpMV", "copy", "B/part"
+        "solveS", "setupS", "SpMV", "copy", "copyA", "B/part"
     )
 }
 
 pub fn format_row(r: &BenchRow) -> String {
     let p = &r.per_particle;
     format!(
-        "{:>3} {:>9.3e} {:>3} {:>8} {:>5} {:>6.1} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} | {:>7.2} {:>7.2} {:>7.2} | {:>6.0} {:>6.0} | {:>6.1} {:>6.1} | {:>8.0}",
+        "{:>3} {:>9.3e} {:>3} {:>8} {:>5} {:>6.1} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} | {:>7.2} {:>7.2} {:>7.2} | {:>6.0} {:>6.0} | {:>6.1} {:>6.1} {:>6.1} | {:>8.0}",
         r.dimension, r.spacing, r.threads, r.n_fluid, r.steps, r.mean_iterations,
         p.neighbors, p.strain, p.assembly, p.setup, p.solve, p.post, r.step_mean, r.step_median, r.cpu,
-        r.solve_spmvs, r.setup_spmvs, r.spmv_gbs, r.copy_gbs, r.bytes_per_particle()
+        r.solve_spmvs, r.setup_spmvs, r.spmv_gbs, r.copy_gbs, r.copy_same_gbs, r.bytes_per_particle()
     )
 }

@@ -183,10 +183,7 @@ fn run_dim<const D: usize>(
             }
         }
         output_seconds += t_out.elapsed().as_secs_f64();
-        bar.set_message(format!(
-            "t = {:.4} s, {} it",
-            report.time, report.solve.iterations
-        ));
+        bar.set_message(progress_message(&report, &summary));
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -212,6 +209,24 @@ fn run_dim<const D: usize>(
         )))),
         Some(e) => Err(e),
     }
+}
+
+/// Simulated time, this step's iterations, and the run's cost so far per particle and step
+/// with the share of each phase (the same timers as summary.json).
+fn progress_message(report: &crate::simulation::StepReport, s: &RunSummary) -> String {
+    let t = &s.times;
+    let total = t.total().max(1e-300);
+    let pct = |x: f64| 100.0 * x / total;
+    format!(
+        "t = {:.4} s, {} it, {:.1} µs/particle/step (neighbours {:.0} %, assembly {:.0} %, setup {:.0} %, solve {:.0} %)",
+        report.time,
+        report.solve.iterations,
+        total * 1e6 / (s.steps.max(1) * s.n_fluid.max(1)) as f64,
+        pct(t.neighbors),
+        pct(t.assembly + t.strain),
+        pct(t.setup),
+        pct(t.solve)
+    )
 }
 
 fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
