@@ -46,6 +46,9 @@ pub struct Case {
     /// Optional fixed domain, needed for periodic directions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub domain: Option<DomainSpec>,
+    /// `[guards]`: run-time checks that stop (or warn about) a run going wrong.
+    #[serde(default)]
+    pub guards: GuardsSpec,
     /// Materials, referred to by name from the blocks.
     #[serde(rename = "material")]
     pub materials: Vec<MaterialSpec>,
@@ -81,6 +84,11 @@ pub struct SolverParams {
     /// (2 u_n − u_{n−1}).
     #[serde(default = "default_initial_guess")]
     pub initial_guess: String,
+    /// What a step whose solve does not reach the tolerance does: `stop` (exit 3, after
+    /// writing the last good frame and a checkpoint) or `continue` with the last iterate
+    /// (the row in `steps.csv` says `converged = 0`). A non-finite solution always stops.
+    #[serde(default = "default_on_solver_failure")]
+    pub on_solver_failure: String,
 }
 
 fn default_method() -> String {
@@ -95,6 +103,9 @@ fn default_max_iterations() -> usize {
 fn default_initial_guess() -> String {
     "previous".to_string()
 }
+fn default_on_solver_failure() -> String {
+    "stop".to_string()
+}
 
 impl Default for SolverParams {
     fn default() -> Self {
@@ -103,6 +114,58 @@ impl Default for SolverParams {
             tolerance: default_tolerance(),
             max_iterations: default_max_iterations(),
             initial_guess: default_initial_guess(),
+            on_solver_failure: default_on_solver_failure(),
+        }
+    }
+}
+
+/// `[guards]`: checks after every step for the ways a particle run goes wrong without a
+/// NaN: particles leaving the domain, fluid penetrating walls, Δt too large for the flow.
+/// The defaults never fire on the shipped dam breaks (README, "When a run fails").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuardsSpec {
+    /// `stop` (exit 3 with a checkpoint) or `warn` (one message per guard, run goes on).
+    #[serde(default = "default_guard_action")]
+    pub action: String,
+    /// Largest allowed Courant number Δt · max|u| / l.
+    #[serde(default = "default_cfl_limit")]
+    pub cfl_limit: f64,
+    /// A fluid particle closer to a wall particle than this many spacings has penetrated
+    /// the wall (0 turns the check off).
+    #[serde(default = "default_wall_distance")]
+    pub wall_distance: f64,
+    /// Without a `[domain]`, particles must stay in the initial bounding box of all
+    /// particles grown by this multiple of its size on every side.
+    #[serde(default = "default_domain_margin")]
+    pub domain_margin: f64,
+}
+
+/// Names accepted for `guards.action`.
+pub const GUARD_ACTIONS: &[&str] = &["stop", "warn"];
+/// Names accepted for `solver.on_solver_failure`.
+pub const SOLVER_FAILURE_ACTIONS: &[&str] = &["stop", "continue"];
+
+fn default_guard_action() -> String {
+    "stop".to_string()
+}
+fn default_cfl_limit() -> f64 {
+    1.0
+}
+fn default_wall_distance() -> f64 {
+    0.25
+}
+fn default_domain_margin() -> f64 {
+    1.0
+}
+
+impl Default for GuardsSpec {
+    fn default() -> Self {
+        Self {
+            action: default_guard_action(),
+            cfl_limit: default_cfl_limit(),
+            wall_distance: default_wall_distance(),
+            domain_margin: default_domain_margin(),
         }
     }
 }
@@ -734,6 +797,7 @@ impl Case {
             }
         }
         self.validate_solver(file)?;
+        self.validate_guards(file)?;
         self.validate_multigrid(file)?;
         self.validate_materials(file)?;
         self.validate_blocks(file)?;
@@ -751,7 +815,60 @@ impl Case {
                     ),
                 ));
             }
+            self.validate_blocks_inside(file, &min, &max)?;
         }
+        Ok(())
+    }
+
+    /// Every block must lie inside a declared `[domain]`: particles outside it would be
+    /// wrapped (periodic axes) or stop the run at once (domain guard).
+    fn validate_blocks_inside(&self, file: &str, lo: &[f64], hi: &[f64]) -> Result<(), InputError> {
+        let t = self.wall_thickness();
+        // Round-off slack: blocks are often written as "0.06+t" against a domain of the same.
+        let slack = 1e-9 * self.spacing;
+        for (i, b) in self.blocks.iter().enumerate() {
+            for (field, coords) in [("min", &b.min), ("max", &b.max)] {
+                let key = format!("block.{i}.{field}");
+                let p = resolve_point(file, &key, coords, self.dimension, t)?;
+                if let Some(k) =
+                    (0..p.len()).find(|&k| p[k] < lo[k] - slack || p[k] > hi[k] + slack)
+                {
+                    return Err(InputError::new(
+                        file,
+                        Some(&key),
+                        format!(
+                            "the block reaches outside the [domain] on axis {k}: {field} = {:?}, \
+                             domain is {:?} to {:?}",
+                            p[k], lo[k], hi[k]
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_guards(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
+        let g = &self.guards;
+        if !GUARD_ACTIONS.contains(&g.action.as_str()) {
+            return Err(fail(
+                "guards.action",
+                format!("must be \"stop\" or \"warn\", got {:?}", g.action),
+            ));
+        }
+        positive(file, "guards.cfl_limit", g.cfl_limit)?;
+        non_negative(file, "guards.wall_distance", g.wall_distance)?;
+        if g.wall_distance >= 1.0 {
+            return Err(fail(
+                "guards.wall_distance",
+                format!(
+                    "must be below 1 (spacings; fluid rests about 1 spacing from walls), got {:?}",
+                    g.wall_distance
+                ),
+            ));
+        }
+        non_negative(file, "guards.domain_margin", g.domain_margin)?;
         Ok(())
     }
 
@@ -834,6 +951,15 @@ impl Case {
             return Err(fail(
                 "solver.max_iterations",
                 format!("must be at least 1, got {}", s.max_iterations),
+            ));
+        }
+        if !SOLVER_FAILURE_ACTIONS.contains(&s.on_solver_failure.as_str()) {
+            return Err(fail(
+                "solver.on_solver_failure",
+                format!(
+                    "must be \"stop\" or \"continue\", got {:?}",
+                    s.on_solver_failure
+                ),
             ));
         }
         if !KNOWN_INITIAL_GUESSES.contains(&s.initial_guess.as_str()) {

@@ -10,6 +10,9 @@ use std::fmt;
 pub const EXIT_INPUT: i32 = 2;
 /// Exit code for a run that failed after it started (no convergence, NaN/inf, I/O failure).
 pub const EXIT_RUN: i32 = 3;
+/// Exit code for a run stopped by SIGINT or SIGTERM after finishing its step and writing a
+/// checkpoint (128 + SIGINT, the shell's convention for an interrupted program).
+pub const EXIT_INTERRUPTED: i32 = 130;
 
 /// Something wrong with what the user gave us. Nothing is written when this is raised.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,6 +74,9 @@ impl std::error::Error for RunError {}
 pub enum MphError {
     Input(InputError),
     Run(RunError),
+    /// SIGINT/SIGTERM: the run stopped cleanly at a step boundary; the message says where
+    /// and names the checkpoint to restart from.
+    Interrupted(String),
 }
 
 impl MphError {
@@ -78,6 +84,7 @@ impl MphError {
         match self {
             MphError::Input(_) => EXIT_INPUT,
             MphError::Run(_) => EXIT_RUN,
+            MphError::Interrupted(_) => EXIT_INTERRUPTED,
         }
     }
 }
@@ -87,6 +94,7 @@ impl fmt::Display for MphError {
         match self {
             MphError::Input(e) => write!(f, "invalid input: {e}"),
             MphError::Run(e) => write!(f, "run failed: {e}"),
+            MphError::Interrupted(m) => write!(f, "interrupted: {m}"),
         }
     }
 }

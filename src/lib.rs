@@ -9,7 +9,10 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod case;
+pub mod checkpoint;
 pub mod error;
+pub mod guards;
+pub mod interrupt;
 pub mod io;
 pub mod kernel;
 pub mod linalg;
@@ -18,6 +21,7 @@ pub mod neighbor;
 pub mod particles;
 pub mod physics;
 pub mod plot;
+pub mod preflight;
 pub mod run;
 pub mod scaling;
 pub mod setup;

@@ -26,8 +26,17 @@ struct Cli {
 enum Command {
     /// Run a case to its end time and write steps.csv, frames, summary.json.
     Run {
-        /// The case file (TOML).
-        case: PathBuf,
+        /// The case file (TOML); not needed with --restart (the checkpoint holds the case).
+        #[arg(required_unless_present = "restart", conflicts_with = "restart")]
+        case: Option<PathBuf>,
+        /// Continue the run saved in this checkpoint (in its directory unless --out is given).
+        /// Only end_time, output_interval, guards.*, solver.on_solver_failure and
+        /// solver.max_iterations may be changed with --set.
+        #[arg(long, value_name = "CHECKPOINT")]
+        restart: Option<PathBuf>,
+        /// Write a checkpoint every this many simulated seconds (and at the end).
+        #[arg(long, value_name = "SECONDS")]
+        checkpoint_interval: Option<f64>,
         /// Output directory (default: out/<case name>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -125,17 +134,22 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run {
             case,
+            restart,
+            checkpoint_interval,
             out,
             set,
             quiet,
             dump_system,
         } => {
             let opts = RunOptions {
-                case_path: case,
+                case_path: case.unwrap_or_default(),
                 out_dir: out,
                 overrides: set,
                 quiet,
                 dump_steps: dump_system.into_iter().collect::<BTreeSet<_>>(),
+                restart,
+                checkpoint_interval,
+                handle_signals: true,
             };
             match run(&opts) {
                 Ok(s) => {

@@ -41,7 +41,29 @@ pub fn build_simulation<const D: usize>(
         materials,
     );
 
+    // Refuse a case the machine cannot hold before generating a single particle.
+    let (mut n_fluid, mut n_wall) = (0.0, 0.0);
+    for (b, block) in case.blocks.iter().enumerate() {
+        let lo = resolve_coords(&block.min, t).map_err(|m| err(&format!("block.{b}.min"), m))?;
+        let hi = resolve_coords(&block.max, t).map_err(|m| err(&format!("block.{b}.max"), m))?;
+        let n = crate::preflight::box_count(&lo, &hi, l);
+        match block.kind {
+            BlockKind::Fluid => n_fluid += n,
+            BlockKind::Wall => n_wall += n,
+        }
+    }
+    crate::preflight::check_memory(
+        file,
+        n_fluid,
+        n_wall,
+        D,
+        model.coupling_radius() / l,
+        model.kp.radius / l,
+    )?;
+
     let mut particles = Particles::<D>::default();
+    // The block each particle (by id) came from, for the overlap check's message.
+    let mut block_of: Vec<usize> = Vec::new();
     // Motion 0 is the shared fixed wall; moving walls get their own entry.
     let mut walls = vec![WallMotion::<D>::fixed()];
     for (b, block) in case.blocks.iter().enumerate() {
@@ -109,7 +131,8 @@ pub fn build_simulation<const D: usize>(
             [0.0; D]
         };
         fill_box(&lo, &hi, l, |x| {
-            particles.push(x, initial_u, kind, material, motion)
+            particles.push(x, initial_u, kind, material, motion);
+            block_of.push(b);
         });
     }
     if particles.fluid_count() == 0 {
@@ -165,7 +188,10 @@ pub fn build_simulation<const D: usize>(
         },
         mg,
     );
-    Simulation::new(model, particles, walls, domain, solver, initial_guess).map_err(MphError::Run)
+    let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)
+        .map_err(MphError::Run)?;
+    crate::preflight::check_overlap(file, &sim.particles, &sim.nbrs, &block_of, l)?;
+    Ok(sim)
 }
 
 fn vector<const D: usize>(v: &[f64]) -> Option<Vector<D>> {

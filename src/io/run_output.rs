@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// Columns of `steps.csv`; the first eleven are the interface contract.
 pub const STEPS_HEADER: &str = "step,time,iterations,rel_residual,kinetic_energy,potential_energy,\
 elastic_energy,dissipated_energy,max_speed,front_x,step_seconds,neighbor_seconds,assembly_seconds,\
-setup_seconds,solve_seconds,energy_budget_residual,solver_fallback";
+setup_seconds,solve_seconds,energy_budget_residual,solver_fallback,converged";
 
 /// `steps.csv`, one row per step, flushed after each row.
 pub struct StepsCsv {
@@ -29,18 +29,52 @@ impl StepsCsv {
         Ok(Self { file })
     }
 
+    /// Continues `steps.csv` after a restart from step `step`: keeps the header and the
+    /// complete rows of steps 1..=step (dropping rows a later, interrupted attempt wrote, and a
+    /// partial last line of a killed run), rewritten atomically, then appends. A missing file
+    /// starts with the header.
+    pub fn resume(path: &Path, step: usize) -> io::Result<Self> {
+        let old = match std::fs::read_to_string(path) {
+            Ok(s) => s,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(e),
+        };
+        let columns = STEPS_HEADER.split(',').count();
+        super::atomic::write_atomic(path, |w| {
+            writeln!(w, "{STEPS_HEADER}")?;
+            for line in old
+                .lines()
+                .skip(1)
+                .filter(|l| l.split(',').count() == columns)
+            {
+                match line.split(',').next().and_then(|v| v.parse::<usize>().ok()) {
+                    Some(s) if s <= step => writeln!(w, "{line}")?,
+                    _ => break,
+                }
+            }
+            Ok(())
+        })?;
+        let file = std::fs::OpenOptions::new().append(true).open(path)?;
+        Ok(Self {
+            file: BufWriter::new(file),
+        })
+    }
+
     /// Appends the row of one step. `dissipated_total` is the cumulative dissipation and
     /// `budget_residual` = E(t) + dissipated − E(0).
+    /// `converged` is false for a step whose solve stopped at `max_iterations` and went on
+    /// (`solver.on_solver_failure = "continue"`).
     pub fn append(
         &mut self,
         r: &StepReport,
         dissipated_total: f64,
         budget_residual: f64,
+        converged: bool,
     ) -> io::Result<()> {
         let t = &r.times;
         writeln!(
             self.file,
-            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{}",
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{}",
             r.step,
             r.time,
             r.solve.iterations,
@@ -57,7 +91,8 @@ impl StepsCsv {
             t.setup,
             t.solve,
             budget_residual,
-            u8::from(r.solve.fallback)
+            u8::from(r.solve.fallback),
+            u8::from(converged)
         )?;
         self.file.flush()
     }
@@ -78,8 +113,31 @@ impl Frames {
         })
     }
 
+    /// Continues the frames of a restarted run: `frames` are those written up to its
+    /// checkpoint; the `.pvd` is rewritten to list exactly them.
+    pub fn resume(out_dir: &Path, frames: Vec<(f64, String)>) -> io::Result<Self> {
+        let f = Self {
+            dir: out_dir.to_path_buf(),
+            frames,
+        };
+        std::fs::create_dir_all(out_dir.join("frames"))?;
+        write_pvd(&f.dir.join("particles.pvd"), &f.frames)?;
+        Ok(f)
+    }
+
     pub fn count(&self) -> usize {
         self.frames.len()
+    }
+
+    /// (time, path relative to the output directory) of every frame written.
+    pub fn list(&self) -> &[(f64, String)] {
+        &self.frames
+    }
+
+    /// Whether the frame of `step` has been written.
+    pub fn has_step(&self, step: usize) -> bool {
+        let name = format!("frames/particles_{step:06}.vtu");
+        self.frames.iter().any(|(_, n)| *n == name)
     }
 
     /// Writes the current particle state as `frames/particles_<step>.vtu` and rewrites the

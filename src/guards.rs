@@ -1,0 +1,208 @@
+//! Run-time guards (`[guards]`): the failures of a particle run that produce no NaN but a
+//! wrong answer — particles escaping the domain, fluid penetrating a wall, a time step too
+//! large for the velocities reached. Checked after every step; each violation names the
+//! particle (by its stable id), the step, the time and the position.
+
+use crate::case::{Case, GuardsSpec};
+use crate::error::RunError;
+use crate::particles::Kind;
+use crate::simulation::Simulation;
+use crate::vecd::{self, Vector};
+
+/// The three guards, in the order they are checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Guard {
+    Domain,
+    WallPenetration,
+    Cfl,
+}
+
+impl Guard {
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// The guard settings of a run plus what they have seen.
+#[derive(Debug, Clone)]
+pub struct Guards<const D: usize> {
+    stop: bool,
+    cfl_limit: f64,
+    /// Absolute distance (m); 0 = off.
+    wall_distance: f64,
+    spacing: f64,
+    dt: f64,
+    /// Particles must stay in [lo, hi] on the axes that are not periodic.
+    pub bounds: (Vector<D>, Vector<D>),
+    periodic: [bool; D],
+    warned: [bool; 3],
+    /// Largest Courant number Δt · max|u| / l seen (a measure for choosing `cfl_limit`).
+    pub max_cfl: f64,
+    /// Smallest fluid–wall distance seen, in spacings.
+    pub min_wall_distance: f64,
+    /// Violations reported as warnings (`action = "warn"`).
+    pub warnings: usize,
+}
+
+impl<const D: usize> Guards<D> {
+    /// The guards of `case` for `sim` at its start. `bounds` is the stored guard box of a
+    /// restarted run; otherwise it is the `[domain]`, or the bounding box of all particles
+    /// grown by `domain_margin` times its size on every side.
+    pub fn new(case: &Case, sim: &Simulation<D>, bounds: Option<(Vector<D>, Vector<D>)>) -> Self {
+        let g: &GuardsSpec = &case.guards;
+        let (bounds, periodic) = match (&sim.domain, bounds) {
+            (Some(d), _) => ((d.min, d.max), d.periodic),
+            (None, Some(b)) => (b, [false; D]),
+            (None, None) => {
+                let mut lo = [f64::INFINITY; D];
+                let mut hi = [f64::NEG_INFINITY; D];
+                for x in &sim.particles.x {
+                    for k in 0..D {
+                        lo[k] = lo[k].min(x[k]);
+                        hi[k] = hi[k].max(x[k]);
+                    }
+                }
+                for k in 0..D {
+                    // A flat set-up (one layer) still gets room to move.
+                    let size = (hi[k] - lo[k]).max(case.spacing);
+                    lo[k] -= g.domain_margin * size;
+                    hi[k] += g.domain_margin * size;
+                }
+                ((lo, hi), [false; D])
+            }
+        };
+        Self {
+            stop: g.action == "stop",
+            cfl_limit: g.cfl_limit,
+            wall_distance: g.wall_distance * case.spacing,
+            spacing: case.spacing,
+            dt: case.time_step,
+            bounds,
+            periodic,
+            warned: [false; 3],
+            max_cfl: 0.0,
+            min_wall_distance: f64::INFINITY,
+            warnings: 0,
+        }
+    }
+
+    /// Checks the state after a step. A violation is an error if `action = "stop"`; with
+    /// `"warn"` the first violation of each guard is returned as a message and the run goes on.
+    pub fn check(&mut self, sim: &Simulation<D>) -> Result<Vec<String>, RunError> {
+        let mut warnings = Vec::new();
+        for found in [self.domain(sim), self.wall(sim), self.cfl(sim)] {
+            let Some((guard, message)) = found else {
+                continue;
+            };
+            let message = format!("step {} (t = {:.6e} s): {message}", sim.step, sim.time());
+            if self.stop {
+                return Err(RunError::new(message));
+            }
+            self.warnings += 1;
+            if !self.warned[guard.index()] {
+                self.warned[guard.index()] = true;
+                warnings.push(format!(
+                    "{message} (guards.action = \"warn\": further warnings of this kind are \
+                     counted in summary.json only)"
+                ));
+            }
+        }
+        Ok(warnings)
+    }
+
+    fn domain(&self, sim: &Simulation<D>) -> Option<(Guard, String)> {
+        let p = &sim.particles;
+        let (lo, hi) = &self.bounds;
+        // Written so that a NaN coordinate counts as outside.
+        let inside = |x: f64, k: usize| x >= lo[k] && x <= hi[k];
+        let i =
+            (0..p.len()).find(|&i| (0..D).any(|k| !self.periodic[k] && !inside(p.x[i][k], k)))?;
+        Some((
+            Guard::Domain,
+            format!(
+                "{} particle {} left the domain: it is at {:?}, the domain is {:?} to {:?} \
+                 ([domain], or the initial bounding box grown by guards.domain_margin)",
+                kind_name(p.kind[i]),
+                p.id[i],
+                p.x[i],
+                lo,
+                hi
+            ),
+        ))
+    }
+
+    fn wall(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
+        let p = &sim.particles;
+        let nbrs = &sim.nbrs;
+        // The closest wall neighbour of each fluid particle: lists are sorted by distance.
+        let mut worst: Option<(usize, usize, f64)> = None;
+        for i in 0..p.len() {
+            if p.kind[i] != Kind::Fluid {
+                continue;
+            }
+            let Some(e) = nbrs
+                .range(i)
+                .find(|&e| p.kind[nbrs.j[e] as usize] == Kind::Wall)
+            else {
+                continue;
+            };
+            let r = nbrs.r[e];
+            if worst.is_none_or(|w| r < w.2) {
+                worst = Some((i, nbrs.j[e] as usize, r));
+            }
+        }
+        let (i, j, r) = worst?;
+        self.min_wall_distance = self.min_wall_distance.min(r / self.spacing);
+        if r >= self.wall_distance {
+            return None;
+        }
+        Some((
+            Guard::WallPenetration,
+            format!(
+                "fluid particle {} at {:?} is {:.3} spacings from wall particle {} at {:?}, \
+                 closer than guards.wall_distance = {}: the fluid has penetrated the wall \
+                 (reduce time_step, or thicken the wall)",
+                p.id[i],
+                p.x[i],
+                r / self.spacing,
+                p.id[j],
+                p.x[j],
+                self.wall_distance / self.spacing
+            ),
+        ))
+    }
+
+    fn cfl(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
+        let p = &sim.particles;
+        let mut worst: Option<(usize, f64)> = None;
+        for i in 0..p.len() {
+            if p.kind[i] == Kind::Fluid {
+                let s = vecd::norm(&p.u[i]);
+                if worst.is_none_or(|w| s > w.1) {
+                    worst = Some((i, s));
+                }
+            }
+        }
+        let (i, speed) = worst?;
+        let cfl = self.dt * speed / self.spacing;
+        self.max_cfl = self.max_cfl.max(cfl);
+        if cfl <= self.cfl_limit {
+            return None;
+        }
+        Some((
+            Guard::Cfl,
+            format!(
+                "fluid particle {} at {:?} moves at {speed:.3e} m/s: Courant number \
+                 Δt·|u|/l = {cfl:.3} exceeds guards.cfl_limit = {} (reduce time_step)",
+                p.id[i], p.x[i], self.cfl_limit
+            ),
+        ))
+    }
+}
+
+fn kind_name(k: Kind) -> &'static str {
+    match k {
+        Kind::Fluid => "fluid",
+        Kind::Wall => "wall",
+    }
+}
