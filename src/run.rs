@@ -552,10 +552,13 @@ impl<const D: usize> Loop<'_, D> {
                     snapshot.restore(&mut sim);
                 }
                 if err.is_some() && !self.frames.has_step(sim.step) {
-                    match self.frames.write(&sim) {
-                        Ok(()) => kept.push_str(&format!("frames/particles_{:06}.vtu, ", sim.step)),
-                        Err(e) => eprintln!("mph: could not write the last frame: {e}"),
+                    if let Err(e) = self.frames.write(&sim) {
+                        eprintln!("mph: could not write the last frame: {e}");
                     }
+                }
+                if self.frames.has_step(sim.step) {
+                    let frame = out_dir.join(format!("frames/particles_{:06}.vtu", sim.step));
+                    kept.push_str(&format!("{} and ", frame.display()));
                 }
                 match self.checkpoint(&sim) {
                     Ok(p) => {

@@ -188,8 +188,10 @@ pub fn build_simulation<const D: usize>(
         },
         mg,
     );
+    // Nothing has run yet: a failure here (a periodic axis too short for the cells, a
+    // domain far too large for the particles) is the set-up's fault, so an input error.
     let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)
-        .map_err(MphError::Run)?;
+        .map_err(|e| MphError::Input(InputError::new(file, None, e.message)))?;
     crate::preflight::check_overlap(file, &sim.particles, &sim.nbrs, &block_of, l)?;
     Ok(sim)
 }

@@ -2,7 +2,8 @@
 //! `InputError` naming the right file and key, and nothing may panic.
 
 use mph::case::{load_case, parse_case, resolve_coords, BlockKind, Case, Coord, KNOWN_SOLVERS};
-use mph::error::InputError;
+use mph::error::{InputError, MphError};
+use mph::setup::build_simulation;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use std::path::{Path, PathBuf};
@@ -674,6 +675,122 @@ fn domain_checks() {
     );
 }
 
+#[test]
+fn blocks_outside_the_domain() {
+    // The left wall starts at x = -t, outside a domain starting at 0.
+    let text = format!("{VALID}\n[domain]\nmin = [0.0, \"-t\"]\nmax = [0.1, 0.1]\n");
+    let err = load_err(&text, &[], Origin::File, Some("block.1.min"));
+    has(&err, "outside the [domain] on axis 0");
+    // Moving the fluid block's top above the domain is blamed on the override.
+    let text = format!("{VALID}\n[domain]\nmin = [\"-t\", \"-t\"]\nmax = [0.1, 0.1]\n");
+    load_ok(&text, &[]);
+    let err = load_err(
+        &text,
+        &["block.0.max=[0.02, 0.2]"],
+        Origin::Set,
+        Some("block.0.max"),
+    );
+    has(&err, "axis 1");
+}
+
+#[test]
+fn bad_guards_and_solver_failure_policy() {
+    load_ok(
+        VALID,
+        &[
+            "guards.action=warn",
+            "guards.cfl_limit=0.5",
+            "guards.wall_distance=0",
+            "solver.on_solver_failure=continue",
+        ],
+    );
+    let err = load_err(
+        VALID,
+        &["solver.on_solver_failure=retry"],
+        Origin::Set,
+        Some("solver.on_solver_failure"),
+    );
+    has(&err, "continue");
+    load_err(
+        VALID,
+        &["guards.action=ignore"],
+        Origin::Set,
+        Some("guards.action"),
+    );
+    for bad in ["0", "-1", "nan", "inf"] {
+        load_err(
+            VALID,
+            &[&format!("guards.cfl_limit={bad}")],
+            Origin::Set,
+            Some("guards.cfl_limit"),
+        );
+    }
+    for bad in ["-0.1", "1.0", "nan"] {
+        load_err(
+            VALID,
+            &[&format!("guards.wall_distance={bad}")],
+            Origin::Set,
+            Some("guards.wall_distance"),
+        );
+    }
+    load_err(
+        VALID,
+        &["guards.domain_margin=-1"],
+        Origin::Set,
+        Some("guards.domain_margin"),
+    );
+    let text = format!("{VALID}\n[guards]\ncfl = 1.0\n");
+    load_err(&text, &[], Origin::File, Some("guards.cfl"));
+}
+
+// --- pre-flight checks of the set-up -----------------------------------------------------
+
+/// Loads and builds `text`; the InputError of either stage, or None if it builds.
+fn setup_err(text: &str, overrides: &[&str]) -> Option<InputError> {
+    let case = match parse_case(text, "case.toml", &sets(overrides)) {
+        Ok(c) => c,
+        Err(e) => return Some(e),
+    };
+    match build_simulation::<2>(&case, "case.toml") {
+        Ok(_) => None,
+        Err(MphError::Input(e)) => Some(e),
+        Err(e) => panic!("expected an input error, got {e}"),
+    }
+}
+
+#[test]
+fn fluid_overlapping_a_wall_is_refused_before_the_run() {
+    assert_eq!(setup_err(VALID, &[]), None);
+    // The fluid column shifted 2 mm into the left wall: lattice points coincide.
+    let err = setup_err(VALID, &["block.0.min=[-0.002, 0.0]"]).expect("refused");
+    assert_eq!(err.key.as_deref(), Some("block.0"));
+    has(&err, "overlaps wall block 1");
+    has(&err, "spacings apart");
+    // Two fluid blocks on top of each other.
+    let twice = VALID.replacen(
+        "[[block]]",
+        "[[block]]\nkind = \"fluid\"\nmaterial = \"fluid\"\nmin = [0.01, 0.01]\nmax = [0.03, 0.03]\n\n[[block]]",
+        1,
+    );
+    let err = setup_err(&twice, &[]).expect("refused");
+    has(&err, "overlaps fluid block");
+}
+
+#[test]
+fn a_case_larger_than_the_machine_is_refused_without_allocating() {
+    let t0 = std::time::Instant::now();
+    // 4e10 fluid particles: terabytes. Counting them must not generate them.
+    let err = setup_err(VALID, &["spacing=1e-7"]).expect("refused");
+    assert!(t0.elapsed().as_secs_f64() < 5.0, "refused fast");
+    assert_eq!(err.key.as_deref(), Some("spacing"));
+    has(&err, "GB");
+    // Absurdly many particles: beyond the 32-bit indices whatever the memory.
+    let err = setup_err(VALID, &["spacing=1e-12"]).expect("refused");
+    has(&err, "2^32");
+    let est = mph::preflight::memory_estimate(4e10, 1e6, 2, 3.5, 1.75);
+    assert!(est > 1e13, "estimate {est}");
+}
+
 // --- coordinates -------------------------------------------------------------------------
 
 #[test]
@@ -723,6 +840,112 @@ fn mutated_case_text_never_panics() {
         std::fs::write(file.path(), &text).expect("rewrite case file");
         if let Ok(case) = load_case(file.path(), &[]) {
             prop_assert_eq!(parse_case(&case.to_toml_string(), "x", &[]), Ok(case));
+        }
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+}
+
+/// Values that break cases in every way a user does: negative, zero, NaN, huge, tiny, wrong
+/// types, unknown names.
+const BAD_VALUES: &[&str] = &[
+    "-1.0",
+    "0",
+    "0.0",
+    "nan",
+    "inf",
+    "-inf",
+    "1e300",
+    "1e-300",
+    "1e-5",
+    "2",
+    "3",
+    "\"x\"",
+    "\"t\"",
+    "true",
+    "[]",
+    "[0.0]",
+    "[1.0, 2.0, 3.0]",
+    "[\"-t\", \"nan\"]",
+    "{}",
+    "\"wall\"",
+    "\"fluid\"",
+    "\"cg\"",
+    "-0.02",
+    "0.5",
+    "1e-9",
+];
+
+/// Every `key = value` line of a case with its value replaced by one of [`BAD_VALUES`], or
+/// deleted; several at once. Loading and building the result must give a case or an input
+/// error, never a panic. (Cases that would generate more than 2e5 particles are only loaded:
+/// building them would be slow, not wrong.)
+#[test]
+fn mutated_values_never_panic_in_load_or_setup() {
+    let lines: Vec<&str> = VALID.lines().collect();
+    let assignments: Vec<usize> = (0..lines.len())
+        .filter(|&i| lines[i].contains(" = "))
+        .collect();
+    let mut runner = TestRunner::new(Config {
+        cases: 128,
+        ..Config::default()
+    });
+    let edit = (
+        prop::sample::select(assignments),
+        prop::option::weighted(0.85, prop::sample::select(BAD_VALUES)),
+    );
+    let strategy = prop::collection::vec(edit, 1..4);
+    let result = runner.run(&strategy, |edits| {
+        let mut lines: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        for (i, value) in edits {
+            lines[i] = match value {
+                Some(v) => {
+                    let key = lines[i].split(" = ").next().unwrap_or("").to_string();
+                    format!("{key} = {v}")
+                }
+                None => String::new(),
+            };
+        }
+        let text = lines.join("\n");
+        let outcome = std::panic::catch_unwind(|| {
+            let case = match parse_case(&text, "case.toml", &[]) {
+                Ok(c) => c,
+                Err(e) => return Err(e.to_string()),
+            };
+            let t = case.wall_thickness();
+            let mut n = 0.0;
+            for b in &case.blocks {
+                if let (Ok(lo), Ok(hi)) = (
+                    mph::case::resolve_coords(&b.min, t),
+                    mph::case::resolve_coords(&b.max, t),
+                ) {
+                    n += mph::preflight::box_count(&lo, &hi, case.spacing);
+                }
+            }
+            if n > 2e5 {
+                return Ok(());
+            }
+            let built = match case.dimension {
+                2 => build_simulation::<2>(&case, "case.toml").map(drop),
+                _ => build_simulation::<3>(&case, "case.toml").map(drop),
+            };
+            match built {
+                Ok(()) => Ok(()),
+                Err(MphError::Input(e)) => Err(e.to_string()),
+                // Bad input must be exit 2, whatever stage finds it.
+                Err(e) => Err(format!("NOT AN INPUT ERROR: {e}")),
+            }
+        });
+        prop_assert!(outcome.is_ok(), "panicked on:\n{}", text);
+        if let Ok(Err(message)) = outcome {
+            prop_assert!(
+                !message.is_empty() && !message.starts_with("NOT AN INPUT ERROR"),
+                "{} on:\n{}",
+                message,
+                text
+            );
         }
         Ok(())
     });
