@@ -176,6 +176,14 @@ pub fn read_dimension(path: &Path) -> Result<usize, InputError> {
 pub fn read<const D: usize>(path: &Path) -> Result<Checkpoint<D>, InputError> {
     let bytes = read_verified(path)?;
     let file = path.display().to_string();
+    let dim = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+    if dim != D {
+        return Err(InputError::new(
+            &file,
+            None,
+            format!("checkpoint of a {dim}D run, read as {D}D"),
+        ));
+    }
     decode(&bytes[16..bytes.len() - 8]).map_err(|m| {
         InputError::new(
             &file,

@@ -8,6 +8,7 @@ use crate::error::RunError;
 use crate::particles::Kind;
 use crate::simulation::Simulation;
 use crate::vecd::{self, Vector};
+use rayon::prelude::*;
 
 /// The three guards, in the order they are checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -134,23 +135,18 @@ impl<const D: usize> Guards<D> {
     fn wall(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
         let p = &sim.particles;
         let nbrs = &sim.nbrs;
-        // The closest wall neighbour of each fluid particle: lists are sorted by distance.
-        let mut worst: Option<(usize, usize, f64)> = None;
-        for i in 0..p.len() {
-            if p.kind[i] != Kind::Fluid {
-                continue;
-            }
-            let Some(e) = nbrs
-                .range(i)
-                .find(|&e| p.kind[nbrs.j[e] as usize] == Kind::Wall)
-            else {
-                continue;
-            };
-            let r = nbrs.r[e];
-            if worst.is_none_or(|w| r < w.2) {
-                worst = Some((i, nbrs.j[e] as usize, r));
-            }
-        }
+        // The closest wall neighbour of each fluid particle (lists are sorted by distance).
+        // Ties go to the lower index, so the reported particle does not depend on threads.
+        let worst = (0..p.len())
+            .into_par_iter()
+            .filter(|&i| p.kind[i] == Kind::Fluid)
+            .filter_map(|i| {
+                let e = nbrs
+                    .range(i)
+                    .find(|&e| p.kind[nbrs.j[e] as usize] == Kind::Wall)?;
+                Some((i, nbrs.j[e] as usize, nbrs.r[e]))
+            })
+            .min_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
         let (i, j, r) = worst?;
         self.min_wall_distance = self.min_wall_distance.min(r / self.spacing);
         if r >= self.wall_distance {
@@ -174,15 +170,11 @@ impl<const D: usize> Guards<D> {
 
     fn cfl(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
         let p = &sim.particles;
-        let mut worst: Option<(usize, f64)> = None;
-        for i in 0..p.len() {
-            if p.kind[i] == Kind::Fluid {
-                let s = vecd::norm(&p.u[i]);
-                if worst.is_none_or(|w| s > w.1) {
-                    worst = Some((i, s));
-                }
-            }
-        }
+        let worst = (0..p.len())
+            .into_par_iter()
+            .filter(|&i| p.kind[i] == Kind::Fluid)
+            .map(|i| (i, vecd::norm(&p.u[i])))
+            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
         let (i, speed) = worst?;
         let cfl = self.dt * speed / self.spacing;
         self.max_cfl = self.max_cfl.max(cfl);

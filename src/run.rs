@@ -58,6 +58,8 @@ pub struct RunSummary {
     pub unconverged_steps: usize,
     /// The last checkpoint written, if any.
     pub checkpoint: Option<PathBuf>,
+    /// Wall time spent writing checkpoints (s).
+    pub checkpoint_seconds: f64,
 }
 
 impl RunSummary {
@@ -179,6 +181,7 @@ fn start_dim<const D: usize>(
         guards,
         state,
         wall_start,
+        checkpoint_seconds: 0.0,
     };
     lp.run(sim)
 }
@@ -238,6 +241,7 @@ fn restart_dim<const D: usize>(path: &Path, opts: &RunOptions) -> Result<RunSumm
         guards,
         state,
         wall_start,
+        checkpoint_seconds: 0.0,
     };
     lp.run(sim)
 }
@@ -354,6 +358,7 @@ struct Loop<'a, const D: usize> {
     guards: Guards<D>,
     state: RunState<D>,
     wall_start: Instant,
+    checkpoint_seconds: f64,
 }
 
 impl<const D: usize> Loop<'_, D> {
@@ -362,8 +367,10 @@ impl<const D: usize> Loop<'_, D> {
             .out_dir
             .join(format!("checkpoint_{:06}.mphckpt", sim.step));
         self.state.frames = self.frames.list().to_vec();
+        let t = Instant::now();
         let ckpt = Checkpoint::of(sim, &self.case.to_toml_string(), &self.state);
         checkpoint::write(&path, &ckpt).map_err(|e| io_err(&path, e))?;
+        self.checkpoint_seconds += t.elapsed().as_secs_f64();
         Ok(path)
     }
 
@@ -473,17 +480,6 @@ impl<const D: usize> Loop<'_, D> {
                 stop = Some(Stop::Output(io_err(&out_dir.join("steps.csv"), e)));
                 break;
             }
-            match self.guards.check(&sim) {
-                Ok(warnings) => {
-                    for w in warnings {
-                        bar.suspend(|| eprintln!("mph: warning: {w}"));
-                    }
-                }
-                Err(e) => {
-                    stop = Some(Stop::Guard(e));
-                    break;
-                }
-            }
             if opts.dump_steps.contains(&report.step) {
                 if let Err(e) = dump_system(&sim, out_dir, report.step) {
                     stop = Some(Stop::Output(io_err(out_dir, e)));
@@ -498,6 +494,18 @@ impl<const D: usize> Loop<'_, D> {
                 }
                 while self.state.next_frame <= report.time + eps {
                     self.state.next_frame += case.output_interval;
+                }
+            }
+            // After this step's regular outputs, so that a stop keeps the frame cadence.
+            match self.guards.check(&sim) {
+                Ok(warnings) => {
+                    for w in warnings {
+                        bar.suspend(|| eprintln!("mph: warning: {w}"));
+                    }
+                }
+                Err(e) => {
+                    stop = Some(Stop::Guard(e));
+                    break;
                 }
             }
             if let (Some(next), Some(dt)) = (next_checkpoint, opts.checkpoint_interval) {
@@ -587,6 +595,7 @@ impl<const D: usize> Loop<'_, D> {
             }
         }
         summary.output_seconds = output_seconds;
+        summary.checkpoint_seconds = self.checkpoint_seconds;
         summary.frames = self.frames.count();
         summary.wall_seconds = self.wall_start.elapsed().as_secs_f64();
         let status = match &failure {
@@ -662,6 +671,7 @@ fn summary_json<const D: usize>(
             "solve": t.solve,
             "post": t.post,
             "output": s.output_seconds,
+            "checkpoint": s.checkpoint_seconds,
         },
         "energy": {
             "initial_mechanical": s.initial_energy,

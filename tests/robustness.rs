@@ -326,6 +326,50 @@ fn domain_guard_stops_a_particle_leaving_the_domain() {
 
 // --- checkpoints and restart -------------------------------------------------------------
 
+#[test]
+fn checkpoint_round_trips_byte_for_byte() {
+    use mph::checkpoint::{self, Checkpoint, RunState};
+    let text = std::fs::read_to_string(case_2d()).unwrap();
+    let case = mph::case::parse_case(&text, "dam", &["spacing=2e-3".into()]).unwrap();
+    let mut sim = mph::setup::build_simulation::<2>(&case, "dam").unwrap();
+    for _ in 0..3 {
+        sim.step().unwrap();
+    }
+    let run = RunState {
+        initial_energy: 1.5,
+        total_iterations: 7,
+        unconverged_steps: 1,
+        next_frame: 0.01,
+        frames: vec![(0.0, "frames/particles_000000.vtu".into())],
+        guard_box: ([-1.0, -2.0], [3.0, 4.0]),
+    };
+    let ckpt = Checkpoint::of(&sim, &case.to_toml_string(), &run);
+    let bytes = checkpoint::encode(&ckpt);
+    let dir = temp_dir("roundtrip");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("c.mphckpt");
+    checkpoint::write(&path, &ckpt).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), bytes);
+    assert_eq!(checkpoint::read_dimension(&path).unwrap(), 2);
+    let back = checkpoint::read::<2>(&path).unwrap();
+    assert_eq!(back.run, run);
+    assert_eq!(back.step, 3);
+    assert_eq!(checkpoint::encode(&back), bytes);
+    assert!(checkpoint::read::<3>(&path)
+        .unwrap_err()
+        .message
+        .contains("2D"));
+    // Restored, the state steps on exactly like the original.
+    let mut restored = back.restore(&case, "c").unwrap();
+    let a = sim.step().unwrap();
+    let b = restored.step().unwrap();
+    assert_eq!(a.solve.iterations, b.solve.iterations);
+    assert_eq!(a.energies, b.energies);
+    assert_eq!(sim.particles.x, restored.particles.x);
+    assert_eq!(sim.particles.u, restored.particles.u);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Runs `extra` to 0.04 s with checkpoints every 0.02 s, restarts a copy of the output from
 /// the checkpoint at step 10, and checks rows after it and the final state are bit-identical.
 fn restart_reproduces(name: &str, case: &str, extra: &[&str]) {
