@@ -219,6 +219,8 @@ fn restart_dim<const D: usize>(path: &Path, opts: &RunOptions) -> Result<RunSumm
     let mut state = ckpt.run.clone();
     let sim = ckpt.restore(&case, &file)?;
     prepare_out_dir(&case, &file, &out_dir)?;
+    remove_temp_debris(&out_dir);
+    remove_temp_debris(&out_dir.join("frames"));
     let steps_path = out_dir.join("steps.csv");
     let steps = StepsCsv::resume(&steps_path, sim.step).map_err(|e| io_err(&steps_path, e))?;
     let frames = Frames::resume(&out_dir, std::mem::take(&mut state.frames))
@@ -244,6 +246,22 @@ fn restart_dim<const D: usize>(path: &Path, opts: &RunOptions) -> Result<RunSumm
         checkpoint_seconds: 0.0,
     };
     lp.run(sim)
+}
+
+/// Removes the temporary files (`.name.tmp.<pid>.<n>`, see `io::atomic`) that a killed run
+/// left behind in `dir`. They are hidden and never listed as outputs; a restart tidies them.
+/// Best effort: a file that cannot be removed is harmless.
+fn remove_temp_debris(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with('.') && name.contains(".tmp.") {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// How the time loop ended early.

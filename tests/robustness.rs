@@ -445,8 +445,8 @@ fn restart_reproduces_the_uninterrupted_run_bit_for_bit() {
 
 #[test]
 fn restart_reproduces_moving_walls_and_periodic_wrapping() {
-    // A rotating paddle and a translating floor under a periodic layer: wall centres move
-    // and particles wrap, so the checkpoint must carry both.
+    // A paddle rotating about a moving centre and a translating floor under a periodic
+    // layer: wall centres move and particles wrap, so the checkpoint must carry both.
     let text = r#"
 dimension = 2
 spacing = 2e-3
@@ -490,6 +490,7 @@ kind = "wall"
 material = "fluid"
 min = [0.016, 0.018]
 max = [0.024, 0.024]
+velocity = [0.1, 0.0]
 angular_velocity = [5.0]
 center = [0.02, 0.021]
 "#;
@@ -686,15 +687,30 @@ fn sigkill_leaves_every_completed_row_and_frame_readable() {
     assert!(o.status.success(), "{}", stderr(&o));
     let rows = physics_rows(&out.join("steps.csv"));
     assert_eq!(rows.len(), step + 5);
+    for dir in [out.clone(), out.join("frames")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+            assert!(!name.contains(".tmp."), "restart removed debris: {name}");
+        }
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn sigterm_finishes_the_step_writes_a_checkpoint_and_exits_130() {
-    let out = temp_dir("sigterm");
+    interrupted_run_restarts("-TERM");
+}
+
+#[test]
+fn sigint_finishes_the_step_writes_a_checkpoint_and_exits_130() {
+    interrupted_run_restarts("-INT");
+}
+
+fn interrupted_run_restarts(signal: &str) {
+    let out = temp_dir(&format!("signal{signal}"));
     let child = spawn_long(&out);
     wait_for_rows(&out, 5);
-    send(&child, "-TERM");
+    send(&child, signal);
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
     let err = stderr(&o);
