@@ -54,8 +54,8 @@ pub fn total_memory() -> Option<f64> {
     Some(kb * 1024.0)
 }
 
-/// Refuses a case whose estimated memory exceeds the machine's, or whose particle count does
-/// not fit the 32-bit particle indices.
+/// Refuses a case whose estimated memory exceeds the machine's, or (checked second, as the
+/// less telling reason) whose particle count does not fit the 32-bit particle indices.
 pub fn check_memory(
     file: &str,
     n_fluid: f64,
@@ -67,17 +67,6 @@ pub fn check_memory(
     let n = n_fluid + n_wall;
     let bytes = memory_estimate(n_fluid, n_wall, dim, rc_ratio, hp_ratio);
     let gb = |b: f64| b / 1e9;
-    if n >= f64::from(u32::MAX) {
-        return Err(InputError::new(
-            file,
-            Some("spacing"),
-            format!(
-                "the blocks would hold {n:.3e} particles, more than the 2^32 particle indices \
-                 allow (estimated memory {:.3e} GB); use a coarser spacing or smaller blocks",
-                gb(bytes)
-            ),
-        ));
-    }
     if let Some(total) = total_memory() {
         if bytes > total {
             return Err(InputError::new(
@@ -92,6 +81,17 @@ pub fn check_memory(
                 ),
             ));
         }
+    }
+    if n >= f64::from(u32::MAX) {
+        return Err(InputError::new(
+            file,
+            Some("spacing"),
+            format!(
+                "the blocks would hold {n:.3e} particles, more than the 2^32 particle indices \
+                 allow (estimated memory {:.3e} GB); use a coarser spacing or smaller blocks",
+                gb(bytes)
+            ),
+        ));
     }
     Ok(())
 }

@@ -784,9 +784,9 @@ fn a_case_larger_than_the_machine_is_refused_without_allocating() {
     assert!(t0.elapsed().as_secs_f64() < 5.0, "refused fast");
     assert_eq!(err.key.as_deref(), Some("spacing"));
     has(&err, "GB");
-    // Absurdly many particles: beyond the 32-bit indices whatever the memory.
+    // Absurdly many particles (1e20): no overflow, still refused with an estimate.
     let err = setup_err(VALID, &["spacing=1e-12"]).expect("refused");
-    has(&err, "2^32");
+    has(&err, "GB");
     let est = mph::preflight::memory_estimate(4e10, 1e6, 2, 3.5, 1.75);
     assert!(est > 1e13, "estimate {est}");
 }

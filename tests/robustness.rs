@@ -563,6 +563,28 @@ fn unwritable_output_directory_is_exit_2_and_names_it() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_case_too_large_for_the_machine_is_exit_2_with_the_estimate() {
+    let out = temp_dir("huge");
+    let t0 = Instant::now();
+    let o = mph(&[
+        "run",
+        &case_2d(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "spacing=1e-7",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        t0.elapsed() < Duration::from_secs(10),
+        "refused before allocating"
+    );
+    contains_all(&stderr(&o), &["key `spacing`", "GB", "particles"]);
+    assert!(!out.exists(), "nothing written");
+}
+
 // --- kill and interrupt ------------------------------------------------------------------
 
 /// Starts a long run (frames every step, checkpoints every 10 steps) in the background.
