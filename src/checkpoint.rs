@@ -88,6 +88,22 @@ impl<const D: usize> Checkpoint<D> {
             initial_guess,
             ..
         } = fresh;
+        // The checksum guards against damage, not against a file pieced together from two
+        // runs: indices into the case's tables must be valid before anything uses them.
+        let n_materials = model.materials.len();
+        if let Some(i) = (0..self.particles.len())
+            .find(|&i| usize::from(self.particles.material[i]) >= n_materials)
+        {
+            return Err(InputError::new(
+                file,
+                None,
+                format!(
+                    "corrupt checkpoint: particle {i} has material {} but the case has {n_materials}",
+                    self.particles.material[i]
+                ),
+            )
+            .into());
+        }
         solver.fallbacks = self.solver_fallbacks;
         let mut sim = Simulation::new(
             model,
@@ -276,7 +292,7 @@ fn decode<const D: usize>(bytes: &[u8]) -> Result<Checkpoint<D>, String> {
     let max_motion = walls.len();
     if let Some(i) = (0..n).find(|&i| {
         let m = p.motion[i];
-        (p.kind[i] == Kind::Wall) && (m as usize) >= max_motion
+        m != crate::particles::NO_MOTION && usize::from(m) >= max_motion
     }) {
         return Err(format!(
             "particle {i} refers to wall motion {}",

@@ -502,6 +502,60 @@ center = [0.02, 0.021]
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Damaged checkpoints whose checksum was recomputed (so the decoder itself sees the damage)
+/// are refused or restored, never a panic.
+#[test]
+fn mutated_checkpoints_never_panic() {
+    use mph::checkpoint::{self, Checkpoint, RunState};
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+    let text = std::fs::read_to_string(case_2d()).unwrap();
+    let case = mph::case::parse_case(&text, "dam", &["spacing=2e-3".into()]).unwrap();
+    let mut sim = mph::setup::build_simulation::<2>(&case, "dam").unwrap();
+    sim.step().unwrap();
+    let run = RunState {
+        initial_energy: 0.0,
+        total_iterations: 0,
+        unconverged_steps: 0,
+        next_frame: 0.0,
+        frames: Vec::new(),
+        guard_box: ([-1.0, -1.0], [1.0, 1.0]),
+    };
+    let good = checkpoint::encode(&Checkpoint::of(&sim, &case.to_toml_string(), &run));
+    let dir = temp_dir("mutated-ckpt");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.mphckpt");
+    let body = 16..good.len() - 8;
+    let mut runner = TestRunner::new(Config {
+        cases: 64,
+        ..Config::default()
+    });
+    let edit = (body.clone(), any::<u8>());
+    let result = runner.run(&prop::collection::vec(edit, 1..5), |edits| {
+        let mut bytes = good.clone();
+        for (at, v) in edits {
+            bytes[at] = v;
+        }
+        let n = bytes.len();
+        let sum = checkpoint::fnv1a(&bytes[..n - 8]);
+        bytes[n - 8..].copy_from_slice(&sum.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let outcome = std::panic::catch_unwind(|| {
+            if let Ok(ckpt) = checkpoint::read::<2>(&path) {
+                if let Ok(case) = mph::case::parse_case(&ckpt.case_toml, "m", &[]) {
+                    let _ = ckpt.restore(&case, "m");
+                }
+            }
+        });
+        prop_assert!(outcome.is_ok());
+        Ok(())
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+}
+
 #[test]
 fn corrupt_or_foreign_checkpoints_are_input_errors() {
     let out = temp_dir("corrupt");
