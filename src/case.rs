@@ -517,6 +517,25 @@ fn is_prefix<A: AsRef<str>, B: AsRef<str>>(prefix: &[A], path: &[B]) -> bool {
 
 /// The last override that set `path` or a table containing it: that value is what the
 /// deserialiser or validator saw there.
+/// Points an error found after loading (by the set-up's pre-flight checks) at `--set` when
+/// an override touched its key or something inside it: `--set spacing=1e-7` makes a case too
+/// large, `--set block.0.min=...` makes block 0 overlap a wall. The file looks fine there.
+pub fn blame_overrides(mut e: InputError, overrides: &[String]) -> InputError {
+    let Some(key) = &e.key else {
+        return e;
+    };
+    let path: Vec<&str> = key.split('.').collect();
+    let touched = overrides.iter().any(|o| {
+        let k = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        let parts: Vec<&str> = k.split('.').map(str::trim).collect();
+        is_prefix(&parts, &path) || is_prefix(&path, &parts)
+    });
+    if touched {
+        e.file = SET_FILE.to_string();
+    }
+    e
+}
+
 fn blame(overrides: &[Override], path: &[String]) -> Option<usize> {
     if path.is_empty() {
         return None;

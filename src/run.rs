@@ -1,7 +1,7 @@
 //! `mph run`: load a case, run it to its end time, write the outputs of interface.md, and
 //! report failures with the right exit code while keeping everything already written.
 
-use crate::case::{load_case, parse_case, Case};
+use crate::case::{blame_overrides, load_case, parse_case, Case};
 use crate::checkpoint::{self, Checkpoint, RunState};
 use crate::error::{InputError, MphError, RunError};
 use crate::guards::Guards;
@@ -153,7 +153,10 @@ fn start_dim<const D: usize>(
 ) -> Result<RunSummary, MphError> {
     let wall_start = Instant::now();
     // Build everything before touching the disk: invalid input writes nothing.
-    let sim: Simulation<D> = build_simulation(case, file)?;
+    let sim: Simulation<D> = build_simulation(case, file).map_err(|e| match e {
+        MphError::Input(e) => MphError::Input(blame_overrides(e, &opts.overrides)),
+        e => e,
+    })?;
     prepare_out_dir(case, file, out_dir)?;
     let steps_path = out_dir.join("steps.csv");
     let steps = StepsCsv::create(&steps_path).map_err(|e| io_err(&steps_path, e))?;

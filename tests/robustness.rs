@@ -635,7 +635,7 @@ fn a_case_too_large_for_the_machine_is_exit_2_with_the_estimate() {
         t0.elapsed() < Duration::from_secs(10),
         "refused before allocating"
     );
-    contains_all(&stderr(&o), &["key `spacing`", "GB", "particles"]);
+    contains_all(&stderr(&o), &["--set: key `spacing`", "GB", "particles"]);
     assert!(!out.exists(), "nothing written");
 }
 
