@@ -324,6 +324,38 @@ fn domain_guard_stops_a_particle_leaving_the_domain() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn without_a_domain_particles_must_stay_near_the_initial_bounding_box() {
+    let out = temp_dir("bbox");
+    // Thrown upwards at 3 m/s: out of the initial box of all particles, grown by 10 %, within
+    // a few steps.
+    let o = run_small(
+        &out,
+        &[
+            "--set",
+            "end_time=0.1",
+            "--set",
+            "block.0.velocity=[0.0, 3.0]",
+            "--set",
+            "guards.cfl_limit=100",
+            "--set",
+            "guards.domain_margin=0.1",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(3));
+    let err = stderr(&o);
+    contains_all(
+        &err,
+        &[
+            "fluid particle",
+            "left the domain",
+            "guards.domain_margin",
+            "step ",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 // --- checkpoints and restart -------------------------------------------------------------
 
 #[test]
