@@ -426,9 +426,12 @@ fn restart_reproduces(name: &str, case: &str, extra: &[&str]) {
     let last = full.join("checkpoint_000020.mphckpt");
     assert!(ckpt.exists() && last.exists());
 
-    // A fresh directory: steps.csv there has only the rows after the restart.
+    // A fresh directory: steps.csv there has only the rows after the restart. One thread
+    // (the first run used all cores): results do not depend on the thread count either.
     let resumed = temp_dir(&format!("{name}-resumed"));
     let o = mph(&[
+        "--threads",
+        "1",
         "run",
         "--restart",
         ckpt.to_str().unwrap(),
