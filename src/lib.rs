@@ -10,8 +10,11 @@
 
 pub mod bench;
 pub mod case;
+pub mod checkpoint;
 pub mod error;
 pub mod export_grid;
+pub mod guards;
+pub mod interrupt;
 pub mod io;
 pub mod kernel;
 pub mod linalg;
@@ -20,6 +23,7 @@ pub mod neighbor;
 pub mod particles;
 pub mod physics;
 pub mod plot;
+pub mod preflight;
 pub mod run;
 pub mod scaling;
 pub mod setup;

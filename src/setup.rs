@@ -42,7 +42,33 @@ pub fn build_simulation<const D: usize>(
         materials,
     );
 
+    // Refuse a case the machine cannot hold before generating a single particle.
+    let (mut n_fluid, mut n_wall) = (0.0, 0.0);
+    for (b, block) in case.blocks.iter().enumerate() {
+        if block.file.is_some() {
+            // An explicit particle list: its size is that of the file, already on disk.
+            continue;
+        }
+        let lo = resolve_coords(&block.min, t).map_err(|m| err(&format!("block.{b}.min"), m))?;
+        let hi = resolve_coords(&block.max, t).map_err(|m| err(&format!("block.{b}.max"), m))?;
+        let n = crate::preflight::box_count(&lo, &hi, l);
+        match block.kind {
+            BlockKind::Fluid => n_fluid += n,
+            BlockKind::Wall => n_wall += n,
+        }
+    }
+    crate::preflight::check_memory(
+        file,
+        n_fluid,
+        n_wall,
+        D,
+        model.coupling_radius() / l,
+        model.kp.radius / l,
+    )?;
+
     let mut particles = Particles::<D>::default();
+    // The block each particle (by id) came from, for the overlap check's message.
+    let mut block_of: Vec<usize> = Vec::new();
     // Motion 0 is the shared fixed wall; moving walls get their own entry.
     let mut walls = vec![WallMotion::<D>::fixed()];
     for (b, block) in case.blocks.iter().enumerate() {
@@ -124,10 +150,12 @@ pub fn build_simulation<const D: usize>(
                     // Walls move with the block's rigid motion, not the file's velocities.
                     let u = if kind == Kind::Fluid { u } else { [0.0; D] };
                     particles.push(x, u, kind, material, motion);
+                    block_of.push(b);
                 }
             }
             None => fill_box(&lo, &hi, l, |x| {
-                particles.push(x, initial_u, kind, material, motion)
+                particles.push(x, initial_u, kind, material, motion);
+                block_of.push(b);
             }),
         }
     }
@@ -184,7 +212,12 @@ pub fn build_simulation<const D: usize>(
         },
         mg,
     );
-    Simulation::new(model, particles, walls, domain, solver, initial_guess).map_err(MphError::Run)
+    // Nothing has run yet: a failure here (a periodic axis too short for the cells, a
+    // domain far too large for the particles) is the set-up's fault, so an input error.
+    let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)
+        .map_err(|e| MphError::Input(InputError::new(file, None, e.message)))?;
+    crate::preflight::check_overlap(file, &sim.particles, &sim.nbrs, &block_of, l)?;
+    Ok(sim)
 }
 
 fn vector<const D: usize>(v: &[f64]) -> Option<Vector<D>> {
