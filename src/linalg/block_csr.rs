@@ -42,10 +42,14 @@ impl<const D: usize> BlockCsr<D> {
     pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
         debug_assert_eq!(x.len(), self.ncols * D);
         debug_assert_eq!(y.len(), self.n * D);
-        const ROWS: usize = 256;
+        // Tasks of about 8k blocks: the coarse levels and transfers have few rows with many
+        // blocks each, and are worth splitting too. Each row's sum is formed alone, so the
+        // split does not change any bit.
+        let per_row = (self.col.len() / self.n.max(1)).max(1);
+        let rows = (8192 / per_row).clamp(16, 1024);
         let (xs, _) = x.as_chunks::<D>();
         let row_block = |(chunk, yc): (usize, &mut [f64])| {
-            let first = chunk * ROWS;
+            let first = chunk * rows;
             let (yc, _) = yc.as_chunks_mut::<D>();
             for (local, yi) in yc.iter_mut().enumerate() {
                 let i = first + local;
@@ -53,11 +57,11 @@ impl<const D: usize> BlockCsr<D> {
                 *yi = row_times(&self.col[range.clone()], &self.val[range], xs);
             }
         };
-        if self.n <= 4 * ROWS {
+        if self.col.len() <= 16_384 {
             // Too small to pay for waking the thread pool.
-            y.chunks_mut(ROWS * D).enumerate().for_each(row_block);
+            y.chunks_mut(rows * D).enumerate().for_each(row_block);
         } else {
-            y.par_chunks_mut(ROWS * D).enumerate().for_each(row_block);
+            y.par_chunks_mut(rows * D).enumerate().for_each(row_block);
         }
     }
 

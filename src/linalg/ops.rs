@@ -12,10 +12,23 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
         // One chunk: the same sum as below, without waking the thread pool.
         return a.iter().zip(b).map(|(p, q)| p * q).sum();
     }
+    let chunk_dot = |(x, y): (&[f64], &[f64])| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>();
+    // Partial sums in a stack buffer up to 64 chunks (2^18 entries): no allocation inside
+    // the solver iterations for the problem sizes that are iteration-bound.
+    const STACK: usize = 64;
+    let chunks = a.len().div_ceil(CHUNK);
+    if chunks <= STACK {
+        let mut partial = [0.0; STACK];
+        partial[..chunks]
+            .par_iter_mut()
+            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+            .for_each(|(s, xy)| *s = chunk_dot(xy));
+        return partial[..chunks].iter().sum();
+    }
     let partial: Vec<f64> = a
         .par_chunks(CHUNK)
         .zip(b.par_chunks(CHUNK))
-        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>())
+        .map(chunk_dot)
         .collect();
     partial.iter().sum()
 }
