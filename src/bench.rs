@@ -86,8 +86,8 @@ impl BenchRow {
         )
     }
 
-    /// Peak resident memory per fluid particle (the process high-water mark, so exact for
-    /// the largest run of a bench).
+    /// Peak resident memory of the run per fluid particle (the count is reset before each
+    /// run; it includes the process's fixed ~10 MB, which dominates small cases).
     pub fn bytes_per_particle(&self) -> f64 {
         self.peak_rss_mb * 1024.0 * 1024.0 / self.n_fluid.max(1) as f64
     }
@@ -107,7 +107,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<Vec<BenchRow>, MphError> {
     if opts.threads.is_empty() || opts.threads.contains(&0) {
         return Err(InputError::new("--threads-list", None, "give thread counts ≥ 1").into());
     }
-    // Coarse to fine, so the peak-memory column of each row belongs to that row.
+    // Coarse to fine.
     spacings.sort_by(|a, b| b.total_cmp(a));
     let dt_per_l = base.time_step / base.spacing;
     let mut rows = Vec::new();
@@ -172,6 +172,7 @@ fn bench_one<const D: usize>(
     threads: usize,
     quiet: bool,
 ) -> Result<BenchRow, MphError> {
+    reset_peak_rss();
     let mut sim: Simulation<D> = build_simulation(case, file)?;
     let steps = ((case.end_time / case.time_step).round() as usize).max(1);
     let n_fluid = sim.fluid.rows();
@@ -196,6 +197,8 @@ fn bench_one<const D: usize>(
         }
     }
     let cpu = cpu_seconds() - cpu_start;
+    // Before the bandwidth probes below allocate their buffers.
+    let peak_rss = peak_rss_mb();
     let us = |s: f64| s * 1e6 / (steps as f64 * n_fluid.max(1) as f64);
     step_seconds.sort_by(f64::total_cmp);
     let median = step_seconds[step_seconds.len() / 2];
@@ -226,8 +229,15 @@ fn bench_one<const D: usize>(
         spmv_gbs: bandwidth(upper.bytes() + 3 * a.scalar_rows() * 8, spmv_seconds),
         copy_gbs: copy_bandwidth(1 << 25),
         copy_same_gbs: copy_bandwidth(upper.bytes() / 8),
-        peak_rss_mb: peak_rss_mb(),
+        peak_rss_mb: peak_rss,
     })
+}
+
+/// Restarts the kernel's peak-resident-memory count (VmHWM) of this process, so each row's
+/// peak is its own run's (Linux: `echo 5 > /proc/self/clear_refs`; elsewhere a no-op and
+/// the peak is the process's).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 /// CPU time of every thread of this process so far (s), from the scheduler's per-thread run
