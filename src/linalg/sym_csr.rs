@@ -1,24 +1,26 @@
 //! The system matrix stored as its upper block triangle, for the products of the solve.
 //!
 //! A is symmetric, so y = A x needs only the blocks A_ij with j ≥ i: each stored block adds
-//! A_ij x_j to y_i and A_ijᵀ x_i to y_j. That halves the bytes read per product, and the
-//! product is limited by those bytes (block CSR reads 36 B per 2×2 block, at about two thirds
-//! of this machine's read bandwidth): measured 0.26 ms instead of 0.38 ms for the 238,480-block
-//! matrix of the 2D dam break at l = 2.5e-4 on one thread.
+//! A_ij x_j to y_i and A_ijᵀ x_i to y_j. That halves the bytes read per product (block CSR
+//! reads 36 B per 2×2 block): measured 0.294 ms instead of 0.376 ms for the 238,480-block
+//! matrix of the 2D dam break at l = 2.5e-4 on one thread (docs/performance.md).
 //!
-//! Rows are processed in chunks of a fixed number of rows, one task per chunk. Each chunk
-//! accumulates into its own window of y (its rows and the rows past them its transposed
-//! blocks reach); the windows are then summed into y in chunk order. The chunk size does not depend on the
-//! thread count, so every sum is formed in the same order: results are bit-identical for any
-//! number of threads.
+//! Rows are processed in chunks of a fixed number of rows (set by the blocks per row), one
+//! task per chunk. Each chunk accumulates into its own window of y (its rows and the rows
+//! past them its transposed blocks reach); the windows are then summed into y in chunk
+//! order. The chunk size does not depend on the thread count, so every sum is formed in the
+//! same order: results are bit-identical for any number of threads.
 
 use super::block_csr::{Block, BlockCsr};
 use super::precond::LinearOperator;
 use rayon::prelude::*;
 use std::sync::Mutex;
 
-/// Block rows per task.
+/// Block rows per task, at most: 768 rows of the 2D matrices hold ~15k blocks.
 const CHUNK_ROWS: usize = 768;
+/// Blocks per task the chunk length aims at, for matrices with very long rows (shorter
+/// chunks measured slower in 3D at l = 1e-3: their windows overlap more).
+const CHUNK_BLOCKS: usize = 65_536;
 
 #[derive(Debug, Default)]
 pub struct SymmetricBlockCsr<const D: usize> {
@@ -27,6 +29,8 @@ pub struct SymmetricBlockCsr<const D: usize> {
     row_ptr: Vec<usize>,
     col: Vec<u32>,
     val: Vec<Block<D>>,
+    /// Rows per chunk: set by the matrix's blocks per row, never by the thread count.
+    chunk_rows: usize,
     /// Rows past its end that a chunk's transposed blocks reach, at most (the same window
     /// length for all chunks, so the buffer splits into equal slices).
     spill_rows: usize,
@@ -44,21 +48,27 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         self.col.clear();
         self.val.clear();
         self.row_ptr.push(0);
-        let mut spill_rows = 0;
         for i in 0..a.n {
             let (lo, hi) = (a.row_ptr[i], a.row_ptr[i + 1]);
             let first = lo + a.col[lo..hi].partition_point(|&j| (j as usize) < i);
             self.col.extend_from_slice(&a.col[first..hi]);
             self.val.extend_from_slice(&a.val[first..hi]);
             self.row_ptr.push(self.col.len());
-            if hi > first {
-                let chunk_end = ((i / CHUNK_ROWS + 1) * CHUNK_ROWS).min(a.n);
-                let reach = a.col[hi - 1] as usize + 1;
+        }
+        let per_row = (self.col.len() / a.n.max(1)).max(1);
+        let chunk_rows = (CHUNK_BLOCKS / per_row).clamp(64, CHUNK_ROWS);
+        let mut spill_rows = 0;
+        for i in 0..a.n {
+            let (lo, hi) = (self.row_ptr[i], self.row_ptr[i + 1]);
+            if hi > lo {
+                let chunk_end = ((i / chunk_rows + 1) * chunk_rows).min(a.n);
+                let reach = self.col[hi - 1] as usize + 1;
                 spill_rows = spill_rows.max(reach.saturating_sub(chunk_end));
             }
         }
+        self.chunk_rows = chunk_rows;
         self.spill_rows = spill_rows;
-        let len = a.n.div_ceil(CHUNK_ROWS) * self.window_rows() * D;
+        let len = a.n.div_ceil(chunk_rows) * self.window_rows() * D;
         let windows = self.windows.get_mut().unwrap_or_else(|e| e.into_inner());
         windows.resize(len, 0.0);
     }
@@ -90,13 +100,17 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         let mut guard = self.windows.lock().unwrap_or_else(|e| e.into_inner());
         let windows = &mut guard[..];
         let n = self.n;
+        let chunk_rows = self.chunk_rows.max(1);
+        let window_rows = self.window_rows();
         let chunk_task = |(c, w): (usize, &mut [f64])| {
             let (w, _) = w.as_chunks_mut::<D>();
-            let first = c * CHUNK_ROWS;
-            let rows = CHUNK_ROWS.min(n - first);
+            let first = c * chunk_rows;
+            let rows = chunk_rows.min(n - first);
             chunk_product(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
         };
-        if n <= 2 * CHUNK_ROWS {
+        // Serial below two chunks or a product too small to pay for waking the pool.
+        let serial = n <= chunk_rows || self.col.len() <= 16_384;
+        if serial {
             windows.chunks_mut(stride).enumerate().for_each(chunk_task);
         } else {
             windows
@@ -108,9 +122,10 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         let gather = |(t, yt): (usize, &mut [f64])| {
             // The chunk's own window first, then what earlier chunks reach, in chunk order.
             yt.copy_from_slice(&windows[t * stride..t * stride + yt.len()]);
-            let lo_t = t * CHUNK_ROWS * D;
-            for c in 0..t {
-                let lo_c = c * CHUNK_ROWS * D;
+            let lo_t = t * chunk_rows * D;
+            // Only the last few chunks' windows reach this one.
+            for c in t.saturating_sub(window_rows.div_ceil(chunk_rows))..t {
+                let lo_c = c * chunk_rows * D;
                 let to = (lo_t + yt.len()).min(lo_c + stride);
                 if lo_t >= to {
                     continue;
@@ -121,10 +136,10 @@ impl<const D: usize> SymmetricBlockCsr<D> {
                 }
             }
         };
-        if n <= 2 * CHUNK_ROWS {
-            y.chunks_mut(CHUNK_ROWS * D).enumerate().for_each(gather);
+        if serial {
+            y.chunks_mut(chunk_rows * D).enumerate().for_each(gather);
         } else {
-            y.par_chunks_mut(CHUNK_ROWS * D)
+            y.par_chunks_mut(chunk_rows * D)
                 .enumerate()
                 .for_each(gather);
         }
@@ -132,7 +147,7 @@ impl<const D: usize> SymmetricBlockCsr<D> {
 
     /// Rows of y a chunk's window covers: its own rows and the farthest reach past them.
     fn window_rows(&self) -> usize {
-        CHUNK_ROWS + self.spill_rows
+        self.chunk_rows + self.spill_rows
     }
 }
 
