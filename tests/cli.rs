@@ -1,28 +1,17 @@
 //! The command-line contract of interface.md, exercised through the real binary.
 
+mod common;
+use common::mph;
 use mph::io::mtx::{read_mtx_coordinate, read_mtx_vector};
 use mph::io::vtk::read_vtu;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn mph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mph"))
-        .args(args)
-        .output()
-        .expect("the mph binary runs")
-}
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mph-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::temp_dir("cli", name)
 }
 
 fn case_2d() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("cases/dam_break_2d.toml")
-        .display()
-        .to_string()
+    common::shipped_case("dam_break_2d.toml")
 }
 
 #[test]

@@ -2,29 +2,19 @@
 //! particle named and the last good state kept; guards; checkpoints restart bit for bit;
 //! SIGKILL leaves every completed output readable; SIGTERM stops cleanly with a checkpoint.
 
+mod common;
+use common::mph;
 use mph::io::vtk::read_vtu;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn mph(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mph"))
-        .args(args)
-        .output()
-        .expect("the mph binary runs")
-}
-
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mph-robust-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::temp_dir("robust", name)
 }
 
 fn case_2d() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("cases/dam_break_2d.toml")
-        .display()
-        .to_string()
+    common::shipped_case("dam_break_2d.toml")
 }
 
 /// `mph run` of the 2D dam break at l = Δt = 2e-3 (100 fluid particles, 10 steps per

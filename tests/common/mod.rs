@@ -12,6 +12,31 @@ use mph::setup::build_simulation;
 use mph::simulation::Simulation;
 use mph::vecd::Vector;
 
+/// Runs this build's `mph` binary.
+pub fn mph(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_mph"))
+        .args(args)
+        .output()
+        .expect("the mph binary runs")
+}
+
+/// A fresh (removed if present) directory under the system temp dir, unique per test binary
+/// (`prefix`), process and test (`name`).
+pub fn temp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("mph-{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Path of a case shipped in `cases/`.
+pub fn shipped_case(file: &str) -> String {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("cases")
+        .join(file)
+        .display()
+        .to_string()
+}
+
 /// The shipped 2D dam-break case (method.md §7).
 pub const DAM_BREAK_2D: &str = include_str!("../../cases/dam_break_2d.toml");
 /// The shipped 3D dam-break case (method.md §7).
