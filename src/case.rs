@@ -80,8 +80,8 @@ pub struct SolverParams {
     /// Give up (run failure, exit 3) after this many iterations.
     #[serde(default = "default_max_iterations")]
     pub max_iterations: usize,
-    /// `previous` (the previous velocity, the paper's choice), `zero`, or `extrapolate`
-    /// (2 u_n − u_{n−1}).
+    /// `previous` (the previous velocity, the paper's choice), `zero`, `extrapolate`
+    /// (2 u_n − u_{n−1}) or `quadratic` (3 u_n − 3 u_{n−1} + u_{n−2}).
     #[serde(default = "default_initial_guess")]
     pub initial_guess: String,
     /// What a step whose solve does not reach the tolerance does: `stop` (exit 3, after
@@ -300,7 +300,7 @@ pub enum Coord {
 pub const KNOWN_SOLVERS: &[&str] = &["cg", "jacobi-cg", "mgcg", "sa-cheb-mgcg", "patch-mgcg"];
 
 /// Names accepted for `solver.initial_guess` (see [`SolverParams::initial_guess`]).
-pub const KNOWN_INITIAL_GUESSES: &[&str] = &["previous", "zero", "extrapolate"];
+pub const KNOWN_INITIAL_GUESSES: &[&str] = &["previous", "zero", "extrapolate", "quadratic"];
 
 /// The `file` of an [`InputError`] caused by a command-line override.
 const SET_FILE: &str = "--set";

@@ -30,7 +30,7 @@ use std::path::Path;
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 8] = b"MPHCKPT\0";
 /// Bumped whenever the layout changes; older files are refused with a clear message.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// The run loop's bookkeeping that a restart needs to write the same outputs.
 #[derive(Debug, Clone, PartialEq)]
@@ -169,6 +169,7 @@ pub fn encode<const D: usize>(c: &Checkpoint<D>) -> Vec<u8> {
         e.vector(&p.x[i]);
         e.vector(&p.u[i]);
         e.vector(&p.u_prev[i]);
+        e.vector(&p.u_prev2[i]);
         e.vector(&p.unwrap[i]);
         e.f64(p.strain[i]);
         e.f64(p.pressure[i]);
@@ -268,12 +269,13 @@ fn decode<const D: usize>(bytes: &[u8]) -> Result<Checkpoint<D>, String> {
             center: d.vector()?,
         });
     }
-    let n = d.count(8 * 4 * D + 8 + 8 + 4 + 2 + 2 + 1)?;
+    let n = d.count(8 * 5 * D + 8 + 8 + 4 + 2 + 2 + 1)?;
     let mut p = Particles::<D>::default();
     for _ in 0..n {
         p.x.push(d.vector()?);
         p.u.push(d.vector()?);
         p.u_prev.push(d.vector()?);
+        p.u_prev2.push(d.vector()?);
         p.unwrap.push(d.vector()?);
         p.strain.push(d.f64()?);
         p.pressure.push(d.f64()?);

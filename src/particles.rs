@@ -99,6 +99,8 @@ pub struct Particles<const D: usize> {
     pub u: Vec<Vector<D>>,
     /// Velocity one step earlier (for the extrapolated initial guess).
     pub u_prev: Vec<Vector<D>>,
+    /// Velocity two steps earlier (for the quadratic initial guess).
+    pub u_prev2: Vec<Vector<D>>,
     pub kind: Vec<Kind>,
     /// Index into the simulation's material table.
     pub material: Vec<u16>,
@@ -129,6 +131,7 @@ impl<const D: usize> Particles<D> {
         self.x.push(x);
         self.u.push(u);
         self.u_prev.push(u);
+        self.u_prev2.push(u);
         self.kind.push(kind);
         self.material.push(material);
         self.motion.push(motion);
@@ -146,6 +149,7 @@ impl<const D: usize> Particles<D> {
         permute_vec(&mut self.x, order);
         permute_vec(&mut self.u, order);
         permute_vec(&mut self.u_prev, order);
+        permute_vec(&mut self.u_prev2, order);
         permute_vec(&mut self.kind, order);
         permute_vec(&mut self.material, order);
         permute_vec(&mut self.motion, order);

@@ -313,6 +313,7 @@ fn copy_particles<const D: usize>(dst: &mut Particles<D>, src: &Particles<D>) {
         x,
         u,
         u_prev,
+        u_prev2,
         kind,
         material,
         motion,
@@ -324,6 +325,7 @@ fn copy_particles<const D: usize>(dst: &mut Particles<D>, src: &Particles<D>) {
     dst.x.clone_from(x);
     dst.u.clone_from(u);
     dst.u_prev.clone_from(u_prev);
+    dst.u_prev2.clone_from(u_prev2);
     dst.kind.clone_from(kind);
     dst.material.clone_from(material);
     dst.motion.clone_from(motion);

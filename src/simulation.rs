@@ -20,6 +20,8 @@ pub enum InitialGuess {
     Zero,
     /// 2 uₙ − uₙ₋₁.
     Extrapolate,
+    /// 3 uₙ − 3 uₙ₋₁ + uₙ₋₂.
+    Quadratic,
 }
 
 impl InitialGuess {
@@ -28,6 +30,7 @@ impl InitialGuess {
             "previous" => Some(Self::Previous),
             "zero" => Some(Self::Zero),
             "extrapolate" => Some(Self::Extrapolate),
+            "quadratic" => Some(Self::Quadratic),
             _ => None,
         }
     }
@@ -299,6 +302,10 @@ impl<const D: usize> Simulation<D> {
                 InitialGuess::Extrapolate => std::array::from_fn(|k| {
                     2.0 * self.particles.u[pi][k] - self.particles.u_prev[pi][k]
                 }),
+                InitialGuess::Quadratic => std::array::from_fn(|k| {
+                    3.0 * (self.particles.u[pi][k] - self.particles.u_prev[pi][k])
+                        + self.particles.u_prev2[pi][k]
+                }),
             };
             x[r * D..r * D + D].copy_from_slice(&guess);
         }
@@ -320,6 +327,7 @@ impl<const D: usize> Simulation<D> {
         let t3 = Instant::now();
         for (r, &pi) in self.fluid.particle.iter().enumerate() {
             let pi = pi as usize;
+            self.particles.u_prev2[pi] = self.particles.u_prev[pi];
             self.particles.u_prev[pi] = self.particles.u[pi];
             self.particles.u[pi] = std::array::from_fn(|k| x[r * D + k]);
         }

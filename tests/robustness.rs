@@ -469,6 +469,23 @@ fn restart_reproduces_the_uninterrupted_run_bit_for_bit() {
 }
 
 #[test]
+fn restart_reproduces_the_quadratic_initial_guess() {
+    // The quadratic guess reads u two steps back: the checkpoint must carry it.
+    restart_reproduces(
+        "quadratic",
+        &case_2d(),
+        &[
+            "--set",
+            "spacing=2e-3",
+            "--set",
+            "time_step=2e-3",
+            "--set",
+            "solver.initial_guess=quadratic",
+        ],
+    );
+}
+
+#[test]
 fn restart_reproduces_moving_walls_and_periodic_wrapping() {
     // A paddle rotating about a moving centre and a translating floor under a periodic
     // layer: wall centres move and particles wrap, so the checkpoint must carry both.
