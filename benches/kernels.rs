@@ -1,9 +1,11 @@
 //! Criterion benchmarks of the kernels that dominate a step, on a real 2D dam-break system
-//! (l = 2.5e-4, 6,400 fluid particles, a few steps in): block SpMV, assembly, one smoother
-//! application, hierarchy setup, one multigrid cycle.
+//! (l = 2.5e-4, 6,400 fluid particles, a few steps in): block SpMV in full and in
+//! upper-triangle storage, assembly, one smoother application, hierarchy setup, one
+//! multigrid cycle (with the upper-triangle fine operator, as the solver runs it).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use mph::case::load_case;
+use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::Preconditioner;
 use mph::multigrid::smoother::{Smoother, SmootherWork, Spectrum};
 use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
@@ -58,18 +60,22 @@ fn kernels(c: &mut Criterion) {
     }
     let a = &sim.assembly.matrix;
     let rhs = &sim.assembly.rhs;
+    let upper = SymmetricBlockCsr::new(a);
+    g.bench_function("upper_triangle_spmv", |b| {
+        b.iter(|| upper.spmv(black_box(&x), &mut y))
+    });
     for (name, params) in [
         ("paper", MultigridParams::paper()),
         ("smoothed_chebyshev", MultigridParams::smoothed_chebyshev()),
         ("patch_w", MultigridParams::patch_w()),
     ] {
         g.bench_function(format!("setup_{name}"), |b| {
-            b.iter(|| Multigrid::build(a, &cells, &params).expect("SPD"))
+            b.iter(|| Multigrid::build_with_fine_operator(a, &upper, &cells, &params).expect("SPD"))
         });
-        let mut mg = Multigrid::build(a, &cells, &params).expect("SPD");
+        let mut mg = Multigrid::build_with_fine_operator(a, &upper, &cells, &params).expect("SPD");
         g.bench_function(format!("cycle_{name}"), |b| {
             let mut pre = MgPreconditioner {
-                fine: a,
+                fine: &upper,
                 mg: &mut mg,
             };
             b.iter(|| pre.apply(black_box(rhs), &mut y))
@@ -78,12 +84,9 @@ fn kernels(c: &mut Criterion) {
     let params = MultigridParams::smoothed_chebyshev();
     let cheb = Smoother::new(a, &params, &Spectrum::of(a, params.spectral_iterations));
     let mut work = SmootherWork::default();
-    g.bench_function("chebyshev3_smoother", |b| {
-        b.iter(|| {
-            let mut z = vec![0.0; n];
-            cheb.apply(a, black_box(rhs), &mut z, true, &mut work);
-            z
-        })
+    let mut z = vec![0.0; n];
+    g.bench_function("chebyshev_smoother", |b| {
+        b.iter(|| cheb.apply(&upper, black_box(rhs), &mut z, true, &mut work))
     });
     g.finish();
 }
