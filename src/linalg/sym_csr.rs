@@ -61,9 +61,16 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         for i in 0..a.n {
             let (lo, hi) = (self.row_ptr[i], self.row_ptr[i + 1]);
             if hi > lo {
+                // The largest column, not the last: the unchecked 2D kernel relies on every
+                // column lying inside the window and below n, whatever the order in a row.
+                let max_col = self.col[lo..hi].iter().copied().max().unwrap_or(0) as usize;
+                assert!(
+                    max_col < a.n,
+                    "column {max_col} outside a {} row matrix",
+                    a.n
+                );
                 let chunk_end = ((i / chunk_rows + 1) * chunk_rows).min(a.n);
-                let reach = self.col[hi - 1] as usize + 1;
-                spill_rows = spill_rows.max(reach.saturating_sub(chunk_end));
+                spill_rows = spill_rows.max((max_col + 1).saturating_sub(chunk_end));
             }
         }
         self.chunk_rows = chunk_rows;
@@ -93,8 +100,8 @@ impl<const D: usize> SymmetricBlockCsr<D> {
 
     /// y ← A x.
     pub fn spmv(&self, x: &[f64], y: &mut [f64]) {
-        debug_assert_eq!(x.len(), self.n * D);
-        debug_assert_eq!(y.len(), self.n * D);
+        assert_eq!(x.len(), self.n * D, "x has the matrix's size");
+        assert_eq!(y.len(), self.n * D, "y has the matrix's size");
         let (xs, _) = x.as_chunks::<D>();
         let stride = self.window_rows() * D;
         let mut guard = self.windows.lock().unwrap_or_else(|e| e.into_inner());
@@ -106,7 +113,7 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             let (w, _) = w.as_chunks_mut::<D>();
             let first = c * chunk_rows;
             let rows = chunk_rows.min(n - first);
-            chunk_product(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
+            chunk_product_dispatch(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
         };
         // Serial below two chunks or a product too small to pay for waking the pool.
         let serial = n <= chunk_rows || self.col.len() <= 16_384;
@@ -148,6 +155,109 @@ impl<const D: usize> SymmetricBlockCsr<D> {
     /// Rows of y a chunk's window covers: its own rows and the farthest reach past them.
     fn window_rows(&self) -> usize {
         self.chunk_rows + self.spill_rows
+    }
+}
+
+/// The 2D kernel where it exists (x86-64), the generic one otherwise.
+#[inline(always)]
+fn chunk_product_dispatch<const D: usize>(
+    row_ptr: &[usize],
+    col: &[u32],
+    val: &[Block<D>],
+    first: usize,
+    rows: usize,
+    xs: &[[f64; D]],
+    w: &mut [[f64; D]],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if D == 2 {
+        // SAFETY: D == 2, so the element types are identical and only the lengths'
+        // units are reinterpreted (none change).
+        let (val2, xs2, w2) = unsafe {
+            (
+                std::slice::from_raw_parts(val.as_ptr().cast::<Block<2>>(), val.len()),
+                std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 2]>(), xs.len()),
+                std::slice::from_raw_parts_mut(w.as_mut_ptr().cast::<[f64; 2]>(), w.len()),
+            )
+        };
+        sse2::chunk_product_2(row_ptr, col, val2, first, rows, xs2, w2);
+        return;
+    }
+    chunk_product(row_ptr, col, val, first, rows, xs, w);
+}
+
+/// The 2×2-block kernel with SSE2 (part of every x86-64 CPU, so no runtime detection).
+/// Why by hand: the compiler's version spends ~35 instructions per block, four of them on
+/// bounds checks, and chains every block's row sum on the previous one (one add latency per
+/// block). Here a block costs 4 multiplies and 4 adds on pairs, and two accumulator pairs
+/// alternate so consecutive blocks do not wait on each other.
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use super::Block;
+    use std::arch::x86_64::*;
+
+    pub(super) fn chunk_product_2(
+        row_ptr: &[usize],
+        col: &[u32],
+        val: &[Block<2>],
+        first: usize,
+        rows: usize,
+        xs: &[[f64; 2]],
+        w: &mut [[f64; 2]],
+    ) {
+        w.fill([0.0; 2]);
+        assert!(first + rows < row_ptr.len() && row_ptr[first + rows] <= col.len());
+        assert!(col.len() == val.len() && w.len() >= rows);
+        let xp = xs.as_ptr().cast::<f64>();
+        let vp = val.as_ptr().cast::<f64>();
+        let wp = w.as_mut_ptr().cast::<f64>();
+        // SAFETY (all unchecked accesses below): k < row_ptr[first + rows] ≤ col.len() =
+        // val.len() (asserted above); every column j of these rows satisfies i ≤ j < n =
+        // xs.len() and j − first < w.len(), because `assign_upper` checked j < n and sized
+        // the window to the largest column of each chunk; i < first + rows ≤ n.
+        unsafe {
+            for local in 0..rows {
+                let i = first + local;
+                let xi = _mm_loadu_pd(xp.add(2 * i));
+                let xi0 = _mm_unpacklo_pd(xi, xi);
+                let xi1 = _mm_unpackhi_pd(xi, xi);
+                let (mut lo, hi) = (row_ptr[i], row_ptr[i + 1]);
+                // acc_r holds the two products of block row r, summed at the end.
+                let (mut a0, mut a1) = (_mm_setzero_pd(), _mm_setzero_pd());
+                let (mut b0, mut b1) = (_mm_setzero_pd(), _mm_setzero_pd());
+                if lo < hi && *col.get_unchecked(lo) as usize == i {
+                    a0 = _mm_mul_pd(_mm_loadu_pd(vp.add(4 * lo)), xi);
+                    a1 = _mm_mul_pd(_mm_loadu_pd(vp.add(4 * lo + 2)), xi);
+                    lo += 1;
+                }
+                let block = |k: usize, acc0: &mut __m128d, acc1: &mut __m128d| {
+                    let j = *col.get_unchecked(k) as usize;
+                    let r0 = _mm_loadu_pd(vp.add(4 * k));
+                    let r1 = _mm_loadu_pd(vp.add(4 * k + 2));
+                    let xj = _mm_loadu_pd(xp.add(2 * j));
+                    *acc0 = _mm_add_pd(*acc0, _mm_mul_pd(r0, xj));
+                    *acc1 = _mm_add_pd(*acc1, _mm_mul_pd(r1, xj));
+                    // y_j += Bᵀ x_i = row 0 · x_i0 + row 1 · x_i1.
+                    let wj = wp.add(2 * (j - first));
+                    let t = _mm_add_pd(_mm_mul_pd(r0, xi0), _mm_mul_pd(r1, xi1));
+                    _mm_storeu_pd(wj, _mm_add_pd(_mm_loadu_pd(wj), t));
+                };
+                let mut k = lo;
+                while k + 1 < hi {
+                    block(k, &mut a0, &mut a1);
+                    block(k + 1, &mut b0, &mut b1);
+                    k += 2;
+                }
+                if k < hi {
+                    block(k, &mut a0, &mut a1);
+                }
+                let (s0, s1) = (_mm_add_pd(a0, b0), _mm_add_pd(a1, b1));
+                // [s0.0 + s0.1, s1.0 + s1.1] = (B x)_i summed over the row.
+                let row = _mm_add_pd(_mm_unpacklo_pd(s0, s1), _mm_unpackhi_pd(s0, s1));
+                let wi = wp.add(2 * local);
+                _mm_storeu_pd(wi, _mm_add_pd(_mm_loadu_pd(wi), row));
+            }
+        }
     }
 }
 
