@@ -209,6 +209,9 @@ pub struct MultigridSpec {
     /// Its damping ω (default: 1/λ_max of the patch-preconditioned operator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub patch_damping: Option<f64>,
+    /// Build the hierarchy every this many steps and reuse it in between (1: every step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rebuild_interval: Option<usize>,
 }
 
 impl MultigridSpec {
@@ -950,6 +953,7 @@ impl Case {
             ("multigrid.chebyshev_degree", m.chebyshev_degree),
             ("multigrid.coarsest_size", m.coarsest_size),
             ("multigrid.spectral_iterations", m.spectral_iterations),
+            ("multigrid.rebuild_interval", m.rebuild_interval),
         ] {
             if v == Some(0) {
                 return Err(fail(key, "must be at least 1".into()));

@@ -534,7 +534,12 @@ impl<const D: usize> Loop<'_, D> {
             if let (Some(next), Some(dt)) = (next_checkpoint, opts.checkpoint_interval) {
                 if report.time >= next - eps {
                     match self.checkpoint(&sim) {
-                        Ok(p) => summary.checkpoint = Some(p),
+                        Ok(p) => {
+                            summary.checkpoint = Some(p);
+                            // A restart from here has no multigrid hierarchy yet: build the
+                            // next one here too, so both runs stay identical bit for bit.
+                            sim.solver.forget_hierarchy();
+                        }
                         Err(e) => {
                             stop = Some(Stop::Output(e));
                             break;
@@ -692,6 +697,7 @@ fn summary_json<const D: usize>(
         "final_time": s.final_time,
         "total_iterations": s.total_iterations,
         "solver_fallbacks": sim.solver.fallbacks,
+        "hierarchy_builds": sim.solver.hierarchy_builds,
         "mean_iterations": if s.steps > 0 { s.total_iterations as f64 / s.steps as f64 } else { 0.0 },
         "frames": s.frames,
         "unconverged_steps": s.unconverged_steps,

@@ -148,7 +148,8 @@ fn study_spacing<const D: usize>(
         let mut solver =
             LinearSolver::new(m, sim.solver.params, multigrid_params(m, &case.multigrid));
         let mut x = sim.last_x0.clone();
-        let res = solver.solve(a, &cells, b, &mut x);
+        let ids: Vec<u32> = (0..a.n as u32).collect();
+        let res = solver.solve(a, &cells, &ids, b, &mut x);
         let (iterations, rel_residual, setup, solve, converged) = match res {
             Ok(r) => {
                 solution.get_or_insert_with(|| x.clone());

@@ -179,6 +179,15 @@ impl<const D: usize> Simulation<D> {
             .collect()
     }
 
+    /// Stable particle id of every block row.
+    pub fn row_ids(&self) -> Vec<u32> {
+        self.fluid
+            .particle
+            .iter()
+            .map(|&p| self.particles.id[p as usize])
+            .collect()
+    }
+
     fn set_wall_velocities(&mut self) {
         let p = &mut self.particles;
         for i in 0..p.len() {
@@ -223,20 +232,23 @@ impl<const D: usize> Simulation<D> {
         let time = step as f64 * self.model.dt;
         let rows = self.fluid.rows();
         let cells = self.row_cells();
-        let solve =
-            match self
-                .solver
-                .solve(&self.assembly.matrix, &cells, &self.assembly.rhs, &mut x)
-            {
-                Ok(s) => s,
-                Err(e) => {
-                    // Keep the failed iterate next to A, b and x0 for `--dump-system`.
-                    self.last_x = x;
-                    return Err(RunError::new(format!(
-                        "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
-                    )));
-                }
-            };
+        let ids = self.row_ids();
+        let solve = match self.solver.solve(
+            &self.assembly.matrix,
+            &cells,
+            &ids,
+            &self.assembly.rhs,
+            &mut x,
+        ) {
+            Ok(s) => s,
+            Err(e) => {
+                // Keep the failed iterate next to A, b and x0 for `--dump-system`.
+                self.last_x = x;
+                return Err(RunError::new(format!(
+                    "step {step} (t = {time:.6e} s, {rows} fluid particles): {e}"
+                )));
+            }
+        };
         times.setup = solve.setup_seconds;
         times.solve = solve.solve_seconds;
         self.finish_step(x, solve, times)

@@ -116,8 +116,9 @@ pub fn solve_dump<const D: usize>(
         .map(|&m| {
             let mut solver = LinearSolver::new(m, params, multigrid_params(m, spec));
             let mut x = sys.x0.clone();
+            let ids: Vec<u32> = (0..sys.a.n as u32).collect();
             let r = solver
-                .solve(&sys.a, &sys.cells, &sys.b, &mut x)
+                .solve(&sys.a, &sys.cells, &ids, &sys.b, &mut x)
                 .map_err(|e| e.to_string());
             (m, r, solver.last_hierarchy.clone())
         })

@@ -3,8 +3,11 @@
 //! [`Preconditioner`](crate::linalg::Preconditioner); the physics does not change.
 
 use crate::case::MultigridSpec;
+use crate::linalg::dense::NotPositiveDefinite;
 use crate::linalg::sym_csr::SymmetricBlockCsr;
-use crate::linalg::{cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi};
+use crate::linalg::{
+    cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
+};
 use crate::multigrid::{Cycle, MgPreconditioner, Multigrid, MultigridParams, SmootherKind};
 use std::any::Any;
 use std::time::Instant;
@@ -118,6 +121,9 @@ pub fn multigrid_params(method: Method, spec: &MultigridSpec) -> Option<Multigri
     if spec.patch_damping.is_some() {
         p.patch_damping = spec.patch_damping;
     }
+    if let Some(v) = spec.rebuild_interval {
+        p.rebuild_interval = v;
+    }
     Some(p)
 }
 
@@ -128,15 +134,17 @@ pub struct SolveReport {
     pub rel_residual: f64,
     /// Building the preconditioner (s).
     pub setup_seconds: f64,
-    /// The iterations (s).
+    /// CG iterations (s).
     pub solve_seconds: f64,
-    /// Levels of the multigrid hierarchy (0 without multigrid).
+    /// Multigrid levels (0 without multigrid).
     pub levels: usize,
-    /// The multigrid cycle lost definiteness and Jacobi-CG solved this system instead.
+    /// The multigrid solve lost definiteness (or its setup failed) and the step was solved
+    /// with Jacobi-CG instead.
     pub fallback: bool,
+    /// The multigrid hierarchy was built for this solve (false: an earlier one was reused).
+    pub rebuilt: bool,
 }
 
-/// A solver with its reusable workspace.
 #[derive(Debug, Clone)]
 pub struct LinearSolver {
     pub method: Method,
@@ -144,44 +152,156 @@ pub struct LinearSolver {
     pub multigrid: Option<MultigridParams>,
     workspace: CgWorkspace,
     jacobi: Jacobi,
-    /// The hierarchy of the last multigrid solve (for inspection and logging).
+    /// The hierarchy of the last multigrid build (for inspection and logging).
     pub last_hierarchy: Option<String>,
     /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).
     pub fallbacks: usize,
+    /// Multigrid hierarchies built (the other multigrid solves reused one).
+    pub hierarchy_builds: usize,
     upper: UpperTriangle,
+    kept: Erased,
+}
+
+/// Per-dimension solver state kept between solves, type-erased because the solver serves
+/// 2D and 3D matrices. A clone starts empty (it is storage, not state that changes results:
+/// see [`LinearSolver::forget_hierarchy`]).
+#[derive(Default)]
+struct Erased(Option<Box<dyn Any + Send + Sync>>);
+
+impl Erased {
+    fn get_or_default<T: Default + Send + Sync + 'static>(&mut self) -> &mut T {
+        if !matches!(&self.0, Some(b) if b.is::<T>()) {
+            self.0 = Some(Box::new(T::default()));
+        }
+        self.0
+            .as_mut()
+            .and_then(|b| b.downcast_mut::<T>())
+            .expect("storage of this type was just created")
+    }
+}
+
+impl Clone for Erased {
+    fn clone(&self) -> Self {
+        Self(None)
+    }
+}
+
+impl std::fmt::Debug for Erased {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() {
+            "Erased(..)"
+        } else {
+            "Erased(empty)"
+        })
+    }
 }
 
 /// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
 /// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
-/// Type-erased because the solver serves 2D and 3D matrices.
 #[derive(Default)]
-struct UpperTriangle(Option<Box<dyn Any + Send + Sync>>);
+struct UpperTriangle(Erased);
 
 impl UpperTriangle {
     fn assign<const D: usize>(&mut self, a: &BlockCsr<D>) -> &SymmetricBlockCsr<D> {
-        if !matches!(&self.0, Some(b) if b.is::<SymmetricBlockCsr<D>>()) {
-            self.0 = Some(Box::new(SymmetricBlockCsr::<D>::default()));
-        }
-        let sym = self
-            .0
-            .as_mut()
-            .and_then(|b| b.downcast_mut::<SymmetricBlockCsr<D>>())
-            .expect("storage of dimension D was just created");
+        let sym = self.0.get_or_default::<SymmetricBlockCsr<D>>();
         sym.assign_upper(a);
         sym
     }
 }
 
 impl Clone for UpperTriangle {
-    /// Work storage only: a clone starts empty.
     fn clone(&self) -> Self {
-        Self(None)
+        Self(Erased(None))
     }
 }
 
 impl std::fmt::Debug for UpperTriangle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("UpperTriangle")
+    }
+}
+
+/// A hierarchy kept for reuse (`rebuild_interval` > 1), with what re-indexing it needs.
+struct KeptHierarchy<const D: usize> {
+    mg: Option<Multigrid<D>>,
+    /// Level 0's prolongator as built, rows in the build's order.
+    built_p: BlockCsr<D>,
+    /// Build row of each stable row id (u32::MAX: not a row then).
+    build_row_of_id: Vec<u32>,
+    /// Solves that used it, the building one included.
+    uses: usize,
+    /// Scratch: build row of each current row.
+    build_row: Vec<u32>,
+}
+
+impl<const D: usize> Default for KeptHierarchy<D> {
+    fn default() -> Self {
+        Self {
+            mg: None,
+            built_p: BlockCsr {
+                n: 0,
+                ncols: 0,
+                row_ptr: vec![0],
+                col: Vec::new(),
+                val: Vec::new(),
+            },
+            build_row_of_id: Vec::new(),
+            uses: 0,
+            build_row: Vec::new(),
+        }
+    }
+}
+
+impl<const D: usize> KeptHierarchy<D> {
+    /// Fills `build_row` for the current rows; false if the rows are not the same set of
+    /// ids as at the build (particles appeared or left).
+    fn map_rows(&mut self, ids: &[u32]) -> bool {
+        if ids.len() != self.built_p.n {
+            return false;
+        }
+        self.build_row.clear();
+        for &id in ids {
+            match self.build_row_of_id.get(id as usize) {
+                Some(&r) if r != u32::MAX => self.build_row.push(r),
+                _ => return false,
+            }
+        }
+        true
+    }
+
+    /// The hierarchy for this solve and whether it was built now: reused while it has been
+    /// used fewer than `params.rebuild_interval` times and the rows are the same particles.
+    fn prepare(
+        &mut self,
+        a: &BlockCsr<D>,
+        fine: &dyn LinearOperator,
+        cells: &[[u32; D]],
+        ids: &[u32],
+        params: &MultigridParams,
+    ) -> Result<bool, NotPositiveDefinite> {
+        if self.mg.is_some() && self.uses < params.rebuild_interval && self.map_rows(ids) {
+            let mg = self.mg.as_mut().expect("checked above");
+            mg.refresh_fine_level(a, fine, cells, &self.built_p, &self.build_row)?;
+            self.uses += 1;
+            return Ok(false);
+        }
+        self.mg = None;
+        let mg = Multigrid::build_with_fine_operator(a, fine, cells, params)?;
+        if params.rebuild_interval > 1 {
+            match mg.levels.first() {
+                Some(l) => self.built_p.clone_from(&l.p),
+                None => self.built_p.n = a.n,
+            }
+            let len = ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
+            self.build_row_of_id.clear();
+            self.build_row_of_id.resize(len, u32::MAX);
+            for (r, &id) in ids.iter().enumerate() {
+                self.build_row_of_id[id as usize] = r as u32;
+            }
+        }
+        self.mg = Some(mg);
+        self.uses = 1;
+        Ok(true)
     }
 }
 
@@ -195,53 +315,70 @@ impl LinearSolver {
             jacobi: Jacobi::default(),
             last_hierarchy: None,
             fallbacks: 0,
+            hierarchy_builds: 0,
             upper: UpperTriangle::default(),
+            kept: Erased::default(),
         }
     }
 
+    /// Drops a kept hierarchy, so the next solve builds one. The run calls this after every
+    /// checkpoint: a run restarted from it starts without a hierarchy, so the uninterrupted
+    /// run must rebuild at the same step for both to stay identical bit for bit.
+    pub fn forget_hierarchy(&mut self) {
+        self.kept = Erased::default();
+    }
+
     /// Solves A x = b from the initial guess in x. `cells` gives the background cell of each
-    /// block row (the multigrid's first aggregation).
+    /// block row (the multigrid's first aggregation), `ids` a stable identity of each row's
+    /// particle (what lets a kept hierarchy follow the particles when they are re-sorted).
     pub fn solve<const D: usize>(
         &mut self,
         a: &BlockCsr<D>,
         cells: &[[u32; D]],
+        ids: &[u32],
         b: &[f64],
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
+        assert_eq!(ids.len(), a.n, "one id per block row");
         let t0 = Instant::now();
         let upper = self.upper.assign(a);
         let mut identity = Identity;
-        let mut hierarchy;
         let mut mg_pre;
         let mut levels = 0;
         let mut build_failed = false;
-        let precond: &mut dyn crate::linalg::Preconditioner = match (self.method, &self.multigrid) {
-            (Method::Cg, _) => &mut identity,
-            (Method::JacobiCg, _) => {
+        let mut rebuilt = false;
+        let multigrid = match (self.method, &self.multigrid) {
+            (Method::Cg | Method::JacobiCg, _) | (_, None) => None,
+            (_, Some(params)) => Some(params),
+        };
+        let kept = self.kept.get_or_default::<KeptHierarchy<D>>();
+        let precond: &mut dyn crate::linalg::Preconditioner = match multigrid {
+            None if self.method == Method::JacobiCg => {
                 self.jacobi.update(a);
                 &mut self.jacobi
             }
-            (_, Some(params)) => match Multigrid::build_with_fine_operator(a, upper, cells, params)
-            {
-                Ok(h) => {
-                    hierarchy = h;
-                    levels = hierarchy.levels.len() + 1;
-                    self.last_hierarchy = Some(hierarchy.to_string());
-                    mg_pre = MgPreconditioner {
-                        fine: upper,
-                        mg: &mut hierarchy,
-                    };
+            None => &mut identity,
+            Some(params) => match kept.prepare(a, upper, cells, ids, params) {
+                Ok(built) => {
+                    rebuilt = built;
+                    let mg = kept.mg.as_mut().expect("prepared");
+                    levels = mg.levels.len() + 1;
+                    if built {
+                        self.hierarchy_builds += 1;
+                        self.last_hierarchy = Some(mg.to_string());
+                    }
+                    mg_pre = MgPreconditioner { fine: upper, mg };
                     &mut mg_pre
                 }
                 Err(_) => {
                     // A coarse or patch factorisation was not positive definite (round-off
                     // on a nearly singular block): this step falls back to Jacobi-CG.
+                    kept.mg = None;
                     build_failed = true;
                     self.jacobi.update(a);
                     &mut self.jacobi
                 }
             },
-            (_, None) => &mut identity,
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -251,7 +388,8 @@ impl LinearSolver {
         if levels > 0 && matches!(result, Err(CgError::NotPositiveDefinite { .. })) {
             // The spectral estimates behind the smoother damping are lower bounds; if one
             // was too low the cycle can lose definiteness. Finish this step with Jacobi-CG
-            // (always SPD) instead of failing the run, and count it.
+            // (always SPD) instead of failing the run, count it, and build afresh next time.
+            kept.mg = None;
             x.copy_from_slice(&x0);
             self.jacobi.update(a);
             result = cg(
@@ -277,6 +415,7 @@ impl LinearSolver {
             solve_seconds: t1.elapsed().as_secs_f64(),
             levels,
             fallback,
+            rebuilt,
         })
     }
 }

@@ -264,8 +264,9 @@ fn a_cycle_that_loses_definiteness_falls_back_to_jacobi_cg() {
     };
     let mut solver = LinearSolver::new(Method::Mgcg, cg_params, Some(params));
     let mut x = sim.last_x0.clone();
+    let ids: Vec<u32> = (0..a.n as u32).collect();
     let report = solver
-        .solve(a, &cells, b, &mut x)
+        .solve(a, &cells, &ids, b, &mut x)
         .expect("solved by the fallback");
     assert!(report.fallback, "the fallback must be reported");
     assert_eq!(solver.fallbacks, 1);
@@ -273,6 +274,96 @@ fn a_cycle_that_loses_definiteness_falls_back_to_jacobi_cg() {
     // And the default damping does not need it.
     let mut solver = LinearSolver::new(Method::Mgcg, cg_params, None);
     let mut x = sim.last_x0.clone();
-    let report = solver.solve(a, &cells, b, &mut x).expect("converges");
+    let report = solver.solve(a, &cells, &ids, b, &mut x).expect("converges");
     assert!(!report.fallback);
+}
+
+/// A hierarchy built several steps earlier, re-indexed to the particles' new order, is still
+/// an SPD preconditioner for the current matrix and nearly as good as a fresh one; and the
+/// solver rebuilds it exactly every `rebuild_interval` steps.
+#[test]
+fn a_reused_hierarchy_follows_the_particles_and_stays_spd() {
+    let overrides = ["spacing=5e-4", "time_step=5e-4"];
+    let mut sim = build::<2>(DAM_BREAK_2D, &overrides);
+    run_steps(&mut sim, 2);
+    sim.prepare_step().expect("prepared step");
+    let params = MultigridParams::smoothed_chebyshev();
+    let old_ids = sim.row_ids();
+    let (a, _) = sim.system();
+    let mut mg = Multigrid::build(a, &sim.row_cells(), &params).expect("SPD hierarchy");
+    let built_p = mg.levels[0].p.clone();
+    // Eight steps later the particles have moved and been re-sorted.
+    run_steps(&mut sim, 8);
+    sim.prepare_step().expect("prepared step");
+    let ids = sim.row_ids();
+    let cells = sim.row_cells();
+    assert_ne!(
+        ids, old_ids,
+        "the rows were re-sorted, so re-indexing is exercised"
+    );
+    let build_row: Vec<u32> = ids
+        .iter()
+        .map(|id| {
+            old_ids
+                .iter()
+                .position(|o| o == id)
+                .expect("same particles") as u32
+        })
+        .collect();
+    let (a, b) = sim.system();
+    mg.refresh_fine_level(a, a, &cells, &built_p, &build_row)
+        .expect("SPD smoother");
+    check_spd_preconditioner(a, &mut mg, &mut Rng::new(5), "reused");
+    let reused = iterations(
+        a,
+        &mut MgPreconditioner {
+            fine: a,
+            mg: &mut mg,
+        },
+        b,
+    );
+    let mut fresh_mg = Multigrid::build(a, &cells, &params).expect("SPD hierarchy");
+    let fresh = iterations(
+        a,
+        &mut MgPreconditioner {
+            fine: a,
+            mg: &mut fresh_mg,
+        },
+        b,
+    );
+    assert!(
+        reused as f64 <= 1.15 * fresh as f64,
+        "reused hierarchy: {reused} iterations, fresh: {fresh}"
+    );
+    // The re-indexing is what carries the coarse space: rows mapped to the wrong particles
+    // (reversed) still give an SPD cycle, but a much weaker one.
+    let reversed: Vec<u32> = build_row.iter().rev().copied().collect();
+    mg.refresh_fine_level(a, a, &cells, &built_p, &reversed)
+        .expect("SPD smoother");
+    let scrambled = iterations(
+        a,
+        &mut MgPreconditioner {
+            fine: a,
+            mg: &mut mg,
+        },
+        b,
+    );
+    assert!(
+        scrambled as f64 > 1.3 * reused as f64,
+        "re-indexing must matter: {scrambled} vs {reused} iterations"
+    );
+
+    // The solver's schedule: built on the first solve, then every 4th.
+    let mut sim = build::<2>(
+        DAM_BREAK_2D,
+        &[overrides[0], overrides[1], "multigrid.rebuild_interval=4"],
+    );
+    let rebuilt: Vec<bool> = (0..9)
+        .map(|_| sim.step().expect("a step").solve.rebuilt)
+        .collect();
+    let t = true;
+    let f = false;
+    assert_eq!(rebuilt, [t, f, f, f, t, f, f, f, t]);
+    sim.solver.forget_hierarchy();
+    assert!(sim.step().expect("a step").solve.rebuilt);
 }

@@ -469,6 +469,25 @@ fn restart_reproduces_the_uninterrupted_run_bit_for_bit() {
 }
 
 #[test]
+fn restart_reproduces_a_run_that_reuses_its_hierarchy() {
+    // 400 fluid particles, so there are coarse levels to keep. With a rebuild every 4 steps
+    // the hierarchy is built at steps 1, 5, 9 and would be reused at step 11; the restart from step 10 starts without one, so the run must
+    // rebuild after each checkpoint too.
+    restart_reproduces(
+        "reuse",
+        &case_2d(),
+        &[
+            "--set",
+            "spacing=1e-3",
+            "--set",
+            "time_step=2e-3",
+            "--set",
+            "multigrid.rebuild_interval=4",
+        ],
+    );
+}
+
+#[test]
 fn restart_reproduces_the_quadratic_initial_guess() {
     // The quadratic guess reads u two steps back: the checkpoint must carry it.
     restart_reproduces(

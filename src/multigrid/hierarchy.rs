@@ -151,6 +151,22 @@ pub fn smooth_prolongator<const D: usize>(
     ap
 }
 
+/// out = the rows of `p` taken in the order `src_row` (row i of out is row src_row[i]).
+fn permute_rows_into<const D: usize>(p: &BlockCsr<D>, src_row: &[u32], out: &mut BlockCsr<D>) {
+    out.n = src_row.len();
+    out.ncols = p.ncols;
+    out.row_ptr.clear();
+    out.col.clear();
+    out.val.clear();
+    out.row_ptr.push(0);
+    for &s in src_row {
+        let (lo, hi) = (p.row_ptr[s as usize], p.row_ptr[s as usize + 1]);
+        out.col.extend_from_slice(&p.col[lo..hi]);
+        out.val.extend_from_slice(&p.val[lo..hi]);
+        out.row_ptr.push(out.col.len());
+    }
+}
+
 fn dense<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
     let n = a.scalar_rows();
     let mut m = vec![0.0; n * n];
@@ -239,6 +255,48 @@ impl<const D: usize> Multigrid<D> {
             work,
             sizes,
         })
+    }
+
+    /// Reuses this hierarchy, built for an earlier matrix, for `a`: the fine rows are the
+    /// same particles in another order (`build_row[i]` is the row that current row i had
+    /// when `built_p` — the level-0 prolongator as built — was formed). Level 0's
+    /// prolongator and restriction are re-indexed and its smoother is rebuilt from `a`;
+    /// the coarse operators, their smoothers and the coarsest factor are kept. The cycle
+    /// stays symmetric positive definite: its smoothing uses the current A, and any SPD
+    /// coarse operator gives an SPD coarse correction (it is only less accurate than the
+    /// Galerkin product of the current A).
+    pub fn refresh_fine_level(
+        &mut self,
+        a: &BlockCsr<D>,
+        fine: &dyn LinearOperator,
+        cells: &[[u32; D]],
+        built_p: &BlockCsr<D>,
+        build_row: &[u32],
+    ) -> Result<(), NotPositiveDefinite> {
+        assert_eq!(build_row.len(), a.n, "one build row per current row");
+        assert_eq!(built_p.n, a.n, "the same particles");
+        let Some(level) = self.levels.first_mut() else {
+            // A single dense level has nothing to reuse: refactor.
+            *self = Self::build_with_fine_operator(a, fine, cells, &self.params)?;
+            return Ok(());
+        };
+        permute_rows_into(built_p, build_row, &mut level.p);
+        level.pt = transpose(&level.p);
+        let params = &self.params;
+        level.smoother = match &level.smoother {
+            LevelSmoother::Patch(_) => LevelSmoother::Patch(PatchSmoother::new(
+                a,
+                cells,
+                params.patch_damping,
+                params.spectral_iterations,
+            )?),
+            LevelSmoother::Point(_) => {
+                let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
+                LevelSmoother::Point(Smoother::new(a, params, &spectrum))
+            }
+        };
+        self.sizes[0] = (a.n, a.block_count());
+        Ok(())
     }
 
     /// Σ blocks over all levels / blocks of the fine matrix.

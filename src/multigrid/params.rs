@@ -61,6 +61,10 @@ pub struct MultigridParams {
     pub patch_smoother: bool,
     /// Its damping ω; None = 1/λ_max(M⁻¹A) from power iteration.
     pub patch_damping: Option<f64>,
+    /// Build the hierarchy on every this-many-th solve and reuse it in between, only
+    /// re-indexing the particle level and rebuilding its smoother (see
+    /// [`Multigrid::refresh_fine_level`](super::Multigrid::refresh_fine_level)). 1 = every solve.
+    pub rebuild_interval: usize,
 }
 
 impl MultigridParams {
@@ -79,6 +83,7 @@ impl MultigridParams {
             spectral_iterations: 15,
             patch_smoother: false,
             patch_damping: None,
+            rebuild_interval: 1,
         }
     }
 
@@ -90,6 +95,7 @@ impl MultigridParams {
             smoothed_levels: usize::MAX,
             cycle: Cycle::W,
             patch_smoother: true,
+            rebuild_interval: 10,
             ..Self::paper()
         }
     }
@@ -100,11 +106,17 @@ impl MultigridParams {
     /// 80 → 81 when every transfer is smoothed).
     /// Degree 4 rather than 3: at t = 0.2 s of the dam break 46/46/49 iterations instead of
     /// 56/57/60 (l = 1e-3, 5e-4, 2.5e-4) for the same or less time.
+    /// The hierarchy is rebuilt every 10 steps: on the dam break at l = 2.5e-4 to 0.05 s the
+    /// mean iterations stay 28.4 (every step) / 28.4 (4) / 28.4 (10) / 28.5 (25) / 30.3 (100)
+    /// while the setup falls from 4.09 to 1.19 µs per particle and step (docs/performance.md).
+    /// Δt/l is fixed in the cases, so particles move the same fraction of a cell per step at
+    /// every spacing.
     pub fn smoothed_chebyshev() -> Self {
         Self {
             smoother: SmootherKind::Chebyshev,
             chebyshev_degree: 4,
             smoothed_levels: usize::MAX,
+            rebuild_interval: 10,
             ..Self::paper()
         }
     }
