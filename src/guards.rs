@@ -135,15 +135,20 @@ impl<const D: usize> Guards<D> {
     fn wall(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
         let p = &sim.particles;
         let nbrs = &sim.nbrs;
-        // The closest wall neighbour of each fluid particle (lists are sorted by distance).
-        // Ties go to the lower index, so the reported particle does not depend on threads.
+        // The closest wall neighbour of each fluid particle. Ties go to the lower index, so
+        // the reported particle does not depend on threads.
         let worst = (0..p.len())
             .into_par_iter()
             .filter(|&i| p.kind[i] == Kind::Fluid)
             .filter_map(|i| {
                 let e = nbrs
                     .range(i)
-                    .find(|&e| p.kind[nbrs.j[e] as usize] == Kind::Wall)?;
+                    .filter(|&e| p.kind[nbrs.j[e] as usize] == Kind::Wall)
+                    .min_by(|&a, &b| {
+                        nbrs.r[a]
+                            .total_cmp(&nbrs.r[b])
+                            .then(nbrs.j[a].cmp(&nbrs.j[b]))
+                    })?;
                 Some((i, nbrs.j[e] as usize, nbrs.r[e]))
             })
             .min_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));

@@ -2,9 +2,10 @@
 //!
 //! Cells have width ≥ max(2 h_p, h_v). Every step the particles are counting-sorted by cell,
 //! so that particles of one cell are contiguous: this locality makes the neighbour loops
-//! cache-friendly and is the finest level of the bucket multigrid. Neighbour lists are CSR,
-//! each particle's list sorted by distance, so the pairs within the smaller pressure radius
-//! h_p are a prefix of the list.
+//! cache-friendly and is the finest level of the bucket multigrid. Neighbour lists are CSR;
+//! each particle's list holds the pairs within the smaller pressure radius h_p first, then
+//! the others, each part in increasing neighbour index (the matrix pattern is a merge of the
+//! two, with no sort).
 
 use crate::error::RunError;
 use crate::vecd::Vector;
@@ -254,7 +255,8 @@ fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool
     (lo, hi, [false; D])
 }
 
-/// CSR neighbour lists: for particle i, entries `start[i]..start[i + 1]`, sorted by distance.
+/// CSR neighbour lists: for particle i, entries `start[i]..start[i + 1]`: first those with
+/// r < h_p, then the rest, each part in increasing j.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbors<const D: usize> {
     pub start: Vec<usize>,
@@ -318,8 +320,10 @@ impl<const D: usize> Neighbors<D> {
                 let mut npress = Vec::with_capacity(hi - lo);
                 let mut entries = Vec::with_capacity((hi - lo) * 40);
                 let mut local: Vec<Entry<D>> = Vec::with_capacity(256);
+                let mut far: Vec<Entry<D>> = Vec::with_capacity(256);
                 for i in lo..hi {
                     local.clear();
+                    far.clear();
                     let rc = cutoff(i);
                     let rc2 = rc * rc;
                     let xi = &x[i];
@@ -333,18 +337,31 @@ impl<const D: usize> Neighbors<D> {
                             let r2: f64 = d.iter().map(|v| v * v).sum();
                             if r2 < rc2 && r2 > 0.0 {
                                 let r = r2.sqrt();
-                                local.push(Entry {
+                                let entry = Entry {
                                     j: j as u32,
                                     r,
                                     e: std::array::from_fn(|k| d[k] / r),
-                                });
+                                };
+                                if r < pressure_radius {
+                                    local.push(entry);
+                                } else {
+                                    far.push(entry);
+                                }
                             }
                         }
                     });
-                    local.sort_unstable_by(|a, b| a.r.total_cmp(&b.r).then(a.j.cmp(&b.j)));
-                    counts.push(local.len() as u32);
-                    npress.push(local.iter().take_while(|e| e.r < pressure_radius).count() as u32);
+                    // Cells are visited in increasing order and hold consecutive particles,
+                    // so both parts are already in increasing j unless a periodic axis
+                    // wrapped the stencil.
+                    for part in [&mut local, &mut far] {
+                        if !part.is_sorted_by_key(|e| e.j) {
+                            part.sort_unstable_by_key(|e| e.j);
+                        }
+                    }
+                    counts.push((local.len() + far.len()) as u32);
+                    npress.push(local.len() as u32);
                     entries.extend_from_slice(&local);
+                    entries.extend_from_slice(&far);
                 }
                 (counts, npress, entries)
             })
@@ -367,5 +384,88 @@ impl<const D: usize> Neighbors<D> {
             self.r.extend(entries.iter().map(|e| e.r));
             self.e.extend(entries.iter().map(|e| e.e));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Jittered lattice points, deterministic.
+    fn points(n_side: usize, spacing: f64) -> Vec<Vector<2>> {
+        let mut s = 12345u64;
+        let mut jitter = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.6 * spacing
+        };
+        let mut x = Vec::new();
+        for a in 0..n_side {
+            for b in 0..n_side {
+                x.push([
+                    (a as f64 + 0.5) * spacing + jitter(),
+                    (b as f64 + 0.5) * spacing + jitter(),
+                ]);
+            }
+        }
+        x
+    }
+
+    fn check(domain: Option<Domain<2>>) {
+        let l = 1.0e-3;
+        let (rc, hp) = (3.5 * l, 1.75 * l);
+        let mut x = points(24, l);
+        let mut grid = Grid::default();
+        let order = grid.build(&x, rc, domain.as_ref()).expect("grid");
+        x = order.iter().map(|&o| x[o as usize]).collect();
+        let mut nbrs = Neighbors::default();
+        // A smaller cutoff for every third particle, as walls get.
+        let cutoff = |i: usize| if i.is_multiple_of(3) { hp } else { rc };
+        nbrs.build(&grid, &x, domain.as_ref(), cutoff, hp);
+        for i in 0..x.len() {
+            let sep = |j: usize| -> Vector<2> {
+                match &domain {
+                    Some(d) => d.separation(&x[i], &x[j]),
+                    None => [x[j][0] - x[i][0], x[j][1] - x[i][1]],
+                }
+            };
+            let dist = |j: usize| (sep(j)[0].powi(2) + sep(j)[1].powi(2)).sqrt();
+            let expect_near: Vec<u32> = (0..x.len())
+                .filter(|&j| j != i && dist(j) < hp)
+                .map(|j| j as u32)
+                .collect();
+            let expect_far: Vec<u32> = (0..x.len())
+                .filter(|&j| j != i && dist(j) >= hp && dist(j) < cutoff(i))
+                .map(|j| j as u32)
+                .collect();
+            let near: Vec<u32> = nbrs.pressure_range(i).map(|e| nbrs.j[e]).collect();
+            let far: Vec<u32> = (nbrs.pressure_range(i).end..nbrs.range(i).end)
+                .map(|e| nbrs.j[e])
+                .collect();
+            // Brute force lists are in increasing j: so must both parts be.
+            assert_eq!(near, expect_near, "particle {i}: pairs within h_p");
+            assert_eq!(far, expect_far, "particle {i}: the other pairs");
+            for e in nbrs.range(i) {
+                let j = nbrs.j[e] as usize;
+                assert!((nbrs.r[e] - dist(j)).abs() < 1e-15);
+                let d = sep(j);
+                assert!((nbrs.e[e][0] * nbrs.r[e] - d[0]).abs() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn lists_match_brute_force_with_the_pressure_pairs_first() {
+        check(None);
+    }
+
+    #[test]
+    fn lists_match_brute_force_across_periodic_boundaries() {
+        check(Some(Domain {
+            min: [0.0, 0.0],
+            max: [0.024, 0.024],
+            periodic: [true, false],
+        }));
     }
 }

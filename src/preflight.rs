@@ -114,8 +114,12 @@ pub fn check_overlap<const D: usize>(
         if particles.kind[i] != Kind::Fluid {
             continue;
         }
-        // Lists are sorted by distance: the first entry is the nearest neighbour.
-        let Some(e) = nbrs.range(i).next() else {
+        // The nearest neighbour (ties to the lower index).
+        let Some(e) = nbrs.range(i).min_by(|&a, &b| {
+            nbrs.r[a]
+                .total_cmp(&nbrs.r[b])
+                .then(nbrs.j[a].cmp(&nbrs.j[b]))
+        }) else {
             continue;
         };
         if nbrs.r[e] >= limit {

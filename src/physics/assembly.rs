@@ -24,6 +24,9 @@ pub struct Assembly<const D: usize> {
     pub self_coupling: Vec<Vector<D>>,
     /// Known part of the pressure p_m for every particle.
     pub known_pressure: Vec<f64>,
+    /// C's direction of every neighbour entry within h_p: e |w'(r, h_p)| (zero beyond h_p).
+    /// Computed once per step instead of once per (row, m, k) triple.
+    pub edge_c: Vec<Vector<D>>,
 }
 
 /// Builds A and b for the fluid velocities at the current positions. `particles.u` holds the
@@ -47,6 +50,17 @@ pub fn assemble<const D: usize>(
             particles.u[j]
         }
     };
+    out.edge_c.clear();
+    out.edge_c.resize(nbrs.j.len(), [0.0; D]);
+    split_rows_mut(&mut out.edge_c, &nbrs.start)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(m, c)| {
+            for (slot, e) in c.iter_mut().zip(nbrs.pressure_range(m)) {
+                *slot = vecd::scale(&nbrs.e[e], kp.dw(nbrs.r[e]).abs());
+            }
+        });
+    let edge_c = &out.edge_c;
     let per_particle: Vec<(Vector<D>, f64)> = (0..n_all)
         .into_par_iter()
         .map(|m| {
@@ -55,9 +69,8 @@ pub fn assemble<const D: usize>(
             let um = wall_u(m);
             for e in nbrs.pressure_range(m) {
                 let j = nbrs.j[e] as usize;
-                let dw = kp.dw(nbrs.r[e]).abs();
-                vecd::axpy(&mut g, dw, &nbrs.e[e]);
-                div_wall += vecd::dot(&vecd::sub(&wall_u(j), &um), &nbrs.e[e]) * dw;
+                vecd::axpy(&mut g, 1.0, &edge_c[e]);
+                div_wall += vecd::dot(&vecd::sub(&wall_u(j), &um), &edge_c[e]);
             }
             let mat = model.material(particles, m);
             let p = mat.bulk_modulus * particles.strain[m].max(0.0) - mat.bulk_viscosity * div_wall;
@@ -87,84 +100,95 @@ pub fn assemble<const D: usize>(
         .into_par_iter()
         .zip(out.rhs.par_chunks_mut(D))
         .enumerate()
-        .for_each(|(i, (vals, rhs))| {
-            let cols = &col[row_ptr[i]..row_ptr[i + 1]];
-            let slot = |k: usize| -> Option<usize> {
-                let r = fluid.row_of[k];
-                if r == NOT_FLUID {
-                    None
-                } else {
-                    cols.binary_search(&r).ok()
+        .for_each_init(
+            // Slot of each fluid row in the current row, set for the row's columns: an O(1)
+            // lookup instead of a binary search per contribution (~130 per row in 2D).
+            // Entries left from earlier rows are never trusted: a slot counts only if the
+            // row's column there is the one looked up, so the map needs no reset.
+            || vec![u32::MAX; rows],
+            |slot_of, (i, (vals, rhs))| {
+                let cols = &col[row_ptr[i]..row_ptr[i + 1]];
+                for (s, &c) in cols.iter().enumerate() {
+                    slot_of[c as usize] = s as u32;
                 }
-            };
-            let pi = fluid.particle[i] as usize;
-            let mat_i = model.material(particles, pi);
-            let diag = slot(pi).expect("the diagonal block is in the pattern");
-            for v in vals.iter_mut() {
-                *v = [[0.0; D]; D];
-            }
-            let mass = mat_i.density / dt;
-            for r in 0..D {
-                vals[diag][r][r] += mass;
-            }
-            // b starts from (ρ/Δt) u*, u* = u + Δt g.
-            let mut b: Vector<D> =
-                std::array::from_fn(|k| mass * (particles.u[pi][k] + dt * model.gravity[k]));
+                let slot_of = &*slot_of;
+                let slot = |k: usize| -> Option<usize> {
+                    let r = fluid.row_of[k];
+                    if r == NOT_FLUID {
+                        None
+                    } else {
+                        let s = slot_of[r as usize] as usize;
+                        (cols.get(s) == Some(&r)).then_some(s)
+                    }
+                };
+                let pi = fluid.particle[i] as usize;
+                let mat_i = model.material(particles, pi);
+                let diag = slot(pi).expect("the diagonal block is in the pattern");
+                for v in vals.iter_mut() {
+                    *v = [[0.0; D]; D];
+                }
+                let mass = mat_i.density / dt;
+                for r in 0..D {
+                    vals[diag][r][r] += mass;
+                }
+                // b starts from (ρ/Δt) u*, u* = u + Δt g.
+                let mut b: Vector<D> =
+                    std::array::from_fn(|k| mass * (particles.u[pi][k] + dt * model.gravity[k]));
 
-            // K_μ: shear viscosity with every neighbour within h_v.
-            for e in nbrs.range(pi) {
-                let r = nbrs.r[e];
-                if r >= model.kv.radius {
-                    continue;
-                }
-                let j = nbrs.j[e] as usize;
-                let mu = harmonic_mean(
-                    mat_i.shear_viscosity,
-                    model.material(particles, j).shear_viscosity,
-                );
-                if mu == 0.0 {
-                    continue;
-                }
-                let a = factor * mu * model.kv.dw(r).abs() / r;
-                let ev = &nbrs.e[e];
-                add_outer(&mut vals[diag], a, ev, ev);
-                match slot(j) {
-                    Some(s) => add_outer(&mut vals[s], -a, ev, ev),
-                    None => {
-                        // Wall j: its known velocity pulls on i.
-                        let pull = a * vecd::dot(ev, &particles.u[j]);
-                        vecd::axpy(&mut b, pull, ev);
+                // K_μ: shear viscosity with every neighbour within h_v.
+                for e in nbrs.range(pi) {
+                    let r = nbrs.r[e];
+                    if r >= model.kv.radius {
+                        continue;
+                    }
+                    let j = nbrs.j[e] as usize;
+                    let mu = harmonic_mean(
+                        mat_i.shear_viscosity,
+                        model.material(particles, j).shear_viscosity,
+                    );
+                    if mu == 0.0 {
+                        continue;
+                    }
+                    let a = factor * mu * model.kv.dw(r).abs() / r;
+                    let ev = &nbrs.e[e];
+                    add_outer(&mut vals[diag], a, ev, ev);
+                    match slot(j) {
+                        Some(s) => add_outer(&mut vals[s], -a, ev, ev),
+                        None => {
+                            // Wall j: its known velocity pulls on i.
+                            let pull = a * vecd::dot(ev, &particles.u[j]);
+                            vecd::axpy(&mut b, pull, ev);
+                        }
                     }
                 }
-            }
 
-            // C Λ Cᵀ and −C p: over m = i and the neighbours m of i within h_p.
-            let mut visit_m = |m: usize, c_im: Vector<D>| {
-                let lambda = model.material(particles, m).bulk_viscosity;
-                vecd::axpy(&mut b, -p[m], &c_im);
-                if lambda == 0.0 {
-                    return;
-                }
-                let a = vecd::scale(&c_im, lambda);
-                if let Some(s) = slot(m) {
-                    add_outer(&mut vals[s], 1.0, &a, &g[m]);
-                }
-                for e in nbrs.pressure_range(m) {
-                    let k = nbrs.j[e] as usize;
-                    if let Some(s) = slot(k) {
-                        // C[k,m] = e_km |w'| = −e_mk |w'|
-                        let c_km = vecd::scale(&nbrs.e[e], -kp.dw(nbrs.r[e]).abs());
-                        add_outer(&mut vals[s], 1.0, &a, &c_km);
+                // C Λ Cᵀ and −C p: over m = i and the neighbours m of i within h_p.
+                let mut visit_m = |m: usize, c_im: Vector<D>| {
+                    let lambda = model.material(particles, m).bulk_viscosity;
+                    vecd::axpy(&mut b, -p[m], &c_im);
+                    if lambda == 0.0 {
+                        return;
                     }
+                    let a = vecd::scale(&c_im, lambda);
+                    if let Some(s) = slot(m) {
+                        add_outer(&mut vals[s], 1.0, &a, &g[m]);
+                    }
+                    for e in nbrs.pressure_range(m) {
+                        let k = nbrs.j[e] as usize;
+                        if let Some(s) = slot(k) {
+                            // C[k,m] = e_km |w'| = −e_mk |w'|
+                            add_outer(&mut vals[s], -1.0, &a, &edge_c[e]);
+                        }
+                    }
+                };
+                visit_m(pi, g[pi]);
+                for e in nbrs.pressure_range(pi) {
+                    let m = nbrs.j[e] as usize;
+                    visit_m(m, edge_c[e]);
                 }
-            };
-            visit_m(pi, g[pi]);
-            for e in nbrs.pressure_range(pi) {
-                let m = nbrs.j[e] as usize;
-                visit_m(m, vecd::scale(&nbrs.e[e], kp.dw(nbrs.r[e]).abs()));
-            }
-            rhs.copy_from_slice(&b);
-        });
+                rhs.copy_from_slice(&b);
+            },
+        );
 }
 
 /// block += s · a bᵀ
@@ -179,7 +203,10 @@ fn add_outer<const D: usize>(block: &mut Block<D>, s: f64, a: &Vector<D>, b: &Ve
 }
 
 /// The block sparsity of A: row i holds i itself and every fluid neighbour within the
-/// coupling radius max(2 h_p, h_v) (which covers both the λ and the μ couplings).
+/// coupling radius max(2 h_p, h_v) (which covers both the λ and the μ couplings). The two
+/// parts of a neighbour list are each in increasing index and fluid rows are numbered in
+/// particle order, so a row's columns are a merge of two sorted runs and i: no sort, and
+/// the pattern is written in place (counted first, then filled row by row in parallel).
 fn build_pattern<const D: usize>(
     particles: &Particles<D>,
     nbrs: &Neighbors<D>,
@@ -187,34 +214,57 @@ fn build_pattern<const D: usize>(
     matrix: &mut BlockCsr<D>,
 ) {
     let rows = fluid.rows();
-    let row_cols: Vec<Vec<u32>> = (0..rows)
-        .into_par_iter()
-        .map(|i| {
-            let pi = fluid.particle[i] as usize;
-            let mut cols = Vec::with_capacity(nbrs.range(pi).len() + 1);
-            cols.push(i as u32);
-            for e in nbrs.range(pi) {
-                let j = nbrs.j[e] as usize;
-                if particles.kind[j] == Kind::Fluid {
-                    cols.push(fluid.row_of[j]);
-                }
-            }
-            cols.sort_unstable();
-            cols
-        })
-        .collect();
+    let fluid_row = |e: usize| -> Option<u32> {
+        let j = nbrs.j[e] as usize;
+        (particles.kind[j] == Kind::Fluid).then(|| fluid.row_of[j])
+    };
     matrix.n = rows;
     matrix.ncols = rows;
     matrix.row_ptr.clear();
     matrix.row_ptr.reserve(rows + 1);
     matrix.row_ptr.push(0);
-    matrix.col.clear();
-    for cols in &row_cols {
-        matrix.col.extend_from_slice(cols);
-        matrix.row_ptr.push(matrix.col.len());
+    let mut total = 0;
+    for &pi in &fluid.particle {
+        total += 1 + nbrs
+            .range(pi as usize)
+            .filter(|&e| fluid_row(e).is_some())
+            .count();
+        matrix.row_ptr.push(total);
     }
+    matrix.col.clear();
+    matrix.col.resize(total, 0);
+    split_rows_mut(&mut matrix.col, &matrix.row_ptr)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(i, out)| {
+            let pi = fluid.particle[i] as usize;
+            let near = nbrs.pressure_range(pi);
+            let mut a = near.clone().filter_map(fluid_row).peekable();
+            let mut b = (near.end..nbrs.range(pi).end)
+                .filter_map(fluid_row)
+                .peekable();
+            let mut own = Some(i as u32);
+            for slot in out.iter_mut() {
+                // The smallest of the three heads.
+                let mut next = u32::MAX;
+                for v in [a.peek().copied(), b.peek().copied(), own]
+                    .into_iter()
+                    .flatten()
+                {
+                    next = next.min(v);
+                }
+                if a.peek() == Some(&next) {
+                    a.next();
+                } else if b.peek() == Some(&next) {
+                    b.next();
+                } else {
+                    own = None;
+                }
+                *slot = next;
+            }
+        });
     matrix.val.clear();
-    matrix.val.resize(matrix.col.len(), [[0.0; D]; D]);
+    matrix.val.resize(total, [[0.0; D]; D]);
 }
 
 /// Splits `vals` into one mutable slice per row of a CSR structure.
