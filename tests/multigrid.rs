@@ -54,6 +54,14 @@ fn check_hierarchy<const D: usize>(a: &BlockCsr<D>, mg: &Multigrid<D>, rng: &mut
             "level {} operator symmetric",
             k + 1
         );
+        // The cycle multiplies with the upper-triangle copy: the same operator.
+        let full = spmv(coarse, &xc);
+        let mut upper = vec![0.0; full.len()];
+        mg.ops_upper[k].spmv(&xc, &mut upper);
+        let scale = full.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (p, q) in full.iter().zip(&upper) {
+            assert!((p - q).abs() <= 1e-11 * scale, "level {}: {p} vs {q}", k + 1);
+        }
         fine = coarse;
     }
 }

@@ -54,7 +54,7 @@ impl<const D: usize> BlockCsr<D> {
             for (local, yi) in yc.iter_mut().enumerate() {
                 let i = first + local;
                 let range = self.row_ptr[i]..self.row_ptr[i + 1];
-                *yi = row_times(&self.col[range.clone()], &self.val[range], xs);
+                *yi = row_times_dispatch(&self.col[range.clone()], &self.val[range], xs);
             }
         };
         if self.col.len() <= 16_384 {
@@ -131,6 +131,59 @@ impl<const D: usize> BlockCsr<D> {
         } else {
             worst / largest
         }
+    }
+}
+
+/// The SSE2 row kernel for 2×2 blocks (x86-64), the generic one otherwise.
+#[inline(always)]
+fn row_times_dispatch<const D: usize>(col: &[u32], val: &[Block<D>], xs: &[[f64; D]]) -> [f64; D] {
+    #[cfg(target_arch = "x86_64")]
+    if D == 2 {
+        // SAFETY: D == 2, so the element types are identical (only the type is renamed).
+        let (val2, xs2) = unsafe {
+            (
+                std::slice::from_raw_parts(val.as_ptr().cast::<Block<2>>(), val.len()),
+                std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 2]>(), xs.len()),
+            )
+        };
+        let y = row_times_2_sse2(col, val2, xs2);
+        return std::array::from_fn(|r| y[r]);
+    }
+    row_times(col, val, xs)
+}
+
+/// One row of 2×2 blocks with SSE2 pairs: per block two multiplies and two adds of pairs
+/// (row 0 and row 1 of the block times x_j), two accumulator pairs alternating so
+/// consecutive blocks do not wait on each other; the pairs are summed at the end.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn row_times_2_sse2(col: &[u32], val: &[Block<2>], xs: &[[f64; 2]]) -> [f64; 2] {
+    use std::arch::x86_64::*;
+    // SAFETY: SSE2 is part of x86-64; every load reads a [f64; 2] (or a block row) that
+    // safe indexing or iteration just produced.
+    unsafe {
+        let mut acc = [_mm_setzero_pd(); 4];
+        let block = |acc: &mut [__m128d], j: u32, b: &Block<2>| {
+            let xj = _mm_loadu_pd(xs[j as usize].as_ptr());
+            acc[0] = _mm_add_pd(acc[0], _mm_mul_pd(_mm_loadu_pd(b[0].as_ptr()), xj));
+            acc[1] = _mm_add_pd(acc[1], _mm_mul_pd(_mm_loadu_pd(b[1].as_ptr()), xj));
+        };
+        let (c2, c_rest) = col.as_chunks::<2>();
+        let (v2, v_rest) = val.as_chunks::<2>();
+        for (c, v) in c2.iter().zip(v2) {
+            let (first, second) = acc.split_at_mut(2);
+            block(first, c[0], &v[0]);
+            block(second, c[1], &v[1]);
+        }
+        for (&j, b) in c_rest.iter().zip(v_rest) {
+            block(&mut acc[..2], j, b);
+        }
+        let s0 = _mm_add_pd(acc[0], acc[2]);
+        let s1 = _mm_add_pd(acc[1], acc[3]);
+        let row = _mm_add_pd(_mm_unpacklo_pd(s0, s1), _mm_unpackhi_pd(s0, s1));
+        let mut out = [0.0; 2];
+        _mm_storeu_pd(out.as_mut_ptr(), row);
+        out
     }
 }
 

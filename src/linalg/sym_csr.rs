@@ -38,6 +38,22 @@ pub struct SymmetricBlockCsr<const D: usize> {
     windows: Mutex<Vec<f64>>,
 }
 
+impl<const D: usize> Clone for SymmetricBlockCsr<D> {
+    /// The matrix; the product's scratch windows start empty (they are regrown on use).
+    fn clone(&self) -> Self {
+        let len = self.windows.lock().map(|w| w.len()).unwrap_or(0);
+        Self {
+            n: self.n,
+            row_ptr: self.row_ptr.clone(),
+            col: self.col.clone(),
+            val: self.val.clone(),
+            chunk_rows: self.chunk_rows,
+            spill_rows: self.spill_rows,
+            windows: Mutex::new(vec![0.0; len]),
+        }
+    }
+}
+
 impl<const D: usize> SymmetricBlockCsr<D> {
     /// Takes the upper block triangle of `a`, which must be symmetric (only j ≥ i is read),
     /// reusing this matrix's storage.

@@ -37,10 +37,12 @@ fn cycle<const D: usize>(
         return;
     }
     let level = &mg.levels[k];
-    let coarse_op = &mg.ops[k];
+    // The coarse operator as its upper triangle: the same matrix (Galerkin products are
+    // symmetric), in the faster storage.
+    let coarse_op = &mg.ops_upper[k];
     let (w, deeper) = work.split_first_mut().expect("one work entry per level");
     let n = b.len();
-    let nc = coarse_op.scalar_rows();
+    let nc = coarse_op.size();
     w.r.resize(n, 0.0);
     for v in [&mut w.bc, &mut w.xc, &mut w.rc, &mut w.ec] {
         v.resize(nc, 0.0);

@@ -9,6 +9,7 @@ use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
+use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::LinearOperator;
 use std::fmt;
 
@@ -76,6 +77,9 @@ pub struct Multigrid<const D: usize> {
     pub levels: Vec<Level<D>>,
     /// Operators of levels 1..=L (index k − 1).
     pub ops: Vec<BlockCsr<D>>,
+    /// The same, as upper block triangles: what the cycle multiplies with (the products
+    /// are ~1.6× faster, see [`SymmetricBlockCsr`]).
+    pub ops_upper: Vec<SymmetricBlockCsr<D>>,
     /// Dense factor of the coarsest operator (level L; the fine matrix if L = 0).
     pub coarse: Cholesky,
     pub work: Vec<LevelWork>,
@@ -247,10 +251,12 @@ impl<const D: usize> Multigrid<D> {
             ops.last().unwrap_or(a).scalar_rows(),
         )?;
         let work = vec![LevelWork::default(); levels.len()];
+        let ops_upper = ops.iter().map(SymmetricBlockCsr::new).collect();
         Ok(Self {
             params: params.clone(),
             levels,
             ops,
+            ops_upper,
             coarse,
             work,
             sizes,
