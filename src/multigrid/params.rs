@@ -106,6 +106,9 @@ impl MultigridParams {
     /// 80 → 81 when every transfer is smoothed).
     /// Degree 4 rather than 3: at t = 0.2 s of the dam break 46/46/49 iterations instead of
     /// 56/57/60 (l = 1e-3, 5e-4, 2.5e-4) for the same or less time.
+    /// Interval [ρ/60, 1.1ρ] rather than [ρ/30, 1.1ρ]: mean iterations over the first 0.02 s
+    /// of the dam break 39.0/37.8/29.1 → 36.5/36.0/28.2 at l = 1e-3/5e-4/1.25e-4, and
+    /// 58.9 → 54.9 in 3D at l = 2e-3 (ρ/100 is no better than ρ/60).
     /// The hierarchy is rebuilt every 10 steps: on the dam break at l = 2.5e-4 to 0.05 s the
     /// mean iterations stay 28.4 (every step) / 28.4 (4) / 28.4 (10) / 28.5 (25) / 30.3 (100)
     /// while the setup falls from 4.09 to 1.19 µs per particle and step (docs/performance.md).
@@ -115,6 +118,7 @@ impl MultigridParams {
         Self {
             smoother: SmootherKind::Chebyshev,
             chebyshev_degree: 4,
+            chebyshev_ratio: 60.0,
             smoothed_levels: usize::MAX,
             rebuild_interval: 10,
             ..Self::paper()
