@@ -60,7 +60,11 @@ fn check_hierarchy<const D: usize>(a: &BlockCsr<D>, mg: &Multigrid<D>, rng: &mut
         mg.ops_upper[k].spmv(&xc, &mut upper);
         let scale = full.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         for (p, q) in full.iter().zip(&upper) {
-            assert!((p - q).abs() <= 1e-11 * scale, "level {}: {p} vs {q}", k + 1);
+            assert!(
+                (p - q).abs() <= 1e-11 * scale,
+                "level {}: {p} vs {q}",
+                k + 1
+            );
         }
         fine = coarse;
     }

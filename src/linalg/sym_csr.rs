@@ -21,6 +21,8 @@ const CHUNK_ROWS: usize = 768;
 /// Blocks per task the chunk length aims at, for matrices with very long rows (shorter
 /// chunks measured slower in 3D at l = 1e-3: their windows overlap more).
 const CHUNK_BLOCKS: usize = 65_536;
+/// Products of fewer stored blocks run on the calling thread (waking the pool costs more).
+const PARALLEL_BLOCKS: usize = 8_192;
 
 #[derive(Debug, Default)]
 pub struct SymmetricBlockCsr<const D: usize> {
@@ -72,7 +74,11 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             self.row_ptr.push(self.col.len());
         }
         let per_row = (self.col.len() / a.n.max(1)).max(1);
-        let chunk_rows = (CHUNK_BLOCKS / per_row).clamp(64, CHUNK_ROWS);
+        // At least four chunks, so that the coarse levels (a few hundred rows) are split
+        // between threads too; a function of the matrix only, never of the thread count.
+        let chunk_rows = (CHUNK_BLOCKS / per_row)
+            .clamp(64, CHUNK_ROWS)
+            .min(a.n.div_ceil(4).max(32));
         let mut spill_rows = 0;
         for i in 0..a.n {
             let (lo, hi) = (self.row_ptr[i], self.row_ptr[i + 1]);
@@ -132,7 +138,7 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             chunk_product_dispatch(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
         };
         // Serial below two chunks or a product too small to pay for waking the pool.
-        let serial = n <= chunk_rows || self.col.len() <= 16_384;
+        let serial = n <= chunk_rows || self.col.len() <= PARALLEL_BLOCKS;
         if serial {
             windows.chunks_mut(stride).enumerate().for_each(chunk_task);
         } else {
@@ -423,8 +429,9 @@ mod tests {
 
     #[test]
     fn matches_the_full_product_within_one_chunk() {
-        check::<2>(100, 7);
-        check::<3>(37, 5);
+        // Up to 32 rows are one chunk.
+        check::<2>(30, 7);
+        check::<3>(31, 5);
     }
 
     #[test]
@@ -433,6 +440,9 @@ mod tests {
         check::<2>(5 * CHUNK_ROWS + 77, 40);
         check::<2>(3 * CHUNK_ROWS + 5, 2 * CHUNK_ROWS + 3);
         check::<3>(4 * CHUNK_ROWS + 1, 300);
+        // Coarse-level sizes: a few hundred rows split into four chunks.
+        check::<2>(529, 80);
+        check::<2>(144, 143);
     }
 
     #[test]
