@@ -308,14 +308,26 @@ fn chunk_product<const D: usize>(
             acc = block_times(&val[lo], &xi);
             lo += 1;
         }
-        for k in lo..hi {
-            let j = col[k] as usize;
-            let b = &val[k];
+        // Two accumulators alternate, so consecutive blocks' row sums do not wait on each
+        // other (3D at l = 2e-3: solve 124.5 → 120.0 µs per particle and step, 1 thread).
+        let mut acc2 = [0.0; D];
+        let (cols, vals) = (&col[lo..hi], &val[lo..hi]);
+        let (c2, c_rest) = cols.as_chunks::<2>();
+        let (v2, v_rest) = vals.as_chunks::<2>();
+        for (c, v) in c2.iter().zip(v2) {
+            let (j0, j1) = (c[0] as usize, c[1] as usize);
+            add_block_times(&mut acc, &v[0], &xs[j0]);
+            add_transpose_times(&mut w[j0 - first], &v[0], &xi);
+            add_block_times(&mut acc2, &v[1], &xs[j1]);
+            add_transpose_times(&mut w[j1 - first], &v[1], &xi);
+        }
+        for (&j, b) in c_rest.iter().zip(v_rest) {
+            let j = j as usize;
             add_block_times(&mut acc, b, &xs[j]);
             add_transpose_times(&mut w[j - first], b, &xi);
         }
         for r in 0..D {
-            w[local][r] += acc[r];
+            w[local][r] += acc[r] + acc2[r];
         }
     }
 }
