@@ -385,7 +385,23 @@ impl LinearSolver {
         let x0 = if levels > 0 { x.to_vec() } else { Vec::new() };
         let mut result = cg(upper, precond, b, x, &self.params, &mut self.workspace);
         let mut fallback = false;
-        if levels > 0 && matches!(result, Err(CgError::NotPositiveDefinite { .. })) {
+        let lost_definiteness = |r: &Result<_, CgError>| {
+            levels > 0 && matches!(r, Err(CgError::NotPositiveDefinite { .. }))
+        };
+        if lost_definiteness(&result) && !rebuilt {
+            // A kept hierarchy may have aged past use: retry with a fresh one first.
+            x.copy_from_slice(&x0);
+            kept.mg = None;
+            let params = multigrid.expect("levels > 0 means multigrid");
+            if kept.prepare(a, upper, cells, ids, params).is_ok() {
+                self.hierarchy_builds += 1;
+                rebuilt = true;
+                let mg = kept.mg.as_mut().expect("prepared");
+                let mut pre = MgPreconditioner { fine: upper, mg };
+                result = cg(upper, &mut pre, b, x, &self.params, &mut self.workspace);
+            }
+        }
+        if lost_definiteness(&result) {
             // The spectral estimates behind the smoother damping are lower bounds; if one
             // was too low the cycle can lose definiteness. Finish this step with Jacobi-CG
             // (always SPD) instead of failing the run, count it, and build afresh next time.

@@ -283,6 +283,39 @@ fn a_cycle_that_loses_definiteness_falls_back_to_jacobi_cg() {
     assert!(report.fallback, "the fallback must be reported");
     assert_eq!(solver.fallbacks, 1);
     assert!(report.rel_residual < 1e-8);
+
+    // A kept hierarchy that loses definiteness is first replaced by a fresh one. Built on a
+    // strongly diagonal matrix (where damping 1.9 is harmless), it is reused for A, fails,
+    // is rebuilt (and fails again, the damping being the cause), and the step still solves.
+    let mut shifted = a.clone();
+    for i in 0..shifted.n {
+        let k = shifted.find(i, i).expect("diagonal block");
+        for r in 0..2 {
+            shifted.val[k][r][r] *= 100.0;
+        }
+    }
+    let params = MultigridParams {
+        damping: Some(1.9),
+        rebuild_interval: 5,
+        ..MultigridParams::paper()
+    };
+    let mut solver = LinearSolver::new(Method::Mgcg, cg_params, Some(params));
+    let mut x = sim.last_x0.clone();
+    let first = solver
+        .solve(&shifted, &cells, &ids, b, &mut x)
+        .expect("the shifted system converges");
+    assert!(first.rebuilt && !first.fallback);
+    let mut x = sim.last_x0.clone();
+    let second = solver
+        .solve(a, &cells, &ids, b, &mut x)
+        .expect("solved by the fallback");
+    assert_eq!(
+        solver.hierarchy_builds, 2,
+        "the reused hierarchy was replaced"
+    );
+    assert!(second.rebuilt && second.fallback);
+    assert!(second.rel_residual < 1e-8);
+
     // And the default damping does not need it.
     let mut solver = LinearSolver::new(Method::Mgcg, cg_params, None);
     let mut x = sim.last_x0.clone();
