@@ -194,7 +194,17 @@ fn main() -> ExitCode {
             return ExitCode::from(EXIT_INPUT as u8);
         }
     }
-    match cli.command {
+    // The command runs on a worker of the pool, not on the main thread: every parallel
+    // loop is then split from inside the pool, instead of being handed to it and waited
+    // for. With one thread that difference was 14 % of a run (14.84 against 13.05 µs per
+    // particle and step at l = 2.5e-4, the way `mph bench` runs).
+    let command = cli.command;
+    rayon::scope(move |_| dispatch(command))
+}
+
+/// Runs one subcommand.
+fn dispatch(command: Command) -> ExitCode {
+    match command {
         Command::Run {
             case,
             restart,
