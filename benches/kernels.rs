@@ -73,6 +73,16 @@ fn kernels(c: &mut Criterion) {
             b.iter(|| Multigrid::build_with_fine_operator(a, &upper, &cells, &params).expect("SPD"))
         });
         let mut mg = Multigrid::build_with_fine_operator(a, &upper, &cells, &params).expect("SPD");
+        // What a step that reuses the hierarchy pays instead of the setup: re-indexing level
+        // 0's transfers (here to the same order) and rebuilding its smoother.
+        let built_p = mg.levels[0].p.clone();
+        let same_rows: Vec<u32> = (0..a.n as u32).collect();
+        g.bench_function(format!("refresh_{name}"), |b| {
+            b.iter(|| {
+                mg.refresh_fine_level(a, &upper, &cells, &built_p, &same_rows)
+                    .expect("SPD")
+            })
+        });
         g.bench_function(format!("cycle_{name}"), |b| {
             let mut pre = MgPreconditioner {
                 fine: &upper,
