@@ -1047,3 +1047,16 @@ proptest! {
         prop_assert!(matches!(v, Ok(x) if (x - (a + k * 0.1)).abs() < 1e-9), "{} -> {:?}", text, v);
     }
 }
+
+#[test]
+fn multigrid_rebuild_interval_must_be_at_least_one() {
+    let err = load_err(
+        VALID,
+        &["multigrid.rebuild_interval=0"],
+        Origin::Set,
+        Some("multigrid.rebuild_interval"),
+    );
+    has(&err, "at least 1");
+    let case = load_ok(VALID, &["multigrid.rebuild_interval=3"]);
+    assert_eq!(case.multigrid.rebuild_interval, Some(3));
+}
