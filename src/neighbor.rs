@@ -71,6 +71,11 @@ pub struct Grid<const D: usize> {
     pub cell_of: Vec<u32>,
     /// Periodic axes (copied from the domain).
     pub periodic: [bool; D],
+    /// Work storage of [`Grid::build`], kept so that re-sorting allocates nothing: the
+    /// unsorted cells, the fill positions, and the permutation it returns.
+    cells: Vec<u32>,
+    next: Vec<usize>,
+    order: Vec<u32>,
 }
 
 /// The largest number of cells we accept per particle before calling the geometry broken
@@ -86,6 +91,9 @@ impl<const D: usize> Default for Grid<D> {
             cell_start: Vec::new(),
             cell_of: Vec::new(),
             periodic: [false; D],
+            cells: Vec::new(),
+            next: Vec::new(),
+            order: Vec::new(),
         }
     }
 }
@@ -138,7 +146,7 @@ impl<const D: usize> Grid<D> {
         x: &[Vector<D>],
         min_width: f64,
         domain: Option<&Domain<D>>,
-    ) -> Result<Vec<u32>, RunError> {
+    ) -> Result<&[u32], RunError> {
         let n = x.len();
         let (lo, hi, periodic) = match domain {
             Some(d) => (d.min, d.max, d.periodic),
@@ -183,10 +191,13 @@ impl<const D: usize> Grid<D> {
         }
 
         // Counting sort by linear cell index; stable, so the order is deterministic.
-        let cells: Vec<u32> = x
-            .par_iter()
-            .map(|p| self.linear(&self.cell_coords(p)) as u32)
-            .collect();
+        let mut cells = std::mem::take(&mut self.cells);
+        cells.clear();
+        cells.resize(n, 0);
+        cells
+            .par_iter_mut()
+            .zip(x.par_iter())
+            .for_each(|(c, p)| *c = self.linear(&self.cell_coords(p)) as u32);
         self.cell_start.clear();
         self.cell_start.resize(total + 1, 0);
         for &c in &cells {
@@ -195,17 +206,19 @@ impl<const D: usize> Grid<D> {
         for c in 0..total {
             self.cell_start[c + 1] += self.cell_start[c];
         }
-        let mut next = self.cell_start.clone();
-        let mut order = vec![0u32; n];
+        self.next.clone_from(&self.cell_start);
+        self.order.clear();
+        self.order.resize(n, 0);
         for (i, &c) in cells.iter().enumerate() {
-            let slot = &mut next[c as usize];
-            order[*slot] = i as u32;
+            let slot = &mut self.next[c as usize];
+            self.order[*slot] = i as u32;
             *slot += 1;
         }
         self.cell_of.clear();
         self.cell_of
-            .extend(order.iter().map(|&o| cells[o as usize]));
-        Ok(order)
+            .extend(self.order.iter().map(|&o| cells[o as usize]));
+        self.cells = cells;
+        Ok(&self.order)
     }
 
     /// Calls `f(cell)` for each cell of the 3^D block around cell `c` (wrapping periodic axes),
@@ -268,10 +281,23 @@ pub struct Neighbors<const D: usize> {
     pub e: Vec<Vector<D>>,
     /// The first `n_pressure[i]` entries of i's list have r < h_p.
     pub n_pressure: Vec<u32>,
+    /// Per-chunk lists of the last build, kept so that rebuilding allocates nothing once
+    /// the lists have reached their size.
+    chunks: Vec<ChunkLists<D>>,
+}
+
+/// The lists of one chunk of particles while they are built.
+#[derive(Debug, Clone, Default)]
+struct ChunkLists<const D: usize> {
+    counts: Vec<u32>,
+    npress: Vec<u32>,
+    entries: Vec<Entry<D>>,
+    near: Vec<Entry<D>>,
+    far: Vec<Entry<D>>,
 }
 
 /// One neighbour entry, used while building a list.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 struct Entry<const D: usize> {
     j: u32,
     r: f64,
@@ -311,18 +337,28 @@ impl<const D: usize> Neighbors<D> {
         // Each chunk of particles builds its lists locally; concatenating the chunks in order
         // makes the result independent of scheduling.
         const CHUNK: usize = 2048;
-        let chunks: Vec<(Vec<u32>, Vec<u32>, Vec<Entry<D>>)> = (0..n.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
+        let n_chunks = n.div_ceil(CHUNK);
+        if self.chunks.len() < n_chunks {
+            self.chunks.resize_with(n_chunks, ChunkLists::default);
+        }
+        self.chunks[..n_chunks]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(c, buf)| {
                 let lo = c * CHUNK;
                 let hi = (lo + CHUNK).min(n);
-                let mut counts = Vec::with_capacity(hi - lo);
-                let mut npress = Vec::with_capacity(hi - lo);
-                let mut entries = Vec::with_capacity((hi - lo) * 40);
-                let mut local: Vec<Entry<D>> = Vec::with_capacity(256);
-                let mut far: Vec<Entry<D>> = Vec::with_capacity(256);
+                let ChunkLists {
+                    counts,
+                    npress,
+                    entries,
+                    near,
+                    far,
+                } = buf;
+                counts.clear();
+                npress.clear();
+                entries.clear();
                 for i in lo..hi {
-                    local.clear();
+                    near.clear();
                     far.clear();
                     let rc = cutoff(i);
                     let rc2 = rc * rc;
@@ -343,7 +379,7 @@ impl<const D: usize> Neighbors<D> {
                                     e: std::array::from_fn(|k| d[k] / r),
                                 };
                                 if r < pressure_radius {
-                                    local.push(entry);
+                                    near.push(entry);
                                 } else {
                                     far.push(entry);
                                 }
@@ -353,19 +389,18 @@ impl<const D: usize> Neighbors<D> {
                     // Cells are visited in increasing order and hold consecutive particles,
                     // so both parts are already in increasing j unless a periodic axis
                     // wrapped the stencil.
-                    for part in [&mut local, &mut far] {
+                    for part in [&mut *near, &mut *far] {
                         if !part.is_sorted_by_key(|e| e.j) {
                             part.sort_unstable_by_key(|e| e.j);
                         }
                     }
-                    counts.push((local.len() + far.len()) as u32);
-                    npress.push(local.len() as u32);
-                    entries.extend_from_slice(&local);
-                    entries.extend_from_slice(&far);
+                    counts.push((near.len() + far.len()) as u32);
+                    npress.push(near.len() as u32);
+                    entries.extend_from_slice(near);
+                    entries.extend_from_slice(far);
                 }
-                (counts, npress, entries)
-            })
-            .collect();
+            });
+        let chunks = &self.chunks[..n_chunks];
 
         self.start.clear();
         self.start.reserve(n + 1);
@@ -374,7 +409,13 @@ impl<const D: usize> Neighbors<D> {
         self.j.clear();
         self.r.clear();
         self.e.clear();
-        for (counts, npress, entries) in &chunks {
+        for ChunkLists {
+            counts,
+            npress,
+            entries,
+            ..
+        } in chunks
+        {
             for &c in counts {
                 let last = *self.start.last().unwrap_or(&0);
                 self.start.push(last + c as usize);

@@ -103,6 +103,9 @@ pub struct Simulation<const D: usize> {
     /// Solver unknowns of the last step: initial guess and solution (length D · rows).
     pub last_x0: Vec<f64>,
     pub last_x: Vec<f64>,
+    /// Cell and stable id of each block row, handed to the solver (reused every step).
+    row_cells: Vec<[u32; D]>,
+    row_ids: Vec<u32>,
 }
 
 impl<const D: usize> Simulation<D> {
@@ -131,6 +134,8 @@ impl<const D: usize> Simulation<D> {
             dissipated_total: 0.0,
             last_x0: Vec::new(),
             last_x: Vec::new(),
+            row_cells: Vec::new(),
+            row_ids: Vec::new(),
         };
         sim.set_wall_velocities();
         sim.update_neighbors()?;
@@ -169,23 +174,34 @@ impl<const D: usize> Simulation<D> {
 
     /// Background cell coordinates of every block row (fluid particle).
     pub fn row_cells(&self) -> Vec<[u32; D]> {
-        self.fluid
-            .particle
-            .iter()
-            .map(|&p| {
-                let c = self.grid.coords(self.grid.cell_of[p as usize] as usize);
-                std::array::from_fn(|k| c[k] as u32)
-            })
-            .collect()
+        let mut out = Vec::new();
+        self.fill_row_cells(&mut out);
+        out
+    }
+
+    fn fill_row_cells(&self, out: &mut Vec<[u32; D]>) {
+        out.clear();
+        out.extend(self.fluid.particle.iter().map(|&p| {
+            let c = self.grid.coords(self.grid.cell_of[p as usize] as usize);
+            std::array::from_fn(|k| c[k] as u32)
+        }));
     }
 
     /// Stable particle id of every block row.
     pub fn row_ids(&self) -> Vec<u32> {
-        self.fluid
-            .particle
-            .iter()
-            .map(|&p| self.particles.id[p as usize])
-            .collect()
+        let mut out = Vec::new();
+        self.fill_row_ids(&mut out);
+        out
+    }
+
+    fn fill_row_ids(&self, out: &mut Vec<u32>) {
+        out.clear();
+        out.extend(
+            self.fluid
+                .particle
+                .iter()
+                .map(|&p| self.particles.id[p as usize]),
+        );
     }
 
     fn set_wall_velocities(&mut self) {
@@ -202,7 +218,7 @@ impl<const D: usize> Simulation<D> {
         let order = self
             .grid
             .build(&self.particles.x, rc, self.domain.as_ref())?;
-        self.particles.permute(&order);
+        self.particles.permute(order);
         self.fluid.build(&self.particles);
         let kinds = &self.particles.kind;
         let hp = self.model.kp.radius;
@@ -231,15 +247,21 @@ impl<const D: usize> Simulation<D> {
         let step = self.step + 1;
         let time = step as f64 * self.model.dt;
         let rows = self.fluid.rows();
-        let cells = self.row_cells();
-        let ids = self.row_ids();
-        let solve = match self.solver.solve(
+        let (mut cells, mut ids) = (
+            std::mem::take(&mut self.row_cells),
+            std::mem::take(&mut self.row_ids),
+        );
+        self.fill_row_cells(&mut cells);
+        self.fill_row_ids(&mut ids);
+        let solved = self.solver.solve(
             &self.assembly.matrix,
             &cells,
             &ids,
             &self.assembly.rhs,
             &mut x,
-        ) {
+        );
+        (self.row_cells, self.row_ids) = (cells, ids);
+        let solve = match solved {
             Ok(s) => s,
             Err(e) => {
                 // Keep the failed iterate next to A, b and x0 for `--dump-system`.
@@ -305,7 +327,9 @@ impl<const D: usize> Simulation<D> {
         times.assembly = t2.elapsed().as_secs_f64();
 
         let rows = self.fluid.rows();
-        let mut x = vec![0.0; rows * D];
+        let mut x = std::mem::take(&mut self.last_x0);
+        x.clear();
+        x.resize(rows * D, 0.0);
         for (r, &pi) in self.fluid.particle.iter().enumerate() {
             let pi = pi as usize;
             let guess: Vector<D> = match self.initial_guess {

@@ -160,6 +160,7 @@ pub struct LinearSolver {
     pub hierarchy_builds: usize,
     upper: UpperTriangle,
     kept: Erased,
+    x0: Vec<f64>,
 }
 
 /// Per-dimension solver state kept between solves, type-erased because the solver serves
@@ -318,6 +319,7 @@ impl LinearSolver {
             hierarchy_builds: 0,
             upper: UpperTriangle::default(),
             kept: Erased::default(),
+            x0: Vec::new(),
         }
     }
 
@@ -382,7 +384,12 @@ impl LinearSolver {
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let x0 = if levels > 0 { x.to_vec() } else { Vec::new() };
+        // The initial guess, kept for a retry (storage reused from solve to solve).
+        let mut x0 = std::mem::take(&mut self.x0);
+        x0.clear();
+        if levels > 0 {
+            x0.extend_from_slice(x);
+        }
         let mut result = cg(upper, precond, b, x, &self.params, &mut self.workspace);
         let mut fallback = false;
         let lost_definiteness = |r: &Result<_, CgError>| {
@@ -423,6 +430,7 @@ impl LinearSolver {
             self.fallbacks += 1;
             fallback = true;
         }
+        self.x0 = x0;
         let info = result?;
         Ok(SolveReport {
             iterations: info.iterations,

@@ -7,34 +7,50 @@ use rayon::prelude::*;
 
 /// Bᵀ, with every block transposed.
 pub fn transpose<const D: usize>(a: &BlockCsr<D>) -> BlockCsr<D> {
-    let mut counts = vec![0usize; a.ncols + 1];
+    let mut out = BlockCsr {
+        n: 0,
+        ncols: 0,
+        row_ptr: Vec::new(),
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    transpose_into(a, &mut out);
+    out
+}
+
+/// out = Aᵀ, reusing out's storage (the kept hierarchy re-forms Pᵀ every step).
+pub fn transpose_into<const D: usize>(a: &BlockCsr<D>, out: &mut BlockCsr<D>) {
+    out.n = a.ncols;
+    out.ncols = a.n;
+    // Row pointers of Aᵀ from the column counts of A; `out.row_ptr[c]` then serves as the
+    // next free slot of row c while filling, and is shifted back afterwards.
+    out.row_ptr.clear();
+    out.row_ptr.resize(a.ncols + 1, 0);
     for &c in &a.col {
-        counts[c as usize + 1] += 1;
+        out.row_ptr[c as usize + 1] += 1;
     }
     for c in 0..a.ncols {
-        counts[c + 1] += counts[c];
+        out.row_ptr[c + 1] += out.row_ptr[c];
     }
-    let row_ptr = counts.clone();
-    let mut next = counts;
-    let mut col = vec![0u32; a.col.len()];
-    let mut val = vec![[[0.0; D]; D]; a.col.len()];
+    out.col.clear();
+    out.col.resize(a.col.len(), 0);
+    out.val.clear();
+    out.val.resize(a.col.len(), [[0.0; D]; D]);
     // Rows of A in increasing order, so the columns of each row of Aᵀ come out sorted.
     for i in 0..a.n {
         for k in a.row_ptr[i]..a.row_ptr[i + 1] {
             let c = a.col[k] as usize;
-            let slot = next[c];
-            next[c] += 1;
-            col[slot] = i as u32;
-            val[slot] = transpose_block(&a.val[k]);
+            let slot = out.row_ptr[c];
+            out.row_ptr[c] += 1;
+            out.col[slot] = i as u32;
+            out.val[slot] = transpose_block(&a.val[k]);
         }
     }
-    BlockCsr {
-        n: a.ncols,
-        ncols: a.n,
-        row_ptr,
-        col,
-        val,
+    // Each row_ptr[c] now holds the end of row c, i.e. the start of row c + 1.
+    for c in (1..=a.ncols).rev() {
+        out.row_ptr[c] = out.row_ptr[c - 1];
     }
+    out.row_ptr[0] = 0;
 }
 
 #[inline]
@@ -149,4 +165,54 @@ impl<const D: usize> RowAccumulator<D> {
 /// The Galerkin product Pᵀ A P (with `pt` = Pᵀ precomputed).
 pub fn galerkin<const D: usize>(pt: &BlockCsr<D>, a: &BlockCsr<D>, p: &BlockCsr<D>) -> BlockCsr<D> {
     multiply(pt, &multiply(a, p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A rectangular matrix with a scattered pattern and distinct values.
+    fn sample(n: usize, ncols: usize, seed: usize) -> BlockCsr<2> {
+        let mut m = BlockCsr {
+            n,
+            ncols,
+            row_ptr: vec![0],
+            col: Vec::new(),
+            val: Vec::new(),
+        };
+        for i in 0..n {
+            for j in 0..ncols {
+                if (i * 7 + j * 3 + seed).is_multiple_of(5) {
+                    m.col.push(j as u32);
+                    let v = (i * 100 + j) as f64;
+                    m.val.push([[v, v + 0.25], [v + 0.5, v + 0.75]]);
+                }
+            }
+            m.row_ptr.push(m.col.len());
+        }
+        m
+    }
+
+    #[test]
+    fn transpose_into_matches_the_definition_and_reuses_storage() {
+        // Fill `out` with a larger, different matrix first: nothing of it may survive.
+        let mut out = transpose(&sample(13, 9, 1));
+        let a = sample(6, 11, 2);
+        transpose_into(&a, &mut out);
+        assert_eq!((out.n, out.ncols), (11, 6));
+        assert_eq!(out.block_count(), a.block_count());
+        for i in 0..a.n {
+            for j in 0..a.ncols {
+                match (a.find(i, j), out.find(j, i)) {
+                    (Some(k), Some(t)) => assert_eq!(out.val[t], transpose_block(&a.val[k])),
+                    (None, None) => {}
+                    other => panic!("block ({i}, {j}): {other:?}"),
+                }
+            }
+        }
+        for r in 0..out.n {
+            let cols = &out.col[out.row_ptr[r]..out.row_ptr[r + 1]];
+            assert!(cols.windows(2).all(|w| w[0] < w[1]), "row {r} sorted");
+        }
+    }
 }

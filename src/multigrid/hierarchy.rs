@@ -7,7 +7,7 @@ use super::params::MultigridParams;
 use super::patch::{PatchSmoother, PatchWork};
 use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::block_ops::{galerkin, multiply, transpose};
+use crate::linalg::block_ops::{galerkin, multiply, transpose, transpose_into};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::LinearOperator;
@@ -287,7 +287,7 @@ impl<const D: usize> Multigrid<D> {
             return Ok(());
         };
         permute_rows_into(built_p, build_row, &mut level.p);
-        level.pt = transpose(&level.p);
+        transpose_into(&level.p, &mut level.pt);
         let params = &self.params;
         level.smoother = match &level.smoother {
             LevelSmoother::Patch(_) => LevelSmoother::Patch(PatchSmoother::new(
