@@ -85,11 +85,18 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             if hi > lo {
                 // The largest column, not the last: the unchecked 2D kernel relies on every
                 // column lying inside the window and below n, whatever the order in a row.
-                let max_col = self.col[lo..hi].iter().copied().max().unwrap_or(0) as usize;
+                let cols = &self.col[lo..hi];
+                let max_col = cols.iter().copied().max().unwrap_or(0) as usize;
+                let min_col = cols.iter().copied().min().unwrap_or(0) as usize;
                 assert!(
                     max_col < a.n,
                     "column {max_col} outside a {} row matrix",
                     a.n
+                );
+                // Holds when a's rows are sorted (the partition above relies on it too).
+                assert!(
+                    min_col >= i,
+                    "row {i} of the triangle has column {min_col} < {i}"
                 );
                 let chunk_end = ((i / chunk_rows + 1) * chunk_rows).min(a.n);
                 spill_rows = spill_rows.max((max_col + 1).saturating_sub(chunk_end));
@@ -235,8 +242,8 @@ mod sse2 {
         let wp = w.as_mut_ptr().cast::<f64>();
         // SAFETY (all unchecked accesses below): k < row_ptr[first + rows] ≤ col.len() =
         // val.len() (asserted above); every column j of these rows satisfies i ≤ j < n =
-        // xs.len() and j − first < w.len(), because `assign_upper` checked j < n and sized
-        // the window to the largest column of each chunk; i < first + rows ≤ n.
+        // xs.len() and j − first < w.len(), because `assign_upper` asserted i ≤ j < n and
+        // sized the window to the largest column of each chunk; i < first + rows ≤ n.
         unsafe {
             for local in 0..rows {
                 let i = first + local;
@@ -455,6 +462,21 @@ mod tests {
         // Coarse-level sizes: a few hundred rows split into four chunks.
         check::<2>(529, 80);
         check::<2>(144, 143);
+    }
+
+    #[test]
+    #[should_panic(expected = "of the triangle has column")]
+    fn an_unsorted_row_is_refused_not_multiplied() {
+        // The unchecked kernel relies on columns ≥ the row inside the triangle.
+        let eye = [[1.0, 0.0], [0.0, 1.0]];
+        let a = BlockCsr::<2> {
+            n: 3,
+            ncols: 3,
+            row_ptr: vec![0, 1, 3, 4],
+            col: vec![0, 2, 0, 2],
+            val: vec![eye; 4],
+        };
+        SymmetricBlockCsr::new(&a);
     }
 
     #[test]
