@@ -472,9 +472,10 @@ mod tests {
         let a = BlockCsr::<2> {
             n: 3,
             ncols: 3,
-            row_ptr: vec![0, 1, 3, 4],
-            col: vec![0, 2, 0, 2],
-            val: vec![eye; 4],
+            // Row 1 is [0, 2, 0]: the partition keeps [2, 0], whose 0 lies below the row.
+            row_ptr: vec![0, 1, 4, 5],
+            col: vec![0, 0, 2, 0, 2],
+            val: vec![eye; 5],
         };
         SymmetricBlockCsr::new(&a);
     }
