@@ -158,7 +158,9 @@ pub struct LinearSolver {
     pub fallbacks: usize,
     /// Multigrid hierarchies built (the other multigrid solves reused one).
     pub hierarchy_builds: usize,
-    upper: UpperTriangle,
+    /// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
+    /// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
+    upper: Erased,
     kept: Erased,
     x0: Vec<f64>,
 }
@@ -197,32 +199,8 @@ impl std::fmt::Debug for Erased {
     }
 }
 
-/// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
-/// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
-#[derive(Default)]
-struct UpperTriangle(Erased);
-
-impl UpperTriangle {
-    fn assign<const D: usize>(&mut self, a: &BlockCsr<D>) -> &SymmetricBlockCsr<D> {
-        let sym = self.0.get_or_default::<SymmetricBlockCsr<D>>();
-        sym.assign_upper(a);
-        sym
-    }
-}
-
-impl Clone for UpperTriangle {
-    fn clone(&self) -> Self {
-        Self(Erased(None))
-    }
-}
-
-impl std::fmt::Debug for UpperTriangle {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("UpperTriangle")
-    }
-}
-
 /// A hierarchy kept for reuse (`rebuild_interval` > 1), with what re-indexing it needs.
+#[derive(Default)]
 struct KeptHierarchy<const D: usize> {
     mg: Option<Multigrid<D>>,
     /// Level 0's prolongator as built, rows in the build's order.
@@ -233,24 +211,6 @@ struct KeptHierarchy<const D: usize> {
     uses: usize,
     /// Scratch: build row of each current row.
     build_row: Vec<u32>,
-}
-
-impl<const D: usize> Default for KeptHierarchy<D> {
-    fn default() -> Self {
-        Self {
-            mg: None,
-            built_p: BlockCsr {
-                n: 0,
-                ncols: 0,
-                row_ptr: vec![0],
-                col: Vec::new(),
-                val: Vec::new(),
-            },
-            build_row_of_id: Vec::new(),
-            uses: 0,
-            build_row: Vec::new(),
-        }
-    }
 }
 
 impl<const D: usize> KeptHierarchy<D> {
@@ -317,7 +277,7 @@ impl LinearSolver {
             last_hierarchy: None,
             fallbacks: 0,
             hierarchy_builds: 0,
-            upper: UpperTriangle::default(),
+            upper: Erased::default(),
             kept: Erased::default(),
             x0: Vec::new(),
         }
@@ -343,7 +303,9 @@ impl LinearSolver {
     ) -> Result<SolveReport, CgError> {
         assert_eq!(ids.len(), a.n, "one id per block row");
         let t0 = Instant::now();
-        let upper = self.upper.assign(a);
+        let upper = self.upper.get_or_default::<SymmetricBlockCsr<D>>();
+        upper.assign_upper(a);
+        let upper = &*upper;
         let mut identity = Identity;
         let mut mg_pre;
         let mut levels = 0;

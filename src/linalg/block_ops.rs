@@ -7,13 +7,7 @@ use rayon::prelude::*;
 
 /// Bᵀ, with every block transposed.
 pub fn transpose<const D: usize>(a: &BlockCsr<D>) -> BlockCsr<D> {
-    let mut out = BlockCsr {
-        n: 0,
-        ncols: 0,
-        row_ptr: Vec::new(),
-        col: Vec::new(),
-        val: Vec::new(),
-    };
+    let mut out = BlockCsr::default();
     transpose_into(a, &mut out);
     out
 }
