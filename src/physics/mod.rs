@@ -4,6 +4,7 @@
 
 pub mod assembly;
 pub mod energy;
+pub mod matrix_free;
 pub mod model;
 pub mod operators;
 pub mod pairs;

@@ -1,0 +1,666 @@
+//! The system matrix A = (ρ/Δt) I + K_μ + C Λ Cᵀ of docs/method.md §5.5 applied without
+//! assembling it: y = A x from the pair data of the step.
+//!
+//! In 3D a row of the assembled A holds ~180 3×3 blocks (~13 KB per fluid particle, plus ~7 KB
+//! for the upper triangle the solve multiplies with), and the products of the solve are
+//! memory-bound. A is built from far less: K_μ is one scalar a_ij per pair within h_v along
+//! e_ij (blocks a e eᵀ), and C Λ Cᵀ is C (pairs within h_p, ~26 per particle in 3D) times a
+//! diagonal times Cᵀ. This operator stores those and applies A in two gather passes:
+//!
+//!   1. t_m = λ_m (Cᵀ x)_m = λ_m (C[m,m]·x_m − Σ_{fluid j within h_p of m} C[m,j]·x_j) for
+//!      every *node* m: the fluid rows, then every wall particle within h_p of a fluid one
+//!      (x_m counts as zero there: prescribed velocities are in b, not in A);
+//!   2. y_i = B_i x_i − Σ_{fluid j within h_v} g_ij dx_ij (dx_ij·x_j) + C[i,i] t_i
+//!      + Σ_{nodes m within h_p of i} C[i,m] t_m for every fluid row i,
+//!
+//! with B_i = (ρ_i/Δt) I + Σ_{all j within h_v} a_ij e_ij e_ijᵀ (walls fold into it: their
+//! velocity is zero in A x) and g_ij = a_ij / r_ij², so that g dx dxᵀ = a e eᵀ with
+//! dx_ij = x_j − x_i formed from a row-ordered copy of the positions (minimum image on
+//! periodic axes, as `neighbor::Domain::separation` forms it). Each output entry (t_m, y_i)
+//! is one sequential sum written by one task: no scatter, no atomics, and the same bits for
+//! any number of threads.
+//!
+//! Layout and bytes (3D; 2D in brackets), chosen for what each pass streams:
+//! - K_μ: per entry a u32 fluid row and an f64 g_ij, in two arrays: **12 B per h_v entry**
+//!   (~178 fluid neighbours per interior row in 3D: ~2.1 KB per row, against ~13 KB of 3×3
+//!   blocks). Storing e_ij or dx instead of re-forming dx from positions would cost 24 B more
+//!   per entry; the positions (24 B per row) are read from cache, as x_j is.
+//! - C: per h_p entry a u32 node and the vector C[i,m] = e_im |w'(r_im, h_p)|: **28 B [20 B]
+//!   per h_p entry**, stored once and read by both passes (a fluid row's list serves pass 1
+//!   for that node and pass 2 for that row; a wall node keeps its own list of fluid
+//!   neighbours for pass 1, since a gather for m must read m's list). Forming C from dx would
+//!   save 16 B per entry but needs the wall positions and a kernel per pass; the ~26 h_p
+//!   entries are ~25% of the bytes, the 178 h_v entries the rest.
+//! - per fluid row: B_i (a full D×D block, 72 B [32 B], so the diagonal product is one small
+//!   matrix-vector product), C[i,i] (24 B [16 B]) and the position; per node: λ_m (8 B).
+//!
+//! The lists keep the neighbour lists' order, so [`PairOperator::block_diagonal`] adds the
+//! diagonal contributions in the assembly's order and gives its bits exactly.
+//!
+//! The K_μ gather loop has an AVX2+FMA kernel (four neighbours per step with gathered
+//! positions and x), chosen at run time if the CPU has both; the portable kernel stays, and
+//! the two agree to round-off (the sums are grouped differently). Each is deterministic.
+
+use crate::linalg::block_csr::Block;
+use crate::linalg::precond::LinearOperator;
+use crate::neighbor::Domain;
+use crate::physics::model::{FluidIndex, NOT_FLUID};
+use crate::physics::terms::{add_outer, ShearViscosity, State};
+use crate::vecd::{self, Vector};
+use rayon::prelude::*;
+
+/// The kernel of the K_μ gather loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GatherKernel {
+    /// Plain Rust, any CPU.
+    Portable,
+    /// x86-64 AVX2 gathers and FMA, four neighbours per step.
+    Avx2Fma,
+}
+
+impl GatherKernel {
+    /// The fastest kernel this CPU runs.
+    pub fn best() -> Self {
+        if Self::Avx2Fma.is_available() {
+            Self::Avx2Fma
+        } else {
+            Self::Portable
+        }
+    }
+
+    /// Whether this CPU can run the kernel.
+    pub fn is_available(self) -> bool {
+        match self {
+            Self::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Self::Avx2Fma => false,
+        }
+    }
+}
+
+/// A applied from the pair data of one step (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct PairOperator<const D: usize> {
+    rows: usize,
+    kernel: GatherKernel,
+    /// Length of each periodic axis (minimum image), zero on the others.
+    period: [f64; D],
+    /// Position of each fluid row.
+    pos: Vec<Vector<D>>,
+    /// B_i = (ρ_i/Δt) I + Σ_{j within h_v} a_ij e_ij e_ijᵀ of each fluid row.
+    diag: Vec<Block<D>>,
+    /// K_μ entries of row i: `mu_start[i]..mu_start[i + 1]` (fluid j within h_v, μ_ij ≠ 0).
+    mu_start: Vec<usize>,
+    mu_col: Vec<u32>,
+    /// g_ij = a_ij / r_ij².
+    mu_coef: Vec<f64>,
+    /// C entries of node m: `c_start[m]..c_start[m + 1]`. Nodes are the fluid rows
+    /// (0..rows: every h_p neighbour, fluid or wall, with C[i,m]) then the wall nodes (their
+    /// fluid h_p neighbours j, with C[m,j]).
+    c_start: Vec<usize>,
+    c_node: Vec<u32>,
+    c_vec: Vec<Vector<D>>,
+    /// C[i,i] of each fluid row.
+    c_self: Vec<Vector<D>>,
+    /// λ of each node.
+    lambda: Vec<f64>,
+    /// Node of each particle (build scratch, kept to reuse its storage).
+    node_of: Vec<u32>,
+    /// Particle of each wall node (build scratch).
+    wall_nodes: Vec<u32>,
+}
+
+impl<const D: usize> Default for PairOperator<D> {
+    fn default() -> Self {
+        Self {
+            rows: 0,
+            kernel: GatherKernel::best(),
+            period: [0.0; D],
+            pos: Vec::new(),
+            diag: Vec::new(),
+            mu_start: Vec::new(),
+            mu_col: Vec::new(),
+            mu_coef: Vec::new(),
+            c_start: Vec::new(),
+            c_node: Vec::new(),
+            c_vec: Vec::new(),
+            c_self: Vec::new(),
+            lambda: Vec::new(),
+            node_of: Vec::new(),
+            wall_nodes: Vec::new(),
+        }
+    }
+}
+
+/// Rows per parallel task in the build and the product (the results do not depend on it).
+const TASK_ROWS: usize = 64;
+/// Products with fewer K_μ entries run on the calling thread (waking the pool costs more).
+const PARALLEL_ENTRIES: usize = 16_384;
+
+impl<const D: usize> PairOperator<D> {
+    /// The operator of the current step: `s` and `fluid` as the assembly reads them, `domain`
+    /// the run's box (for its periodic axes).
+    pub fn new(s: &State<D>, fluid: &FluidIndex, domain: Option<&Domain<D>>) -> Self {
+        let mut op = Self::default();
+        op.rebuild(s, fluid, domain);
+        op
+    }
+
+    /// Rebuilds the operator for a new step, reusing the storage.
+    pub fn rebuild(&mut self, s: &State<D>, fluid: &FluidIndex, domain: Option<&Domain<D>>) {
+        let (model, particles, nbrs, pairs) = (s.model, s.particles, s.nbrs, s.pairs);
+        let rows = fluid.rows();
+        self.rows = rows;
+        self.period = match domain {
+            Some(d) => std::array::from_fn(|k| {
+                if d.periodic[k] {
+                    d.max[k] - d.min[k]
+                } else {
+                    0.0
+                }
+            }),
+            None => [0.0; D],
+        };
+        self.pos.clear();
+        self.pos
+            .extend(fluid.particle.iter().map(|&p| particles.x[p as usize]));
+
+        // Nodes: the fluid rows, then the walls within h_p of a fluid particle, in particle
+        // order.
+        self.node_of.clear();
+        self.node_of.extend_from_slice(&fluid.row_of);
+        self.wall_nodes.clear();
+        for &pi in &fluid.particle {
+            for e in nbrs.pressure_range(pi as usize) {
+                let m = nbrs.j[e] as usize;
+                if self.node_of[m] == NOT_FLUID {
+                    // Marked; numbered below in particle order.
+                    self.node_of[m] = NOT_FLUID - 1;
+                }
+            }
+        }
+        for (m, node) in self.node_of.iter_mut().enumerate() {
+            if *node == NOT_FLUID - 1 {
+                *node = (rows + self.wall_nodes.len()) as u32;
+                self.wall_nodes.push(m as u32);
+            }
+        }
+        let nodes = rows + self.wall_nodes.len();
+        let particle_of_node = |m: usize| -> usize {
+            if m < rows {
+                fluid.particle[m] as usize
+            } else {
+                self.wall_nodes[m - rows] as usize
+            }
+        };
+
+        // K_μ: counts, then the entries and B_i row by row in parallel.
+        let hv = model.kv.radius;
+        let mu_of = |i: usize| model.material(particles, i).shear_viscosity;
+        let counts: Vec<usize> = fluid
+            .particle
+            .par_iter()
+            .with_min_len(TASK_ROWS)
+            .map(|&pi| {
+                let (pi, mu_i) = (pi as usize, mu_of(pi as usize));
+                nbrs.range(pi)
+                    .filter(|&e| {
+                        let j = nbrs.j[e] as usize;
+                        nbrs.r[e] < hv
+                            && fluid.row_of[j] != NOT_FLUID
+                            && ShearViscosity.pair_viscosity(s, mu_i, j) != 0.0
+                    })
+                    .count()
+            })
+            .collect();
+        prefix_sum(&counts, &mut self.mu_start);
+        let total = self.mu_start[rows];
+        self.mu_col.clear();
+        self.mu_col.resize(total, 0);
+        self.mu_coef.clear();
+        self.mu_coef.resize(total, 0.0);
+        self.diag.clear();
+        self.diag.resize(rows, [[0.0; D]; D]);
+        let mu_parts = split_rows(&mut self.mu_col, &self.mu_start)
+            .into_par_iter()
+            .zip(split_rows(&mut self.mu_coef, &self.mu_start))
+            .zip(self.diag.par_iter_mut());
+        mu_parts
+            .with_min_len(TASK_ROWS)
+            .enumerate()
+            .for_each(|(i, ((col, coef), b))| {
+                let pi = fluid.particle[i] as usize;
+                let mu_i = mu_of(pi);
+                // The assembly's order: inertia, then the pairs in list order.
+                let mass = model.material(particles, pi).density / model.dt;
+                for r in 0..D {
+                    b[r][r] += mass;
+                }
+                let mut slot = 0;
+                for e in nbrs.range(pi) {
+                    if nbrs.r[e] >= hv {
+                        continue;
+                    }
+                    let j = nbrs.j[e] as usize;
+                    let mu = ShearViscosity.pair_viscosity(s, mu_i, j);
+                    if mu == 0.0 {
+                        continue;
+                    }
+                    let a = ShearViscosity.coefficient(s, mu, e);
+                    add_outer(b, a, &nbrs.e[e], &nbrs.e[e]);
+                    let row = fluid.row_of[j];
+                    if row != NOT_FLUID {
+                        col[slot] = row;
+                        coef[slot] = a / (nbrs.r[e] * nbrs.r[e]);
+                        slot += 1;
+                    }
+                }
+            });
+
+        // C: a fluid row lists all its h_p neighbours, a wall node its fluid ones.
+        let node_of = &self.node_of;
+        let counts: Vec<usize> = (0..nodes)
+            .into_par_iter()
+            .with_min_len(TASK_ROWS)
+            .map(|m| {
+                let p = particle_of_node(m);
+                if m < rows {
+                    nbrs.n_pressure[p] as usize
+                } else {
+                    nbrs.pressure_range(p)
+                        .filter(|&e| fluid.row_of[nbrs.j[e] as usize] != NOT_FLUID)
+                        .count()
+                }
+            })
+            .collect();
+        prefix_sum(&counts, &mut self.c_start);
+        let total = self.c_start[nodes];
+        self.c_node.clear();
+        self.c_node.resize(total, 0);
+        self.c_vec.clear();
+        self.c_vec.resize(total, [0.0; D]);
+        split_rows(&mut self.c_node, &self.c_start)
+            .into_par_iter()
+            .zip(split_rows(&mut self.c_vec, &self.c_start))
+            .with_min_len(TASK_ROWS)
+            .enumerate()
+            .for_each(|(m, (node, c))| {
+                let p = particle_of_node(m);
+                let mut slot = 0;
+                for e in nbrs.pressure_range(p) {
+                    let k = nbrs.j[e] as usize;
+                    if m < rows || fluid.row_of[k] != NOT_FLUID {
+                        node[slot] = node_of[k];
+                        c[slot] = pairs.c(nbrs, e);
+                        slot += 1;
+                    }
+                }
+            });
+        self.c_self.clear();
+        self.c_self
+            .extend(fluid.particle.iter().map(|&p| pairs.c_self[p as usize]));
+        self.lambda.clear();
+        self.lambda.extend((0..nodes).map(|m| {
+            model
+                .material(particles, particle_of_node(m))
+                .bulk_viscosity
+        }));
+
+        if !self.kernel.is_available() || !gather_indices_fit::<D>(rows) {
+            self.kernel = GatherKernel::Portable;
+        }
+    }
+
+    /// Number of fluid (block) rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// K_μ entries (fluid pairs within h_v, each row's own) and C entries (h_p entries of the
+    /// fluid rows and the wall nodes).
+    pub fn entry_counts(&self) -> (usize, usize) {
+        (self.mu_col.len(), self.c_node.len())
+    }
+
+    /// The kernel of the K_μ loop.
+    pub fn kernel(&self) -> GatherKernel {
+        self.kernel
+    }
+
+    /// Uses `kernel` from now on; false (and unchanged) if this CPU cannot run it.
+    pub fn set_kernel(&mut self, kernel: GatherKernel) -> bool {
+        if kernel.is_available()
+            && (kernel == GatherKernel::Portable || gather_indices_fit::<D>(self.rows))
+        {
+            self.kernel = kernel;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The D×D diagonal blocks of A, as the assembly forms them (the same terms in the same
+    /// order, so the same bits): B_i, then λ_i C[i,i] C[i,i]ᵀ, then λ_m C[i,m] C[i,m]ᵀ over
+    /// i's h_p neighbours in list order.
+    pub fn block_diagonal(&self) -> Vec<Block<D>> {
+        (0..self.rows)
+            .into_par_iter()
+            .with_min_len(TASK_ROWS)
+            .map(|i| {
+                let mut b = self.diag[i];
+                let lambda = self.lambda[i];
+                if lambda != 0.0 {
+                    let cs = &self.c_self[i];
+                    add_outer(&mut b, 1.0, &vecd::scale(cs, lambda), cs);
+                }
+                for e in self.c_start[i]..self.c_start[i + 1] {
+                    let lambda = self.lambda[self.c_node[e] as usize];
+                    if lambda != 0.0 {
+                        // The assembly adds −λ_m C[i,m] C[m,i]ᵀ; C[m,i] = −C[i,m] exactly
+                        // (the pair's separation is negated, r and |w'| are the same).
+                        let c = &self.c_vec[e];
+                        add_outer(&mut b, -1.0, &vecd::scale(c, lambda), &vecd::scale(c, -1.0));
+                    }
+                }
+                b
+            })
+            .collect()
+    }
+
+    /// Bytes one product streams: the K_μ and C entries, B_i, C[i,i], positions and λ, and the
+    /// row pointers.
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.mu_col.len() * 4
+            + self.mu_coef.len() * 8
+            + self.mu_start.len() * 8
+            + self.c_node.len() * 4
+            + self.c_vec.len() * size_of::<Vector<D>>()
+            + self.c_start.len() * 8
+            + self.diag.len() * size_of::<Block<D>>()
+            + (self.c_self.len() + self.pos.len()) * size_of::<Vector<D>>()
+            + self.lambda.len() * 8
+    }
+
+    /// Heap bytes of everything the operator keeps.
+    pub fn heap_bytes(&self) -> usize {
+        use crate::memory::vec_bytes as b;
+        b(&self.pos)
+            + b(&self.diag)
+            + b(&self.mu_start)
+            + b(&self.mu_col)
+            + b(&self.mu_coef)
+            + b(&self.c_start)
+            + b(&self.c_node)
+            + b(&self.c_vec)
+            + b(&self.c_self)
+            + b(&self.lambda)
+            + b(&self.node_of)
+            + b(&self.wall_nodes)
+    }
+
+    /// Pass 1 at node m: λ_m (Cᵀ x)_m, the walls' velocities counted as zero.
+    #[inline]
+    fn scaled_c_transpose(&self, m: usize, xs: &[Vector<D>]) -> f64 {
+        let lambda = self.lambda[m];
+        if lambda == 0.0 {
+            return 0.0;
+        }
+        let rows = self.rows;
+        let mut s = if m < rows {
+            vecd::dot(&self.c_self[m], &xs[m])
+        } else {
+            0.0
+        };
+        let range = self.c_start[m]..self.c_start[m + 1];
+        for (&k, c) in self.c_node[range.clone()].iter().zip(&self.c_vec[range]) {
+            let k = k as usize;
+            if k < rows {
+                s -= vecd::dot(c, &xs[k]);
+            }
+        }
+        lambda * s
+    }
+
+    /// Pass 2 at fluid row i.
+    #[inline]
+    fn row_product(&self, i: usize, xs: &[Vector<D>], t: &[f64]) -> Vector<D> {
+        let b = &self.diag[i];
+        let xi = &xs[i];
+        let mut y: Vector<D> = std::array::from_fn(|r| vecd::dot(&b[r], xi));
+        let range = self.mu_start[i]..self.mu_start[i + 1];
+        let (col, coef) = (&self.mu_col[range.clone()], &self.mu_coef[range]);
+        let shear = match (self.kernel, self.period.iter().any(|&p| p > 0.0)) {
+            #[cfg(target_arch = "x86_64")]
+            (GatherKernel::Avx2Fma, false) => {
+                // SAFETY: the kernel is only selected where the CPU has AVX2 and FMA
+                // (`set_kernel`, `rebuild`), every column is a fluid row (< rows = pos.len()
+                // = xs.len(), built so and checked by `apply`) and rows·D fits an i32.
+                unsafe { avx2::shear_row::<D, false>(col, coef, &self.pos, xs, i, &self.period) }
+            }
+            #[cfg(target_arch = "x86_64")]
+            (GatherKernel::Avx2Fma, true) => unsafe {
+                // SAFETY: as above.
+                avx2::shear_row::<D, true>(col, coef, &self.pos, xs, i, &self.period)
+            },
+            (_, false) => shear_row::<D, false>(col, coef, &self.pos, xs, i, &self.period),
+            (_, true) => shear_row::<D, true>(col, coef, &self.pos, xs, i, &self.period),
+        };
+        vecd::axpy(&mut y, 1.0, &shear);
+        vecd::axpy(&mut y, t[i], &self.c_self[i]);
+        let range = self.c_start[i]..self.c_start[i + 1];
+        for (&m, c) in self.c_node[range.clone()].iter().zip(&self.c_vec[range]) {
+            vecd::axpy(&mut y, t[m as usize], c);
+        }
+        y
+    }
+}
+
+impl<const D: usize> LinearOperator for PairOperator<D> {
+    fn size(&self) -> usize {
+        self.rows * D
+    }
+
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        assert_eq!(x.len(), self.rows * D, "x has the operator's size");
+        assert_eq!(y.len(), self.rows * D, "y has the operator's size");
+        assert_eq!(self.pos.len(), self.rows, "the operator is built");
+        let (xs, _) = x.as_chunks::<D>();
+        let nodes = self.lambda.len();
+        let parallel = self.mu_col.len() >= PARALLEL_ENTRIES;
+        let t: Vec<f64> = if parallel {
+            (0..nodes)
+                .into_par_iter()
+                .with_min_len(4 * TASK_ROWS)
+                .map(|m| self.scaled_c_transpose(m, xs))
+                .collect()
+        } else {
+            (0..nodes).map(|m| self.scaled_c_transpose(m, xs)).collect()
+        };
+        let (ys, _) = y.as_chunks_mut::<D>();
+        if parallel {
+            ys.par_iter_mut()
+                .with_min_len(TASK_ROWS)
+                .enumerate()
+                .for_each(|(i, yi)| *yi = self.row_product(i, xs, &t));
+        } else {
+            for (i, yi) in ys.iter_mut().enumerate() {
+                *yi = self.row_product(i, xs, &t);
+            }
+        }
+    }
+}
+
+/// Whether every index the AVX2 kernel forms (row · D + component) fits its i32 lanes.
+fn gather_indices_fit<const D: usize>(rows: usize) -> bool {
+    rows.saturating_mul(D) <= i32::MAX as usize
+}
+
+/// x_j − x_i under the periodic axes (the formula of `Domain::separation`, so the same bits).
+#[inline(always)]
+fn separation<const D: usize, const WRAP: bool>(
+    a: &Vector<D>,
+    b: &Vector<D>,
+    period: &[f64; D],
+) -> Vector<D> {
+    std::array::from_fn(|k| {
+        let mut d = b[k] - a[k];
+        if WRAP && period[k] > 0.0 {
+            d -= period[k] * (d / period[k]).round();
+        }
+        d
+    })
+}
+
+/// −Σ_j g_ij dx_ij (dx_ij·x_j) of row i, portable. Two partial sums, alternating, so
+/// consecutive neighbours do not wait on each other's additions.
+#[inline(always)]
+fn shear_row<const D: usize, const WRAP: bool>(
+    col: &[u32],
+    coef: &[f64],
+    pos: &[Vector<D>],
+    xs: &[Vector<D>],
+    i: usize,
+    period: &[f64; D],
+) -> Vector<D> {
+    let pi = &pos[i];
+    let mut acc = [[0.0; D]; 2];
+    let term = |acc: &mut Vector<D>, j: u32, g: f64| {
+        let j = j as usize;
+        let dx = separation::<D, WRAP>(pi, &pos[j], period);
+        let s = g * vecd::dot(&dx, &xs[j]);
+        for k in 0..D {
+            acc[k] -= s * dx[k];
+        }
+    };
+    let (c2, c_rest) = col.as_chunks::<2>();
+    let (g2, g_rest) = coef.as_chunks::<2>();
+    for (c, g) in c2.iter().zip(g2) {
+        term(&mut acc[0], c[0], g[0]);
+        term(&mut acc[1], c[1], g[1]);
+    }
+    for (&c, &g) in c_rest.iter().zip(g_rest) {
+        term(&mut acc[0], c, g);
+    }
+    std::array::from_fn(|k| acc[0][k] + acc[1][k])
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use crate::vecd::Vector;
+    use std::arch::x86_64::*;
+
+    /// −Σ_j g_ij dx_ij (dx_ij·x_j) of row i, four neighbours per step: their positions and x
+    /// gathered one component at a time (index j·D + k), dx, the dot product and the update
+    /// in FMA, one accumulator per component; the four lanes are summed at the end, then
+    /// the last (< 4) neighbours are added one by one.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA; every `col` must be < `pos.len()` = `xs.len()`, and
+    /// `pos.len() · D` must fit an i32.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn shear_row<const D: usize, const WRAP: bool>(
+        col: &[u32],
+        coef: &[f64],
+        pos: &[Vector<D>],
+        xs: &[Vector<D>],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        let pi = &pos[i];
+        let pbase = pos.as_ptr().cast::<f64>();
+        let xbase = xs.as_ptr().cast::<f64>();
+        let mut acc = [_mm256_setzero_pd(); D];
+        let pi_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(pi[k]));
+        // Periodic axes only (a zero period marks the others).
+        let len_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(period[k]));
+        let (c4, c_rest) = col.as_chunks::<4>();
+        let (g4, g_rest) = coef.as_chunks::<4>();
+        for (c, g) in c4.iter().zip(g4) {
+            // SAFETY: `c` holds four u32 (16 bytes), read unaligned.
+            let j = _mm_loadu_si128(c.as_ptr().cast());
+            let idx = match D {
+                2 => _mm_add_epi32(j, j),
+                3 => _mm_add_epi32(_mm_add_epi32(j, j), j),
+                _ => _mm_mullo_epi32(j, _mm_set1_epi32(D as i32)),
+            };
+            let mut dot = _mm256_setzero_pd();
+            let mut dx = [_mm256_setzero_pd(); D];
+            for k in 0..D {
+                // SAFETY: j·D + k < pos.len()·D, inside both arrays (caller's contract).
+                let pk = _mm256_i32gather_pd::<8>(pbase.add(k), idx);
+                let xk = _mm256_i32gather_pd::<8>(xbase.add(k), idx);
+                let mut d = _mm256_sub_pd(pk, pi_v[k]);
+                if WRAP && period[k] > 0.0 {
+                    // d −= L round(d / L); lanes are never exactly half a period apart.
+                    let q = _mm256_round_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+                        _mm256_div_pd(d, len_v[k]),
+                    );
+                    d = _mm256_fnmadd_pd(len_v[k], q, d);
+                }
+                dx[k] = d;
+                dot = _mm256_fmadd_pd(d, xk, dot);
+            }
+            let s = _mm256_mul_pd(_mm256_loadu_pd(g.as_ptr()), dot);
+            for k in 0..D {
+                acc[k] = _mm256_fnmadd_pd(s, dx[k], acc[k]);
+            }
+        }
+        let mut out: Vector<D> = std::array::from_fn(|k| hsum(acc[k]));
+        for (&c, &g) in c_rest.iter().zip(g_rest) {
+            let c = c as usize;
+            let mut dx = [0.0; D];
+            let mut dot = 0.0;
+            for k in 0..D {
+                let mut d = pos[c][k] - pi[k];
+                if WRAP && period[k] > 0.0 {
+                    d -= period[k] * (d / period[k]).round();
+                }
+                dx[k] = d;
+                dot += d * xs[c][k];
+            }
+            let s = g * dot;
+            for k in 0..D {
+                out[k] -= s * dx[k];
+            }
+        }
+        out
+    }
+
+    /// (a0 + a1) + (a2 + a3), a fixed order.
+    #[inline(always)]
+    unsafe fn hsum(a: __m256d) -> f64 {
+        let lo = _mm256_castpd256_pd128(a);
+        let hi = _mm256_extractf128_pd::<1>(a);
+        let pair = _mm_add_pd(_mm_unpacklo_pd(lo, hi), _mm_unpackhi_pd(lo, hi));
+        _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)))
+    }
+}
+
+/// out = [0, c0, c0 + c1, …].
+fn prefix_sum(counts: &[usize], out: &mut Vec<usize>) {
+    out.clear();
+    out.reserve(counts.len() + 1);
+    let mut total = 0;
+    out.push(0);
+    for &c in counts {
+        total += c;
+        out.push(total);
+    }
+}
+
+/// `vals` split into one mutable slice per row of a CSR structure with pointers `start`.
+fn split_rows<'a, T>(mut vals: &'a mut [T], start: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(start.len().saturating_sub(1));
+    for w in start.windows(2) {
+        let (head, tail) = vals.split_at_mut(w[1] - w[0]);
+        out.push(head);
+        vals = tail;
+    }
+    out
+}
