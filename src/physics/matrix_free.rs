@@ -327,6 +327,11 @@ impl<const D: usize> PairOperator<D> {
         (self.mu_col.len(), self.c_node.len())
     }
 
+    /// Wall particles within h_p of a fluid one (the nodes of C Λ Cᵀ besides the fluid rows).
+    pub fn wall_nodes(&self) -> usize {
+        self.wall_nodes.len()
+    }
+
     /// The kernel of the K_μ loop.
     pub fn kernel(&self) -> GatherKernel {
         self.kernel

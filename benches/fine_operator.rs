@@ -1,0 +1,192 @@
+//! The fine-level operator of the solve, assembled or matrix-free, on the dam breaks at
+//! l = 1e-3 (3D, then 2D) a few steps in: ns per fluid row for one product y = A x with
+//! (a) the full block CSR (`BlockCsr::spmv`), (b) its upper triangle (`SymmetricBlockCsr`,
+//! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
+//! (d) with the AVX2+FMA one; the bytes per fluid row each streams; and the cost per row of
+//! building the matrix-free operator against assembling A (`physics::assemble`, the
+//! `assem` column of `mph bench`). Single thread; medians of repeated runs.
+//!
+//! Run: `cargo bench --bench fine_operator` (about a minute; `MPH_BENCH_STEPS=n` steps each
+//! case n times first, default 10; `MPH_BENCH_THREADS=t` times on t threads, default 1).
+//! A printed table, not criterion: the quantities are per row and per byte, and the 3D
+//! system takes ~30 s to set up, too long to repeat per benchmark.
+
+use mph::case::load_case;
+use mph::linalg::sym_csr::SymmetricBlockCsr;
+use mph::linalg::LinearOperator;
+use mph::physics::assemble;
+use mph::physics::matrix_free::{GatherKernel, PairOperator};
+use mph::setup::build_simulation;
+use mph::simulation::Simulation;
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// The case at spacing l (Δt = l s/m, as the shipped cases keep it), `steps` steps in, with
+/// the next step's system assembled.
+fn prepared<const D: usize>(file: &str, spacing: f64, steps: usize) -> Simulation<D> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("cases")
+        .join(file);
+    let overrides = [
+        format!("spacing={spacing:e}"),
+        format!("time_step={spacing:e}"),
+    ];
+    let case = load_case(&path, &overrides).expect("the case loads");
+    let mut sim = build_simulation::<D>(&case, "bench").expect("the case builds");
+    for _ in 0..steps {
+        sim.step().expect("a step");
+    }
+    sim.prepare_step().expect("a prepared step");
+    sim
+}
+
+fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
+    let t_setup = Instant::now();
+    let sim = prepared::<D>(file, spacing, steps);
+    let setup = t_setup.elapsed().as_secs_f64();
+    let rows = sim.fluid.rows();
+    let n = rows * D;
+    let x: Vec<f64> = (0..n).map(|i| (i % 17) as f64 * 0.1 - 0.8).collect();
+    let mut y = vec![0.0; n];
+    let threads = env_usize("MPH_BENCH_THREADS", 1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    pool.install(|| {
+        let a = &sim.assembly.matrix;
+        let upper = SymmetricBlockCsr::new(a);
+        let domain = sim.domain.clone();
+        let mut op = PairOperator::new(&sim.state(), &sim.fluid, domain.as_ref());
+
+        // The operator is the matrix (a check, not a timing).
+        let mut reference = vec![0.0; n];
+        a.spmv(&x, &mut reference);
+        op.apply(&x, &mut y);
+        let diff = y
+            .iter()
+            .zip(&reference)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+
+        // The products take turns, one of each per round, so that a change of the machine's
+        // load (it is shared) hits them alike; medians over the rounds.
+        let mut kernels = vec![GatherKernel::Portable];
+        if GatherKernel::Avx2Fma.is_available() {
+            kernels.push(GatherKernel::Avx2Fma);
+        }
+        let rounds = 21;
+        let mut times = vec![Vec::new(); 2 + kernels.len()];
+        // Round 0 warms up and is not kept.
+        let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
+            let t0 = Instant::now();
+            f();
+            if round > 0 {
+                times[slot].push(t0.elapsed().as_secs_f64());
+            }
+        };
+        for round in 0..=rounds {
+            timed(round, 0, &mut || a.spmv(black_box(&x), &mut y));
+            timed(round, 1, &mut || upper.spmv(black_box(&x), &mut y));
+            for (k, kernel) in kernels.iter().enumerate() {
+                op.set_kernel(*kernel);
+                timed(round, 2 + k, &mut || op.apply(black_box(&x), &mut y));
+            }
+        }
+        let median = |t: &mut Vec<f64>| {
+            t.sort_by(f64::total_cmp);
+            t[t.len() / 2]
+        };
+        let per_row = |s: f64| s * 1e9 / rows as f64;
+        let mut lines = Vec::new();
+        let mut line = |name: &str, seconds: f64, bytes: usize| {
+            let b = bytes as f64 / rows as f64;
+            lines.push(format!(
+                "{name:<34} {:>9.1} {:>10.0} {:>8.2}",
+                per_row(seconds),
+                b,
+                bytes as f64 / seconds / 1e9
+            ));
+        };
+        let csr_bytes = a.val.len() * D * D * 8 + a.col.len() * 4 + a.row_ptr.len() * 8;
+        line("(a) BlockCsr::spmv", median(&mut times[0]), csr_bytes);
+        line("(b) SymmetricBlockCsr (solver)", median(&mut times[1]), upper.bytes());
+        for (k, name) in ["(c) PairOperator, portable", "(d) PairOperator, AVX2+FMA"]
+            .iter()
+            .take(kernels.len())
+            .enumerate()
+        {
+            line(name, median(&mut times[2 + k]), op.bytes());
+        }
+        if kernels.len() == 1 {
+            lines.push("(d) PairOperator, AVX2+FMA          (this CPU has no AVX2+FMA)".into());
+        }
+        op.set_kernel(GatherKernel::best());
+
+        let state = sim.state();
+        let mut assembly = sim.assembly.clone();
+        let (mut build, mut assem) = (Vec::new(), Vec::new());
+        for round in 0..=7 {
+            let t0 = Instant::now();
+            op.rebuild(&state, &sim.fluid, domain.as_ref());
+            let t1 = Instant::now();
+            assemble(&state, &sim.fluid, &mut assembly);
+            if round > 0 {
+                build.push((t1 - t0).as_secs_f64());
+                assem.push(t1.elapsed().as_secs_f64());
+            }
+        }
+        let (build, assem) = (median(&mut build), median(&mut assem));
+        let (mu, c) = op.entry_counts();
+
+        println!(
+            "\n{file} at l = {spacing:e}: {rows} fluid rows after {steps} steps (set up in {setup:.0} s), \
+             {threads} thread(s)"
+        );
+        println!(
+            "  {:.1} assembled blocks per row; {:.1} K_μ entries (h_v, fluid) and {:.1} C \
+             entries (h_p, fluid rows and {} wall nodes) per row",
+            a.block_count() as f64 / rows as f64,
+            mu as f64 / rows as f64,
+            c as f64 / rows as f64,
+            op.wall_nodes(),
+        );
+        println!("  max |A_mf x − A x| = {:.1e} of max |A x|", diff / scale);
+        println!(
+            "  {:<34} {:>9} {:>10} {:>8}",
+            "product y = A x", "ns/row", "bytes/row", "GB/s"
+        );
+        for l in &lines {
+            println!("  {l}");
+        }
+        println!(
+            "  build of PairOperator {:>9.0} ns/row   assembly of A {:>9.0} ns/row   \
+             (ratio {:.2})",
+            per_row(build),
+            per_row(assem),
+            build / assem
+        );
+        println!(
+            "  heap: PairOperator {:.0} B/row, assembled A {:.0} B/row + triangle {:.0} B/row",
+            op.heap_bytes() as f64 / rows as f64,
+            a.heap_bytes() as f64 / rows as f64,
+            upper.heap_bytes() as f64 / rows as f64
+        );
+    });
+}
+
+fn main() {
+    let steps = env_usize("MPH_BENCH_STEPS", 10);
+    report::<3>("dam_break_3d.toml", 1e-3, steps);
+    report::<2>("dam_break_2d.toml", 1e-3, steps);
+    // 2D at l = 1e-3 has 400 rows: everything sits in cache. 25,600 rows do not.
+    report::<2>("dam_break_2d.toml", 1.25e-4, steps);
+}
