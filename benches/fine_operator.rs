@@ -4,7 +4,8 @@
 //! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
 //! (d) with the AVX2+FMA one; the bytes per fluid row each streams; and the cost per row of
 //! building the matrix-free operator against assembling A (`physics::assemble`, the
-//! `assem` column of `mph bench`). Single thread; medians of repeated runs.
+//! `assem` column of `mph bench`). Single thread; medians of repeated runs, in thread CPU
+//! time (the machines this runs on are shared) and, for the products, wall time too.
 //!
 //! Run: `cargo bench --bench fine_operator` (about a minute; `MPH_BENCH_STEPS=n` steps each
 //! case n times first, default 10; `MPH_BENCH_THREADS=t` times on t threads, default 1).
@@ -21,6 +22,43 @@ use mph::simulation::Simulation;
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
+
+/// CPU time of the calling thread (s): on a shared machine the wall clock also counts the
+/// time other processes held the core. Linux `clock_gettime(CLOCK_THREAD_CPUTIME_ID)`;
+/// elsewhere None (the table then shows wall time only).
+#[cfg(target_os = "linux")]
+fn thread_cpu_seconds() -> Option<f64> {
+    #[repr(C)]
+    struct Timespec {
+        sec: i64,
+        nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clock: i32, t: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut t = Timespec { sec: 0, nsec: 0 };
+    // SAFETY: a valid pointer to a timespec (two 64-bit fields on 64-bit Linux).
+    let ok = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
+    ok.then_some(t.sec as f64 + t.nsec as f64 * 1e-9)
+}
+
+#[cfg(not(target_os = "linux"))]
+fn thread_cpu_seconds() -> Option<f64> {
+    None
+}
+
+/// Wall and thread CPU time of `f` (s).
+fn wall_and_cpu(f: impl FnOnce()) -> (f64, f64) {
+    let (t0, c0) = (Instant::now(), thread_cpu_seconds());
+    f();
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = match (c0, thread_cpu_seconds()) {
+        (Some(a), Some(b)) => b - a,
+        _ => f64::NAN,
+    };
+    (wall, cpu)
+}
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -84,13 +122,13 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             kernels.push(GatherKernel::Avx2Fma);
         }
         let rounds = 21;
-        let mut times = vec![Vec::new(); 2 + kernels.len()];
+        let mut times = vec![(Vec::new(), Vec::new()); 2 + kernels.len()];
         // Round 0 warms up and is not kept.
         let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
-            let t0 = Instant::now();
-            f();
+            let (wall, cpu) = wall_and_cpu(f);
             if round > 0 {
-                times[slot].push(t0.elapsed().as_secs_f64());
+                times[slot].0.push(wall);
+                times[slot].1.push(cpu);
             }
         };
         for round in 0..=rounds {
@@ -107,27 +145,29 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         };
         let per_row = |s: f64| s * 1e9 / rows as f64;
         let mut lines = Vec::new();
-        let mut line = |name: &str, seconds: f64, bytes: usize| {
-            let b = bytes as f64 / rows as f64;
+        // Medians of thread CPU time and of wall time; GB/s from the CPU time.
+        let mut line = |name: &str, (wall, cpu): &mut (Vec<f64>, Vec<f64>), bytes: usize| {
+            let (wall, cpu) = (median(wall), median(cpu));
             lines.push(format!(
-                "{name:<34} {:>9.1} {:>10.0} {:>8.2}",
-                per_row(seconds),
-                b,
-                bytes as f64 / seconds / 1e9
+                "{name:<32} {:>9.1} {:>9.1} {:>10.0} {:>7.2}",
+                per_row(cpu),
+                per_row(wall),
+                bytes as f64 / rows as f64,
+                bytes as f64 / cpu / 1e9
             ));
         };
         let csr_bytes = a.val.len() * D * D * 8 + a.col.len() * 4 + a.row_ptr.len() * 8;
-        line("(a) BlockCsr::spmv", median(&mut times[0]), csr_bytes);
-        line("(b) SymmetricBlockCsr (solver)", median(&mut times[1]), upper.bytes());
+        line("(a) BlockCsr::spmv", &mut times[0], csr_bytes);
+        line("(b) SymmetricBlockCsr (solver)", &mut times[1], upper.bytes());
         for (k, name) in ["(c) PairOperator, portable", "(d) PairOperator, AVX2+FMA"]
             .iter()
             .take(kernels.len())
             .enumerate()
         {
-            line(name, median(&mut times[2 + k]), op.bytes());
+            line(name, &mut times[2 + k], op.bytes());
         }
         if kernels.len() == 1 {
-            lines.push("(d) PairOperator, AVX2+FMA          (this CPU has no AVX2+FMA)".into());
+            lines.push("(d) PairOperator, AVX2+FMA       (this CPU has no AVX2+FMA)".into());
         }
         op.set_kernel(GatherKernel::best());
 
@@ -135,13 +175,11 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         let mut assembly = sim.assembly.clone();
         let (mut build, mut assem) = (Vec::new(), Vec::new());
         for round in 0..=7 {
-            let t0 = Instant::now();
-            op.rebuild(&state, &sim.fluid, domain.as_ref());
-            let t1 = Instant::now();
-            assemble(&state, &sim.fluid, &mut assembly);
+            let b = wall_and_cpu(|| op.rebuild(&state, &sim.fluid, domain.as_ref()));
+            let a = wall_and_cpu(|| assemble(&state, &sim.fluid, &mut assembly));
             if round > 0 {
-                build.push((t1 - t0).as_secs_f64());
-                assem.push(t1.elapsed().as_secs_f64());
+                build.push(b.1);
+                assem.push(a.1);
             }
         }
         let (build, assem) = (median(&mut build), median(&mut assem));
@@ -161,14 +199,14 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         );
         println!("  max |A_mf x − A x| = {:.1e} of max |A x|", diff / scale);
         println!(
-            "  {:<34} {:>9} {:>10} {:>8}",
-            "product y = A x", "ns/row", "bytes/row", "GB/s"
+            "  {:<32} {:>9} {:>9} {:>10} {:>7}",
+            "product y = A x", "cpu ns/row", "wall", "bytes/row", "GB/s"
         );
         for l in &lines {
             println!("  {l}");
         }
         println!(
-            "  build of PairOperator {:>9.0} ns/row   assembly of A {:>9.0} ns/row   \
+            "  build of PairOperator {:.0} cpu ns/row, assembly of A {:.0} cpu ns/row \
              (ratio {:.2})",
             per_row(build),
             per_row(assem),

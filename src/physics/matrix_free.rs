@@ -1,10 +1,11 @@
 //! The system matrix A = (ρ/Δt) I + K_μ + C Λ Cᵀ of docs/method.md §5.5 applied without
 //! assembling it: y = A x from the pair data of the step.
 //!
-//! In 3D a row of the assembled A holds ~180 3×3 blocks (~13 KB per fluid particle, plus ~7 KB
-//! for the upper triangle the solve multiplies with), and the products of the solve are
-//! memory-bound. A is built from far less: K_μ is one scalar a_ij per pair within h_v along
-//! e_ij (blocks a e eᵀ), and C Λ Cᵀ is C (pairs within h_p, ~26 per particle in 3D) times a
+//! In 3D a row of the assembled A holds ~180 3×3 blocks in the interior (~13 KB per fluid
+//! particle, plus ~7 KB for the upper triangle the solve multiplies with), and the products
+//! of the solve are memory-bound. A is built from far less: K_μ is one scalar a_ij per pair
+//! within h_v along e_ij (blocks a e eᵀ), and C Λ Cᵀ is C (pairs within h_p, ~26 per particle
+//! in 3D) times a
 //! diagonal times Cᵀ. This operator stores those and applies A in two gather passes:
 //!
 //!   1. t_m = λ_m (Cᵀ x)_m = λ_m (C[m,m]·x_m − Σ_{fluid j within h_p of m} C[m,j]·x_j) for
@@ -22,17 +23,22 @@
 //!
 //! Layout and bytes (3D; 2D in brackets), chosen for what each pass streams:
 //! - K_μ: per entry a u32 fluid row and an f64 g_ij, in two arrays: **12 B per h_v entry**
-//!   (~178 fluid neighbours per interior row in 3D: ~2.1 KB per row, against ~13 KB of 3×3
+//!   (178 fluid neighbours in the interior in 3D: 2.1 KB per row, against 13 KB of 3×3
 //!   blocks). Storing e_ij or dx instead of re-forming dx from positions would cost 24 B more
-//!   per entry; the positions (24 B per row) are read from cache, as x_j is.
+//!   per entry; the positions (24 B per row) are gathered like x_j, from cache (rows are in
+//!   bucket order, so a row's neighbours are a few runs of consecutive rows).
 //! - C: per h_p entry a u32 node and the vector C[i,m] = e_im |w'(r_im, h_p)|: **28 B [20 B]
 //!   per h_p entry**, stored once and read by both passes (a fluid row's list serves pass 1
 //!   for that node and pass 2 for that row; a wall node keeps its own list of fluid
 //!   neighbours for pass 1, since a gather for m must read m's list). Forming C from dx would
-//!   save 16 B per entry but needs the wall positions and a kernel per pass; the ~26 h_p
-//!   entries are ~25% of the bytes, the 178 h_v entries the rest.
+//!   save 16 B per entry but needs the wall positions and a kernel per pass; the 26 h_p
+//!   entries are ~27% of the bytes, the 178 h_v entries most of the rest.
 //! - per fluid row: B_i (a full D×D block, 72 B [32 B], so the diagonal product is one small
 //!   matrix-vector product), C[i,i] (24 B [16 B]) and the position; per node: λ_m (8 B).
+//!
+//! Measured (`cargo bench --bench fine_operator`, 3D dam break at l = 1e-3, 145.5 K_μ and
+//! 24.7 C entries per row with the free surface): 2.6 KB streamed per fluid row and product,
+//! against 11.1 KB for the assembled A and 5.6 KB for its upper triangle.
 //!
 //! The lists keep the neighbour lists' order, so [`PairOperator::block_diagonal`] adds the
 //! diagonal contributions in the assembly's order and gives its bits exactly.
