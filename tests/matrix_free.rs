@@ -16,8 +16,9 @@ use mph::physics::terms::total_dissipation_rate;
 use mph::simulation::Simulation;
 
 /// A channel periodic along x between a fixed floor and a lid moving along x, two fluid
-/// layers (light below, heavy above; the walls take one material each), 60×12 fluid
-/// particles in 2D and 12×8×5 in 3D (z open).
+/// layers (light below, heavy above), 60×12 fluid particles in 2D and 12×8×5 in 3D (z open).
+/// The floor is of the light fluid's material, the lid of one with μ = λ = 0 (so pairs with
+/// μ_ij = 0 and nodes with λ = 0 occur, which the operator skips as the assembly does).
 fn channel(dim: usize) -> String {
     let v = |a: &str, b: &str, c: &str| {
         if dim == 2 {
@@ -66,6 +67,13 @@ shear_viscosity = 0.7
 bulk_viscosity = 3e3
 bulk_modulus = 1e6
 
+[[material]]
+name = "slip"
+density = 1000.0
+shear_viscosity = 0.0
+bulk_viscosity = 0.0
+bulk_modulus = 1e6
+
 [[block]]
 kind = "fluid"
 material = "light"
@@ -86,7 +94,7 @@ max = {fmax}
 
 [[block]]
 kind = "wall"
-material = "heavy"
+material = "slip"
 min = {tmin}
 max = {tmax}
 velocity = {lid}
@@ -347,4 +355,29 @@ fn check_symmetric_positive<const D: usize>(seed: u64) {
 fn operator_is_symmetric_positive_definite() {
     check_symmetric_positive::<2>(41);
     check_symmetric_positive::<3>(42);
+}
+
+// Rebuilding an operator of an earlier step on a new state (other positions, other list
+// lengths) gives the bits of a fresh one: no data of the earlier step survives.
+#[test]
+fn rebuild_keeps_nothing_of_the_previous_step() {
+    let mut sim = prepared::<3>(51);
+    let mut op = operator(&sim);
+    let before = op.entry_counts();
+    let mut rng = Rng::new(52);
+    let l = sim.model.spacing;
+    for x in sim.particles.x.iter_mut() {
+        for k in 0..3 {
+            x[k] += 0.2 * l * rng.symmetric();
+        }
+    }
+    sim.prepare_step().expect("a prepared step");
+    op.rebuild(&sim.state(), &sim.fluid, sim.domain.as_ref());
+    let fresh = operator(&sim);
+    assert_ne!(op.entry_counts(), before, "the lists should have changed");
+    assert_eq!(op.entry_counts(), fresh.entry_counts());
+    let x = rng.vector(op.size(), 1.0);
+    let bits = |v: Vec<f64>| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(apply(&op, &x)), bits(apply(&fresh, &x)));
+    assert_eq!(op.block_diagonal(), fresh.block_diagonal());
 }
