@@ -305,3 +305,93 @@ fn import_and_export_grid_on_the_command_line() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("Foo"));
 }
+
+// A 2D state exported to `.grid` has a positive width on every axis (the reference 2D code
+// divides its z-range into cells): x, y from the domain, z one spacing centred on the
+// particles' layer at z = 0.
+#[test]
+fn exported_2d_grid_has_a_positive_width_on_every_axis() {
+    let dir = temp_dir("zrange");
+    let grid = export_grid(&ExportOptions {
+        input: PathBuf::from("cases/dam_break_2d.toml"),
+        overrides: NATIVE_SET.iter().take(3).map(|s| s.to_string()).collect(),
+        out: dir.join("a.grid"),
+        ..Default::default()
+    })
+    .expect("export");
+    let parsed = parse_grid(
+        &std::fs::read_to_string(dir.join("a.grid")).unwrap(),
+        "a.grid",
+    )
+    .expect("parse");
+    assert_eq!(parsed.dimension(), 2);
+    for (k, [lo, hi]) in parsed.bounds.iter().enumerate() {
+        assert!(hi - lo > 0.0, "axis {k}: [{lo}, {hi}]");
+        assert!(
+            parsed
+                .particles
+                .iter()
+                .all(|p| p.x[k] >= *lo && p.x[k] < *hi),
+            "axis {k}: a particle outside [{lo}, {hi})"
+        );
+    }
+    assert_eq!(parsed.bounds[2], [-0.5 * grid.spacing, 0.5 * grid.spacing]);
+    // The same holds without a [domain] (bounds from the particles' bounding box).
+    let grid = export_grid(&ExportOptions {
+        input: PathBuf::from("cases/dam_break_2d.toml"),
+        overrides: vec!["spacing=4e-3".into()],
+        out: dir.join("b.grid"),
+        ..Default::default()
+    })
+    .expect("export without a domain");
+    assert!(
+        grid.bounds.iter().all(|[lo, hi]| hi > lo),
+        "{:?}",
+        grid.bounds
+    );
+}
+
+// `.data` files as the reference reader takes them: CRLF line ends, `#` comment lines, and a
+// repeated key whose last value counts (with a note saying so).
+#[test]
+fn data_files_with_crlf_comments_and_repeated_keys_import() {
+    let data = std::fs::read_to_string(DATA).unwrap();
+    let crlf = format!(
+        "# a comment line\r\n{}\r\n#Dt 0.5\r\nDt 0.001\r\n",
+        data.lines().collect::<Vec<_>>().join("\r\n")
+    );
+    assert!(crlf.contains("\r\n") && crlf.matches("Dt").count() == 3);
+    let dir = temp_dir("crlf");
+    std::fs::write(dir.join("p.data"), &crlf).unwrap();
+    let summary = import(&dir.join("p.data"), Path::new(GRID), &dir.join("out")).expect("import");
+    let case = load_case(&summary.case_path, &[]).expect("load");
+    // The later `Dt 0.001` wins over the file's `Dt 0.002`; the commented `#Dt 0.5` is skipped.
+    assert_eq!(case.time_step, 0.001);
+    assert_eq!(case.end_time, 0.2);
+    assert_eq!(case.materials[0].shear_viscosity, 10.0);
+    assert_eq!(case.gravity, vec![0.0, -10.0]);
+    assert!(
+        summary
+            .notes
+            .iter()
+            .any(|n| n.contains("Dt") && n.contains("last")),
+        "{:?}",
+        summary.notes
+    );
+    // Apart from Dt, the CRLF file gives the same case as the LF one.
+    let lf = import(Path::new(DATA), Path::new(GRID), &dir.join("lf")).expect("import");
+    let mut reference = load_case(&lf.case_path, &[]).expect("load");
+    reference.time_step = 0.001;
+    reference.name = case.name.clone();
+    let strip = |c: &mph::case::Case| {
+        let mut c = c.clone();
+        for b in &mut c.blocks {
+            b.file = b
+                .file
+                .as_ref()
+                .map(|f| f.rsplit('/').next().unwrap().to_string());
+        }
+        c
+    };
+    assert_eq!(strip(&case), strip(&reference));
+}

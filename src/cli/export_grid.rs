@@ -160,6 +160,11 @@ pub fn export_grid(opts: &ExportOptions) -> Result<Grid, MphError> {
             }
         }
     }
+    // A 2D state is one layer at z = 0. The reference 2D code still divides its z-range into
+    // cells, so a zero width gives it NaN: give the layer one spacing, centred on z = 0.
+    for b in bounds.iter_mut().skip(dim) {
+        *b = [-0.5 * case.spacing, 0.5 * case.spacing];
+    }
     let grid = Grid {
         start_time: time,
         spacing: case.spacing,

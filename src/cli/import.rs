@@ -105,7 +105,7 @@ pub fn convert(
     grid_file: &str,
 ) -> Result<Converted, InputError> {
     let dim = grid.dimension();
-    let mut notes = Vec::new();
+    let mut notes = params.overridden.clone();
     let mut by_type: BTreeMap<u32, Vec<GridParticle>> = BTreeMap::new();
     for (i, p) in grid.particles.iter().enumerate() {
         let line = format!("line {}", i + 3);

@@ -9,7 +9,9 @@
 //! `.data`); 4, 5 (the authors' further walls and solids) are refused. A file whose particles
 //! all have z = 0 and vz = 0 is 2D.
 //!
-//! `.data`: `Key value…` per line, `#` starts a comment. Per-type keys have four values (types
+//! `.data`: `Key value…` per line, `#` starts a comment (the reference reader skips lines
+//! that start with `#`; a `#` later in a line ends it here too). CRLF line ends are read, and
+//! a repeated key takes its last value, as the reference reader does. Per-type keys have four values (types
 //! 0–3). Everything that would change the physics but that `mph` does not model is refused
 //! with a message naming the file, the line, the key and the value: non-zero `SurfaceTension`
 //! of a type present in the grid. `RadiusRatioA` (the attraction radius) and
@@ -214,6 +216,8 @@ pub struct Params {
     /// key → (values, line number).
     entries: BTreeMap<String, (Vec<String>, usize)>,
     file: String,
+    /// Keys given more than once, with the lines (for the import's notes).
+    pub overridden: Vec<String>,
 }
 
 /// Keys of `.data` files and their number of values.
@@ -248,6 +252,8 @@ impl Params {
     /// Parses a `.data` file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, InputError> {
         let mut entries = BTreeMap::new();
+        let mut overridden = Vec::new();
+        // `lines` strips a CRLF ending too, and `split_whitespace` any stray `\r`.
         for (n, raw) in text.lines().enumerate() {
             let line = raw.split('#').next().unwrap_or("");
             let mut tokens = line.split_whitespace();
@@ -269,17 +275,18 @@ impl Params {
                     format!("expected {want} values, got {}: {values:?}", values.len()),
                 ));
             }
-            if let Some((_, first)) = entries.insert(key.to_string(), (values, n + 1)) {
-                return Err(InputError::new(
-                    file,
-                    Some(&at),
-                    format!("given twice (also on line {first})"),
+            // The reference reader keeps the last of repeated keys; so do we, and say so.
+            if let Some((_, earlier)) = entries.insert(key.to_string(), (values, n + 1)) {
+                overridden.push(format!(
+                    "{key}: given on line {earlier} and again on line {}; the last is used, as the reference code does",
+                    n + 1
                 ));
             }
         }
         Ok(Self {
             entries,
             file: file.to_string(),
+            overridden,
         })
     }
 
