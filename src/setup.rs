@@ -7,6 +7,7 @@ use crate::io::particle_list::read_particle_list;
 use crate::linalg::CgParams;
 use crate::neighbor::Domain;
 use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
+use crate::physics::terms::SurfaceModel;
 use crate::physics::Model;
 use crate::simulation::Simulation;
 use crate::solver::{multigrid_params, LinearSolver};
@@ -33,7 +34,7 @@ pub fn build_simulation<const D: usize>(
         .collect();
     let gravity: Vector<D> =
         vector(&case.gravity).ok_or_else(|| err("gravity", format!("needs {D} components")))?;
-    let model = Model::new(
+    let mut model = Model::new(
         l,
         case.time_step,
         gravity,
@@ -41,6 +42,17 @@ pub fn build_simulation<const D: usize>(
         case.viscosity_radius_ratio,
         materials,
     );
+    // Surface tension only when a material has some: otherwise nothing of it is computed.
+    if case.materials.iter().any(|m| m.surface_tension > 0.0) {
+        let sigma: Vec<f64> = case.materials.iter().map(|m| m.surface_tension).collect();
+        model = model.with_surface_tension(SurfaceModel::new(
+            D,
+            l,
+            case.attraction_radius_ratio,
+            &sigma,
+            |a, b| case.wetting_ratio(a, b),
+        ));
+    }
 
     // Refuse a case the machine cannot hold before generating a single particle.
     let (mut n_fluid, mut n_wall) = (0.0, 0.0);

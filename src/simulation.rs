@@ -236,14 +236,21 @@ impl<const D: usize> Simulation<D> {
         self.particles.permute(order);
         self.fluid.build(&self.particles);
         let kinds = &self.particles.kind;
-        let hp = self.model.kp.radius;
-        // Walls only need their pressure-radius neighbours (strain, C, D); fluid particles
-        // need every particle they couple to through A.
+        let (hp, wall_rc) = (self.model.kp.radius, self.model.wall_list_radius());
+        // Walls only need their pressure-radius neighbours (strain, C, D; with surface
+        // tension their attraction radius); fluid particles need every particle they couple
+        // to through A.
         self.nbrs.build(
             &self.grid,
             &self.particles.x,
             self.domain.as_ref(),
-            |i| if kinds[i].has_coupling_list() { rc } else { hp },
+            |i| {
+                if kinds[i].has_coupling_list() {
+                    rc
+                } else {
+                    wall_rc
+                }
+            },
             hp,
         );
         self.pairs.build(&self.model, &self.nbrs);

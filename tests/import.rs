@@ -151,15 +151,27 @@ fn bad_import_input_is_refused_with_a_clear_message() {
     let data = std::fs::read_to_string(DATA).unwrap();
     let cases: Vec<(String, String, &[&str])> = vec![
         (
-            data.replace("SurfaceTension      0.0", "SurfaceTension      0.07"),
+            data.replace("SurfaceTension      0.0", "SurfaceTension      -0.07"),
             GOOD_GRID.into(),
-            &[
-                "p.data",
-                "SurfaceTension",
-                "line 18",
-                "type 0",
-                "surface tension",
-            ],
+            &["p.data", "SurfaceTension", "line 18", "type 0", ">= 0"],
+        ),
+        (
+            data.replace("SurfaceTension      0.0 ", "SurfaceTension      0.07")
+                .replace(
+                    "InteractionRatio(Type0) 1.0 1.0 1.0",
+                    "InteractionRatio(Type0) 1.0 1.0 1.5",
+                ),
+            GOOD_GRID.into(),
+            &["p.data", "InteractionRatio(Type0)", "type 2", "[0, 1]"],
+        ),
+        (
+            data.replace("SurfaceTension      0.0 ", "SurfaceTension      0.07")
+                .replace(
+                    "InteractionRatio(Type0) 1.0 1.0 1.0",
+                    "InteractionRatio(Type0) 1.0 1.0 0.5",
+                ),
+            GOOD_GRID.into(),
+            &["p.data", "InteractionRatio(Type0)", "symmetric"],
         ),
         (
             data.clone(),
@@ -394,4 +406,69 @@ fn data_files_with_crlf_comments_and_repeated_keys_import() {
         c
     };
     assert_eq!(strip(&case), strip(&reference));
+}
+
+// `SurfaceTension`, `RadiusRatioA` and `InteractionRatio(TypeN)` map to the materials'
+// `surface_tension`, `attraction_radius_ratio` and `[[wetting]]` (pairs with a ratio below 1);
+// without them the reference defaults (3.5, ratios 1) hold.
+#[test]
+fn surface_tension_keys_are_imported() {
+    let data = std::fs::read_to_string(DATA).unwrap();
+    let dir = temp_dir("sigma");
+    let with = data
+        .replace(
+            "SurfaceTension      0.0    0.0    0.0",
+            "SurfaceTension      0.07   0.0    0.05",
+        )
+        .replace("RadiusRatioA        3.5", "RadiusRatioA        3.0")
+        .replace(
+            "InteractionRatio(Type0) 1.0 1.0 1.0",
+            "InteractionRatio(Type0) 1.0 1.0 0.4",
+        )
+        .replace(
+            "InteractionRatio(Type2) 1.0 1.0 1.0",
+            "InteractionRatio(Type2) 0.4 1.0 1.0",
+        );
+    std::fs::write(dir.join("p.data"), &with).unwrap();
+    let s = import(&dir.join("p.data"), Path::new(GRID), &dir.join("out")).expect("import");
+    let case = load_case(&s.case_path, &[]).expect("load");
+    let sigma: Vec<(String, f64)> = case
+        .materials
+        .iter()
+        .map(|m| (m.name.clone(), m.surface_tension))
+        .collect();
+    assert_eq!(
+        sigma,
+        vec![("type0".to_string(), 0.07), ("type2".to_string(), 0.05)]
+    );
+    assert_eq!(case.attraction_radius_ratio, 3.0);
+    assert_eq!(case.wetting.len(), 1);
+    assert_eq!(case.wetting[0].materials, vec!["type0", "type2"]);
+    assert_eq!(case.wetting[0].ratio, 0.4);
+    assert_eq!(case.wetting_ratio(0, 1), 0.4);
+    // The imported case builds, with surface tension on.
+    let sim = mph::setup::build_simulation::<2>(&case, "p").expect("build");
+    let a = sim.model.surface.as_ref().expect("surface tension on");
+    assert!((a.radius - 3.0 * case.spacing).abs() < 1e-15);
+
+    // Zero tension everywhere: the attraction keys have no effect and say so.
+    let off = data
+        .replace(
+            "InteractionRatio(Type0) 1.0 1.0 1.0",
+            "InteractionRatio(Type0) 1.0 1.0 0.4",
+        )
+        .replace(
+            "InteractionRatio(Type2) 1.0 1.0 1.0",
+            "InteractionRatio(Type2) 0.4 1.0 1.0",
+        );
+    std::fs::write(dir.join("q.data"), &off).unwrap();
+    let s = import(&dir.join("q.data"), Path::new(GRID), &dir.join("off")).expect("import");
+    let case = load_case(&s.case_path, &[]).expect("load");
+    assert!(case.wetting.is_empty() && case.materials.iter().all(|m| m.surface_tension == 0.0));
+    assert_eq!(case.attraction_radius_ratio, 3.5);
+    assert!(
+        s.notes.iter().any(|n| n.contains("InteractionRatio")),
+        "{:?}",
+        s.notes
+    );
 }

@@ -21,7 +21,8 @@ use mph::physics::{assemble, assemble_dissipation, Assembly, FluidIndex, Model, 
 use mph::vecd::Vector;
 
 /// A fluid block of 8×6 (2D) or 5×5×5 (3D) particles on a wall floor and a left wall, with
-/// gravity and all of λ, μ, κ non-zero.
+/// gravity and all of λ, μ, κ and surface tension non-zero (the wall's σ differs from the
+/// fluid's, and their wetting ratio is 0.6).
 fn small_box(dim: usize) -> String {
     let v = |a: &str, b: &str, c: &str| {
         if dim == 2 {
@@ -50,6 +51,19 @@ density = 1000.0
 shear_viscosity = 10.0
 bulk_viscosity = 1e4
 bulk_modulus = 1e6
+surface_tension = 0.07
+
+[[material]]
+name = "wall"
+density = 1000.0
+shear_viscosity = 10.0
+bulk_viscosity = 1e4
+bulk_modulus = 1e6
+surface_tension = 0.03
+
+[[wetting]]
+materials = ["fluid", "wall"]
+ratio = 0.6
 
 [[block]]
 kind = "fluid"
@@ -59,13 +73,13 @@ max = {fmax}
 
 [[block]]
 kind = "wall"
-material = "fluid"
+material = "wall"
 min = {floor_min}
 max = {floor_max}
 
 [[block]]
 kind = "wall"
-material = "fluid"
+material = "wall"
 min = {left_min}
 max = {left_max}
 "#,
@@ -90,7 +104,11 @@ struct Derived<const D: usize> {
 
 impl<const D: usize> Derived<D> {
     fn new(model: &Model<D>, mut particles: Particles<D>) -> Self {
-        let (rc, hp) = (model.coupling_radius(), model.kp.radius);
+        let (rc, hp, wall_rc) = (
+            model.coupling_radius(),
+            model.kp.radius,
+            model.wall_list_radius(),
+        );
         let mut grid = Grid::default();
         let order = grid.build(&particles.x, rc, None).expect("grid").to_vec();
         particles.permute(&order);
@@ -100,7 +118,13 @@ impl<const D: usize> Derived<D> {
             &grid,
             &particles.x,
             None,
-            |i| if kind[i].has_coupling_list() { rc } else { hp },
+            |i| {
+                if kind[i].has_coupling_list() {
+                    rc
+                } else {
+                    wall_rc
+                }
+            },
             hp,
         );
         let mut pairs = PairKernels::default();

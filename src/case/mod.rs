@@ -40,6 +40,16 @@ pub struct Case {
     /// Wall thickness t in particle layers; block coordinates may refer to t (see [`Coord`]).
     #[serde(default = "default_wall_layers")]
     pub wall_layers: u32,
+    /// h_a / l, radius of the surface-tension attraction over spacing (only read when a
+    /// material has `surface_tension`).
+    #[serde(
+        default = "default_attraction_radius_ratio",
+        skip_serializing_if = "is_default_attraction_radius_ratio"
+    )]
+    pub attraction_radius_ratio: f64,
+    /// `[[wetting]]`: the attraction ratio of pairs of materials (1 when not listed).
+    #[serde(default, rename = "wetting", skip_serializing_if = "Vec::is_empty")]
+    pub wetting: Vec<WettingSpec>,
     /// Linear solver settings.
     #[serde(default)]
     pub solver: SolverParams,
@@ -79,6 +89,15 @@ fn default_viscosity_radius_ratio() -> f64 {
 }
 fn default_wall_layers() -> u32 {
     4
+}
+fn default_attraction_radius_ratio() -> f64 {
+    3.5
+}
+fn is_default_attraction_radius_ratio(v: &f64) -> bool {
+    *v == default_attraction_radius_ratio()
+}
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// `[solver]`: which linear solver and when to stop. The named choices are enums, so an
@@ -230,6 +249,22 @@ pub struct MaterialSpec {
     pub bulk_viscosity: f64,
     /// κ (Pa).
     pub bulk_modulus: f64,
+    /// σ (N/m): the surface tension of the material against empty space. A wall's σ is
+    /// its own surface energy; with equal σ on liquid and wall the `[[wetting]]` ratio sets
+    /// the contact angle.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub surface_tension: f64,
+}
+
+/// `[[wetting]]`: the weight r of each material's particles in the other's attraction sums
+/// (1 = as its own kind: full wetting; 0 = no attraction; docs/method.md §4.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WettingSpec {
+    /// The two material names.
+    pub materials: Vec<String>,
+    /// r in [0, 1], the same both ways.
+    pub ratio: f64,
 }
 
 /// What a block's particles are.

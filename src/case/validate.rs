@@ -66,6 +66,7 @@ impl Case {
         self.validate_guards(file)?;
         self.validate_multigrid(file)?;
         self.validate_materials(file)?;
+        self.validate_surface_tension(file)?;
         self.validate_blocks(file)?;
         if let Some(domain) = &self.domain {
             let t = self.wall_thickness();
@@ -184,6 +185,87 @@ impl Case {
             }
         }
         Ok(())
+    }
+
+    fn validate_surface_tension(&self, file: &str) -> Result<(), InputError> {
+        let fail = |key: &str, message: String| InputError::new(file, Some(key), message);
+        for (i, m) in self.materials.iter().enumerate() {
+            non_negative(
+                file,
+                &format!("material.{i}.surface_tension"),
+                m.surface_tension,
+            )?;
+        }
+        let ratio = self.attraction_radius_ratio;
+        if !(ratio.is_finite() && ratio >= 1.0) {
+            return Err(fail(
+                "attraction_radius_ratio",
+                format!("must be finite and >= 1, got {ratio:?}"),
+            ));
+        }
+        for (w, spec) in self.wetting.iter().enumerate() {
+            let key = |k: &str| format!("wetting.{w}.{k}");
+            if spec.materials.len() != 2 {
+                return Err(fail(
+                    &key("materials"),
+                    format!(
+                        "must name two materials, got {} ({:?})",
+                        spec.materials.len(),
+                        spec.materials
+                    ),
+                ));
+            }
+            for name in &spec.materials {
+                if !self.materials.iter().any(|m| &m.name == name) {
+                    return Err(fail(
+                        &key("materials"),
+                        format!("no material named {name:?}"),
+                    ));
+                }
+            }
+            if spec.materials[0] == spec.materials[1] {
+                return Err(fail(
+                    &key("materials"),
+                    format!(
+                        "names {:?} twice: a material's ratio with itself is 1",
+                        spec.materials[0]
+                    ),
+                ));
+            }
+            let same = |o: &WettingSpec| {
+                let (a, b) = (&spec.materials, &o.materials);
+                a.len() == 2
+                    && b.len() == 2
+                    && ((a[0] == b[0] && a[1] == b[1]) || (a[0] == b[1] && a[1] == b[0]))
+            };
+            if let Some(j) = self.wetting[..w].iter().position(same) {
+                return Err(fail(
+                    &key("materials"),
+                    format!("the pair {:?} is also wetting.{j}", spec.materials),
+                ));
+            }
+            if !(spec.ratio.is_finite() && (0.0..=1.0).contains(&spec.ratio)) {
+                return Err(fail(
+                    &key("ratio"),
+                    format!("must be in [0, 1], got {:?}", spec.ratio),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The wetting ratio of materials `a` and `b` (indices): 1 unless `[[wetting]]` lists
+    /// the pair.
+    pub fn wetting_ratio(&self, a: usize, b: usize) -> f64 {
+        let (na, nb) = (&self.materials[a].name, &self.materials[b].name);
+        self.wetting
+            .iter()
+            .find(|w| {
+                w.materials.len() == 2
+                    && ((&w.materials[0] == na && &w.materials[1] == nb)
+                        || (&w.materials[0] == nb && &w.materials[1] == na))
+            })
+            .map_or(1.0, |w| w.ratio)
     }
 
     fn validate_blocks(&self, file: &str) -> Result<(), InputError> {

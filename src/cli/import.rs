@@ -3,7 +3,9 @@
 //! what is refused in them) are in [`crate::io::mph_implicit`].
 
 use super::report;
-use crate::case::{BlockKind, BlockSpec, Case, Coord, DomainSpec, MaterialSpec, SolverParams};
+use crate::case::{
+    BlockKind, BlockSpec, Case, Coord, DomainSpec, MaterialSpec, SolverParams, WettingSpec,
+};
 use crate::error::{InputError, MphError, RunError};
 use crate::io::atomic::write_atomic;
 use crate::io::mph_implicit::{
@@ -152,15 +154,60 @@ pub fn convert(
     let sigma = params.values("SurfaceTension")?.unwrap_or(vec![0.0; 4]);
     for &k in by_type.keys() {
         let s = sigma[k as usize];
-        if s != 0.0 {
-            return Err(params.err("SurfaceTension", format!("type {k} has surface tension {s}, but mph does not model surface tension (the attraction force); set it to 0 to run without it")));
+        if s < 0.0 {
+            return Err(params.err(
+                "SurfaceTension",
+                format!("type {k} has surface tension {s}: must be >= 0"),
+            ));
         }
     }
-    if params.values("RadiusRatioA")?.is_some() {
-        notes.push("RadiusRatioA: the attraction radius only acts through surface tension, which is 0: no effect".into());
+    let with_tension = by_type.keys().any(|&k| sigma[k as usize] > 0.0);
+    // The reference defaults: h_a = 3.5 l, every interaction ratio 1.
+    let ratio_a = params.scalar_or("RadiusRatioA", 3.5)?;
+    if !(ratio_a >= 1.0) {
+        return Err(params.err("RadiusRatioA", format!("must be >= 1, got {ratio_a}")));
     }
-    if (0..4).any(|k| params.has(&format!("InteractionRatio(Type{k})"))) {
-        notes.push("InteractionRatio(TypeN): only scales the attraction (surface tension), which is 0: no effect".into());
+    let mut ratio = [[1.0; 4]; 4];
+    for a in 0..4 {
+        let key = format!("InteractionRatio(Type{a})");
+        if let Some(v) = params.values(&key)? {
+            ratio[a].copy_from_slice(&v);
+        }
+    }
+    let types: Vec<usize> = by_type.keys().map(|&k| k as usize).collect();
+    let mut wetting = Vec::new();
+    for &a in &types {
+        let key = format!("InteractionRatio(Type{a})");
+        for &b in &types {
+            let r = ratio[a][b];
+            if !(0.0..=1.0).contains(&r) {
+                return Err(params.err(
+                    &key,
+                    format!("the ratio to type {b} is {r}: must be in [0, 1]"),
+                ));
+            }
+            if a == b && r != 1.0 {
+                return Err(params.err(&key, format!("the ratio of type {a} with itself is {r}: mph takes 1 (a material attracts its own kind fully)")));
+            }
+            if b > a && r != ratio[b][a] {
+                return Err(params.err(&key, format!("the ratio to type {b} is {r} but InteractionRatio(Type{b}) gives {} back: mph's [[wetting]] ratios are symmetric", ratio[b][a])));
+            }
+            if b > a && r != 1.0 {
+                wetting.push(WettingSpec {
+                    materials: vec![format!("type{a}"), format!("type{b}")],
+                    ratio: r,
+                });
+            }
+        }
+    }
+    if !with_tension {
+        if params.has("RadiusRatioA") {
+            notes.push("RadiusRatioA: the attraction radius only acts through surface tension, which is 0: no effect".into());
+        }
+        if !wetting.is_empty() {
+            notes.push("InteractionRatio(TypeN): only scales the attraction (surface tension), which is 0: no effect".into());
+        }
+        wetting.clear();
     }
     if params.has("OutputInterval") {
         notes.push("OutputInterval: the authors' text output; steps.csv has every step".into());
@@ -196,6 +243,7 @@ pub fn convert(
             shear_viscosity: mu[i],
             bulk_viscosity: lambda[i],
             bulk_modulus: kappa[i],
+            surface_tension: sigma[i],
         });
         let file = format!("{mname}.csv");
         let mut block = BlockSpec {
@@ -247,6 +295,8 @@ pub fn convert(
         pressure_radius_ratio: ratio_p,
         viscosity_radius_ratio: ratio_v,
         wall_layers: 4,
+        attraction_radius_ratio: if with_tension { ratio_a } else { 3.5 },
+        wetting,
         solver: SolverParams {
             method: crate::solver::Method::SaChebMgcg,
             ..SolverParams::default()

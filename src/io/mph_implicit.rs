@@ -13,10 +13,11 @@
 //! that start with `#`; a `#` later in a line ends it here too). CRLF line ends are read, and
 //! a repeated key takes its last value, as the reference reader does. Per-type keys have four values (types
 //! 0–3). Everything that would change the physics but that `mph` does not model is refused
-//! with a message naming the file, the line, the key and the value: non-zero `SurfaceTension`
-//! of a type present in the grid. `RadiusRatioA` (the attraction radius) and
-//! `InteractionRatio(TypeN)` (the type-pair factors of the attraction) only act through
-//! surface tension, so with zero coefficients they are accepted and have no effect.
+//! with a message naming the file, the line, the key and the value. `SurfaceTension` (per
+//! type), `RadiusRatioA` (the attraction radius, default 3.5) and `InteractionRatio(TypeN)`
+//! (the type-pair factors of the attraction, default 1) become the materials'
+//! `surface_tension`, `attraction_radius_ratio` and `[[wetting]]` (symmetric ratios only;
+//! with zero surface tension they have no effect).
 //! `OutputInterval` (the authors' text output) is accepted and ignored: `steps.csv` has every
 //! step.
 

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// Columns of `steps.csv`; the first eleven are the interface contract.
 pub const STEPS_HEADER: &str = "step,time,iterations,rel_residual,kinetic_energy,potential_energy,\
 elastic_energy,dissipated_energy,max_speed,front_x,step_seconds,neighbor_seconds,assembly_seconds,\
-setup_seconds,solve_seconds,energy_budget_residual,solver_fallback,converged";
+setup_seconds,solve_seconds,energy_budget_residual,solver_fallback,converged,surface_energy";
 
 /// `steps.csv`, one row per step, flushed after each row.
 pub struct StepsCsv {
@@ -99,7 +99,7 @@ impl StepsCsv {
         let t = &r.times;
         writeln!(
             self.file,
-            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{}",
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{:e}",
             r.step,
             r.time,
             r.solve.iterations,
@@ -117,7 +117,8 @@ impl StepsCsv {
             t.solve,
             budget_residual,
             u8::from(r.solve.fallback),
-            u8::from(converged)
+            u8::from(converged),
+            r.energies.surface
         )?;
         self.file.flush()
     }

@@ -9,7 +9,9 @@
 //! deterministic.
 
 use super::model::FluidIndex;
-use super::terms::{BulkViscosity, Dissipation, Elasticity, Gravity, Row, ShearViscosity, State};
+use super::terms::{
+    BulkViscosity, Dissipation, Elasticity, Gravity, Row, ShearViscosity, State, SurfaceTension,
+};
 use crate::linalg::block_csr::BlockCsr;
 use crate::neighbor::Neighbors;
 use crate::particles::Particles;
@@ -31,7 +33,9 @@ pub struct Assembly<const D: usize> {
 /// current.
 pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut Assembly<D>) {
     // The order of the terms within a row is part of the result's bits: inertia and gravity,
-    // K_μ, −C p, C Λ Cᵀ.
+    // K_μ, −C p, C Λ Cᵀ, then surface tension's force (explicit, from a per-particle buffer;
+    // absent without surface tension, which leaves the bits of b as they were).
+    let surface = SurfaceTension.fluid_force(s);
     assemble_rows(
         s,
         fluid,
@@ -49,6 +53,9 @@ pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut Asse
             ShearViscosity.add_to_row(s, row);
             subtract_known_pressure(s, row, p);
             BulkViscosity.add_to_row(s, row);
+            if let Some(f) = &surface {
+                vecd::axpy(&mut row.rhs, 1.0, &f[pi]);
+            }
         },
     );
 }

@@ -1,7 +1,7 @@
 //! Mechanical energies of docs/method.md §8 (J, or J/m in 2D): kinetic, and the potentials of
 //! [`super::terms`].
 
-use super::terms::{Elasticity, Gravity, Potential, State};
+use super::terms::{Elasticity, Gravity, Potential, State, SurfaceTension};
 use crate::vecd;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -13,11 +13,13 @@ pub struct Energies {
     pub potential: f64,
     /// E_el = Σ_all (κ/2) V max(ε, 0)², whose gradient is the κ part of f^p
     pub elastic: f64,
+    /// E_s of surface tension, walls' own terms included (zero without surface tension)
+    pub surface: f64,
 }
 
 impl Energies {
     pub fn mechanical(&self) -> f64 {
-        self.kinetic + self.potential + self.elastic
+        self.kinetic + self.potential + self.elastic + self.surface
     }
 }
 
@@ -37,5 +39,6 @@ pub fn energies<const D: usize>(s: &State<D>) -> Energies {
         kinetic,
         potential: Gravity.energy(s),
         elastic: Elasticity.energy(s),
+        surface: SurfaceTension.energy(s),
     }
 }

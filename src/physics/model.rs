@@ -1,5 +1,6 @@
 //! Constants of a run (kernels, materials, Δt, gravity) and the numbering of the unknowns.
 
+use super::terms::surface_tension::SurfaceModel;
 use crate::kernel::{reference_density, Kernel};
 use crate::particles::{Material, Particles};
 use crate::vecd::Vector;
@@ -22,6 +23,9 @@ pub struct Model<const D: usize> {
     /// Reference number density n0 (lattice sum of w(·, h_p)).
     pub n0: f64,
     pub materials: Vec<Material>,
+    /// Surface tension's attraction (kernels, coefficients, wetting ratios); `None` when no
+    /// material has surface tension, and then nothing of it is computed.
+    pub surface: Option<SurfaceModel>,
 }
 
 impl<const D: usize> Model<D> {
@@ -45,13 +49,35 @@ impl<const D: usize> Model<D> {
             kv,
             n0,
             materials,
+            surface: None,
         }
+    }
+
+    /// The model with surface tension (see [`SurfaceModel`]).
+    pub fn with_surface_tension(mut self, surface: SurfaceModel) -> Self {
+        self.surface = Some(surface);
+        self
     }
 
     /// Radius of the neighbour lists of fluid particles and width of the buckets:
     /// max(2 h_p, h_v), because the λ term couples particles two pressure radii apart.
+    /// With surface tension, also at least the attraction radius h_a.
     pub fn coupling_radius(&self) -> f64 {
-        (2.0 * self.kp.radius).max(self.kv.radius)
+        let rc = (2.0 * self.kp.radius).max(self.kv.radius);
+        match &self.surface {
+            Some(a) => rc.max(a.radius),
+            None => rc,
+        }
+    }
+
+    /// Radius of the neighbour lists of wall particles: h_p (strain, C, D), or with surface
+    /// tension the coupling radius, because a wall's attraction density sums every particle
+    /// within h_a, walls included.
+    pub fn wall_list_radius(&self) -> f64 {
+        match &self.surface {
+            Some(_) => self.coupling_radius(),
+            None => self.kp.radius,
+        }
     }
 
     /// The viscous prefactor 2(d + 2) of f^v.

@@ -16,11 +16,13 @@ pub mod bulk_viscosity;
 pub mod elasticity;
 pub mod gravity;
 pub mod shear_viscosity;
+pub mod surface_tension;
 
 pub use bulk_viscosity::BulkViscosity;
 pub use elasticity::Elasticity;
 pub use gravity::Gravity;
 pub use shear_viscosity::ShearViscosity;
+pub use surface_tension::{SurfaceModel, SurfaceTension};
 
 use super::model::{FluidIndex, Model, NOT_FLUID};
 use super::pairs::PairKernels;
@@ -74,8 +76,8 @@ pub trait Dissipation<const D: usize>: Sync {
 }
 
 /// Every potential of the scheme.
-pub fn potentials<const D: usize>() -> [&'static dyn Potential<D>; 2] {
-    [&Gravity, &Elasticity]
+pub fn potentials<const D: usize>() -> [&'static dyn Potential<D>; 3] {
+    [&Gravity, &Elasticity, &SurfaceTension]
 }
 
 /// Every dissipation of the scheme.
