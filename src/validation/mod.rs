@@ -4,12 +4,13 @@
 //! `out/validation/`; the committed `docs/validation/` only when asked with `--out`) and
 //! gives each row a PASS/FAIL verdict against its stated tolerance.
 //!
-//! Runs and measurements: `hydrostatic`, `channel`, `dam_break`, `drum` (with `analytic`
+//! Runs and measurements: `hydrostatic`, `channel`, `dam_break`, `drum`, `capillary` (with `analytic`
 //! and `measure`). Reporting: `families` (one module per `--case` family: rows with
 //! tolerances, CSV files, plots), `table` (rows, verdicts, table text), `output` (CSV and
 //! plot writing), `chart` (the plots), `suite` (selects families, writes the table).
 
 pub mod analytic;
+pub mod capillary;
 pub mod channel;
 pub mod chart;
 pub mod dam_break;

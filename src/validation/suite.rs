@@ -98,7 +98,8 @@ mod tests {
                 "energy",
                 "dam-break",
                 "gravity-current",
-                "drum"
+                "drum",
+                "capillary"
             ]
         );
     }
@@ -114,7 +115,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 8);
+        assert_eq!(names.len(), 9);
         assert_eq!(names[0], "drum");
     }
 }

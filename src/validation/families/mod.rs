@@ -3,6 +3,7 @@
 //! results into table rows with their tolerances, and writes its own CSV files and plots.
 //! The suite (`validation::suite`) only picks families by name and writes the table.
 
+mod capillary;
 mod channel;
 mod dam_break;
 mod drum;
@@ -41,5 +42,6 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(dam_break::DamBreakConvergence),
         Box::new(gravity_current::GravityCurrent),
         Box::new(drum::Drum),
+        Box::new(capillary::Capillary),
     ]
 }
