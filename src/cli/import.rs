@@ -164,7 +164,7 @@ pub fn convert(
     let with_tension = by_type.keys().any(|&k| sigma[k as usize] > 0.0);
     // The reference defaults: h_a = 3.5 l, every interaction ratio 1.
     let ratio_a = params.scalar_or("RadiusRatioA", 3.5)?;
-    if !(ratio_a >= 1.0) {
+    if ratio_a < 1.0 {
         return Err(params.err("RadiusRatioA", format!("must be >= 1, got {ratio_a}")));
     }
     let mut ratio = [[1.0; 4]; 4];
