@@ -127,6 +127,9 @@ fn solver_failure_stops_with_the_last_good_state_and_a_checkpoint_that_restarts(
     let _ = std::fs::remove_dir_all(&clean);
 }
 
+/// The column of `converged` in steps.csv (`surface_energy` follows it).
+const CONVERGED: usize = 17;
+
 #[test]
 fn solver_failure_can_continue_and_is_recorded_in_steps_csv() {
     let out = temp_dir("solver-continue");
@@ -150,7 +153,7 @@ fn solver_failure_can_continue_and_is_recorded_in_steps_csv() {
     assert!(lines
         .next()
         .unwrap()
-        .ends_with(",solver_fallback,converged"));
+        .ends_with(",solver_fallback,converged,surface_energy"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 5);
     for r in &rows {
@@ -159,7 +162,7 @@ fn solver_failure_can_continue_and_is_recorded_in_steps_csv() {
             r[3].parse::<f64>().unwrap() > 1e-6,
             "residual above tolerance"
         );
-        assert_eq!(*r.last().unwrap(), "0", "converged = 0");
+        assert_eq!(r[CONVERGED], "0", "converged = 0");
     }
     assert_eq!(summary(&out)["unconverged_steps"], 5);
     // A converged run says 1.
@@ -167,7 +170,10 @@ fn solver_failure_can_continue_and_is_recorded_in_steps_csv() {
     let o = run_small(&ok, &["--set", "end_time=0.004"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(ok.join("steps.csv")).unwrap();
-    assert!(text.lines().skip(1).all(|l| l.ends_with(",1")));
+    assert!(text
+        .lines()
+        .skip(1)
+        .all(|l| l.split(',').nth(CONVERGED) == Some("1")));
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&ok);
 }

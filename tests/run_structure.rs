@@ -85,7 +85,11 @@ fn neighbour_failure_stops_even_with_continue_on_solver_failure() {
     let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
     let rows: Vec<&str> = steps.lines().skip(1).collect();
     assert!(!rows.is_empty() && rows.len() < 20, "{steps}");
-    assert!(rows.iter().all(|r| r.ends_with(",1")), "{steps}");
+    // `converged` (column 17) is 1 on every row.
+    assert!(
+        rows.iter().all(|r| r.split(',').nth(17) == Some("1")),
+        "{steps}"
+    );
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
     assert!(summary.contains("\"unconverged_steps\": 0"), "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -125,11 +129,19 @@ fn version_2_checkpoint_restarts_to_the_same_result() {
     assert!(o.status.success(), "{}", stderr(&o));
     let got = std::fs::read_to_string(out.join("steps.csv")).unwrap();
     let want = std::fs::read_to_string(fixture("expected_steps.csv")).unwrap();
-    let got = without_timings(&got);
+    let mut got = without_timings(&got);
     let want: Vec<Vec<String>> = want
         .lines()
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect();
+    // The fixture predates the last column, `surface_energy`: zero here (no surface tension).
+    for (k, row) in got.iter_mut().enumerate() {
+        let last = row.pop();
+        assert_eq!(
+            last.as_deref(),
+            Some(if k == 0 { "surface_energy" } else { "0e0" })
+        );
+    }
     assert_eq!(got, want);
     let _ = std::fs::remove_dir_all(&out);
 }
