@@ -151,15 +151,27 @@ fn bad_import_input_is_refused_with_a_clear_message() {
     let data = std::fs::read_to_string(DATA).unwrap();
     let cases: Vec<(String, String, &[&str])> = vec![
         (
-            data.replace("SurfaceTension      0.0", "SurfaceTension      0.07"),
+            data.replace("SurfaceTension      0.0", "SurfaceTension      -0.07"),
             GOOD_GRID.into(),
-            &[
-                "p.data",
-                "SurfaceTension",
-                "line 18",
-                "type 0",
-                "surface tension",
-            ],
+            &["p.data", "SurfaceTension", "line 18", "type 0", ">= 0"],
+        ),
+        (
+            data.replace("SurfaceTension      0.0 ", "SurfaceTension      0.07")
+                .replace(
+                    "InteractionRatio(Type0) 1.0 1.0 1.0",
+                    "InteractionRatio(Type0) 1.0 1.0 1.5",
+                ),
+            GOOD_GRID.into(),
+            &["p.data", "InteractionRatio(Type0)", "type 2", "[0, 1]"],
+        ),
+        (
+            data.replace("SurfaceTension      0.0 ", "SurfaceTension      0.07")
+                .replace(
+                    "InteractionRatio(Type0) 1.0 1.0 1.0",
+                    "InteractionRatio(Type0) 1.0 1.0 0.5",
+                ),
+            GOOD_GRID.into(),
+            &["p.data", "InteractionRatio(Type0)", "symmetric"],
         ),
         (
             data.clone(),
@@ -304,4 +316,159 @@ fn import_and_export_grid_on_the_command_line() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("Foo"));
+}
+
+// A 2D state exported to `.grid` has a positive width on every axis (the reference 2D code
+// divides its z-range into cells): x, y from the domain, z one spacing centred on the
+// particles' layer at z = 0.
+#[test]
+fn exported_2d_grid_has_a_positive_width_on_every_axis() {
+    let dir = temp_dir("zrange");
+    let grid = export_grid(&ExportOptions {
+        input: PathBuf::from("cases/dam_break_2d.toml"),
+        overrides: NATIVE_SET.iter().take(3).map(|s| s.to_string()).collect(),
+        out: dir.join("a.grid"),
+        ..Default::default()
+    })
+    .expect("export");
+    let parsed = parse_grid(
+        &std::fs::read_to_string(dir.join("a.grid")).unwrap(),
+        "a.grid",
+    )
+    .expect("parse");
+    assert_eq!(parsed.dimension(), 2);
+    for (k, [lo, hi]) in parsed.bounds.iter().enumerate() {
+        assert!(hi - lo > 0.0, "axis {k}: [{lo}, {hi}]");
+        assert!(
+            parsed
+                .particles
+                .iter()
+                .all(|p| p.x[k] >= *lo && p.x[k] < *hi),
+            "axis {k}: a particle outside [{lo}, {hi})"
+        );
+    }
+    assert_eq!(parsed.bounds[2], [-0.5 * grid.spacing, 0.5 * grid.spacing]);
+    // The same holds without a [domain] (bounds from the particles' bounding box).
+    let grid = export_grid(&ExportOptions {
+        input: PathBuf::from("cases/dam_break_2d.toml"),
+        overrides: vec!["spacing=4e-3".into()],
+        out: dir.join("b.grid"),
+        ..Default::default()
+    })
+    .expect("export without a domain");
+    assert!(
+        grid.bounds.iter().all(|[lo, hi]| hi > lo),
+        "{:?}",
+        grid.bounds
+    );
+}
+
+// `.data` files as the reference reader takes them: CRLF line ends, `#` comment lines, and a
+// repeated key whose last value counts (with a note saying so).
+#[test]
+fn data_files_with_crlf_comments_and_repeated_keys_import() {
+    let data = std::fs::read_to_string(DATA).unwrap();
+    let crlf = format!(
+        "# a comment line\r\n{}\r\n#Dt 0.5\r\nDt 0.001\r\n",
+        data.lines().collect::<Vec<_>>().join("\r\n")
+    );
+    assert!(crlf.contains("\r\n") && crlf.matches("Dt").count() == 3);
+    let dir = temp_dir("crlf");
+    std::fs::write(dir.join("p.data"), &crlf).unwrap();
+    let summary = import(&dir.join("p.data"), Path::new(GRID), &dir.join("out")).expect("import");
+    let case = load_case(&summary.case_path, &[]).expect("load");
+    // The later `Dt 0.001` wins over the file's `Dt 0.002`; the commented `#Dt 0.5` is skipped.
+    assert_eq!(case.time_step, 0.001);
+    assert_eq!(case.end_time, 0.2);
+    assert_eq!(case.materials[0].shear_viscosity, 10.0);
+    assert_eq!(case.gravity, vec![0.0, -10.0]);
+    assert!(
+        summary
+            .notes
+            .iter()
+            .any(|n| n.contains("Dt") && n.contains("last")),
+        "{:?}",
+        summary.notes
+    );
+    // Apart from Dt, the CRLF file gives the same case as the LF one.
+    let lf = import(Path::new(DATA), Path::new(GRID), &dir.join("lf")).expect("import");
+    let mut reference = load_case(&lf.case_path, &[]).expect("load");
+    reference.time_step = 0.001;
+    reference.name = case.name.clone();
+    let strip = |c: &mph::case::Case| {
+        let mut c = c.clone();
+        for b in &mut c.blocks {
+            b.file = b
+                .file
+                .as_ref()
+                .map(|f| f.rsplit('/').next().unwrap().to_string());
+        }
+        c
+    };
+    assert_eq!(strip(&case), strip(&reference));
+}
+
+// `SurfaceTension`, `RadiusRatioA` and `InteractionRatio(TypeN)` map to the materials'
+// `surface_tension`, `attraction_radius_ratio` and `[[wetting]]` (pairs with a ratio below 1);
+// without them the reference defaults (3.5, ratios 1) hold.
+#[test]
+fn surface_tension_keys_are_imported() {
+    let data = std::fs::read_to_string(DATA).unwrap();
+    let dir = temp_dir("sigma");
+    let with = data
+        .replace(
+            "SurfaceTension      0.0    0.0    0.0",
+            "SurfaceTension      0.07   0.0    0.05",
+        )
+        .replace("RadiusRatioA        3.5", "RadiusRatioA        3.0")
+        .replace(
+            "InteractionRatio(Type0) 1.0 1.0 1.0",
+            "InteractionRatio(Type0) 1.0 1.0 0.4",
+        )
+        .replace(
+            "InteractionRatio(Type2) 1.0 1.0 1.0",
+            "InteractionRatio(Type2) 0.4 1.0 1.0",
+        );
+    std::fs::write(dir.join("p.data"), &with).unwrap();
+    let s = import(&dir.join("p.data"), Path::new(GRID), &dir.join("out")).expect("import");
+    let case = load_case(&s.case_path, &[]).expect("load");
+    let sigma: Vec<(String, f64)> = case
+        .materials
+        .iter()
+        .map(|m| (m.name.clone(), m.surface_tension))
+        .collect();
+    assert_eq!(
+        sigma,
+        vec![("type0".to_string(), 0.07), ("type2".to_string(), 0.05)]
+    );
+    assert_eq!(case.attraction_radius_ratio, 3.0);
+    assert_eq!(case.wetting.len(), 1);
+    assert_eq!(case.wetting[0].materials, vec!["type0", "type2"]);
+    assert_eq!(case.wetting[0].ratio, 0.4);
+    assert_eq!(case.wetting_ratio(0, 1), 0.4);
+    // The imported case builds, with surface tension on.
+    let sim = mph::setup::build_simulation::<2>(&case, "p").expect("build");
+    let a = sim.model.surface.as_ref().expect("surface tension on");
+    assert!((a.radius - 3.0 * case.spacing).abs() < 1e-15);
+
+    // Zero tension everywhere: the attraction keys have no effect and say so.
+    let off = data
+        .replace(
+            "InteractionRatio(Type0) 1.0 1.0 1.0",
+            "InteractionRatio(Type0) 1.0 1.0 0.4",
+        )
+        .replace(
+            "InteractionRatio(Type2) 1.0 1.0 1.0",
+            "InteractionRatio(Type2) 0.4 1.0 1.0",
+        );
+    std::fs::write(dir.join("q.data"), &off).unwrap();
+    let s = import(&dir.join("q.data"), Path::new(GRID), &dir.join("off")).expect("import");
+    let case = load_case(&s.case_path, &[]).expect("load");
+    assert!(case.wetting.is_empty() && case.materials.iter().all(|m| m.surface_tension == 0.0));
+    assert_eq!(case.attraction_radius_ratio, 3.5);
+    assert!(
+        s.notes.iter().any(|n| n.contains("InteractionRatio")),
+        "{:?}",
+        s.notes
+    );
 }
