@@ -247,6 +247,24 @@ impl<const D: usize> Grid<D> {
             f(self.linear(&cc));
         }
     }
+
+    /// The cells of the 3^D block around cell `c` (wrapping periodic axes) in increasing
+    /// linear order, and how many there are. Cells hold consecutive particles, so visiting
+    /// them in this order meets the particles in increasing index: the lists come out sorted
+    /// with no sort. (A periodic axis has at least 3 cells, so no cell appears twice.)
+    pub fn adjacent_cells(&self, c: &[usize; D]) -> ([usize; 27], usize) {
+        let mut cells = [0usize; 27];
+        let mut len = 0;
+        self.for_each_adjacent_cell(c, |cell| {
+            cells[len] = cell;
+            len += 1;
+        });
+        // Only a wrapped periodic axis breaks the order.
+        if !cells[..len].is_sorted() {
+            cells[..len].sort_unstable();
+        }
+        (cells, len)
+    }
 }
 
 fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool; D]) {
@@ -270,6 +288,13 @@ fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool
 
 /// CSR neighbour lists: for particle i, entries `start[i]..start[i + 1]`: first those with
 /// r < h_p, then the rest, each part in increasing j.
+///
+/// Built in place in two passes over the particles: one counts each particle's entries
+/// (and those within h_p), a prefix sum turns the counts into `start`, and the second writes
+/// each particle's entries straight into its final slice. Searching twice costs less than
+/// what it replaces: per-chunk entry buffers (36 bytes an entry in 3D, kept between steps
+/// at their high-water mark) and the copy out of them; the lists now hold no storage but
+/// their own (see [`fit_length`]).
 #[derive(Debug, Clone, Default)]
 pub struct Neighbors<const D: usize> {
     pub start: Vec<usize>,
@@ -281,27 +306,109 @@ pub struct Neighbors<const D: usize> {
     pub e: Vec<Vector<D>>,
     /// The first `n_pressure[i]` entries of i's list have r < h_p.
     pub n_pressure: Vec<u32>,
-    /// Per-chunk lists of the last build, kept so that rebuilding allocates nothing once
-    /// the lists have reached their size.
-    chunks: Vec<ChunkLists<D>>,
 }
 
-/// The lists of one chunk of particles while they are built.
-#[derive(Debug, Clone, Default)]
-struct ChunkLists<const D: usize> {
-    counts: Vec<u32>,
-    npress: Vec<u32>,
-    entries: Vec<Entry<D>>,
-    near: Vec<Entry<D>>,
-    far: Vec<Entry<D>>,
+/// Particles per parallel task of both passes. Each particle's list depends on nothing but
+/// the positions, so the split only balances the threads; it does not change a bit.
+const CHUNK: usize = 512;
+
+/// Spare capacity taken when a list array must grow: 1/64 (1.6 %) of the new length, so
+/// that a count creeping up from step to step reallocates rarely, where `Vec`'s own growth
+/// would double the array.
+const GROWTH_DIVISOR: usize = 64;
+
+/// Sets `v` to `len` elements whose values the caller overwrites. The storage is kept when
+/// it is large enough; otherwise it is replaced (the old one freed first: its contents are
+/// not needed) by one of exactly `len` the first time, `len` plus [`GROWTH_DIVISOR`] spare
+/// after, so the capacity stays within 1.6 % of the largest length ever asked for.
+fn fit_length<T: Copy>(v: &mut Vec<T>, len: usize, fill: T) {
+    if len > v.capacity() {
+        // The first build allocates exactly; only a list that has grown takes spare room.
+        let spare = if v.capacity() == 0 {
+            0
+        } else {
+            len / GROWTH_DIVISOR
+        };
+        *v = Vec::new();
+        v.reserve_exact(len + spare);
+    }
+    v.resize(len, fill);
 }
 
-/// One neighbour entry, used while building a list.
-#[derive(Debug, Clone, Copy)]
-struct Entry<const D: usize> {
-    j: u32,
-    r: f64,
-    e: Vector<D>,
+/// What both passes search with: the one place that decides whether j is a neighbour of i
+/// and on which side of h_p it lies, so that the fill pass finds exactly what the counting
+/// pass counted.
+struct Search<'a, const D: usize> {
+    grid: &'a Grid<D>,
+    x: &'a [Vector<D>],
+    /// The domain if it has a periodic axis (minimum image), else plain differences.
+    periodic: Option<&'a Domain<D>>,
+    pressure_radius: f64,
+}
+
+impl<const D: usize> Search<'_, D> {
+    /// Calls `f(j, d, r, near)` for every j ≠ i with 0 < r_ij < `cutoff`, in increasing j:
+    /// d = x_j − x_i (minimum image), near = r < h_p.
+    #[inline]
+    fn for_each_neighbour(
+        &self,
+        i: usize,
+        cutoff: f64,
+        mut f: impl FnMut(usize, &Vector<D>, f64, bool),
+    ) {
+        let (grid, x) = (self.grid, self.x);
+        let rc2 = cutoff * cutoff;
+        let xi = &x[i];
+        let (cells, n_cells) = grid.adjacent_cells(&grid.coords(grid.cell_of[i] as usize));
+        for &cell in &cells[..n_cells] {
+            for j in grid.cell_start[cell]..grid.cell_start[cell + 1] {
+                if j == i {
+                    continue;
+                }
+                let d = match self.periodic {
+                    Some(domain) => domain.separation(xi, &x[j]),
+                    None => std::array::from_fn(|k| x[j][k] - xi[k]),
+                };
+                let r2: f64 = d.iter().map(|v| v * v).sum();
+                if r2 < rc2 && r2 > 0.0 {
+                    let r = r2.sqrt();
+                    f(j, &d, r, r < self.pressure_radius);
+                }
+            }
+        }
+    }
+
+    /// Entries of particle i: (all, those within h_p).
+    fn count(&self, i: usize, cutoff: f64) -> (usize, usize) {
+        let (mut all, mut near) = (0, 0);
+        self.for_each_neighbour(i, cutoff, |_, _, _, is_near| {
+            all += 1;
+            near += usize::from(is_near);
+        });
+        (all, near)
+    }
+
+    /// Writes particle i's entries into its slices (of the length counted): the `n_near`
+    /// within h_p first, then the others, each part in the increasing j of the search.
+    fn fill(
+        &self,
+        i: usize,
+        cutoff: f64,
+        n_near: usize,
+        j_out: &mut [u32],
+        r_out: &mut [f64],
+        e_out: &mut [Vector<D>],
+    ) {
+        let (mut near, mut far) = (0, n_near);
+        self.for_each_neighbour(i, cutoff, |j, d, r, is_near| {
+            let slot = if is_near { &mut near } else { &mut far };
+            j_out[*slot] = j as u32;
+            r_out[*slot] = r;
+            e_out[*slot] = std::array::from_fn(|k| d[k] / r);
+            *slot += 1;
+        });
+        debug_assert_eq!((near, far), (n_near, j_out.len()), "particle {i}: recount");
+    }
 }
 
 impl<const D: usize> Neighbors<D> {
@@ -318,7 +425,8 @@ impl<const D: usize> Neighbors<D> {
     }
 
     /// Finds, for every particle, the others closer than `cutoff(i)` (particles already in
-    /// cell order in `grid`), and marks which are closer than `pressure_radius`.
+    /// cell order in `grid`), and marks which are closer than `pressure_radius`. Reuses the
+    /// storage of the previous build.
     pub fn build(
         &mut self,
         grid: &Grid<D>,
@@ -328,103 +436,67 @@ impl<const D: usize> Neighbors<D> {
         pressure_radius: f64,
     ) {
         let n = x.len();
-        let separation = |a: &Vector<D>, b: &Vector<D>| -> Vector<D> {
-            match domain {
-                Some(d) if d.any_periodic() => d.separation(a, b),
-                _ => std::array::from_fn(|k| b[k] - a[k]),
-            }
+        let search = Search {
+            grid,
+            x,
+            periodic: domain.filter(|d| d.any_periodic()),
+            pressure_radius,
         };
-        // Each chunk of particles builds its lists locally; concatenating the chunks in order
-        // makes the result independent of scheduling.
-        const CHUNK: usize = 2048;
-        let n_chunks = n.div_ceil(CHUNK);
-        if self.chunks.len() < n_chunks {
-            self.chunks.resize_with(n_chunks, ChunkLists::default);
-        }
-        self.chunks[..n_chunks]
-            .par_iter_mut()
+
+        // Pass 1: each particle's counts, the total in start[i + 1].
+        fit_length(&mut self.start, n + 1, 0);
+        fit_length(&mut self.n_pressure, n, 0);
+        self.start[0] = 0;
+        self.start[1..]
+            .par_chunks_mut(CHUNK)
+            .zip(self.n_pressure.par_chunks_mut(CHUNK))
             .enumerate()
-            .for_each(|(c, buf)| {
-                let lo = c * CHUNK;
-                let hi = (lo + CHUNK).min(n);
-                let ChunkLists {
-                    counts,
-                    npress,
-                    entries,
-                    near,
-                    far,
-                } = buf;
-                counts.clear();
-                npress.clear();
-                entries.clear();
-                for i in lo..hi {
-                    near.clear();
-                    far.clear();
-                    let rc = cutoff(i);
-                    let rc2 = rc * rc;
-                    let xi = &x[i];
-                    let ci = grid.coords(grid.cell_of[i] as usize);
-                    grid.for_each_adjacent_cell(&ci, |cell| {
-                        for j in grid.cell_start[cell]..grid.cell_start[cell + 1] {
-                            if j == i {
-                                continue;
-                            }
-                            let d = separation(xi, &x[j]);
-                            let r2: f64 = d.iter().map(|v| v * v).sum();
-                            if r2 < rc2 && r2 > 0.0 {
-                                let r = r2.sqrt();
-                                let entry = Entry {
-                                    j: j as u32,
-                                    r,
-                                    e: std::array::from_fn(|k| d[k] / r),
-                                };
-                                if r < pressure_radius {
-                                    near.push(entry);
-                                } else {
-                                    far.push(entry);
-                                }
-                            }
-                        }
-                    });
-                    // Cells are visited in increasing order and hold consecutive particles,
-                    // so both parts are already in increasing j unless a periodic axis
-                    // wrapped the stencil.
-                    for part in [&mut *near, &mut *far] {
-                        if !part.is_sorted_by_key(|e| e.j) {
-                            part.sort_unstable_by_key(|e| e.j);
-                        }
-                    }
-                    counts.push((near.len() + far.len()) as u32);
-                    npress.push(near.len() as u32);
-                    entries.extend_from_slice(near);
-                    entries.extend_from_slice(far);
+            .for_each(|(c, (all, near))| {
+                for (k, (all, near)) in all.iter_mut().zip(near).enumerate() {
+                    let i = c * CHUNK + k;
+                    let (a, p) = search.count(i, cutoff(i));
+                    *all = a;
+                    *near = p as u32;
                 }
             });
-        let chunks = &self.chunks[..n_chunks];
-
-        self.start.clear();
-        self.start.reserve(n + 1);
-        self.start.push(0);
-        self.n_pressure.clear();
-        self.j.clear();
-        self.r.clear();
-        self.e.clear();
-        for ChunkLists {
-            counts,
-            npress,
-            entries,
-            ..
-        } in chunks
-        {
-            for &c in counts {
-                let last = *self.start.last().unwrap_or(&0);
-                self.start.push(last + c as usize);
-            }
-            self.n_pressure.extend_from_slice(npress);
-            self.j.extend(entries.iter().map(|e| e.j));
-            self.r.extend(entries.iter().map(|e| e.r));
-            self.e.extend(entries.iter().map(|e| e.e));
+        for i in 0..n {
+            self.start[i + 1] += self.start[i];
         }
+        let entries = self.start[n];
+
+        // Pass 2: every chunk of particles writes its entries into its own part of the
+        // arrays (disjoint slices, cut in order).
+        fit_length(&mut self.j, entries, 0);
+        fit_length(&mut self.r, entries, 0.0);
+        fit_length(&mut self.e, entries, [0.0; D]);
+        let start = &self.start;
+        let n_pressure = &self.n_pressure;
+        let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
+        let (mut j_rest, mut r_rest, mut e_rest) =
+            (&mut self.j[..], &mut self.r[..], &mut self.e[..]);
+        for lo in (0..n).step_by(CHUNK) {
+            let hi = (lo + CHUNK).min(n);
+            let len = start[hi] - start[lo];
+            let (j, jt) = std::mem::take(&mut j_rest).split_at_mut(len);
+            let (r, rt) = std::mem::take(&mut r_rest).split_at_mut(len);
+            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(len);
+            (j_rest, r_rest, e_rest) = (jt, rt, et);
+            parts.push((lo..hi, j, r, e));
+        }
+        parts.into_par_iter().for_each(|(particles, j, r, e)| {
+            let base = start[particles.start];
+            for i in particles {
+                let slice = start[i] - base..start[i + 1] - base;
+                search.fill(
+                    i,
+                    cutoff(i),
+                    n_pressure[i] as usize,
+                    &mut j[slice.clone()],
+                    &mut r[slice.clone()],
+                    &mut e[slice],
+                );
+            }
+        });
     }
 }
 
@@ -437,21 +509,10 @@ impl<const D: usize> Grid<D> {
 }
 
 impl<const D: usize> Neighbors<D> {
-    /// Heap bytes of the lists and of the per-chunk build buffers kept for the next build.
+    /// Heap bytes of the lists (all the storage they keep).
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        let chunks: usize = self
-            .chunks
-            .iter()
-            .map(|c| b(&c.counts) + b(&c.npress) + b(&c.entries) + b(&c.near) + b(&c.far))
-            .sum();
-        b(&self.start)
-            + b(&self.j)
-            + b(&self.r)
-            + b(&self.e)
-            + b(&self.n_pressure)
-            + chunks
-            + b(&self.chunks)
+        b(&self.start) + b(&self.j) + b(&self.r) + b(&self.e) + b(&self.n_pressure)
     }
 }
 
