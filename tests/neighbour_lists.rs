@@ -149,13 +149,12 @@ fn lists_match_brute_force_in_3d_with_walls_and_a_periodic_axis() {
         across > 1000,
         "only {across} pairs across the periodic boundary"
     );
-    for i in 0..x.len() {
+    for (i, &is_wall) in wall.iter().enumerate() {
         let far = nbrs.range(i).len() - nbrs.n_pressure[i] as usize;
         assert_eq!(
-            wall[i],
+            is_wall,
             far == 0,
-            "particle {i}: wall {} with {far} pairs beyond h_p",
-            wall[i]
+            "particle {i}: wall {is_wall} with {far} pairs beyond h_p"
         );
     }
 }
