@@ -17,7 +17,7 @@ pub struct MemoryUse {
     /// Particle state, background cells, fluid row numbering (and, in a run, the copy of
     /// the state kept to fall back to when a step fails).
     pub particles: f64,
-    /// Neighbour lists and the per-chunk buffers they are built in.
+    /// Neighbour lists and the per-entry kernel values computed from them.
     pub neighbours: f64,
     /// The system: A (full block CSR), its upper-triangle copy for the solve, b, and the
     /// per-particle and per-edge assembly arrays.
@@ -127,9 +127,14 @@ pub mod per {
     /// id, strain, pressure) to fall back to on a failed step, per particle: counted from
     /// the field sizes (5·8·D + 25 bytes; the copy is allocated at its exact length).
     pub const SNAPSHOT: [f64; 2] = [105.0, 145.0];
-    /// Neighbour lists with their build buffers, per list entry (a fluid particle lists
-    /// its lattice neighbours within the coupling radius, a wall particle those within h_p).
-    pub const NEIGHBOUR_ENTRY: [f64; 2] = [91.0, 111.0];
+    /// Neighbour lists and their per-entry kernel values, per list entry (a fluid particle
+    /// lists its lattice neighbours within the coupling radius, a wall particle those
+    /// within h_p): 36 B (3D; 28 B in 2D) of list and 16 B of kernel values per entry
+    /// actually listed, fewer near free surfaces than the lattice count, so the measured
+    /// bytes per lattice entry are below that (2D: 44.3 at l = 1.25e-4, 43.8 at 2.5e-4;
+    /// 3D: 48.6 at l = 5e-4, 45.7 at 1e-3; `mph bench` after 2–3 steps measured the same
+    /// as the lists of the first step where run, 5e-4 is from the first step's lists).
+    pub const NEIGHBOUR_ENTRY: [f64; 2] = [44.3, 48.6];
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];

@@ -248,17 +248,59 @@ impl<const D: usize> Grid<D> {
         }
     }
 
-    /// The cells of the 3^D block around cell `c` (wrapping periodic axes) in increasing
-    /// linear order, and how many there are. Cells hold consecutive particles, so visiting
-    /// them in this order meets the particles in increasing index: the lists come out sorted
-    /// with no sort. (A periodic axis has at least 3 cells, so no cell appears twice.)
-    pub fn adjacent_cells(&self, c: &[usize; D]) -> ([usize; 27], usize) {
+    /// The cells of the 3^D block around `x`'s cell `c` (wrapping periodic axes) that can
+    /// hold a particle within `cutoff` of `x`, in increasing linear order, and how many there
+    /// are. Cells hold consecutive particles, so visiting them in this order meets the
+    /// particles in increasing index: the lists come out sorted with no sort. (A periodic
+    /// axis has at least 3 cells, so no cell appears twice.)
+    ///
+    /// A cell is left out when the box of the cell is farther than `cutoff` from `x`: a wall
+    /// particle's h_p ball, half a cell wide, reaches 8 of the 27 cells in 3D. The test
+    /// keeps a relative margin of 1e-6 on the squared distance, far above the round-off of
+    /// the cell bounds and of the distances, so a left-out cell never holds a particle the
+    /// full block would have listed: the lists are the same, bit for bit.
+    pub fn adjacent_cells(
+        &self,
+        c: &[usize; D],
+        x: &Vector<D>,
+        cutoff: f64,
+    ) -> ([usize; 27], usize) {
+        // Squared distance from x to the lower and to the upper neighbour cell along each
+        // axis (the faces of its own cell; clamped: a particle outside the grid is nearer
+        // than its cell's face on that side).
+        let gap2: [[f64; 2]; D] = std::array::from_fn(|k| {
+            let lo = self.origin[k] + c[k] as f64 * self.width[k];
+            let hi = self.origin[k] + (c[k] + 1) as f64 * self.width[k];
+            [(x[k] - lo).max(0.0).powi(2), (hi - x[k]).max(0.0).powi(2)]
+        });
+        let reach2 = cutoff * cutoff * (1.0 + 1e-6);
         let mut cells = [0usize; 27];
         let mut len = 0;
-        self.for_each_adjacent_cell(c, |cell| {
-            cells[len] = cell;
-            len += 1;
-        });
+        'block: for t in 0..3usize.pow(D as u32) {
+            let (mut rem, mut d2) = (t, 0.0);
+            let mut cc = [0usize; D];
+            for k in 0..D {
+                let v = c[k] as i64 + (rem % 3) as i64 - 1;
+                d2 += match rem % 3 {
+                    0 => gap2[k][0],
+                    2 => gap2[k][1],
+                    _ => 0.0,
+                };
+                rem /= 3;
+                let dim = self.dims[k] as i64;
+                cc[k] = if self.periodic[k] {
+                    v.rem_euclid(dim) as usize
+                } else if v < 0 || v >= dim {
+                    continue 'block;
+                } else {
+                    v as usize
+                };
+            }
+            if d2 < reach2 {
+                cells[len] = self.linear(&cc);
+                len += 1;
+            }
+        }
         // Only a wrapped periodic axis breaks the order.
         if !cells[..len].is_sorted() {
             cells[..len].sort_unstable();
@@ -359,7 +401,8 @@ impl<const D: usize> Search<'_, D> {
         let (grid, x) = (self.grid, self.x);
         let rc2 = cutoff * cutoff;
         let xi = &x[i];
-        let (cells, n_cells) = grid.adjacent_cells(&grid.coords(grid.cell_of[i] as usize));
+        let ci = grid.coords(grid.cell_of[i] as usize);
+        let (cells, n_cells) = grid.adjacent_cells(&ci, xi, cutoff);
         for &cell in &cells[..n_cells] {
             for j in grid.cell_start[cell]..grid.cell_start[cell + 1] {
                 if j == i {

@@ -223,3 +223,50 @@ fn a_rebuild_overwrites_the_old_lists_and_keeps_only_what_the_largest_needs() {
         "entries per build: {entries:?}"
     );
 }
+
+#[test]
+fn a_search_within_h_p_visits_only_the_cells_its_ball_reaches() {
+    // Cells are as wide as the coupling radius, 2 h_p: an h_p ball reaches one neighbour
+    // cell per axis (2^3 = 8 cells of 27), a coupling-radius ball at most all 27, and each
+    // cell left out holds no particle within the cutoff (the brute-force tests check the
+    // lists themselves).
+    let (mut x, mut wall, domain) = dam_in_a_periodic_slab(1.0);
+    let mut nbrs = Neighbors::default();
+    build(&mut x, &mut wall, Some(&domain), &mut nbrs);
+    // The grid of the sorted particles: they stay in order.
+    let mut grid = Grid::default();
+    let order = grid.build(&x, RC, Some(&domain)).expect("grid").to_vec();
+    assert!(
+        order.iter().enumerate().all(|(i, &o)| o as usize == i),
+        "already sorted"
+    );
+    let (mut visited_hp, mut visited_rc) = (0, 0);
+    for (i, xi) in x.iter().enumerate() {
+        let c = grid.coords(grid.cell_of[i] as usize);
+        for (cutoff, visited) in [(HP, &mut visited_hp), (RC, &mut visited_rc)] {
+            let (cells, n) = grid.adjacent_cells(&c, xi, cutoff);
+            *visited += n;
+            if cutoff == HP {
+                assert!(n <= 8, "particle {i}: {n} cells within h_p");
+            }
+            for cell in 0..grid.cell_count() {
+                if cells[..n].contains(&cell) {
+                    continue;
+                }
+                let members = grid.cell_start[cell]..grid.cell_start[cell + 1];
+                for (j, xj) in x[members.clone()].iter().enumerate() {
+                    let j = members.start + j;
+                    let d = domain.separation(xi, xj);
+                    let r = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    assert!(r >= cutoff, "particle {i}: {j} at {r} in a cell left out");
+                }
+            }
+        }
+    }
+    // The h_p searches visit far fewer cells (the point of leaving cells out): 8 or fewer
+    // against 27 less the corners and edges a coupling-radius ball misses.
+    assert!(
+        2 * visited_hp < visited_rc,
+        "cells visited: {visited_hp} within h_p, {visited_rc} within the coupling radius"
+    );
+}
