@@ -4,6 +4,7 @@
 use crate::error::{RunError, StepError};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::CgError;
+use crate::multigrid::CoarseModes;
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
 use crate::physics::energy::{energies, Energies};
@@ -100,6 +101,8 @@ pub struct Simulation<const D: usize> {
     /// Cell and stable id of each block row, handed to the solver (reused every step).
     row_cells: Vec<[u32; D]>,
     row_ids: Vec<u32>,
+    /// Position of each block row, handed to the solver when its coarse modes are affine.
+    row_positions: Vec<[f64; D]>,
 }
 
 impl<const D: usize> Simulation<D> {
@@ -131,6 +134,7 @@ impl<const D: usize> Simulation<D> {
             last_x: Vec::new(),
             row_cells: Vec::new(),
             row_ids: Vec::new(),
+            row_positions: Vec::new(),
         };
         sim.set_wall_velocities();
         sim.update_neighbors()?;
@@ -182,7 +186,7 @@ impl<const D: usize> Simulation<D> {
     pub fn row_buffer_bytes(&self) -> (usize, usize) {
         use crate::memory::vec_bytes as b;
         (
-            b(&self.row_cells) + b(&self.row_ids),
+            b(&self.row_cells) + b(&self.row_ids) + b(&self.row_positions),
             b(&self.last_x0) + b(&self.last_x),
         )
     }
@@ -268,13 +272,23 @@ impl<const D: usize> Simulation<D> {
         );
         self.fill_row_cells(&mut cells);
         self.fill_row_ids(&mut ids);
-        let solved = self.solver.solve(
+        let wants_positions =
+            (self.solver.multigrid.as_ref()).is_some_and(|p| p.coarse_modes == CoarseModes::Affine);
+        let mut positions = std::mem::take(&mut self.row_positions);
+        positions.clear();
+        if wants_positions {
+            let x = &self.particles.x;
+            positions.extend(self.fluid.particle.iter().map(|&p| x[p as usize]));
+        }
+        let solved = self.solver.solve_at(
             &self.assembly.matrix,
             &cells,
+            wants_positions.then_some(&positions[..]),
             &ids,
             &self.assembly.rhs,
             &mut x,
         );
+        self.row_positions = positions;
         (self.row_cells, self.row_ids) = (cells, ids);
         let solve = match solved {
             Ok(s) => s,

@@ -158,6 +158,7 @@ impl<const D: usize> KeptHierarchy<D> {
         a: &BlockCsr<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
+        positions: Option<&[[f64; D]]>,
         ids: &[u32],
         params: &MultigridParams,
     ) -> Result<bool, NotPositiveDefinite> {
@@ -168,7 +169,7 @@ impl<const D: usize> KeptHierarchy<D> {
             return Ok(false);
         }
         self.mg = None;
-        let mg = Multigrid::build_with_fine_operator(a, fine, cells, params)?;
+        let mg = Multigrid::build_at_positions(a, fine, cells, positions, params)?;
         if params.rebuild_interval > 1 {
             match mg.levels.first() {
                 Some(l) => self.built_p.clone_from(&l.p),
@@ -239,6 +240,20 @@ impl<const D: usize> LinearSolver<D> {
         b: &[f64],
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
+        self.solve_at(a, cells, None, ids, b, x)
+    }
+
+    /// The same, with the position of each row's particle (`coarse_modes = "affine"` builds
+    /// its coarse space from them; None: constant coarse modes).
+    pub fn solve_at(
+        &mut self,
+        a: &BlockCsr<D>,
+        cells: &[[u32; D]],
+        positions: Option<&[[f64; D]]>,
+        ids: &[u32],
+        b: &[f64],
+        x: &mut [f64],
+    ) -> Result<SolveReport, CgError> {
         assert_eq!(ids.len(), a.n, "one id per block row");
         let t0 = Instant::now();
         self.upper.assign_upper(a);
@@ -259,7 +274,7 @@ impl<const D: usize> LinearSolver<D> {
                 &mut self.jacobi
             }
             None => &mut identity,
-            Some(params) => match kept.prepare(a, upper, cells, ids, params) {
+            Some(params) => match kept.prepare(a, upper, cells, positions, ids, params) {
                 Ok(built) => {
                     rebuilt = built;
                     let mg = kept.mg.as_mut().expect("prepared");
@@ -299,7 +314,10 @@ impl<const D: usize> LinearSolver<D> {
             x.copy_from_slice(&x0);
             kept.mg = None;
             let params = multigrid.expect("levels > 0 means multigrid");
-            if kept.prepare(a, upper, cells, ids, params).is_ok() {
+            if kept
+                .prepare(a, upper, cells, positions, ids, params)
+                .is_ok()
+            {
                 self.hierarchy_builds += 1;
                 rebuilt = true;
                 let mg = kept.mg.as_mut().expect("prepared");

@@ -16,6 +16,8 @@ pub struct DumpedSystem<const D: usize> {
     pub b: Vec<f64>,
     pub x0: Vec<f64>,
     pub cells: Vec<[u32; D]>,
+    /// Position of each block row's particle (x, y, z of `rows.csv`), for affine coarse modes.
+    pub positions: Vec<[f64; D]>,
 }
 
 fn bad(dir: &Path, file: &str, msg: impl std::fmt::Display) -> MphError {
@@ -46,6 +48,11 @@ pub fn read_dump<const D: usize>(dir: &Path) -> Result<DumpedSystem<D>, MphError
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
     let cell_cols = [col("cell_i"), col("cell_j"), col("cell_k")];
+    let pos_cols = [col("x"), col("y"), col("z")];
+    if pos_cols[..D].iter().any(Option::is_none) {
+        return Err(bad(dir, "rows.csv", "no x/y/z columns"));
+    }
+    let mut positions = Vec::new();
     if cell_cols[..D].iter().any(Option::is_none) {
         return Err(bad(
             dir,
@@ -68,6 +75,16 @@ pub fn read_dump<const D: usize>(dir: &Path) -> Result<DumpedSystem<D>, MphError
                 .ok_or_else(|| bad(dir, "rows.csv", format!("line {}: bad cell index", k + 2)))?;
         }
         cells.push(c);
+        let mut x = [0.0; D];
+        for (a, slot) in x.iter_mut().enumerate() {
+            let idx = pos_cols[a].unwrap_or(0);
+            *slot = f
+                .get(idx)
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| bad(dir, "rows.csv", format!("line {}: bad position", k + 2)))?;
+        }
+        positions.push(x);
     }
     let (n, m, entries) =
         read_mtx_coordinate(&dir.join("A.mtx")).map_err(|e| bad(dir, "A.mtx", e))?;
@@ -101,7 +118,13 @@ pub fn read_dump<const D: usize>(dir: &Path) -> Result<DumpedSystem<D>, MphError
     if b.len() != n || x0.len() != n {
         return Err(bad(dir, "b.mtx", "b or x0 length differs from A"));
     }
-    Ok(DumpedSystem { a, b, x0, cells })
+    Ok(DumpedSystem {
+        a,
+        b,
+        x0,
+        cells,
+        positions,
+    })
 }
 
 /// Solves the dumped system with each method; returns (method, report or error text).
@@ -118,7 +141,14 @@ pub fn solve_dump<const D: usize>(
             let mut x = sys.x0.clone();
             let ids: Vec<u32> = (0..sys.a.n as u32).collect();
             let r = solver
-                .solve(&sys.a, &sys.cells, &ids, &sys.b, &mut x)
+                .solve_at(
+                    &sys.a,
+                    &sys.cells,
+                    Some(&sys.positions),
+                    &ids,
+                    &sys.b,
+                    &mut x,
+                )
                 .map_err(|e| e.to_string());
             (m, r, solver.last_hierarchy.clone())
         })

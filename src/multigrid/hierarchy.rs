@@ -3,7 +3,8 @@
 //! Every part is O(N): one pass over the rows to aggregate, sparse products whose rows
 //! have a bounded number of blocks.
 
-use super::params::MultigridParams;
+use super::affine::{self, AffineModes};
+use super::params::{CoarseModes, MultigridParams};
 use super::patch::{PatchSmoother, PatchWork};
 use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
@@ -205,6 +206,22 @@ impl<const D: usize> Multigrid<D> {
         cells: &[[u32; D]],
         params: &MultigridParams,
     ) -> Result<Self, NotPositiveDefinite> {
+        Self::build_at_positions(a, fine, cells, None, params)
+    }
+
+    /// The same, with the position of every row (what `coarse_modes = "affine"` needs; with
+    /// None the coarse modes are constant).
+    pub fn build_at_positions(
+        a: &BlockCsr<D>,
+        fine: &dyn LinearOperator,
+        cells: &[[u32; D]],
+        positions: Option<&[[f64; D]]>,
+        params: &MultigridParams,
+    ) -> Result<Self, NotPositiveDefinite> {
+        let mut affine_modes = match (params.coarse_modes, positions) {
+            (CoarseModes::Affine, Some(x)) => Some(AffineModes::on_particles(x)),
+            _ => None,
+        };
         let mut levels = Vec::new();
         let mut ops: Vec<BlockCsr<D>> = Vec::new();
         let mut sizes = vec![(a.n, a.block_count())];
@@ -218,16 +235,23 @@ impl<const D: usize> Multigrid<D> {
             // Level 0 → 1 groups particles by cell; further levels merge 2^d cells.
             let shift = if k == 0 { 0 } else { 1 };
             let (agg, coarse_cells) = aggregate(&node_cells, shift);
+            // Affine modes: 1 + d coarse nodes per aggregate, each carrying its cell.
+            let (p0, coarse_cells) = match affine_modes.as_mut() {
+                Some(modes) => modes.tentative(&agg, &coarse_cells),
+                None => (
+                    piecewise_constant::<D>(&agg, coarse_cells.len()),
+                    coarse_cells,
+                ),
+            };
             if coarse_cells.len() >= current.n {
                 break;
             }
-            let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
             let op: &dyn LinearOperator = if k == 0 { fine } else { current };
             let spectrum = Spectrum::with_operator(current, op, params.spectral_iterations);
-            let p = if k < params.smoothed_levels {
-                smooth_prolongator(current, &p0, &spectrum)
-            } else {
-                p0
+            let p = match (k < params.smoothed_levels, affine_modes.is_some()) {
+                (true, false) => smooth_prolongator(current, &p0, &spectrum),
+                (true, true) => affine::smooth_prolongator(current, &p0, &spectrum),
+                (false, _) => p0,
             };
             let pt = transpose(&p);
             let coarse = galerkin(&pt, current, &p);

@@ -7,6 +7,7 @@
 //! empty cells drop out, the coarsest level is solved by dense Cholesky. Options:
 //! smoothing of the prolongator, the smoother, V- or W-cycle ([`MultigridParams`]).
 
+pub mod affine;
 pub mod cycle;
 pub mod hierarchy;
 pub mod params;
@@ -15,4 +16,4 @@ pub mod smoother;
 
 pub use cycle::MgPreconditioner;
 pub use hierarchy::Multigrid;
-pub use params::{Cycle, MultigridOverrides, MultigridParams, SmootherKind};
+pub use params::{CoarseModes, Cycle, MultigridOverrides, MultigridParams, SmootherKind};

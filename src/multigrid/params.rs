@@ -37,6 +37,18 @@ pub enum Cycle {
     W,
 }
 
+/// What each aggregate's coarse nodes represent (`constant`, `affine` in a case file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CoarseModes {
+    /// One coarse node per aggregate: the piecewise-constant bucket prolongator (translations).
+    Constant,
+    /// 1 + d coarse nodes per aggregate: the constant and the d linear fields, so every
+    /// affine velocity field (rigid rotations included) is in the coarse space
+    /// ([`super::affine`]). Needs the rows' positions; without them it is `constant`.
+    Affine,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultigridParams {
     pub smoother: SmootherKind,
@@ -64,6 +76,8 @@ pub struct MultigridParams {
     /// re-indexing the particle level and rebuilding its smoother (see
     /// [`Multigrid::refresh_fine_level`](super::Multigrid::refresh_fine_level)). 1 = every solve.
     pub rebuild_interval: usize,
+    /// The coarse space of the tentative prolongator.
+    pub coarse_modes: CoarseModes,
 }
 
 impl MultigridParams {
@@ -83,6 +97,7 @@ impl MultigridParams {
             patch_smoother: false,
             patch_damping: None,
             rebuild_interval: 1,
+            coarse_modes: CoarseModes::Constant,
         }
     }
 
@@ -165,6 +180,9 @@ pub struct MultigridOverrides {
     /// Build the hierarchy every this many steps and reuse it in between (1: every step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rebuild_interval: Option<usize>,
+    /// `constant` (the bucket prolongator) or `affine` (plus the linear fields per aggregate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coarse_modes: Option<CoarseModes>,
 }
 
 impl MultigridOverrides {
@@ -190,6 +208,7 @@ impl MultigridOverrides {
         set(&mut p.spectral_iterations, self.spectral_iterations);
         set(&mut p.patch_smoother, self.patch_smoother);
         set(&mut p.rebuild_interval, self.rebuild_interval);
+        set(&mut p.coarse_modes, self.coarse_modes);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
