@@ -71,7 +71,7 @@ pub fn measure<const D: usize>(sim: &Simulation<D>) -> MemoryUse {
             + rows_bytes) as f64,
         // The lists and the per-entry kernel values computed from them.
         neighbours: (sim.nbrs.heap_bytes() + sim.pairs.heap_bytes()) as f64,
-        operator: (sim.assembly.heap_bytes() + solver.operator) as f64,
+        operator: (sim.assembly.heap_bytes() + sim.fine_operator_bytes() + solver.operator) as f64,
         hierarchy: solver.hierarchy as f64,
         vectors: (solver.vectors + last_x_bytes) as f64,
         output: 0.0,

@@ -214,7 +214,7 @@ pub fn build_simulation<const D: usize>(
             "the vertex-patch smoother (patch-mgcg, multigrid.patch_smoother) is available in 2D only; use sa-cheb-mgcg in 3D".into(),
         ));
     }
-    let solver = LinearSolver::new(
+    let mut solver = LinearSolver::new(
         method,
         CgParams {
             tolerance: case.solver.tolerance,
@@ -222,6 +222,7 @@ pub fn build_simulation<const D: usize>(
         },
         mg,
     );
+    solver.operator = case.solver.operator;
     // Nothing has run yet: a failure here (a periodic axis too short for the cells, a
     // domain far too large for the particles) is the set-up's fault, so an input error.
     let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)

@@ -2,14 +2,17 @@
 //! [`Simulation`] owns all state and buffers; [`Simulation::step`] advances one Δt.
 
 use crate::error::{RunError, StepError};
-use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::CgError;
+use crate::linalg::block_csr::{Block, BlockCsr};
+use crate::linalg::sym_csr::SymmetricBlockCsr;
+use crate::linalg::{CgError, LinearOperator};
+use crate::multigrid::FineLevel;
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
+use crate::physics::assembly::stream_system;
 use crate::physics::energy::{energies, Energies};
 use crate::physics::operators;
 use crate::physics::{assemble, Assembly, FluidIndex, Model, PairKernels, State};
-use crate::solver::{LinearSolver, SolveReport};
+use crate::solver::{LinearSolver, OperatorMode, SolveReport};
 use crate::vecd::{self, Vector};
 use std::time::Instant;
 
@@ -26,6 +29,57 @@ pub enum InitialGuess {
     Extrapolate,
     /// 3 uₙ − 3 uₙ₋₁ + uₙ₋₂.
     Quadratic,
+}
+
+/// The fine operator A of a step in the streamed mode (`solver.operator = "streamed"`):
+/// built from the step's state, it multiplies by A and gives A's diagonal blocks, without the
+/// simulation storing A as a block CSR.
+pub trait FineOperator<const D: usize>: Send + Sync {
+    /// A at the state `s` (positions, pair kernels, strain, materials), rows `fluid`.
+    fn build(&mut self, s: &State<D>, fluid: &FluidIndex);
+    fn operator(&self) -> &dyn LinearOperator;
+    /// A's diagonal block of every fluid row.
+    fn block_diagonal(&self) -> &[Block<D>];
+    /// Heap bytes held between steps.
+    fn heap_bytes(&self) -> usize;
+}
+
+/// The stand-in fine operator until a matrix-free one replaces it: A assembled row by row,
+/// kept as its upper block triangle only (the full block CSR is freed after each build), so
+/// it holds what the assembled mode's solver holds. It makes the streamed path testable end
+/// to end: its products are those of the assembled mode, bit for bit.
+#[derive(Debug, Default)]
+pub struct AssembledUpper<const D: usize> {
+    upper: SymmetricBlockCsr<D>,
+    diagonal: Vec<Block<D>>,
+}
+
+impl<const D: usize> FineOperator<D> for AssembledUpper<D> {
+    fn build(&mut self, s: &State<D>, fluid: &FluidIndex) {
+        let mut full = Assembly::default();
+        assemble(s, fluid, &mut full);
+        self.upper.assign_upper(&full.matrix);
+        let a = &full.matrix;
+        self.diagonal.clear();
+        self.diagonal.extend((0..a.n).map(|i| {
+            let k = a.find(i, i).expect("the diagonal block is in the pattern");
+            a.val[k]
+        }));
+    }
+    fn operator(&self) -> &dyn LinearOperator {
+        &self.upper
+    }
+    fn block_diagonal(&self) -> &[Block<D>] {
+        &self.diagonal
+    }
+    fn heap_bytes(&self) -> usize {
+        self.upper.heap_bytes() + crate::memory::vec_bytes(&self.diagonal)
+    }
+}
+
+/// The fine operator of the streamed mode. The one place to choose its implementation.
+fn new_fine_operator<const D: usize>() -> Box<dyn FineOperator<D>> {
+    Box::new(AssembledUpper::<D>::default())
 }
 
 /// Wall-clock seconds spent in each phase of a step.
@@ -87,7 +141,11 @@ pub struct Simulation<const D: usize> {
     /// Kernel values of every neighbour entry, rebuilt with the lists.
     pub pairs: PairKernels<D>,
     pub fluid: FluidIndex,
+    /// A and b of the step; in the streamed mode b only (A is assembled into it on request
+    /// by [`Self::ensure_matrix`]).
     pub assembly: Assembly<D>,
+    /// The fine operator of the streamed mode (built at its first step).
+    fine: Option<Box<dyn FineOperator<D>>>,
     pub solver: LinearSolver<D>,
     pub initial_guess: InitialGuess,
     /// Completed steps.
@@ -123,6 +181,7 @@ impl<const D: usize> Simulation<D> {
             pairs: PairKernels::default(),
             fluid: FluidIndex::default(),
             assembly: Assembly::default(),
+            fine: None,
             solver,
             initial_guess,
             step: 0,
@@ -172,9 +231,32 @@ impl<const D: usize> Simulation<D> {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
-    /// The system of the last step: A and b.
+    /// The system of the last step: A and b. In the streamed mode A is there only after
+    /// [`Self::ensure_matrix`].
     pub fn system(&self) -> (&BlockCsr<D>, &[f64]) {
         (&self.assembly.matrix, &self.assembly.rhs)
+    }
+
+    /// In the streamed mode, assembles the A of the last prepared step for those who need
+    /// the matrix itself (`--dump-system`, the residual of an accepted unconverged iterate,
+    /// `mph bench`/`mph scaling`); b stays the streamed one. A depends on the positions,
+    /// pair kernels, strain and materials, none of which change after the step's assembly,
+    /// so this is the A the step solved with. Nothing to do in the assembled mode.
+    pub fn ensure_matrix(&mut self) {
+        if self.solver.operator == OperatorMode::Assembled || self.fluid.rows() == 0 {
+            return;
+        }
+        if self.assembly.matrix.n == self.fluid.rows() && !self.assembly.matrix.val.is_empty() {
+            return;
+        }
+        let mut full = Assembly::default();
+        assemble(&self.state(), &self.fluid, &mut full);
+        self.assembly.matrix = full.matrix;
+    }
+
+    /// Heap bytes of the streamed mode's fine operator (0 in the assembled mode).
+    pub fn fine_operator_bytes(&self) -> usize {
+        self.fine.as_ref().map_or(0, |f| f.heap_bytes())
     }
 
     /// Heap bytes of the per-row buffers handed to the solver (cells, ids) and of the last
@@ -268,13 +350,47 @@ impl<const D: usize> Simulation<D> {
         );
         self.fill_row_cells(&mut cells);
         self.fill_row_ids(&mut ids);
-        let solved = self.solver.solve(
-            &self.assembly.matrix,
-            &cells,
-            &ids,
-            &self.assembly.rhs,
-            &mut x,
-        );
+        let solved = match (self.solver.operator, &self.fine) {
+            (OperatorMode::Streamed, Some(fine)) => {
+                let fine = FineLevel {
+                    operator: fine.operator(),
+                    block_diagonal: fine.block_diagonal(),
+                };
+                let state = State {
+                    model: &self.model,
+                    particles: &self.particles,
+                    nbrs: &self.nbrs,
+                    pairs: &self.pairs,
+                };
+                let fluid = &self.fluid;
+                // A₁ = P₀ᵀ A P₀ streamed from the rows of A, asked for only by the solves
+                // that build a hierarchy (its b, streamed again, is dropped).
+                let mut coarse = |agg: &[u32], n_coarse: usize| {
+                    stream_system(
+                        &state,
+                        fluid,
+                        Some((agg, n_coarse)),
+                        &mut Assembly::default(),
+                    )
+                };
+                self.solver.solve_matrix_free(
+                    fine,
+                    &mut coarse,
+                    &cells,
+                    &ids,
+                    &self.assembly.rhs,
+                    &mut x,
+                )
+            }
+            (OperatorMode::Streamed, None) => unreachable!("prepare_step builds the fine operator"),
+            (OperatorMode::Assembled, _) => self.solver.solve(
+                &self.assembly.matrix,
+                &cells,
+                &ids,
+                &self.assembly.rhs,
+                &mut x,
+            ),
+        };
         (self.row_cells, self.row_ids) = (cells, ids);
         let solve = match solved {
             Ok(s) => s,
@@ -367,7 +483,17 @@ impl<const D: usize> Simulation<D> {
             nbrs: &self.nbrs,
             pairs: &self.pairs,
         };
-        assemble(&state, &self.fluid, &mut self.assembly);
+        match self.solver.operator {
+            OperatorMode::Assembled => assemble(&state, &self.fluid, &mut self.assembly),
+            OperatorMode::Streamed => {
+                // b streamed from the rows (A dropped as it comes), the fine operator built
+                // its own way; A₁ is streamed by the solve if it builds a hierarchy.
+                stream_system(&state, &self.fluid, None, &mut self.assembly);
+                self.fine
+                    .get_or_insert_with(new_fine_operator)
+                    .build(&state, &self.fluid);
+            }
+        }
         times.assembly = t2.elapsed().as_secs_f64();
 
         let rows = self.fluid.rows();

@@ -7,7 +7,10 @@ use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{
     cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
 };
-use crate::multigrid::{MgPreconditioner, Multigrid, MultigridOverrides, MultigridParams};
+use crate::multigrid::{
+    CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid, MultigridOverrides,
+    MultigridParams,
+};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -73,6 +76,28 @@ impl Method {
     }
 }
 
+/// How a step holds its fine operator A (`solver.operator` of a case, by these serde
+/// names). The simulation reads it from the solver, which a checkpoint restore rebuilds from
+/// the case.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OperatorMode {
+    /// A assembled as a block CSR every step (the solver multiplies by its upper triangle).
+    #[default]
+    Assembled,
+    /// A never stored by the step: b is streamed from the rows of A every step, the
+    /// multigrid's A₁ = P₀ᵀ A P₀ on the steps that build a hierarchy, and the solver
+    /// multiplies by the simulation's fine operator. Needs an unsmoothed first transfer
+    /// (`multigrid.smooth_fine_transfer = false`) for the multigrid methods.
+    Streamed,
+}
+
+impl OperatorMode {
+    pub fn is_assembled(&self) -> bool {
+        *self == OperatorMode::Assembled
+    }
+}
+
 /// The preset of `method` with the keys of a `[multigrid]` table applied.
 pub fn multigrid_params(method: Method, overrides: &MultigridOverrides) -> Option<MultigridParams> {
     let mut p = method.multigrid_preset()?;
@@ -103,6 +128,9 @@ pub struct SolveReport {
 #[derive(Debug, Clone)]
 pub struct LinearSolver<const D: usize> {
     pub method: Method,
+    /// How the simulation hands A to the solver ([`Self::solve`] or
+    /// [`Self::solve_matrix_free`]).
+    pub operator: OperatorMode,
     pub params: CgParams,
     pub multigrid: Option<MultigridParams>,
     workspace: CgWorkspace,
@@ -124,21 +152,28 @@ pub struct LinearSolver<const D: usize> {
 #[derive(Default)]
 struct KeptHierarchy<const D: usize> {
     mg: Option<Multigrid<D>>,
-    /// Level 0's prolongator as built, rows in the build's order.
+    /// Block rows at the build.
+    built_rows: usize,
+    /// Level 0's prolongator as built, rows in the build's order (assembled path).
     built_p: BlockCsr<D>,
+    /// The aggregate of each row at the build, rows in the build's order: what a
+    /// piecewise-constant P₀ is (matrix-free path).
+    built_agg: Vec<u32>,
     /// Build row of each stable row id (u32::MAX: not a row then).
     build_row_of_id: Vec<u32>,
     /// Solves that used it, the building one included.
     uses: usize,
     /// Scratch: build row of each current row.
     build_row: Vec<u32>,
+    /// Scratch: build aggregate of each current row (matrix-free path).
+    agg: Vec<u32>,
 }
 
 impl<const D: usize> KeptHierarchy<D> {
     /// Fills `build_row` for the current rows; false if the rows are not the same set of
     /// ids as at the build (particles appeared or left).
     fn map_rows(&mut self, ids: &[u32]) -> bool {
-        if ids.len() != self.built_p.n {
+        if ids.len() != self.built_rows {
             return false;
         }
         self.build_row.clear();
@@ -174,16 +209,100 @@ impl<const D: usize> KeptHierarchy<D> {
                 Some(l) => self.built_p.clone_from(&l.p),
                 None => self.built_p.n = a.n,
             }
-            let len = ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
-            self.build_row_of_id.clear();
-            self.build_row_of_id.resize(len, u32::MAX);
-            for (r, &id) in ids.iter().enumerate() {
-                self.build_row_of_id[id as usize] = r as u32;
-            }
+            self.remember_ids(ids);
         }
         self.mg = Some(mg);
         self.uses = 1;
         Ok(true)
+    }
+
+    /// [`Self::prepare`] without the fine matrix: a build asks `source` for A₁; a reuse
+    /// re-indexes the piecewise-constant P₀ by the aggregates the rows' particles had at the
+    /// build.
+    fn prepare_matrix_free(
+        &mut self,
+        fine: FineLevel<'_, D>,
+        source: &mut dyn CoarseOperatorSource<D>,
+        cells: &[[u32; D]],
+        ids: &[u32],
+        params: &MultigridParams,
+    ) -> Result<bool, NotPositiveDefinite> {
+        if self.mg.is_some() && self.uses < params.rebuild_interval && self.map_rows(ids) {
+            self.agg.clear();
+            if !self.built_agg.is_empty() {
+                let built = &self.built_agg;
+                self.agg
+                    .extend(self.build_row.iter().map(|&r| built[r as usize]));
+            } else {
+                self.agg.resize(ids.len(), 0);
+            }
+            let mg = self.mg.as_mut().expect("checked above");
+            mg.refresh_fine_level_matrix_free(fine, &self.agg)?;
+            self.uses += 1;
+            return Ok(false);
+        }
+        self.mg = None;
+        let mg = Multigrid::build_matrix_free(fine, cells, source, params)?;
+        if params.rebuild_interval > 1 {
+            self.built_agg.clear();
+            if let Some(l) = mg.levels.first() {
+                // P₀ piecewise constant: its column in row i is row i's aggregate.
+                self.built_agg.extend_from_slice(&l.p.col);
+            }
+            self.remember_ids(ids);
+        }
+        self.mg = Some(mg);
+        self.uses = 1;
+        Ok(true)
+    }
+
+    /// Records the build row of every stable id.
+    fn remember_ids(&mut self, ids: &[u32]) {
+        self.built_rows = ids.len();
+        let len = ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
+        self.build_row_of_id.clear();
+        self.build_row_of_id.resize(len, u32::MAX);
+        for (r, &id) in ids.iter().enumerate() {
+            self.build_row_of_id[id as usize] = r as u32;
+        }
+    }
+
+    /// Prepares the hierarchy of `system` (see [`Self::prepare`]).
+    fn prepare_for(
+        &mut self,
+        system: &mut System<'_, D>,
+        upper: &SymmetricBlockCsr<D>,
+        cells: &[[u32; D]],
+        ids: &[u32],
+        params: &MultigridParams,
+    ) -> Result<bool, NotPositiveDefinite> {
+        match system {
+            System::Assembled(a) => self.prepare(a, upper, cells, ids, params),
+            System::MatrixFree { fine, source } => {
+                self.prepare_matrix_free(*fine, &mut **source, cells, ids, params)
+            }
+        }
+    }
+}
+
+/// The system of one solve as the solver receives it.
+enum System<'a, const D: usize> {
+    /// The assembled A (the solver keeps its upper triangle for the products).
+    Assembled(&'a BlockCsr<D>),
+    /// A through its products and block diagonal, and a source of A₁ for the multigrid.
+    MatrixFree {
+        fine: FineLevel<'a, D>,
+        source: &'a mut dyn CoarseOperatorSource<D>,
+    },
+}
+
+impl<const D: usize> System<'_, D> {
+    /// The Jacobi preconditioner of A.
+    fn update_jacobi(&self, jacobi: &mut Jacobi) {
+        match self {
+            System::Assembled(a) => jacobi.update(a),
+            System::MatrixFree { fine, .. } => jacobi.update_from_blocks(fine.block_diagonal),
+        }
     }
 }
 
@@ -208,6 +327,7 @@ impl<const D: usize> LinearSolver<D> {
     pub fn new(method: Method, params: CgParams, multigrid: Option<MultigridParams>) -> Self {
         Self {
             method,
+            operator: OperatorMode::Assembled,
             params,
             multigrid: multigrid.or_else(|| method.multigrid_preset()),
             workspace: CgWorkspace::default(),
@@ -240,9 +360,50 @@ impl<const D: usize> LinearSolver<D> {
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
         assert_eq!(ids.len(), a.n, "one id per block row");
+        self.solve_system(System::Assembled(a), cells, ids, b, x)
+    }
+
+    /// The same without the assembled A: `fine` multiplies by A and holds its diagonal
+    /// blocks; `source` forms the multigrid's first coarse operator A₁ = P₀ᵀ A P₀ when a
+    /// hierarchy is built (not on the solves that reuse a kept one). The first transfer is
+    /// then piecewise constant: the multigrid parameters must pass
+    /// [`MultigridParams::fine_matrix_free`] (checked when a case is read). With the same
+    /// operator and parameters the iterates are those of [`Self::solve`] up to round-off.
+    pub fn solve_matrix_free(
+        &mut self,
+        fine: FineLevel<'_, D>,
+        source: &mut dyn CoarseOperatorSource<D>,
+        cells: &[[u32; D]],
+        ids: &[u32],
+        b: &[f64],
+        x: &mut [f64],
+    ) -> Result<SolveReport, CgError> {
+        assert_eq!(ids.len(), fine.rows(), "one id per block row");
+        assert_eq!(
+            fine.operator.size(),
+            fine.rows() * D,
+            "one diagonal block per row"
+        );
+        self.solve_system(System::MatrixFree { fine, source }, cells, ids, b, x)
+    }
+
+    fn solve_system(
+        &mut self,
+        mut system: System<'_, D>,
+        cells: &[[u32; D]],
+        ids: &[u32],
+        b: &[f64],
+        x: &mut [f64],
+    ) -> Result<SolveReport, CgError> {
         let t0 = Instant::now();
-        self.upper.assign_upper(a);
+        if let System::Assembled(a) = system {
+            self.upper.assign_upper(a);
+        }
         let upper = &self.upper;
+        let op: &dyn LinearOperator = match &system {
+            System::Assembled(_) => upper,
+            System::MatrixFree { fine, .. } => fine.operator,
+        };
         let mut identity = Identity;
         let mut mg_pre;
         let mut levels = 0;
@@ -255,11 +416,11 @@ impl<const D: usize> LinearSolver<D> {
         let kept = &mut self.kept;
         let precond: &mut dyn crate::linalg::Preconditioner = match multigrid {
             None if self.method == Method::JacobiCg => {
-                self.jacobi.update(a);
+                system.update_jacobi(&mut self.jacobi);
                 &mut self.jacobi
             }
             None => &mut identity,
-            Some(params) => match kept.prepare(a, upper, cells, ids, params) {
+            Some(params) => match kept.prepare_for(&mut system, upper, cells, ids, params) {
                 Ok(built) => {
                     rebuilt = built;
                     let mg = kept.mg.as_mut().expect("prepared");
@@ -268,7 +429,7 @@ impl<const D: usize> LinearSolver<D> {
                         self.hierarchy_builds += 1;
                         self.last_hierarchy = Some(mg.to_string());
                     }
-                    mg_pre = MgPreconditioner { fine: upper, mg };
+                    mg_pre = MgPreconditioner { fine: op, mg };
                     &mut mg_pre
                 }
                 Err(_) => {
@@ -276,7 +437,7 @@ impl<const D: usize> LinearSolver<D> {
                     // on a nearly singular block): this step falls back to Jacobi-CG.
                     kept.mg = None;
                     build_failed = true;
-                    self.jacobi.update(a);
+                    system.update_jacobi(&mut self.jacobi);
                     &mut self.jacobi
                 }
             },
@@ -289,7 +450,7 @@ impl<const D: usize> LinearSolver<D> {
         if levels > 0 {
             x0.extend_from_slice(x);
         }
-        let mut result = cg(upper, precond, b, x, &self.params, &mut self.workspace);
+        let mut result = cg(op, precond, b, x, &self.params, &mut self.workspace);
         let mut fallback = false;
         let lost_definiteness = |r: &Result<_, CgError>| {
             levels > 0 && matches!(r, Err(CgError::NotPositiveDefinite { .. }))
@@ -299,12 +460,15 @@ impl<const D: usize> LinearSolver<D> {
             x.copy_from_slice(&x0);
             kept.mg = None;
             let params = multigrid.expect("levels > 0 means multigrid");
-            if kept.prepare(a, upper, cells, ids, params).is_ok() {
+            if kept
+                .prepare_for(&mut system, upper, cells, ids, params)
+                .is_ok()
+            {
                 self.hierarchy_builds += 1;
                 rebuilt = true;
                 let mg = kept.mg.as_mut().expect("prepared");
-                let mut pre = MgPreconditioner { fine: upper, mg };
-                result = cg(upper, &mut pre, b, x, &self.params, &mut self.workspace);
+                let mut pre = MgPreconditioner { fine: op, mg };
+                result = cg(op, &mut pre, b, x, &self.params, &mut self.workspace);
             }
         }
         if lost_definiteness(&result) {
@@ -313,9 +477,9 @@ impl<const D: usize> LinearSolver<D> {
             // (always SPD) instead of failing the run, count it, and build afresh next time.
             kept.mg = None;
             x.copy_from_slice(&x0);
-            self.jacobi.update(a);
+            system.update_jacobi(&mut self.jacobi);
             result = cg(
-                upper,
+                op,
                 &mut self.jacobi,
                 b,
                 x,
@@ -362,6 +526,8 @@ impl<const D: usize> LinearSolver<D> {
             operator: self.upper.heap_bytes(),
             hierarchy: k.mg.as_ref().map_or(0, Multigrid::heap_bytes)
                 + k.built_p.heap_bytes()
+                + crate::memory::vec_bytes(&k.built_agg)
+                + crate::memory::vec_bytes(&k.agg)
                 + crate::memory::vec_bytes(&k.build_row_of_id)
                 + crate::memory::vec_bytes(&k.build_row),
             vectors: self.workspace.heap_bytes()

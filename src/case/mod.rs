@@ -103,6 +103,14 @@ pub struct SolverParams {
     /// What a step whose solve does not reach the tolerance does (see [`OnSolverFailure`]).
     #[serde(default)]
     pub on_solver_failure: OnSolverFailure,
+    /// `assembled` (A stored every step) or `streamed` (A never stored: see
+    /// [`OperatorMode`](crate::solver::OperatorMode)).
+    /// Not written when it is the default, so the case files written so far stay as they were.
+    #[serde(
+        default,
+        skip_serializing_if = "crate::solver::OperatorMode::is_assembled"
+    )]
+    pub operator: crate::solver::OperatorMode,
 }
 
 /// `solver.on_solver_failure`: what a step whose solve does not reach the tolerance does.
@@ -135,6 +143,7 @@ impl Default for SolverParams {
             max_iterations: default_max_iterations(),
             initial_guess: InitialGuess::default(),
             on_solver_failure: OnSolverFailure::default(),
+            operator: Default::default(),
         }
     }
 }

@@ -137,7 +137,22 @@ impl Case {
     }
 
     fn validate_multigrid(&self, file: &str) -> Result<(), InputError> {
-        self.multigrid.validate(file, "multigrid.")
+        self.multigrid.validate(file, "multigrid.")?;
+        // A streamed operator hands the multigrid no fine matrix.
+        if self.solver.operator == crate::solver::OperatorMode::Streamed {
+            let params = crate::solver::multigrid_params(self.solver.method, &self.multigrid);
+            if let Some(Err(why)) = params.map(|p| p.fine_matrix_free()) {
+                return Err(InputError::new(
+                    file,
+                    Some("solver.operator"),
+                    format!(
+                        "\"streamed\" with method \"{}\": {why}",
+                        self.solver.method.name()
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn validate_solver(&self, file: &str) -> Result<(), InputError> {

@@ -231,6 +231,7 @@ fn bench_one<const D: usize>(
     let us = |s: f64| s * 1e6 / (steps as f64 * n_fluid.max(1) as f64);
     step_seconds.sort_by(f64::total_cmp);
     let median = step_seconds[step_seconds.len() / 2];
+    sim.ensure_matrix();
     let (a, _) = sim.system();
     let upper = SymmetricBlockCsr::new(a);
     let spmv_seconds = spmv_time(&upper, a.scalar_rows());

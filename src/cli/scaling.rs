@@ -109,6 +109,7 @@ fn study_spacing<const D: usize>(
         }
     }
     sim.prepare_step()?;
+    sim.ensure_matrix();
     let mut solution: Option<Vec<f64>> = None;
     let cells = sim.row_cells();
     let (a, b) = sim.system();

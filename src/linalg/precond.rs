@@ -1,7 +1,7 @@
 //! The operator and preconditioner traits CG is written against, and the two simplest
 //! preconditioners (none, Jacobi). A multigrid preconditioner is one more implementation.
 
-use super::block_csr::BlockCsr;
+use super::block_csr::{Block, BlockCsr};
 use rayon::prelude::*;
 
 /// y ← A x for a symmetric positive definite A.
@@ -51,6 +51,18 @@ impl Jacobi {
     /// Recomputes the inverse diagonal for a new matrix, reusing the buffer.
     pub fn update<const D: usize>(&mut self, a: &BlockCsr<D>) {
         a.diagonal(&mut self.inv_diag);
+        self.invert();
+    }
+
+    /// The same from the diagonal blocks of A alone (an operator whose matrix is not held).
+    pub fn update_from_blocks<const D: usize>(&mut self, blocks: &[Block<D>]) {
+        self.inv_diag.clear();
+        self.inv_diag
+            .extend(blocks.iter().flat_map(|b| (0..D).map(move |r| b[r][r])));
+        self.invert();
+    }
+
+    fn invert(&mut self) {
         for d in self.inv_diag.iter_mut() {
             *d = if *d > 0.0 { 1.0 / *d } else { 1.0 };
         }

@@ -3,6 +3,7 @@
 //! Every part is O(N): one pass over the rows to aggregate, sparse products whose rows
 //! have a bounded number of blocks.
 
+use super::fine_level::{dense_of_operator, CoarseOperatorSource, FineLevel};
 use super::params::MultigridParams;
 use super::patch::{PatchSmoother, PatchWork};
 use super::smoother::{Smoother, SmootherWork, Spectrum};
@@ -113,10 +114,7 @@ pub fn aggregate<const D: usize>(cells: &[[u32; D]], shift: u32) -> (Vec<u32>, V
 
 /// Piecewise-constant prolongation: row i holds the identity block in column agg[i].
 pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> BlockCsr<D> {
-    let mut eye = [[0.0; D]; D];
-    for (r, row) in eye.iter_mut().enumerate() {
-        row[r] = 1.0;
-    }
+    let eye = identity_block::<D>();
     BlockCsr {
         n: agg.len(),
         ncols: n_coarse,
@@ -187,6 +185,76 @@ fn dense<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
     m
 }
 
+fn identity_block<const D: usize>() -> [[f64; D]; D] {
+    std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }))
+}
+
+/// The point smoother of a fine level known by its products and diagonal only.
+fn fine_smoother<const D: usize>(fine: FineLevel<'_, D>, params: &MultigridParams) -> Smoother {
+    let mut diag = Vec::new();
+    fine.diagonal(&mut diag);
+    let spectrum = Spectrum::from_diagonal(&diag, fine.operator, params.spectral_iterations);
+    Smoother::from_spectrum(params, &spectrum)
+}
+
+/// A hierarchy being built: the levels so far and the cells of the current coarsest nodes.
+struct Coarsening<const D: usize> {
+    levels: Vec<Level<D>>,
+    ops: Vec<BlockCsr<D>>,
+    sizes: Vec<(usize, usize)>,
+    node_cells: Vec<[u32; D]>,
+}
+
+impl<const D: usize> Coarsening<D> {
+    fn push(&mut self, level: Level<D>, coarse: BlockCsr<D>, coarse_cells: Vec<[u32; D]>) {
+        self.sizes.push((coarse.n, coarse.block_count()));
+        self.levels.push(level);
+        self.ops.push(coarse);
+        self.node_cells = coarse_cells;
+    }
+
+    /// Levels 2, 3, …: 2^d cells merge, from the last coarse operator, until a level is
+    /// small enough for the direct solve.
+    fn coarsen(&mut self, params: &MultigridParams) {
+        loop {
+            let current = self.ops.last().expect("level 1 is built");
+            let k = self.levels.len();
+            if current.n <= params.coarsest_size || k >= params.max_levels {
+                break;
+            }
+            let (agg, coarse_cells) = aggregate(&self.node_cells, 1);
+            if coarse_cells.len() >= current.n {
+                break;
+            }
+            let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
+            let spectrum = Spectrum::of(current, params.spectral_iterations);
+            let p = if params.smooths_transfer(k) {
+                smooth_prolongator(current, &p0, &spectrum)
+            } else {
+                p0
+            };
+            let pt = transpose(&p);
+            let coarse = galerkin(&pt, current, &p);
+            let smoother = LevelSmoother::Point(Smoother::new(current, params, &spectrum));
+            self.push(Level { p, pt, smoother }, coarse, coarse_cells);
+        }
+    }
+
+    fn finish(self, coarse: Cholesky, params: &MultigridParams) -> Multigrid<D> {
+        let work = vec![LevelWork::default(); self.levels.len()];
+        let ops_upper = self.ops.iter().map(SymmetricBlockCsr::new).collect();
+        Multigrid {
+            params: params.clone(),
+            levels: self.levels,
+            ops: self.ops,
+            ops_upper,
+            coarse,
+            work,
+            sizes: self.sizes,
+        }
+    }
+}
+
 impl<const D: usize> Multigrid<D> {
     /// Builds the hierarchy of `a`, whose row i lies in background cell `cells[i]`.
     pub fn build(
@@ -205,62 +273,87 @@ impl<const D: usize> Multigrid<D> {
         cells: &[[u32; D]],
         params: &MultigridParams,
     ) -> Result<Self, NotPositiveDefinite> {
-        let mut levels = Vec::new();
-        let mut ops: Vec<BlockCsr<D>> = Vec::new();
-        let mut sizes = vec![(a.n, a.block_count())];
-        let mut node_cells = cells.to_vec();
-        loop {
-            let current = ops.last().unwrap_or(a);
-            let k = levels.len();
-            if current.n <= params.coarsest_size || k >= params.max_levels {
-                break;
-            }
-            // Level 0 → 1 groups particles by cell; further levels merge 2^d cells.
-            let shift = if k == 0 { 0 } else { 1 };
-            let (agg, coarse_cells) = aggregate(&node_cells, shift);
-            if coarse_cells.len() >= current.n {
-                break;
-            }
+        let mut h = Coarsening {
+            levels: Vec::new(),
+            ops: Vec::new(),
+            sizes: vec![(a.n, a.block_count())],
+            node_cells: cells.to_vec(),
+        };
+        // Level 0 → 1 groups particles by cell.
+        let (agg, coarse_cells) = aggregate(cells, 0);
+        if a.n > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < a.n {
             let p0 = piecewise_constant::<D>(&agg, coarse_cells.len());
-            let op: &dyn LinearOperator = if k == 0 { fine } else { current };
-            let spectrum = Spectrum::with_operator(current, op, params.spectral_iterations);
-            let p = if k < params.smoothed_levels {
-                smooth_prolongator(current, &p0, &spectrum)
+            let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
+            let p = if params.smooths_transfer(0) {
+                smooth_prolongator(a, &p0, &spectrum)
             } else {
                 p0
             };
             let pt = transpose(&p);
-            let coarse = galerkin(&pt, current, &p);
-            let smoother = if k == 0 && params.patch_smoother {
+            let coarse = galerkin(&pt, a, &p);
+            let smoother = if params.patch_smoother {
                 LevelSmoother::Patch(PatchSmoother::new(
-                    current,
+                    a,
                     cells,
                     params.patch_damping,
                     params.spectral_iterations,
                 )?)
             } else {
-                LevelSmoother::Point(Smoother::new(current, params, &spectrum))
+                LevelSmoother::Point(Smoother::new(a, params, &spectrum))
             };
-            sizes.push((coarse.n, coarse.block_count()));
-            levels.push(Level { p, pt, smoother });
-            ops.push(coarse);
-            node_cells = coarse_cells;
+            h.push(Level { p, pt, smoother }, coarse, coarse_cells);
+            h.coarsen(params);
         }
-        let coarse = Cholesky::factor(
-            dense(ops.last().unwrap_or(a)),
-            ops.last().unwrap_or(a).scalar_rows(),
-        )?;
-        let work = vec![LevelWork::default(); levels.len()];
-        let ops_upper = ops.iter().map(SymmetricBlockCsr::new).collect();
-        Ok(Self {
-            params: params.clone(),
-            levels,
-            ops,
-            ops_upper,
-            coarse,
-            work,
-            sizes,
-        })
+        let coarse = match h.ops.last() {
+            Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
+            None => Cholesky::factor(dense(a), a.scalar_rows())?,
+        };
+        Ok(h.finish(coarse, params))
+    }
+
+    /// Builds the hierarchy without the fine matrix: from its products and block diagonal
+    /// (`fine`), the cell of each row, and the first coarse operator A₁ = P₀ᵀ A P₀ formed
+    /// by `source` for the piecewise-constant P₀ of the cells (the first transfer is not
+    /// smoothed: that would need A P₀). Level 1 onwards is built as by [`Self::build`] from
+    /// A₁, so with the same A₁ the hierarchy is that of `build` with
+    /// `smooth_fine_transfer = false`.
+    ///
+    /// Panics if `params` need the fine matrix ([`MultigridParams::fine_matrix_free`] says
+    /// why): callers refuse such parameters when they read them.
+    pub fn build_matrix_free(
+        fine: FineLevel<'_, D>,
+        cells: &[[u32; D]],
+        source: &mut dyn CoarseOperatorSource<D>,
+        params: &MultigridParams,
+    ) -> Result<Self, NotPositiveDefinite> {
+        if let Err(why) = params.fine_matrix_free() {
+            panic!("a matrix-free fine level cannot be built: {why}");
+        }
+        let n = fine.rows();
+        assert_eq!(cells.len(), n, "one cell per fine row");
+        // The fine level's blocks are not known: its size counts the diagonal blocks only
+        // (the operator complexity is then over A₁ and coarser, relative to the rows).
+        let mut h = Coarsening {
+            levels: Vec::new(),
+            ops: Vec::new(),
+            sizes: vec![(n, n)],
+            node_cells: cells.to_vec(),
+        };
+        let (agg, coarse_cells) = aggregate(cells, 0);
+        if n > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < n {
+            let a1 = source.coarse_operator(&agg, coarse_cells.len());
+            assert_eq!(a1.n, coarse_cells.len(), "A1 has one row per aggregate");
+            let p = piecewise_constant::<D>(&agg, coarse_cells.len());
+            let pt = transpose(&p);
+            let smoother = LevelSmoother::Point(fine_smoother(fine, params));
+            h.push(Level { p, pt, smoother }, a1, coarse_cells);
+            h.coarsen(params);
+        }
+        let coarse = match h.ops.last() {
+            Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
+            None => Cholesky::factor(dense_of_operator(fine.operator), fine.operator.size())?,
+        };
+        Ok(h.finish(coarse, params))
     }
 
     /// Reuses this hierarchy, built for an earlier matrix, for `a`: the fine rows are the
@@ -302,6 +395,39 @@ impl<const D: usize> Multigrid<D> {
             }
         };
         self.sizes[0] = (a.n, a.block_count());
+        Ok(())
+    }
+
+    /// [`Self::refresh_fine_level`] without the fine matrix, for a hierarchy built by
+    /// [`Self::build_matrix_free`]: its P₀ is piecewise constant, so re-indexing it needs only
+    /// the aggregate each current row had at the build (`agg[i]`, found by the caller from
+    /// the row's stable particle id); the smoother is rebuilt from the new block diagonal.
+    pub fn refresh_fine_level_matrix_free(
+        &mut self,
+        fine: FineLevel<'_, D>,
+        agg: &[u32],
+    ) -> Result<(), NotPositiveDefinite> {
+        assert_eq!(agg.len(), fine.rows(), "one aggregate per current row");
+        let Some(level) = self.levels.first_mut() else {
+            // A single dense level has nothing to reuse: refactor.
+            let n = fine.operator.size();
+            self.coarse = Cholesky::factor(dense_of_operator(fine.operator), n)?;
+            self.sizes[0] = (fine.rows(), fine.rows());
+            return Ok(());
+        };
+        let nc = level.p.ncols;
+        let p = &mut level.p;
+        p.n = agg.len();
+        p.row_ptr.clear();
+        p.row_ptr.extend(0..=agg.len());
+        p.col.clear();
+        p.col.extend_from_slice(agg);
+        p.val.clear();
+        p.val.resize(agg.len(), identity_block());
+        p.ncols = nc;
+        transpose_into(&level.p, &mut level.pt);
+        level.smoother = LevelSmoother::Point(fine_smoother(fine, &self.params));
+        self.sizes[0] = (fine.rows(), fine.rows());
         Ok(())
     }
 

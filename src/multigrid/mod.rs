@@ -8,11 +8,13 @@
 //! smoothing of the prolongator, the smoother, V- or W-cycle ([`MultigridParams`]).
 
 pub mod cycle;
+pub mod fine_level;
 pub mod hierarchy;
 pub mod params;
 pub mod patch;
 pub mod smoother;
 
 pub use cycle::MgPreconditioner;
+pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
 pub use params::{Cycle, MultigridOverrides, MultigridParams, SmootherKind};

@@ -51,6 +51,11 @@ pub struct MultigridParams {
     /// Smooth the piecewise-constant bucket prolongator once: P = (I − ω D⁻¹A) P₀ with
     /// ω = 4/(3ρ(D⁻¹A)), on the first `smoothed_levels` transfers (usize::MAX: all).
     pub smoothed_levels: usize,
+    /// Whether the first transfer (particles → cells) is among the smoothed ones. False keeps
+    /// P₀ piecewise constant whatever `smoothed_levels` says for the coarser transfers: then
+    /// A₁ = P₀ᵀ A P₀ is a block sum of A over pairs of cells, which can be formed while the
+    /// rows of A are streamed, without ever storing A (see [`Self::fine_matrix_free`]).
+    pub smooth_fine_transfer: bool,
     /// Solve directly once a level has at most this many block rows.
     pub coarsest_size: usize,
     pub max_levels: usize,
@@ -67,6 +72,33 @@ pub struct MultigridParams {
 }
 
 impl MultigridParams {
+    /// Whether transfer k (from level k to k + 1) is the smoothed prolongator.
+    pub fn smooths_transfer(&self, k: usize) -> bool {
+        k < self.smoothed_levels && (k > 0 || self.smooth_fine_transfer)
+    }
+
+    /// Why this hierarchy cannot be built from the fine level's products and block diagonal
+    /// alone (without the fine matrix), if it cannot: a smoothed first transfer needs A P₀,
+    /// l1-Jacobi the absolute row sums of A, the patch smoother A's blocks within each patch.
+    pub fn fine_matrix_free(&self) -> Result<(), String> {
+        if self.smooths_transfer(0) {
+            return Err("the first transfer is smoothed (needs the assembled A); \
+                        set multigrid.smooth_fine_transfer = false"
+                .into());
+        }
+        if self.patch_smoother {
+            return Err("the patch smoother needs the assembled A; \
+                        set multigrid.patch_smoother = false"
+                .into());
+        }
+        if self.smoother == SmootherKind::L1Jacobi {
+            return Err("l1-jacobi needs the row sums of the assembled A; \
+                        use multigrid.smoother = \"jacobi\" or \"chebyshev\""
+                .into());
+        }
+        Ok(())
+    }
+
     /// The paper's BMG: piecewise-constant transfers, 2 sweeps of damped Jacobi, V-cycle.
     pub fn paper() -> Self {
         Self {
@@ -77,6 +109,7 @@ impl MultigridParams {
             chebyshev_ratio: 30.0,
             cycle: Cycle::V,
             smoothed_levels: 0,
+            smooth_fine_transfer: true,
             coarsest_size: 128,
             max_levels: 25,
             spectral_iterations: 15,
@@ -148,6 +181,10 @@ pub struct MultigridOverrides {
     /// How many of the finest transfers use the smoothed prolongator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub smoothed_levels: Option<usize>,
+    /// false: the first transfer (particles → cells) stays piecewise constant, the coarser
+    /// ones follow `smoothed_levels`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smooth_fine_transfer: Option<bool>,
     /// Solve directly once a level has at most this many particles/cells.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coarsest_size: Option<usize>,
@@ -185,6 +222,7 @@ impl MultigridOverrides {
         set(&mut p.chebyshev_ratio, self.chebyshev_ratio);
         set(&mut p.cycle, self.cycle);
         set(&mut p.smoothed_levels, self.smoothed_levels);
+        set(&mut p.smooth_fine_transfer, self.smooth_fine_transfer);
         set(&mut p.coarsest_size, self.coarsest_size);
         set(&mut p.max_levels, self.max_levels);
         set(&mut p.spectral_iterations, self.spectral_iterations);

@@ -148,6 +148,11 @@ impl Spectrum {
     ) -> Self {
         let mut diag = Vec::new();
         a.diagonal(&mut diag);
+        Self::from_diagonal(&diag, op, iterations)
+    }
+
+    /// The same from the scalar diagonal of `op` alone (a level whose matrix is not held).
+    pub fn from_diagonal(diag: &[f64], op: &dyn LinearOperator, iterations: usize) -> Self {
         let inv_diag: Vec<f64> = diag
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
@@ -157,11 +162,42 @@ impl Spectrum {
     }
 }
 
+/// Σ_j |a_ij| of every scalar row: the l1-Jacobi divisor.
+fn abs_row_sums<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
+    let mut l1 = vec![0.0; a.scalar_rows()];
+    for i in 0..a.n {
+        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
+            for (r, row) in a.val[k].iter().enumerate() {
+                l1[i * D + r] += row.iter().map(|v| v.abs()).sum::<f64>();
+            }
+        }
+    }
+    l1
+}
+
 impl Smoother {
     pub fn new<const D: usize>(
         a: &BlockCsr<D>,
         params: &MultigridParams,
         spectrum: &Spectrum,
+    ) -> Self {
+        Self::with_row_sums(params, spectrum, || abs_row_sums(a))
+    }
+
+    /// A Jacobi or Chebyshev smoother from the level's spectrum alone, for a level whose
+    /// matrix is not held. l1-Jacobi needs the matrix's row sums: callers refuse it first
+    /// ([`MultigridParams::fine_matrix_free`]).
+    pub fn from_spectrum(params: &MultigridParams, spectrum: &Spectrum) -> Self {
+        Self::with_row_sums(params, spectrum, || {
+            panic!("l1-Jacobi needs the level's matrix (refused by fine_matrix_free)")
+        })
+    }
+
+    /// `l1_row_sums` is called for l1-Jacobi only.
+    fn with_row_sums(
+        params: &MultigridParams,
+        spectrum: &Spectrum,
+        l1_row_sums: impl FnOnce() -> Vec<f64>,
     ) -> Self {
         let inv = spectrum.inv_diag.clone(); // l1-Jacobi replaces it below
         let rho = spectrum.rho;
@@ -180,15 +216,7 @@ impl Smoother {
                 s.omega = params.damping.unwrap_or(4.0 / (3.0 * rho));
             }
             SmootherKind::L1Jacobi => {
-                let mut l1 = vec![0.0; a.scalar_rows()];
-                for i in 0..a.n {
-                    for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-                        for (r, row) in a.val[k].iter().enumerate() {
-                            l1[i * D + r] += row.iter().map(|v| v.abs()).sum::<f64>();
-                        }
-                    }
-                }
-                s.inv_diag = l1
+                s.inv_diag = l1_row_sums()
                     .iter()
                     .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
                     .collect();

@@ -10,10 +10,10 @@
 
 use super::model::FluidIndex;
 use super::terms::{BulkViscosity, Dissipation, Elasticity, Gravity, Row, ShearViscosity, State};
-use crate::linalg::block_csr::BlockCsr;
+use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::neighbor::Neighbors;
 use crate::particles::Particles;
-use crate::vecd;
+use crate::vecd::{self, Vector};
 use rayon::prelude::*;
 
 /// The assembled system and the per-particle quantities it was built from.
@@ -28,8 +28,9 @@ pub struct Assembly<const D: usize> {
 
 /// Builds A and b for the fluid velocities at the current positions. `particles.u` holds the
 /// previous fluid velocities and the walls' prescribed velocities; `particles.strain` is
-/// current.
-pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut Assembly<D>) {
+/// current. `out` decides what is kept of the rows: an [`Assembly`] stores A, a
+/// [`Streamed`] sink only b and the block sums of A₁ = P₀ᵀ A P₀ (see [`stream_system`]).
+pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut impl RowSink<D>) {
     // The order of the terms within a row is part of the result's bits: inertia and gravity,
     // K_μ, −C p, C Λ Cᵀ.
     assemble_rows(
@@ -85,57 +86,317 @@ fn subtract_known_pressure<const D: usize>(s: &State<D>, row: &mut Row<D>, p: &[
     }
 }
 
-/// The row driver: the known pressure of every particle, the pattern, then `fill` for every
-/// row (values zeroed, b zero) in parallel.
+/// The row driver: the known pressure of every particle, then `fill` for every row (values
+/// zeroed, b zero), handed to the sink.
 fn assemble_rows<const D: usize>(
     s: &State<D>,
     fluid: &FluidIndex,
-    out: &mut Assembly<D>,
+    out: &mut impl RowSink<D>,
     known_pressure: impl Fn(usize) -> f64 + Sync,
     fill: impl Fn(&mut Row<D>, &[f64]) + Sync,
 ) {
-    let n_all = s.particles.len();
-    out.known_pressure.clear();
-    out.known_pressure.resize(n_all, 0.0);
-    out.known_pressure
-        .par_iter_mut()
+    let mut p = std::mem::take(out.known_pressure_mut());
+    p.clear();
+    p.resize(s.particles.len(), 0.0);
+    p.par_iter_mut()
         .enumerate()
         .for_each(|(m, p)| *p = known_pressure(m));
-    let p = &out.known_pressure;
+    out.take_rows(s, fluid, &p, fill);
+    *out.known_pressure_mut() = p;
+}
 
-    build_pattern(s.particles, s.nbrs, fluid, &mut out.matrix);
+/// What the assembly does with the rows of A it fills: store them ([`Assembly`]) or reduce
+/// them as they come ([`Streamed`]). Rows are filled by one shared driver, so every term of
+/// a row (present or future) reaches every sink in the same order.
+pub trait RowSink<const D: usize> {
+    /// The known pressure p_m of every particle (filled before the rows).
+    fn known_pressure_mut(&mut self) -> &mut Vec<f64>;
+    /// Calls `fill(row, p)` for every fluid row and keeps what this sink keeps of it.
+    fn take_rows(
+        &mut self,
+        s: &State<D>,
+        fluid: &FluidIndex,
+        p: &[f64],
+        fill: impl Fn(&mut Row<D>, &[f64]) + Sync,
+    );
+}
 
-    let rows = fluid.rows();
-    out.rhs.clear();
-    out.rhs.resize(rows * D, 0.0);
-    let matrix = &mut out.matrix;
-    let row_ptr = &matrix.row_ptr;
-    let col = &matrix.col;
-    let row_vals = split_rows_mut(&mut matrix.val, row_ptr);
+impl<const D: usize> RowSink<D> for Assembly<D> {
+    fn known_pressure_mut(&mut self) -> &mut Vec<f64> {
+        &mut self.known_pressure
+    }
 
-    row_vals
-        .into_par_iter()
-        .zip(out.rhs.par_chunks_mut(D))
-        .enumerate()
-        .for_each_init(
-            // Slot of each fluid row in the current row, set for the row's columns: an O(1)
-            // lookup instead of a binary search per contribution (~130 per row in 2D).
-            // Entries left from earlier rows are never trusted: a slot counts only if the
-            // row's column there is the one looked up, so the map needs no reset.
-            || vec![u32::MAX; rows],
-            |slot_of, (i, (vals, rhs))| {
-                let cols = &col[row_ptr[i]..row_ptr[i + 1]];
-                for (sl, &c) in cols.iter().enumerate() {
-                    slot_of[c as usize] = sl as u32;
-                }
-                for v in vals.iter_mut() {
-                    *v = [[0.0; D]; D];
-                }
-                let mut row = Row::new(fluid.particle[i] as usize, vals, cols, slot_of, fluid);
-                fill(&mut row, p);
-                rhs.copy_from_slice(&row.rhs);
-            },
+    /// The pattern, then every row in parallel, in place in A.
+    fn take_rows(
+        &mut self,
+        s: &State<D>,
+        fluid: &FluidIndex,
+        p: &[f64],
+        fill: impl Fn(&mut Row<D>, &[f64]) + Sync,
+    ) {
+        build_pattern(s.particles, s.nbrs, fluid, &mut self.matrix);
+
+        let rows = fluid.rows();
+        self.rhs.clear();
+        self.rhs.resize(rows * D, 0.0);
+        let matrix = &mut self.matrix;
+        let row_ptr = &matrix.row_ptr;
+        let col = &matrix.col;
+        let row_vals = split_rows_mut(&mut matrix.val, row_ptr);
+
+        row_vals
+            .into_par_iter()
+            .zip(self.rhs.par_chunks_mut(D))
+            .enumerate()
+            .for_each_init(
+                // Slot of each fluid row in the current row, set for the row's columns: an
+                // O(1) lookup instead of a binary search per contribution (~130 per row in
+                // 2D). Entries left from earlier rows are never trusted: a slot counts only if
+                // the row's column there is the one looked up, so the map needs no reset.
+                || vec![u32::MAX; rows],
+                |slot_of, (i, (vals, rhs))| {
+                    let cols = &col[row_ptr[i]..row_ptr[i + 1]];
+                    for (sl, &c) in cols.iter().enumerate() {
+                        slot_of[c as usize] = sl as u32;
+                    }
+                    for v in vals.iter_mut() {
+                        *v = [[0.0; D]; D];
+                    }
+                    let mut row = Row::new(fluid.particle[i] as usize, vals, cols, slot_of, fluid);
+                    fill(&mut row, p);
+                    rhs.copy_from_slice(&row.rhs);
+                },
+            );
+    }
+}
+
+/// The system without A: b and the known pressures in `assembly` (its matrix left empty),
+/// and, if an aggregation of the rows is given, A₁ = P₀ᵀ A P₀ for the piecewise-constant P₀
+/// of that aggregation (`agg[i]`: aggregate of fluid row i, `n_coarse` aggregates).
+pub struct Streamed<'a, const D: usize> {
+    pub assembly: &'a mut Assembly<D>,
+    pub aggregation: Option<(&'a [u32], usize)>,
+    /// A₁, when an aggregation was given.
+    pub coarse: BlockCsr<D>,
+}
+
+/// b (and the known pressures) into `out`, A₁ = P₀ᵀ A P₀ too if `aggregation` is given,
+/// without storing A: each row of A is filled into scratch by the same row fill as
+/// [`assemble`] and reduced at once. Block (I, J) of A₁ is Σ of A's blocks (i, j) with
+/// agg[i] = I and agg[j] = J; coarse row I is gathered from its fine rows in increasing
+/// order, their blocks in column order, so the result does not depend on the thread count.
+/// Scratch: one row per thread plus one lookup of 4 bytes per fluid row per thread.
+pub fn stream_system<const D: usize>(
+    s: &State<D>,
+    fluid: &FluidIndex,
+    aggregation: Option<(&[u32], usize)>,
+    out: &mut Assembly<D>,
+) -> BlockCsr<D> {
+    out.matrix = BlockCsr::default();
+    let mut sink = Streamed {
+        assembly: out,
+        aggregation,
+        coarse: BlockCsr::default(),
+    };
+    assemble(s, fluid, &mut sink);
+    sink.coarse
+}
+
+/// One row of A at a time: its pattern, values and the slot lookup of the pattern.
+struct RowScratch<const D: usize> {
+    slot_of: Vec<u32>,
+    cols: Vec<u32>,
+    vals: Vec<Block<D>>,
+}
+
+impl<const D: usize> RowScratch<D> {
+    fn new(rows: usize) -> Self {
+        Self {
+            slot_of: vec![u32::MAX; rows],
+            cols: Vec::new(),
+            vals: Vec::new(),
+        }
+    }
+
+    /// Fills fluid row i (pattern as [`build_pattern`] gives it) and returns its b.
+    fn fill(
+        &mut self,
+        s: &State<D>,
+        fluid: &FluidIndex,
+        i: usize,
+        p: &[f64],
+        fill: &(impl Fn(&mut Row<D>, &[f64]) + Sync),
+    ) -> Vector<D> {
+        self.cols.clear();
+        self.cols.extend(row_columns(s.particles, s.nbrs, fluid, i));
+        for (sl, &c) in self.cols.iter().enumerate() {
+            self.slot_of[c as usize] = sl as u32;
+        }
+        self.vals.clear();
+        self.vals.resize(self.cols.len(), [[0.0; D]; D]);
+        let mut row = Row::new(
+            fluid.particle[i] as usize,
+            &mut self.vals,
+            &self.cols,
+            &self.slot_of,
+            fluid,
         );
+        fill(&mut row, p);
+        row.rhs
+    }
+}
+
+/// One coarse row of A₁ being summed: its columns in order of appearance, their blocks, and
+/// the slot of each aggregate (trusted only if the column there matches, as in a [`Row`]).
+struct CoarseRowScratch<const D: usize> {
+    slot_of: Vec<u32>,
+    cols: Vec<u32>,
+    vals: Vec<Block<D>>,
+}
+
+impl<const D: usize> CoarseRowScratch<D> {
+    fn add(&mut self, j: u32, block: &Block<D>) {
+        let sl = self.slot_of[j as usize] as usize;
+        let sl = if self.cols.get(sl) == Some(&j) {
+            sl
+        } else {
+            self.slot_of[j as usize] = self.cols.len() as u32;
+            self.cols.push(j);
+            self.vals.push([[0.0; D]; D]);
+            self.cols.len() - 1
+        };
+        for r in 0..D {
+            for c in 0..D {
+                self.vals[sl][r][c] += block[r][c];
+            }
+        }
+    }
+}
+
+/// Coarse row I of A₁: columns ascending with their blocks, and b of its fine rows.
+type CoarseRow<const D: usize> = (Vec<u32>, Vec<Block<D>>, Vec<Vector<D>>);
+
+impl<const D: usize> RowSink<D> for Streamed<'_, D> {
+    fn known_pressure_mut(&mut self) -> &mut Vec<f64> {
+        &mut self.assembly.known_pressure
+    }
+
+    fn take_rows(
+        &mut self,
+        s: &State<D>,
+        fluid: &FluidIndex,
+        p: &[f64],
+        fill: impl Fn(&mut Row<D>, &[f64]) + Sync,
+    ) {
+        let rows = fluid.rows();
+        let rhs = &mut self.assembly.rhs;
+        rhs.clear();
+        rhs.resize(rows * D, 0.0);
+        let Some((agg, n_coarse)) = self.aggregation else {
+            rhs.par_chunks_mut(D).enumerate().for_each_init(
+                || RowScratch::new(rows),
+                |scratch, (i, b)| b.copy_from_slice(&scratch.fill(s, fluid, i, p, &fill)),
+            );
+            return;
+        };
+        assert_eq!(agg.len(), rows, "one aggregate per fluid row");
+        // The fine rows of each aggregate, in increasing order (a counting sort).
+        let mut start = vec![0usize; n_coarse + 1];
+        for &a in agg {
+            start[a as usize + 1] += 1;
+        }
+        for k in 0..n_coarse {
+            start[k + 1] += start[k];
+        }
+        let mut members = vec![0u32; rows];
+        let mut next = start.clone();
+        for (i, &a) in agg.iter().enumerate() {
+            members[next[a as usize]] = i as u32;
+            next[a as usize] += 1;
+        }
+        let coarse_rows: Vec<CoarseRow<D>> = (0..n_coarse)
+            .into_par_iter()
+            .map_init(
+                || {
+                    let acc = CoarseRowScratch {
+                        slot_of: vec![u32::MAX; n_coarse],
+                        cols: Vec::new(),
+                        vals: Vec::new(),
+                    };
+                    (RowScratch::new(rows), acc)
+                },
+                |(row, acc), ci| {
+                    acc.cols.clear();
+                    acc.vals.clear();
+                    let fine = &members[start[ci]..start[ci + 1]];
+                    let mut b = Vec::with_capacity(fine.len());
+                    for &i in fine {
+                        b.push(row.fill(s, fluid, i as usize, p, &fill));
+                        for (&c, v) in row.cols.iter().zip(&row.vals) {
+                            acc.add(agg[c as usize], v);
+                        }
+                    }
+                    let mut order: Vec<usize> = (0..acc.cols.len()).collect();
+                    order.sort_unstable_by_key(|&k| acc.cols[k]);
+                    let cols = order.iter().map(|&k| acc.cols[k]).collect();
+                    let vals = order.iter().map(|&k| acc.vals[k]).collect();
+                    (cols, vals, b)
+                },
+            )
+            .collect();
+        let coarse = &mut self.coarse;
+        coarse.n = n_coarse;
+        coarse.ncols = n_coarse;
+        coarse.row_ptr.clear();
+        coarse.row_ptr.push(0);
+        coarse.col.clear();
+        coarse.val.clear();
+        for (ci, (cols, vals, b)) in coarse_rows.into_iter().enumerate() {
+            coarse.col.extend_from_slice(&cols);
+            coarse.val.extend_from_slice(&vals);
+            coarse.row_ptr.push(coarse.col.len());
+            for (&i, bi) in members[start[ci]..start[ci + 1]].iter().zip(&b) {
+                let i = i as usize;
+                rhs[i * D..i * D + D].copy_from_slice(bi);
+            }
+        }
+    }
+}
+
+/// The columns of fluid row i in increasing order: i itself and every fluid neighbour within
+/// the coupling radius, merged from the two sorted parts of i's neighbour list.
+fn row_columns<'a, const D: usize>(
+    particles: &'a Particles<D>,
+    nbrs: &'a Neighbors<D>,
+    fluid: &'a FluidIndex,
+    i: usize,
+) -> impl Iterator<Item = u32> + 'a {
+    let fluid_row = move |e: usize| -> Option<u32> {
+        let j = nbrs.j[e] as usize;
+        particles.kind[j].is_unknown().then(|| fluid.row_of[j])
+    };
+    let pi = fluid.particle[i] as usize;
+    let near = nbrs.pressure_range(pi);
+    let mut a = near.clone().filter_map(fluid_row).peekable();
+    let mut b = (near.end..nbrs.range(pi).end)
+        .filter_map(fluid_row)
+        .peekable();
+    let mut own = Some(i as u32);
+    std::iter::from_fn(move || {
+        // The smallest of the three heads.
+        let next = [a.peek().copied(), b.peek().copied(), own]
+            .into_iter()
+            .flatten()
+            .min()?;
+        if a.peek() == Some(&next) {
+            a.next();
+        } else if b.peek() == Some(&next) {
+            b.next();
+        } else {
+            own = None;
+        }
+        Some(next)
+    })
 }
 
 /// The block sparsity of A: row i holds i itself and every fluid neighbour within the
@@ -173,30 +434,8 @@ fn build_pattern<const D: usize>(
         .into_par_iter()
         .enumerate()
         .for_each(|(i, out)| {
-            let pi = fluid.particle[i] as usize;
-            let near = nbrs.pressure_range(pi);
-            let mut a = near.clone().filter_map(fluid_row).peekable();
-            let mut b = (near.end..nbrs.range(pi).end)
-                .filter_map(fluid_row)
-                .peekable();
-            let mut own = Some(i as u32);
-            for slot in out.iter_mut() {
-                // The smallest of the three heads.
-                let mut next = u32::MAX;
-                for v in [a.peek().copied(), b.peek().copied(), own]
-                    .into_iter()
-                    .flatten()
-                {
-                    next = next.min(v);
-                }
-                if a.peek() == Some(&next) {
-                    a.next();
-                } else if b.peek() == Some(&next) {
-                    b.next();
-                } else {
-                    own = None;
-                }
-                *slot = next;
+            for (slot, c) in out.iter_mut().zip(row_columns(particles, nbrs, fluid, i)) {
+                *slot = c;
             }
         });
     matrix.val.clear();

@@ -47,6 +47,7 @@ fn accept_unconverged<const D: usize>(
         sim.last_x = x;
         return None;
     }
+    sim.ensure_matrix();
     let (a, b) = sim.system();
     let mut ax = vec![0.0; x.len()];
     a.spmv(&x, &mut ax);
@@ -150,6 +151,7 @@ impl<const D: usize> Loop<'_, D> {
                     let failing = e.step();
                     let assembled = !matches!(e, StepError::Neighbors { .. });
                     if assembled && opts.dump_steps.contains(&failing) {
+                        sim.ensure_matrix();
                         if let Err(io) = dump_system(&sim, out_dir, failing) {
                             eprintln!("mph: could not dump the failing system: {io}");
                         }
@@ -217,6 +219,7 @@ impl<const D: usize> Loop<'_, D> {
             }
             interrupt::record_steps(report.step);
             if opts.dump_steps.contains(&report.step) {
+                sim.ensure_matrix();
                 if let Err(e) = dump_system(&sim, out_dir, report.step) {
                     stop = Some(Stop::Output(io_err(out_dir, e)));
                     break;
