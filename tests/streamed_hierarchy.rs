@@ -138,7 +138,7 @@ fn check_streamed_coarse_operator<const D: usize>() {
         .fluid
         .particle
         .iter()
-        .map(|&p| sim.particles.material[p as usize] as u16)
+        .map(|&p| sim.particles.material[p as usize])
         .collect();
     assert_eq!(materials.len(), 2, "both materials are unknowns");
     let (agg, nc) = cell_aggregation(&sim);
