@@ -331,12 +331,11 @@ impl<const D: usize> Multigrid<D> {
         }
         let n = fine.rows();
         assert_eq!(cells.len(), n, "one cell per fine row");
-        // The fine level's blocks are not known: its size counts the diagonal blocks only
-        // (the operator complexity is then over A₁ and coarser, relative to the rows).
+        // The fine level's blocks are not known here: 0 (printed as such).
         let mut h = Coarsening {
             levels: Vec::new(),
             ops: Vec::new(),
-            sizes: vec![(n, n)],
+            sizes: vec![(n, 0)],
             node_cells: cells.to_vec(),
         };
         let (agg, coarse_cells) = aggregate(cells, 0);
@@ -412,7 +411,7 @@ impl<const D: usize> Multigrid<D> {
             // A single dense level has nothing to reuse: refactor.
             let n = fine.operator.size();
             self.coarse = Cholesky::factor(dense_of_operator(fine.operator), n)?;
-            self.sizes[0] = (fine.rows(), fine.rows());
+            self.sizes[0] = (fine.rows(), 0);
             return Ok(());
         };
         let nc = level.p.ncols;
@@ -427,14 +426,15 @@ impl<const D: usize> Multigrid<D> {
         p.ncols = nc;
         transpose_into(&level.p, &mut level.pt);
         level.smoother = LevelSmoother::Point(fine_smoother(fine, &self.params));
-        self.sizes[0] = (fine.rows(), fine.rows());
+        self.sizes[0] = (fine.rows(), 0);
         Ok(())
     }
 
-    /// Σ blocks over all levels / blocks of the fine matrix.
-    pub fn operator_complexity(&self) -> f64 {
+    /// Σ blocks over all levels / blocks of the fine matrix; None if the fine matrix was
+    /// not held ([`Self::build_matrix_free`]).
+    pub fn operator_complexity(&self) -> Option<f64> {
         let total: usize = self.sizes.iter().map(|s| s.1).sum();
-        total as f64 / self.sizes[0].1.max(1) as f64
+        (self.sizes[0].1 > 0).then(|| total as f64 / self.sizes[0].1 as f64)
     }
 }
 
@@ -450,13 +450,24 @@ impl<const D: usize> fmt::Display for Multigrid<D> {
                 .get(k)
                 .map(|l| l.smoother.describe())
                 .unwrap_or_else(|| "direct (Cholesky)".into());
-            writeln!(
-                f,
-                "{k:>5} {n:>14} {nnz:>16} {:>12.1}   {smoother}",
-                *nnz as f64 / (*n).max(1) as f64
-            )?;
+            if k == 0 && *nnz == 0 {
+                writeln!(
+                    f,
+                    "{k:>5} {n:>14} {:>16} {:>12}   {smoother}",
+                    "not held", "-"
+                )?;
+            } else {
+                writeln!(
+                    f,
+                    "{k:>5} {n:>14} {nnz:>16} {:>12.1}   {smoother}",
+                    *nnz as f64 / (*n).max(1) as f64
+                )?;
+            }
         }
-        write!(f, "operator complexity {:.2}", self.operator_complexity())
+        match self.operator_complexity() {
+            Some(c) => write!(f, "operator complexity {c:.2}"),
+            None => write!(f, "operator complexity: fine matrix not held"),
+        }
     }
 }
 
@@ -579,7 +590,13 @@ mod tests {
         assert!(assembled.levels.len() >= 3);
         assert_eq!(assembled.levels.len(), free.levels.len());
         assert_eq!(assembled.sizes[1..], free.sizes[1..]);
-        assert_eq!(free.sizes[0], (a.n, a.n), "the fine level counts its rows");
+        assert_eq!(
+            free.sizes[0],
+            (a.n, 0),
+            "the fine level's blocks are not known"
+        );
+        assert!(free.to_string().contains("not held"));
+        assert!(assembled.operator_complexity().unwrap() > 1.0);
         for (x, y) in assembled.ops.iter().zip(&free.ops) {
             assert_eq!((&x.col, &x.val), (&y.col, &y.val));
         }
