@@ -562,3 +562,23 @@ fn assembled_is_the_default_operator_and_is_not_serialised() {
         .unwrap()
         .contains("operator = \"streamed\""));
 }
+
+/// A streamed multigrid run is the same bit for bit on 1 and 2 threads (the streamed A₁ and
+/// b are gathered per row, the products summed in fixed chunks).
+#[test]
+fn streamed_run_is_the_same_on_one_and_two_threads() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool");
+        pool.install(|| {
+            let mut sim = build::<3>(&case_text::<3>(), &["solver.operator=streamed"]);
+            let its: Vec<usize> = (0..3)
+                .map(|_| sim.step().unwrap().solve.iterations)
+                .collect();
+            (its, state_bits(&sim))
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
