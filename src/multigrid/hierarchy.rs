@@ -4,6 +4,7 @@
 //! have a bounded number of blocks.
 
 use super::affine::{self, AffineModes};
+use super::fine_level::{dense_of_operator, CoarseOperatorSource, FineLevel};
 use super::params::{CoarseModes, MultigridParams};
 use super::patch::{PatchSmoother, PatchWork};
 use super::smoother::{Smoother, SmootherWork, Spectrum};
@@ -114,10 +115,7 @@ pub fn aggregate<const D: usize>(cells: &[[u32; D]], shift: u32) -> (Vec<u32>, V
 
 /// Piecewise-constant prolongation: row i holds the identity block in column agg[i].
 pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> BlockCsr<D> {
-    let mut eye = [[0.0; D]; D];
-    for (r, row) in eye.iter_mut().enumerate() {
-        row[r] = 1.0;
-    }
+    let eye = identity_block::<D>();
     BlockCsr {
         n: agg.len(),
         ncols: n_coarse,
@@ -188,6 +186,104 @@ fn dense<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
     m
 }
 
+fn identity_block<const D: usize>() -> [[f64; D]; D] {
+    std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }))
+}
+
+/// The point smoother of a fine level known by its products and diagonal only.
+fn fine_smoother<const D: usize>(fine: FineLevel<'_, D>, params: &MultigridParams) -> Smoother {
+    let mut diag = Vec::new();
+    fine.diagonal(&mut diag);
+    let spectrum = Spectrum::from_diagonal(&diag, fine.operator, params.spectral_iterations);
+    Smoother::from_spectrum(params, &spectrum)
+}
+
+/// A hierarchy being built: the levels so far and the cells of the current coarsest nodes.
+struct Coarsening<const D: usize> {
+    levels: Vec<Level<D>>,
+    ops: Vec<BlockCsr<D>>,
+    sizes: Vec<(usize, usize)>,
+    node_cells: Vec<[u32; D]>,
+    /// The affine coarse modes of the current coarsest nodes (`coarse_modes = "affine"`);
+    /// None: piecewise-constant transfers.
+    affine: Option<AffineModes<D>>,
+}
+
+impl<const D: usize> Coarsening<D> {
+    fn push(&mut self, level: Level<D>, coarse: BlockCsr<D>, coarse_cells: Vec<[u32; D]>) {
+        self.sizes.push((coarse.n, coarse.block_count()));
+        self.levels.push(level);
+        self.ops.push(coarse);
+        self.node_cells = coarse_cells;
+    }
+
+    /// The tentative prolongator of aggregation `agg` and the cells of its coarse nodes:
+    /// piecewise constant, or 1 + d affine nodes per aggregate (`affine` then moves on to
+    /// the coarse level's modes).
+    fn tentative(
+        affine: &mut Option<AffineModes<D>>,
+        agg: &[u32],
+        coarse_cells: Vec<[u32; D]>,
+    ) -> (BlockCsr<D>, Vec<[u32; D]>) {
+        match affine.as_mut() {
+            Some(modes) => modes.tentative(agg, &coarse_cells),
+            None => (
+                piecewise_constant::<D>(agg, coarse_cells.len()),
+                coarse_cells,
+            ),
+        }
+    }
+
+    /// P = (I − ωD⁻¹A) P₀ for the kind of P₀ this hierarchy uses.
+    fn smooth(&self, a: &BlockCsr<D>, p0: &BlockCsr<D>, spectrum: &Spectrum) -> BlockCsr<D> {
+        match self.affine {
+            Some(_) => affine::smooth_prolongator(a, p0, spectrum),
+            None => smooth_prolongator(a, p0, spectrum),
+        }
+    }
+
+    /// Levels 2, 3, …: 2^d cells merge, from the last coarse operator, until a level is
+    /// small enough for the direct solve.
+    fn coarsen(&mut self, params: &MultigridParams) {
+        loop {
+            let current = self.ops.last().expect("level 1 is built");
+            let k = self.levels.len();
+            if current.n <= params.coarsest_size || k >= params.max_levels {
+                break;
+            }
+            let (agg, coarse_cells) = aggregate(&self.node_cells, 1);
+            let (p0, coarse_cells) = Self::tentative(&mut self.affine, &agg, coarse_cells);
+            if coarse_cells.len() >= current.n {
+                break;
+            }
+            let spectrum = Spectrum::of(current, params.spectral_iterations);
+            let p = if params.smooths_transfer(k) {
+                self.smooth(current, &p0, &spectrum)
+            } else {
+                p0
+            };
+            let pt = transpose(&p);
+            let coarse = galerkin(&pt, current, &p);
+            let smoother = LevelSmoother::Point(Smoother::new(current, params, &spectrum));
+            self.push(Level { p, pt, smoother }, coarse, coarse_cells);
+        }
+    }
+
+    fn finish(self, coarse: Cholesky, params: &MultigridParams) -> Multigrid<D> {
+        let work = vec![LevelWork::default(); self.levels.len()];
+        let ops_upper = self.ops.iter().map(SymmetricBlockCsr::new).collect();
+        Multigrid {
+            params: params.clone(),
+            levels: self.levels,
+            ops: self.ops,
+            ops_upper,
+            coarse,
+            work,
+            sizes: self.sizes,
+        }
+    }
+}
+
 impl<const D: usize> Multigrid<D> {
     /// Builds the hierarchy of `a`, whose row i lies in background cell `cells[i]`.
     pub fn build(
@@ -218,73 +314,91 @@ impl<const D: usize> Multigrid<D> {
         positions: Option<&[[f64; D]]>,
         params: &MultigridParams,
     ) -> Result<Self, NotPositiveDefinite> {
-        let mut affine_modes = match (params.coarse_modes, positions) {
-            (CoarseModes::Affine, Some(x)) => Some(AffineModes::on_particles(x)),
-            _ => None,
+        let mut h = Coarsening {
+            levels: Vec::new(),
+            ops: Vec::new(),
+            sizes: vec![(a.n, a.block_count())],
+            node_cells: cells.to_vec(),
+            affine: match (params.coarse_modes, positions) {
+                (CoarseModes::Affine, Some(x)) => Some(AffineModes::on_particles(x)),
+                _ => None,
+            },
         };
-        let mut levels = Vec::new();
-        let mut ops: Vec<BlockCsr<D>> = Vec::new();
-        let mut sizes = vec![(a.n, a.block_count())];
-        let mut node_cells = cells.to_vec();
-        loop {
-            let current = ops.last().unwrap_or(a);
-            let k = levels.len();
-            if current.n <= params.coarsest_size || k >= params.max_levels {
-                break;
-            }
-            // Level 0 → 1 groups particles by cell; further levels merge 2^d cells.
-            let shift = if k == 0 { 0 } else { 1 };
-            let (agg, coarse_cells) = aggregate(&node_cells, shift);
-            // Affine modes: 1 + d coarse nodes per aggregate, each carrying its cell.
-            let (p0, coarse_cells) = match affine_modes.as_mut() {
-                Some(modes) => modes.tentative(&agg, &coarse_cells),
-                None => (
-                    piecewise_constant::<D>(&agg, coarse_cells.len()),
-                    coarse_cells,
-                ),
-            };
-            if coarse_cells.len() >= current.n {
-                break;
-            }
-            let op: &dyn LinearOperator = if k == 0 { fine } else { current };
-            let spectrum = Spectrum::with_operator(current, op, params.spectral_iterations);
-            let p = match (k < params.smoothed_levels, affine_modes.is_some()) {
-                (true, false) => smooth_prolongator(current, &p0, &spectrum),
-                (true, true) => affine::smooth_prolongator(current, &p0, &spectrum),
-                (false, _) => p0,
+        // Level 0 → 1 groups particles by cell.
+        let (agg, coarse_cells) = aggregate(cells, 0);
+        let (p0, coarse_cells) = Coarsening::tentative(&mut h.affine, &agg, coarse_cells);
+        if a.n > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < a.n {
+            let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
+            let p = if params.smooths_transfer(0) {
+                h.smooth(a, &p0, &spectrum)
+            } else {
+                p0
             };
             let pt = transpose(&p);
-            let coarse = galerkin(&pt, current, &p);
-            let smoother = if k == 0 && params.patch_smoother {
+            let coarse = galerkin(&pt, a, &p);
+            let smoother = if params.patch_smoother {
                 LevelSmoother::Patch(PatchSmoother::new(
-                    current,
+                    a,
                     cells,
                     params.patch_damping,
                     params.spectral_iterations,
                 )?)
             } else {
-                LevelSmoother::Point(Smoother::new(current, params, &spectrum))
+                LevelSmoother::Point(Smoother::new(a, params, &spectrum))
             };
-            sizes.push((coarse.n, coarse.block_count()));
-            levels.push(Level { p, pt, smoother });
-            ops.push(coarse);
-            node_cells = coarse_cells;
+            h.push(Level { p, pt, smoother }, coarse, coarse_cells);
+            h.coarsen(params);
         }
-        let coarse = Cholesky::factor(
-            dense(ops.last().unwrap_or(a)),
-            ops.last().unwrap_or(a).scalar_rows(),
-        )?;
-        let work = vec![LevelWork::default(); levels.len()];
-        let ops_upper = ops.iter().map(SymmetricBlockCsr::new).collect();
-        Ok(Self {
-            params: params.clone(),
-            levels,
-            ops,
-            ops_upper,
-            coarse,
-            work,
-            sizes,
-        })
+        let coarse = match h.ops.last() {
+            Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
+            None => Cholesky::factor(dense(a), a.scalar_rows())?,
+        };
+        Ok(h.finish(coarse, params))
+    }
+
+    /// Builds the hierarchy without the fine matrix: from its products and block diagonal
+    /// (`fine`), the cell of each row, and the first coarse operator A₁ = P₀ᵀ A P₀ formed
+    /// by `source` for the piecewise-constant P₀ of the cells (the first transfer is not
+    /// smoothed: that would need A P₀). Level 1 onwards is built as by [`Self::build`] from
+    /// A₁, so with the same A₁ the hierarchy is that of `build` with
+    /// `smooth_fine_transfer = false`.
+    ///
+    /// Panics if `params` need the fine matrix ([`MultigridParams::fine_matrix_free`] says
+    /// why): callers refuse such parameters when they read them.
+    pub fn build_matrix_free(
+        fine: FineLevel<'_, D>,
+        cells: &[[u32; D]],
+        source: &mut dyn CoarseOperatorSource<D>,
+        params: &MultigridParams,
+    ) -> Result<Self, NotPositiveDefinite> {
+        if let Err(why) = params.fine_matrix_free() {
+            panic!("a matrix-free fine level cannot be built: {why}");
+        }
+        let n = fine.rows();
+        assert_eq!(cells.len(), n, "one cell per fine row");
+        // The fine level's blocks are not known here: 0 (printed as such).
+        let mut h = Coarsening {
+            levels: Vec::new(),
+            ops: Vec::new(),
+            sizes: vec![(n, 0)],
+            node_cells: cells.to_vec(),
+            affine: None,
+        };
+        let (agg, coarse_cells) = aggregate(cells, 0);
+        if n > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < n {
+            let a1 = source.coarse_operator(&agg, coarse_cells.len());
+            assert_eq!(a1.n, coarse_cells.len(), "A1 has one row per aggregate");
+            let p = piecewise_constant::<D>(&agg, coarse_cells.len());
+            let pt = transpose(&p);
+            let smoother = LevelSmoother::Point(fine_smoother(fine, params));
+            h.push(Level { p, pt, smoother }, a1, coarse_cells);
+            h.coarsen(params);
+        }
+        let coarse = match h.ops.last() {
+            Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
+            None => Cholesky::factor(dense_of_operator(fine.operator), fine.operator.size())?,
+        };
+        Ok(h.finish(coarse, params))
     }
 
     /// Reuses this hierarchy, built for an earlier matrix, for `a`: the fine rows are the
@@ -329,10 +443,44 @@ impl<const D: usize> Multigrid<D> {
         Ok(())
     }
 
-    /// Σ blocks over all levels / blocks of the fine matrix.
-    pub fn operator_complexity(&self) -> f64 {
+    /// [`Self::refresh_fine_level`] without the fine matrix, for a hierarchy built by
+    /// [`Self::build_matrix_free`]: its P₀ is piecewise constant, so re-indexing it needs only
+    /// the aggregate each current row had at the build (`agg[i]`, found by the caller from
+    /// the row's stable particle id); the smoother is rebuilt from the new block diagonal.
+    pub fn refresh_fine_level_matrix_free(
+        &mut self,
+        fine: FineLevel<'_, D>,
+        agg: &[u32],
+    ) -> Result<(), NotPositiveDefinite> {
+        assert_eq!(agg.len(), fine.rows(), "one aggregate per current row");
+        let Some(level) = self.levels.first_mut() else {
+            // A single dense level has nothing to reuse: refactor.
+            let n = fine.operator.size();
+            self.coarse = Cholesky::factor(dense_of_operator(fine.operator), n)?;
+            self.sizes[0] = (fine.rows(), 0);
+            return Ok(());
+        };
+        let nc = level.p.ncols;
+        let p = &mut level.p;
+        p.n = agg.len();
+        p.row_ptr.clear();
+        p.row_ptr.extend(0..=agg.len());
+        p.col.clear();
+        p.col.extend_from_slice(agg);
+        p.val.clear();
+        p.val.resize(agg.len(), identity_block());
+        p.ncols = nc;
+        transpose_into(&level.p, &mut level.pt);
+        level.smoother = LevelSmoother::Point(fine_smoother(fine, &self.params));
+        self.sizes[0] = (fine.rows(), 0);
+        Ok(())
+    }
+
+    /// Σ blocks over all levels / blocks of the fine matrix; None if the fine matrix was
+    /// not held ([`Self::build_matrix_free`]).
+    pub fn operator_complexity(&self) -> Option<f64> {
         let total: usize = self.sizes.iter().map(|s| s.1).sum();
-        total as f64 / self.sizes[0].1.max(1) as f64
+        (self.sizes[0].1 > 0).then(|| total as f64 / self.sizes[0].1 as f64)
     }
 }
 
@@ -348,13 +496,24 @@ impl<const D: usize> fmt::Display for Multigrid<D> {
                 .get(k)
                 .map(|l| l.smoother.describe())
                 .unwrap_or_else(|| "direct (Cholesky)".into());
-            writeln!(
-                f,
-                "{k:>5} {n:>14} {nnz:>16} {:>12.1}   {smoother}",
-                *nnz as f64 / (*n).max(1) as f64
-            )?;
+            if k == 0 && *nnz == 0 {
+                writeln!(
+                    f,
+                    "{k:>5} {n:>14} {:>16} {:>12}   {smoother}",
+                    "not held", "-"
+                )?;
+            } else {
+                writeln!(
+                    f,
+                    "{k:>5} {n:>14} {nnz:>16} {:>12.1}   {smoother}",
+                    *nnz as f64 / (*n).max(1) as f64
+                )?;
+            }
         }
-        write!(f, "operator complexity {:.2}", self.operator_complexity())
+        match self.operator_complexity() {
+            Some(c) => write!(f, "operator complexity {c:.2}"),
+            None => write!(f, "operator complexity: fine matrix not held"),
+        }
     }
 }
 
@@ -404,5 +563,111 @@ impl<const D: usize> Multigrid<D> {
             + b(&self.work)
             + work
             + b(&self.sizes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::Preconditioner;
+    use crate::multigrid::MgPreconditioner;
+
+    /// A 2×2-block SPD matrix on an nx × ny grid (mass plus an anisotropic coupling of
+    /// neighbours), node (x, y) in cell (x / 3, y / 3), nodes numbered row by row (so the
+    /// rows of one cell are not contiguous).
+    fn grid_system(nx: usize, ny: usize) -> (BlockCsr<2>, Vec<[u32; 2]>) {
+        let id = |x: usize, y: usize| (y * nx + x) as u32;
+        let mut a = BlockCsr::<2> {
+            n: nx * ny,
+            ncols: nx * ny,
+            row_ptr: vec![0],
+            ..Default::default()
+        };
+        let mut cells = Vec::new();
+        for y in 0..ny {
+            for x in 0..nx {
+                let mut row: Vec<(u32, [[f64; 2]; 2])> = Vec::new();
+                let off = [[-1.0, -0.25], [-0.25, -0.5]];
+                let mut diag = [[1.0, 0.1], [0.1, 2.0]];
+                let near: Vec<(usize, usize)> = [(0, -1), (-1, 0), (1, 0), (0, 1)]
+                    .iter()
+                    .map(|&(dx, dy)| (x as i64 + dx, y as i64 + dy))
+                    .filter(|&(u, v)| u >= 0 && v >= 0 && u < nx as i64 && v < ny as i64)
+                    .map(|(u, v)| (u as usize, v as usize))
+                    .collect();
+                for &(u, v) in &near {
+                    row.push((id(u, v), off));
+                    for r in 0..2 {
+                        for c in 0..2 {
+                            diag[r][c] -= off[r][c];
+                        }
+                    }
+                }
+                row.push((id(x, y), diag));
+                row.sort_by_key(|e| e.0);
+                for (j, b) in row {
+                    a.col.push(j);
+                    a.val.push(b);
+                }
+                a.row_ptr.push(a.col.len());
+                cells.push([(x / 3) as u32, (y / 3) as u32]);
+            }
+        }
+        (a, cells)
+    }
+
+    #[test]
+    fn matrix_free_build_is_the_build_with_an_unsmoothed_fine_transfer() {
+        let (a, cells) = grid_system(17, 13);
+        let params = MultigridParams {
+            smooth_fine_transfer: false,
+            coarsest_size: 4,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        let upper = SymmetricBlockCsr::new(&a);
+        let assembled = Multigrid::build_with_fine_operator(&a, &upper, &cells, &params).unwrap();
+        let diag: Vec<_> = (0..a.n).map(|i| a.val[a.find(i, i).unwrap()]).collect();
+        let fine = FineLevel {
+            operator: &upper,
+            block_diagonal: &diag,
+        };
+        let mut source = &a;
+        let mut free = Multigrid::build_matrix_free(fine, &cells, &mut source, &params).unwrap();
+        assert!(assembled.levels.len() >= 3);
+        assert_eq!(assembled.levels.len(), free.levels.len());
+        assert_eq!(assembled.sizes[1..], free.sizes[1..]);
+        assert_eq!(
+            free.sizes[0],
+            (a.n, 0),
+            "the fine level's blocks are not known"
+        );
+        assert!(free.to_string().contains("not held"));
+        assert!(assembled.operator_complexity().unwrap() > 1.0);
+        for (x, y) in assembled.ops.iter().zip(&free.ops) {
+            assert_eq!((&x.col, &x.val), (&y.col, &y.val));
+        }
+        for (x, y) in assembled.levels.iter().zip(&free.levels) {
+            assert_eq!((&x.p.col, &x.p.val), (&y.p.col, &y.p.val));
+        }
+        // The level above the particles is smoothed: P₁ has more than one block per row.
+        assert!(free.levels[1].p.block_count() > free.levels[1].p.n);
+        // The same cycle, bit for bit.
+        let r: Vec<f64> = (0..a.n * 2)
+            .map(|i| ((i * 7919) % 13) as f64 - 6.0)
+            .collect();
+        let (mut z1, mut z2) = (vec![0.0; r.len()], vec![0.0; r.len()]);
+        let mut mg = assembled;
+        MgPreconditioner {
+            fine: &upper,
+            mg: &mut mg,
+        }
+        .apply(&r, &mut z1);
+        MgPreconditioner {
+            fine: &upper,
+            mg: &mut free,
+        }
+        .apply(&r, &mut z2);
+        assert_eq!(z1, z2);
+        assert!(z1.iter().any(|v| *v != 0.0));
     }
 }

@@ -9,11 +9,13 @@
 
 pub mod affine;
 pub mod cycle;
+pub mod fine_level;
 pub mod hierarchy;
 pub mod params;
 pub mod patch;
 pub mod smoother;
 
 pub use cycle::MgPreconditioner;
+pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
 pub use params::{CoarseModes, Cycle, MultigridOverrides, MultigridParams, SmootherKind};
