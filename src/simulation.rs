@@ -9,6 +9,7 @@ use crate::multigrid::{CoarseModes, FineLevel};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
 use crate::physics::assembly::stream_system;
+use crate::physics::matrix_free::PairOperator;
 use crate::physics::energy::{energies, Energies};
 use crate::physics::operators;
 use crate::physics::{assemble, Assembly, FluidIndex, Model, PairKernels, State};
@@ -36,7 +37,7 @@ pub enum InitialGuess {
 /// simulation storing A as a block CSR.
 pub trait FineOperator<const D: usize>: Send + Sync {
     /// A at the state `s` (positions, pair kernels, strain, materials), rows `fluid`.
-    fn build(&mut self, s: &State<D>, fluid: &FluidIndex);
+    fn build(&mut self, s: &State<D>, fluid: &FluidIndex, domain: Option<&Domain<D>>);
     fn operator(&self) -> &dyn LinearOperator;
     /// A's diagonal block of every fluid row.
     fn block_diagonal(&self) -> &[Block<D>];
@@ -55,7 +56,7 @@ pub struct AssembledUpper<const D: usize> {
 }
 
 impl<const D: usize> FineOperator<D> for AssembledUpper<D> {
-    fn build(&mut self, s: &State<D>, fluid: &FluidIndex) {
+    fn build(&mut self, s: &State<D>, fluid: &FluidIndex, _domain: Option<&Domain<D>>) {
         let mut full = Assembly::default();
         assemble(s, fluid, &mut full);
         self.upper.assign_upper(&full.matrix);
@@ -77,9 +78,36 @@ impl<const D: usize> FineOperator<D> for AssembledUpper<D> {
     }
 }
 
-/// The fine operator of the streamed mode. The one place to choose its implementation.
-fn new_fine_operator<const D: usize>() -> Box<dyn FineOperator<D>> {
-    Box::new(AssembledUpper::<D>::default())
+/// The matrix-free fine operator: A applied from the pair data of the step
+/// ([`PairOperator`]), with its diagonal blocks for the smoothers.
+#[derive(Debug, Default)]
+pub struct MatrixFree<const D: usize> {
+    op: PairOperator<D>,
+    diagonal: Vec<Block<D>>,
+}
+
+impl<const D: usize> FineOperator<D> for MatrixFree<D> {
+    fn build(&mut self, s: &State<D>, fluid: &FluidIndex, domain: Option<&Domain<D>>) {
+        self.op.rebuild(s, fluid, domain);
+        self.diagonal = self.op.block_diagonal();
+    }
+    fn operator(&self) -> &dyn LinearOperator {
+        &self.op
+    }
+    fn block_diagonal(&self) -> &[Block<D>] {
+        &self.diagonal
+    }
+    fn heap_bytes(&self) -> usize {
+        self.op.heap_bytes() + crate::memory::vec_bytes(&self.diagonal)
+    }
+}
+
+/// The fine operator of a mode that does not keep A.
+fn new_fine_operator<const D: usize>(mode: OperatorMode) -> Box<dyn FineOperator<D>> {
+    match mode {
+        OperatorMode::MatrixFree => Box::new(MatrixFree::<D>::default()),
+        _ => Box::new(AssembledUpper::<D>::default()),
+    }
 }
 
 /// Wall-clock seconds spent in each phase of a step.
@@ -369,7 +397,7 @@ impl<const D: usize> Simulation<D> {
             positions.extend(self.fluid.particle.iter().map(|&p| x[p as usize]));
         }
         let solved = match (self.solver.operator, &self.fine) {
-            (OperatorMode::Streamed, Some(fine)) => {
+            (OperatorMode::Streamed | OperatorMode::MatrixFree, Some(fine)) => {
                 let fine = FineLevel {
                     operator: fine.operator(),
                     block_diagonal: fine.block_diagonal(),
@@ -400,7 +428,7 @@ impl<const D: usize> Simulation<D> {
                     &mut x,
                 )
             }
-            (OperatorMode::Streamed, None) => unreachable!("prepare_step builds the fine operator"),
+            (OperatorMode::Streamed | OperatorMode::MatrixFree, None) => unreachable!("prepare_step builds the fine operator"),
             (OperatorMode::Assembled, _) => self.solver.solve_at(
                 &self.assembly.matrix,
                 &cells,
@@ -505,13 +533,13 @@ impl<const D: usize> Simulation<D> {
         };
         match self.solver.operator {
             OperatorMode::Assembled => assemble(&state, &self.fluid, &mut self.assembly),
-            OperatorMode::Streamed => {
+            mode @ (OperatorMode::Streamed | OperatorMode::MatrixFree) => {
                 // b streamed from the rows (A dropped as it comes), the fine operator built
                 // its own way; A₁ is streamed by the solve if it builds a hierarchy.
                 stream_system(&state, &self.fluid, None, &mut self.assembly);
                 self.fine
-                    .get_or_insert_with(new_fine_operator)
-                    .build(&state, &self.fluid);
+                    .get_or_insert_with(|| new_fine_operator(mode))
+                    .build(&state, &self.fluid, self.domain.as_ref());
             }
         }
         times.assembly = t2.elapsed().as_secs_f64();

@@ -88,8 +88,13 @@ pub enum OperatorMode {
     /// A never stored by the step: b is streamed from the rows of A every step, the
     /// multigrid's A₁ = P₀ᵀ A P₀ on the steps that build a hierarchy, and the solver
     /// multiplies by the simulation's fine operator. Needs an unsmoothed first transfer
-    /// (`multigrid.smooth_fine_transfer = false`) for the multigrid methods.
+    /// (`multigrid.smooth_fine_transfer = false`) for the multigrid methods. Here the fine
+    /// operator is A's upper triangle, assembled and then freed of the full matrix: the same
+    /// products as the assembled mode, bit for bit (a diagnostic of the streamed hierarchy).
     Streamed,
+    /// As `streamed`, with the matrix-free fine operator (`physics::matrix_free`): A is
+    /// applied from per-pair data, never assembled (~4× fewer bytes per product in 3D).
+    MatrixFree,
 }
 
 impl OperatorMode {

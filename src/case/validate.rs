@@ -140,14 +140,16 @@ impl Case {
     fn validate_multigrid(&self, file: &str) -> Result<(), InputError> {
         self.multigrid.validate(file, "multigrid.")?;
         // A streamed operator hands the multigrid no fine matrix.
-        if self.solver.operator == crate::solver::OperatorMode::Streamed {
+        if !self.solver.operator.is_assembled() {
             let params = crate::solver::multigrid_params(self.solver.method, &self.multigrid);
             if let Some(Err(why)) = params.map(|p| p.fine_matrix_free()) {
                 return Err(InputError::new(
                     file,
                     Some("solver.operator"),
                     format!(
-                        "\"streamed\" with method \"{}\": {why}",
+                        "\"{}\" with method \"{}\": {why}",
+                        crate::case::variant_names::<crate::solver::OperatorMode>()
+                            [self.solver.operator as usize],
                         self.solver.method.name()
                     ),
                 ));
