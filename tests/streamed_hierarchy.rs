@@ -536,11 +536,11 @@ fn streamed_operator_refuses_what_needs_the_assembled_matrix() {
             "{sets:?}: {err}"
         );
     }
-    let err = parse(&["solver.operator=\"matrix-free\""])
+    let err = parse(&["solver.operator=\"matrix_free\""])
         .expect_err("unknown mode")
         .to_string();
     assert!(
-        err.contains("solver.operator") && err.contains("streamed"),
+        err.contains("solver.operator") && err.contains("matrix-free"),
         "{err}"
     );
 }
