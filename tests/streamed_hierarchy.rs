@@ -459,10 +459,12 @@ fn streamed_run_with_jacobi_cg_is_the_assembled_run_bit_for_bit() {
     assert_eq!(b1, b2);
 }
 
-fn check_streamed_multigrid_run<const D: usize>() {
+/// `mode`: the streamed mode with the assembled triangle (`streamed`) or the matrix-free
+/// operator (`"matrix-free"`, whose products differ from the triangle's by round-off).
+fn check_streamed_multigrid_run<const D: usize>(mode: &str) {
     // rebuild_interval 10 (the preset): 12 steps build, refresh, then build again.
     let mut assembled = build::<D>(&case_text::<D>(), &[]);
-    let mut streamed = build::<D>(&case_text::<D>(), &["solver.operator=streamed"]);
+    let mut streamed = build::<D>(&case_text::<D>(), &[&format!("solver.operator={mode}")]);
     for step in 1..=12 {
         let r1 = assembled.step().unwrap();
         let r2 = streamed.step().unwrap();
@@ -492,12 +494,22 @@ fn check_streamed_multigrid_run<const D: usize>() {
 
 #[test]
 fn streamed_multigrid_run_follows_the_assembled_run_2d() {
-    check_streamed_multigrid_run::<2>();
+    check_streamed_multigrid_run::<2>("streamed");
+}
+
+#[test]
+fn matrix_free_run_follows_the_assembled_run_2d() {
+    check_streamed_multigrid_run::<2>("\"matrix-free\"");
+}
+
+#[test]
+fn matrix_free_run_follows_the_assembled_run_3d() {
+    check_streamed_multigrid_run::<3>("\"matrix-free\"");
 }
 
 #[test]
 fn streamed_multigrid_run_follows_the_assembled_run_3d() {
-    check_streamed_multigrid_run::<3>();
+    check_streamed_multigrid_run::<3>("streamed");
 }
 
 #[test]
@@ -567,18 +579,21 @@ fn assembled_is_the_default_operator_and_is_not_serialised() {
 /// b are gathered per row, the products summed in fixed chunks).
 #[test]
 fn streamed_run_is_the_same_on_one_and_two_threads() {
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("a thread pool");
-        pool.install(|| {
-            let mut sim = build::<3>(&case_text::<3>(), &["solver.operator=streamed"]);
-            let its: Vec<usize> = (0..3)
-                .map(|_| sim.step().unwrap().solve.iterations)
-                .collect();
-            (its, state_bits(&sim))
-        })
-    };
-    assert_eq!(run(1), run(2));
+    for mode in ["streamed", "\"matrix-free\""] {
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a thread pool");
+            pool.install(|| {
+                let set = format!("solver.operator={mode}");
+                let mut sim = build::<3>(&case_text::<3>(), &[&set]);
+                let its: Vec<usize> = (0..3)
+                    .map(|_| sim.step().unwrap().solve.iterations)
+                    .collect();
+                (its, state_bits(&sim))
+            })
+        };
+        assert_eq!(run(1), run(2), "{mode}");
+    }
 }
