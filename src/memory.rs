@@ -4,7 +4,7 @@
 
 use crate::case::Case;
 use crate::simulation::Simulation;
-use crate::solver::Method;
+use crate::solver::{Method, OperatorMode};
 
 /// Heap bytes a `Vec` holds: its capacity, not its length (what the allocator handed out).
 pub fn vec_bytes<T>(v: &Vec<T>) -> usize {
@@ -86,6 +86,8 @@ pub struct EstimateInput {
     pub n_wall: f64,
     pub dimension: usize,
     pub method: Method,
+    /// How the step holds A (`solver.operator`): the matrix-free modes keep no matrix.
+    pub operator: OperatorMode,
     /// Coupling radius max(2 h_p, h_v) and pressure radius h_p, in spacings.
     pub rc_ratio: f64,
     pub hp_ratio: f64,
@@ -138,12 +140,21 @@ pub mod per {
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
+    /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
+    /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
+    /// a fluid row (+1): measured 1,145 B per fluid particle in 2D at l = 2.5e-4 and
+    /// 4,477 B in 3D at l = 1e-3 (2,915 at 5e-4), sa-cheb-mgcg with an unsmoothed first
+    /// transfer. The "streamed" mode keeps A's upper triangle: half of `OPERATOR_BLOCK`.
+    pub const OPERATOR_MATRIX_FREE_ENTRY: [f64; 2] = [30.1, 25.0];
     /// Multigrid hierarchy per fluid particle: the paper's mgcg (piecewise-constant
     /// transfers), the smoothed prolongator (sa-cheb-mgcg), and the vertex patches of
     /// patch-mgcg (2D only; peak RSS less the Jacobi-CG run's, as its factorisation's
     /// transients exceed what it keeps: 7.7 kB kept, 13.6 kB at the peak).
     pub const HIERARCHY_MGCG: [f64; 2] = [274.0, 420.0];
     pub const HIERARCHY_SMOOTHED: [f64; 2] = [1650.0, 4800.0];
+    /// The same with the first transfer unsmoothed (what the matrix-free modes require):
+    /// measured 347 B (2D, l = 2.5e-4) and 501 B (3D, l = 5e-4).
+    pub const HIERARCHY_UNSMOOTHED_FINE: [f64; 2] = [350.0, 510.0];
     pub const HIERARCHY_PATCH: [f64; 2] = [13600.0, 13600.0];
     /// Solver vectors per fluid particle: 7 vectors of D doubles (CG's r, z, p, q, the
     /// Jacobi diagonal or saved guess, the step's guess and solution): measured 112 / 168.
@@ -164,6 +175,7 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
     let hierarchy = match input.method {
         Method::Cg | Method::JacobiCg => 0.0,
         Method::Mgcg => per::HIERARCHY_MGCG[d],
+        Method::SaChebMgcg if !input.operator.is_assembled() => per::HIERARCHY_UNSMOOTHED_FINE[d],
         Method::SaChebMgcg => per::HIERARCHY_SMOOTHED[d],
         Method::PatchMgcg => per::HIERARCHY_PATCH[d],
     };
@@ -172,7 +184,12 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
         particles: n * (per::PARTICLE[d] + snapshot),
         neighbours: per::NEIGHBOUR_ENTRY[d]
             * (input.n_fluid * fluid_entries + input.n_wall * wall_entries),
-        operator: per::OPERATOR_BLOCK[d] * input.n_fluid * (fluid_entries + 1.0),
+        operator: match input.operator {
+            OperatorMode::Assembled => per::OPERATOR_BLOCK[d],
+            OperatorMode::Streamed => 0.5 * per::OPERATOR_BLOCK[d],
+            OperatorMode::MatrixFree => per::OPERATOR_MATRIX_FREE_ENTRY[d],
+        } * input.n_fluid
+            * (fluid_entries + 1.0),
         hierarchy: hierarchy * input.n_fluid,
         vectors: per::VECTORS[d] * input.n_fluid,
         output: if input.frames { per::OUTPUT * n } else { 0.0 },
@@ -188,6 +205,7 @@ pub fn estimate_for<const D: usize>(case: &Case, sim: &Simulation<D>, run: bool)
         n_wall: sim.particles.len() as f64 - n_fluid,
         dimension: D,
         method: sim.solver.method,
+        operator: sim.solver.operator,
         rc_ratio: sim.model.coupling_radius() / sim.model.spacing,
         hp_ratio: sim.model.kp.radius / sim.model.spacing,
         run,

@@ -29,6 +29,7 @@ pub fn memory_estimate(n_fluid: f64, n_wall: f64, dim: usize, rc_ratio: f64, hp_
         n_wall,
         dimension: dim,
         method: crate::solver::Method::SaChebMgcg,
+        operator: crate::solver::OperatorMode::Assembled,
         rc_ratio,
         hp_ratio,
         run: true,

@@ -78,6 +78,7 @@ pub fn build_simulation<const D: usize>(
             n_wall,
             dimension: D,
             method,
+            operator: case.solver.operator,
             rc_ratio: model.coupling_radius() / l,
             hp_ratio: model.kp.radius / l,
             run: true,

@@ -9,8 +9,8 @@ use crate::multigrid::{CoarseModes, FineLevel};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
 use crate::physics::assembly::stream_system;
-use crate::physics::matrix_free::PairOperator;
 use crate::physics::energy::{energies, Energies};
+use crate::physics::matrix_free::PairOperator;
 use crate::physics::operators;
 use crate::physics::{assemble, Assembly, FluidIndex, Model, PairKernels, State};
 use crate::solver::{LinearSolver, OperatorMode, SolveReport};
@@ -428,7 +428,9 @@ impl<const D: usize> Simulation<D> {
                     &mut x,
                 )
             }
-            (OperatorMode::Streamed | OperatorMode::MatrixFree, None) => unreachable!("prepare_step builds the fine operator"),
+            (OperatorMode::Streamed | OperatorMode::MatrixFree, None) => {
+                unreachable!("prepare_step builds the fine operator")
+            }
             (OperatorMode::Assembled, _) => self.solver.solve_at(
                 &self.assembly.matrix,
                 &cells,

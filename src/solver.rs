@@ -444,27 +444,29 @@ impl<const D: usize> LinearSolver<D> {
                 &mut self.jacobi
             }
             None => &mut identity,
-            Some(params) => match kept.prepare_for(&mut system, upper, cells, positions, ids, params) {
-                Ok(built) => {
-                    rebuilt = built;
-                    let mg = kept.mg.as_mut().expect("prepared");
-                    levels = mg.levels.len() + 1;
-                    if built {
-                        self.hierarchy_builds += 1;
-                        self.last_hierarchy = Some(mg.to_string());
+            Some(params) => {
+                match kept.prepare_for(&mut system, upper, cells, positions, ids, params) {
+                    Ok(built) => {
+                        rebuilt = built;
+                        let mg = kept.mg.as_mut().expect("prepared");
+                        levels = mg.levels.len() + 1;
+                        if built {
+                            self.hierarchy_builds += 1;
+                            self.last_hierarchy = Some(mg.to_string());
+                        }
+                        mg_pre = MgPreconditioner { fine: op, mg };
+                        &mut mg_pre
                     }
-                    mg_pre = MgPreconditioner { fine: op, mg };
-                    &mut mg_pre
+                    Err(_) => {
+                        // A coarse or patch factorisation was not positive definite (round-off
+                        // on a nearly singular block): this step falls back to Jacobi-CG.
+                        kept.mg = None;
+                        build_failed = true;
+                        system.update_jacobi(&mut self.jacobi);
+                        &mut self.jacobi
+                    }
                 }
-                Err(_) => {
-                    // A coarse or patch factorisation was not positive definite (round-off
-                    // on a nearly singular block): this step falls back to Jacobi-CG.
-                    kept.mg = None;
-                    build_failed = true;
-                    system.update_jacobi(&mut self.jacobi);
-                    &mut self.jacobi
-                }
-            },
+            }
         };
         let setup_seconds = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();

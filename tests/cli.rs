@@ -234,6 +234,11 @@ fn patch_smoother_in_3d_is_refused_with_exit_2() {
         out.to_str().unwrap(),
         "--set",
         "solver.method=patch-mgcg",
+        // The shipped 3D case is matrix-free, which refuses patches for its own reason.
+        "--set",
+        "solver.operator=assembled",
+        "--set",
+        "multigrid.smooth_fine_transfer=true",
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("solver.method"));

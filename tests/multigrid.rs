@@ -112,6 +112,7 @@ fn check_dam_break<const D: usize>(text: &str, overrides: &[&str], max_ratio: f6
     run_steps(&mut sim, 3);
     sim.prepare_step().expect("prepared step");
     let cells = sim.row_cells();
+    sim.ensure_matrix();
     let (a, b) = sim.system();
     let mut rng = Rng::new(11);
     let plain = iterations(a, &mut Identity, b);
@@ -278,6 +279,7 @@ fn a_cycle_that_loses_definiteness_falls_back_to_jacobi_cg() {
     run_steps(&mut sim, 2);
     sim.prepare_step().expect("prepared step");
     let cells = sim.row_cells();
+    sim.ensure_matrix();
     let (a, b) = sim.system();
     let params = MultigridParams {
         damping: Some(1.9),
@@ -347,6 +349,7 @@ fn a_reused_hierarchy_follows_the_particles_and_stays_spd() {
     sim.prepare_step().expect("prepared step");
     let params = MultigridParams::smoothed_chebyshev();
     let old_ids = sim.row_ids();
+    sim.ensure_matrix();
     let (a, _) = sim.system();
     let mut mg = Multigrid::build(a, &sim.row_cells(), &params).expect("SPD hierarchy");
     let built_p = mg.levels[0].p.clone();
@@ -368,6 +371,7 @@ fn a_reused_hierarchy_follows_the_particles_and_stays_spd() {
                 .expect("same particles") as u32
         })
         .collect();
+    sim.ensure_matrix();
     let (a, b) = sim.system();
     mg.refresh_fine_level(a, a, &cells, &built_p, &build_row)
         .expect("SPD smoother");

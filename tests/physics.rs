@@ -22,13 +22,15 @@ fn dam_break_2d_state() -> &'static Simulation<2> {
 }
 
 /// The 3D dam break of cases/dam_break_3d.toml at l = 2e-3, Δt = 2e-3 (1,000 fluid
-/// particles) after 3 steps.
+/// particles) after 3 steps, with its A assembled.
 fn dam_break_3d_state() -> &'static Simulation<3> {
     static STATE: OnceLock<Simulation<3>> = OnceLock::new();
     STATE.get_or_init(|| {
         let mut sim = build::<3>(DAM_BREAK_3D, &["spacing=2e-3", "time_step=2e-3"]);
         assert_eq!(sim.particles.fluid_count(), 1000);
         run_steps(&mut sim, 3);
+        // The shipped 3D case is matrix-free: assemble the A these checks read.
+        sim.ensure_matrix();
         sim
     })
 }
