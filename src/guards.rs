@@ -140,15 +140,12 @@ impl<const D: usize> Guards<D> {
             .into_par_iter()
             .filter(|&i| p.kind[i].moves_with_solution())
             .filter_map(|i| {
-                let e = nbrs
+                let (r, j) = nbrs
                     .range(i)
                     .filter(|&e| p.kind[nbrs.j[e] as usize].is_boundary())
-                    .min_by(|&a, &b| {
-                        nbrs.r[a]
-                            .total_cmp(&nbrs.r[b])
-                            .then(nbrs.j[a].cmp(&nbrs.j[b]))
-                    })?;
-                Some((i, nbrs.j[e] as usize, nbrs.r[e]))
+                    .map(|e| (nbrs.distance(i, e, &p.x), nbrs.j[e]))
+                    .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))?;
+                Some((i, j as usize, r))
             })
             .min_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
         let (i, j, r) = worst?;

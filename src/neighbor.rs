@@ -2,10 +2,10 @@
 //!
 //! Cells have width ≥ max(2 h_p, h_v). Every step the particles are counting-sorted by cell,
 //! so that particles of one cell are contiguous: this locality makes the neighbour loops
-//! cache-friendly and is the finest level of the bucket multigrid. Neighbour lists are CSR;
-//! each particle's list holds the pairs within the smaller pressure radius h_p first, then
-//! the others, each part in increasing neighbour index (the matrix pattern is a merge of the
-//! two, with no sort).
+//! cache-friendly and is the finest level of the bucket multigrid. Neighbour lists are two
+//! CSR blocks: the pairs within the smaller pressure radius h_p (with their r and e), then
+//! the others (j only), each part in increasing neighbour index (the matrix pattern is a
+//! merge of the two, with no sort).
 
 use crate::error::RunError;
 use crate::vecd::Vector;
@@ -328,27 +328,41 @@ fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool
     (lo, hi, [false; D])
 }
 
-/// CSR neighbour lists: for particle i, entries `start[i]..start[i + 1]`: first those with
-/// r < h_p, then the rest, each part in increasing j.
+/// Neighbour lists in two CSR blocks: first the entries with r < h_p of every particle
+/// (particle i's are `near_start[i]..near_start[i + 1]`), then the others (i's are
+/// `far_start[i]..far_start[i + 1]`, past all the near ones), each part in increasing j.
+///
+/// Only the near entries keep their geometry (`r`, `e`, indexed like `j`): they are read by
+/// every pressure-radius loop (strain, C, D, f^p) several times per step. The far entries,
+/// ~90 % of a 3D fluid list (h_p = 2.1 l against the coupling radius 3.1 l), are read only
+/// by the shear viscosity, the matrix-free fine operator's build, surface tension and the
+/// wall guard, which form r and e from the positions ([`Neighbors::geometry`]) with the
+/// same operations as the search, so they get the same bits; storing them cost 8 (D + 1)
+/// bytes per entry, 32 of the 36 bytes of a 3D entry.
 ///
 /// Built in place in two passes over the particles: one counts each particle's entries
-/// (and those within h_p), a prefix sum turns the counts into `start`, and the second writes
-/// each particle's entries straight into its final slice, so the lists hold no storage but
-/// their own (see [`fit_length`]); the per-chunk entry buffers they were built in before,
-/// kept between steps, took 63 % of the neighbour memory. Searching twice cost 14 % (3D dam
-/// break) to 30 % (thick walls) more CPU time than one search into buffers; leaving out the
-/// cells beyond the cutoff ([`Grid::adjacent_cells`]) more than pays for it.
+/// (within h_p and beyond), prefix sums turn the counts into the starts, and the second
+/// writes each particle's entries straight into its final slices, so the lists hold no
+/// storage but their own (see [`fit_length`]); the per-chunk entry buffers they were built
+/// in before, kept between steps, took 63 % of the neighbour memory. Searching twice cost
+/// 14 % (3D dam break) to 30 % (thick walls) more CPU time than one search into buffers;
+/// leaving out the cells beyond the cutoff ([`Grid::adjacent_cells`]) more than pays for it.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbors<const D: usize> {
-    pub start: Vec<usize>,
-    /// Neighbour index j.
+    /// Particle i's entries within h_p are `near_start[i]..near_start[i + 1]`.
+    pub near_start: Vec<usize>,
+    /// Particle i's other entries are `far_start[i]..far_start[i + 1]`
+    /// (`far_start[0]` = the number of near entries).
+    pub far_start: Vec<usize>,
+    /// Neighbour index j of every entry.
     pub j: Vec<u32>,
-    /// Distance r_ij (m).
+    /// Distance r_ij (m) of the near entries.
     pub r: Vec<f64>,
-    /// Unit vector e_ij from i towards j.
+    /// Unit vector e_ij from i towards j of the near entries.
     pub e: Vec<Vector<D>>,
-    /// The first `n_pressure[i]` entries of i's list have r < h_p.
-    pub n_pressure: Vec<u32>,
+    /// The domain the lists were built with if it has a periodic axis (minimum image), so
+    /// that [`Neighbors::geometry`] separates the pairs the way the search did.
+    periodic: Option<Domain<D>>,
 }
 
 /// Particles per parallel task of both passes. Each particle's list depends on nothing but
@@ -376,6 +390,28 @@ fn fit_length<T: Copy>(v: &mut Vec<T>, len: usize, fill: T) {
         v.reserve_exact(len + spare);
     }
     v.resize(len, fill);
+}
+
+/// x_j − x_i (minimum image under `periodic`) and its squared length: the one place the
+/// search and [`Neighbors::geometry`] separate a pair, so both get the same bits.
+#[inline]
+fn separation<const D: usize>(
+    periodic: Option<&Domain<D>>,
+    xi: &Vector<D>,
+    xj: &Vector<D>,
+) -> (Vector<D>, f64) {
+    let d = match periodic {
+        Some(domain) => domain.separation(xi, xj),
+        None => std::array::from_fn(|k| xj[k] - xi[k]),
+    };
+    let r2: f64 = d.iter().map(|v| v * v).sum();
+    (d, r2)
+}
+
+/// The unit vector d / r.
+#[inline]
+fn unit<const D: usize>(d: &Vector<D>, r: f64) -> Vector<D> {
+    std::array::from_fn(|k| d[k] / r)
 }
 
 /// What both passes search with: the one place that decides whether j is a neighbour of i
@@ -409,11 +445,7 @@ impl<const D: usize> Search<'_, D> {
                 if j == i {
                     continue;
                 }
-                let d = match self.periodic {
-                    Some(domain) => domain.separation(xi, &x[j]),
-                    None => std::array::from_fn(|k| x[j][k] - xi[k]),
-                };
-                let r2: f64 = d.iter().map(|v| v * v).sum();
+                let (d, r2) = separation(self.periodic, xi, &x[j]);
                 if r2 < rc2 && r2 > 0.0 {
                     let r = r2.sqrt();
                     f(j, &d, r, r < self.pressure_radius);
@@ -422,50 +454,114 @@ impl<const D: usize> Search<'_, D> {
         }
     }
 
-    /// Entries of particle i: (all, those within h_p).
+    /// Entries of particle i: (within h_p, the others).
     fn count(&self, i: usize, cutoff: f64) -> (usize, usize) {
-        let (mut all, mut near) = (0, 0);
+        let (mut near, mut far) = (0, 0);
         self.for_each_neighbour(i, cutoff, |_, _, _, is_near| {
-            all += 1;
-            near += usize::from(is_near);
+            if is_near {
+                near += 1;
+            } else {
+                far += 1;
+            }
         });
-        (all, near)
+        (near, far)
     }
 
-    /// Writes particle i's entries into its slices (of the length counted): the `n_near`
-    /// within h_p first, then the others, each part in the increasing j of the search.
+    /// Writes particle i's entries into its slices (of the lengths counted): those within
+    /// h_p with their geometry, the others' j only, each in the increasing j of the search.
     fn fill(
         &self,
         i: usize,
         cutoff: f64,
-        n_near: usize,
-        j_out: &mut [u32],
-        r_out: &mut [f64],
-        e_out: &mut [Vector<D>],
+        j_near: &mut [u32],
+        r_near: &mut [f64],
+        e_near: &mut [Vector<D>],
+        j_far: &mut [u32],
     ) {
-        let (mut near, mut far) = (0, n_near);
+        let (mut near, mut far) = (0, 0);
         self.for_each_neighbour(i, cutoff, |j, d, r, is_near| {
-            let slot = if is_near { &mut near } else { &mut far };
-            j_out[*slot] = j as u32;
-            r_out[*slot] = r;
-            e_out[*slot] = std::array::from_fn(|k| d[k] / r);
-            *slot += 1;
+            if is_near {
+                j_near[near] = j as u32;
+                r_near[near] = r;
+                e_near[near] = unit(d, r);
+                near += 1;
+            } else {
+                j_far[far] = j as u32;
+                far += 1;
+            }
         });
-        debug_assert_eq!((near, far), (n_near, j_out.len()), "particle {i}: recount");
+        debug_assert_eq!(
+            (near, far),
+            (j_near.len(), j_far.len()),
+            "particle {i}: recount"
+        );
     }
 }
 
 impl<const D: usize> Neighbors<D> {
-    /// Entries of particle i with r < h_p.
+    /// Number of particles the lists were built for.
     #[inline]
-    pub fn pressure_range(&self, i: usize) -> std::ops::Range<usize> {
-        self.start[i]..self.start[i] + self.n_pressure[i] as usize
+    pub fn particles(&self) -> usize {
+        self.near_start.len().saturating_sub(1)
     }
 
-    /// All entries of particle i.
+    /// Entries of particle i with r < h_p (they index `j`, `r`, `e`).
     #[inline]
-    pub fn range(&self, i: usize) -> std::ops::Range<usize> {
-        self.start[i]..self.start[i + 1]
+    pub fn pressure_range(&self, i: usize) -> std::ops::Range<usize> {
+        self.near_start[i]..self.near_start[i + 1]
+    }
+
+    /// Entries of particle i with r ≥ h_p (they index `j` only).
+    #[inline]
+    pub fn far_range(&self, i: usize) -> std::ops::Range<usize> {
+        self.far_start[i]..self.far_start[i + 1]
+    }
+
+    /// All entries of particle i: those within h_p, then the others.
+    #[inline]
+    pub fn range(
+        &self,
+        i: usize,
+    ) -> std::iter::Chain<std::ops::Range<usize>, std::ops::Range<usize>> {
+        self.pressure_range(i).chain(self.far_range(i))
+    }
+
+    /// Number of entries of particle i.
+    #[inline]
+    pub fn len(&self, i: usize) -> usize {
+        self.pressure_range(i).len() + self.far_range(i).len()
+    }
+
+    /// Whether entry `e` lies within h_p (and has its geometry stored).
+    #[inline]
+    pub fn is_near(&self, e: usize) -> bool {
+        e < self.r.len()
+    }
+
+    /// (r_ij, e_ij) of entry `e` of particle i, `x` the positions the lists were built
+    /// from: stored for the entries within h_p, formed from `x` for the others with the
+    /// search's own operations (the same bits it had when it listed the pair).
+    #[inline]
+    pub fn geometry(&self, i: usize, e: usize, x: &[Vector<D>]) -> (f64, Vector<D>) {
+        if self.is_near(e) {
+            (self.r[e], self.e[e])
+        } else {
+            let (d, r2) = separation(self.periodic.as_ref(), &x[i], &x[self.j[e] as usize]);
+            let r = r2.sqrt();
+            (r, unit(&d, r))
+        }
+    }
+
+    /// r_ij of entry `e` of particle i (see [`Neighbors::geometry`]).
+    #[inline]
+    pub fn distance(&self, i: usize, e: usize, x: &[Vector<D>]) -> f64 {
+        if self.is_near(e) {
+            self.r[e]
+        } else {
+            separation(self.periodic.as_ref(), &x[i], &x[self.j[e] as usize])
+                .1
+                .sqrt()
+        }
     }
 
     /// Finds, for every particle, the others closer than `cutoff(i)` (particles already in
@@ -480,64 +576,71 @@ impl<const D: usize> Neighbors<D> {
         pressure_radius: f64,
     ) {
         let n = x.len();
+        self.periodic = domain.filter(|d| d.any_periodic()).cloned();
         let search = Search {
             grid,
             x,
-            periodic: domain.filter(|d| d.any_periodic()),
+            periodic: self.periodic.as_ref(),
             pressure_radius,
         };
 
-        // Pass 1: each particle's counts, the total in start[i + 1].
-        fit_length(&mut self.start, n + 1, 0);
-        fit_length(&mut self.n_pressure, n, 0);
-        self.start[0] = 0;
-        self.start[1..]
+        // Pass 1: each particle's counts in near_start[i + 1] and far_start[i + 1].
+        fit_length(&mut self.near_start, n + 1, 0);
+        fit_length(&mut self.far_start, n + 1, 0);
+        self.near_start[1..]
             .par_chunks_mut(CHUNK)
-            .zip(self.n_pressure.par_chunks_mut(CHUNK))
+            .zip(self.far_start[1..].par_chunks_mut(CHUNK))
             .enumerate()
-            .for_each(|(c, (all, near))| {
-                for (k, (all, near)) in all.iter_mut().zip(near).enumerate() {
+            .for_each(|(c, (near, far))| {
+                for (k, (near, far)) in near.iter_mut().zip(far).enumerate() {
                     let i = c * CHUNK + k;
-                    let (a, p) = search.count(i, cutoff(i));
-                    *all = a;
-                    *near = p as u32;
+                    (*near, *far) = search.count(i, cutoff(i));
                 }
             });
+        self.near_start[0] = 0;
         for i in 0..n {
-            self.start[i + 1] += self.start[i];
+            self.near_start[i + 1] += self.near_start[i];
         }
-        let entries = self.start[n];
+        let n_near = self.near_start[n];
+        self.far_start[0] = n_near;
+        for i in 0..n {
+            self.far_start[i + 1] += self.far_start[i];
+        }
+        let entries = self.far_start[n];
 
-        // Pass 2: every chunk of particles writes its entries into its own part of the
+        // Pass 2: every chunk of particles writes its entries into its own parts of the
         // arrays (disjoint slices, cut in order).
         fit_length(&mut self.j, entries, 0);
-        fit_length(&mut self.r, entries, 0.0);
-        fit_length(&mut self.e, entries, [0.0; D]);
-        let start = &self.start;
-        let n_pressure = &self.n_pressure;
+        fit_length(&mut self.r, n_near, 0.0);
+        fit_length(&mut self.e, n_near, [0.0; D]);
+        let (near_start, far_start) = (&self.near_start, &self.far_start);
         let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
-        let (mut j_rest, mut r_rest, mut e_rest) =
-            (&mut self.j[..], &mut self.r[..], &mut self.e[..]);
+        let (j_near, j_far) = self.j.split_at_mut(n_near);
+        let (mut jn_rest, mut r_rest, mut e_rest, mut jf_rest) =
+            (j_near, &mut self.r[..], &mut self.e[..], j_far);
         for lo in (0..n).step_by(CHUNK) {
             let hi = (lo + CHUNK).min(n);
-            let len = start[hi] - start[lo];
-            let (j, jt) = std::mem::take(&mut j_rest).split_at_mut(len);
-            let (r, rt) = std::mem::take(&mut r_rest).split_at_mut(len);
-            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(len);
-            (j_rest, r_rest, e_rest) = (jt, rt, et);
-            parts.push((lo..hi, j, r, e));
+            let near = near_start[hi] - near_start[lo];
+            let far = far_start[hi] - far_start[lo];
+            let (jn, jnt) = std::mem::take(&mut jn_rest).split_at_mut(near);
+            let (r, rt) = std::mem::take(&mut r_rest).split_at_mut(near);
+            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(near);
+            let (jf, jft) = std::mem::take(&mut jf_rest).split_at_mut(far);
+            (jn_rest, r_rest, e_rest, jf_rest) = (jnt, rt, et, jft);
+            parts.push((lo..hi, jn, r, e, jf));
         }
-        parts.into_par_iter().for_each(|(particles, j, r, e)| {
-            let base = start[particles.start];
+        parts.into_par_iter().for_each(|(particles, jn, r, e, jf)| {
+            let (near_base, far_base) = (near_start[particles.start], far_start[particles.start]);
             for i in particles {
-                let slice = start[i] - base..start[i + 1] - base;
+                let near = near_start[i] - near_base..near_start[i + 1] - near_base;
+                let far = far_start[i] - far_base..far_start[i + 1] - far_base;
                 search.fill(
                     i,
                     cutoff(i),
-                    n_pressure[i] as usize,
-                    &mut j[slice.clone()],
-                    &mut r[slice.clone()],
-                    &mut e[slice],
+                    &mut jn[near.clone()],
+                    &mut r[near.clone()],
+                    &mut e[near],
+                    &mut jf[far],
                 );
             }
         });
@@ -556,7 +659,7 @@ impl<const D: usize> Neighbors<D> {
     /// Heap bytes of the lists (all the storage they keep).
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        b(&self.start) + b(&self.j) + b(&self.r) + b(&self.e) + b(&self.n_pressure)
+        b(&self.near_start) + b(&self.far_start) + b(&self.j) + b(&self.r) + b(&self.e)
     }
 }
 
@@ -613,17 +716,18 @@ mod tests {
                 .map(|j| j as u32)
                 .collect();
             let near: Vec<u32> = nbrs.pressure_range(i).map(|e| nbrs.j[e]).collect();
-            let far: Vec<u32> = (nbrs.pressure_range(i).end..nbrs.range(i).end)
-                .map(|e| nbrs.j[e])
-                .collect();
+            let far: Vec<u32> = nbrs.far_range(i).map(|e| nbrs.j[e]).collect();
             // Brute force lists are in increasing j: so must both parts be.
             assert_eq!(near, expect_near, "particle {i}: pairs within h_p");
             assert_eq!(far, expect_far, "particle {i}: the other pairs");
             for e in nbrs.range(i) {
                 let j = nbrs.j[e] as usize;
-                assert!((nbrs.r[e] - dist(j)).abs() < 1e-15);
+                let (r, ev) = nbrs.geometry(i, e, &x);
+                assert!((r - dist(j)).abs() < 1e-15);
+                assert_eq!(nbrs.distance(i, e, &x).to_bits(), r.to_bits());
                 let d = sep(j);
-                assert!((nbrs.e[e][0] * nbrs.r[e] - d[0]).abs() < 1e-15);
+                assert!((ev[0] * r - d[0]).abs() < 1e-15);
+                assert!((ev[1] * r - d[1]).abs() < 1e-15);
             }
         }
     }

@@ -68,67 +68,87 @@ fn build(
     nbrs.build(&grid, x, domain, |i| if kinds[i] { HP } else { RC }, HP);
 }
 
-/// The lists by brute force over all pairs: per particle, those with r < h_p, then the
-/// others within its cutoff, each in increasing j; r and e from the minimum image.
-fn brute_force(x: &[Vector<3>], wall: &[bool], domain: Option<&Domain<3>>) -> Neighbors<3> {
-    let mut lists = Neighbors::default();
-    lists.start.push(0);
-    for i in 0..x.len() {
-        let cutoff = if wall[i] { HP } else { RC };
-        let mut far = Vec::new();
-        let mut n_near = 0;
-        for (j, xj) in x.iter().enumerate() {
-            let d = match domain {
-                Some(domain) => domain.separation(&x[i], xj),
-                None => std::array::from_fn(|k| xj[k] - x[i][k]),
-            };
-            let r = d.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if j == i || r >= cutoff {
-                continue;
+/// One list entry: (j, r, e).
+type Entry = (u32, f64, Vector<3>);
+
+/// The lists by brute force over all pairs: per particle, those with r < h_p and the others
+/// within its cutoff, each in increasing j; r and e from the minimum image.
+fn brute_force(
+    x: &[Vector<3>],
+    wall: &[bool],
+    domain: Option<&Domain<3>>,
+) -> Vec<(Vec<Entry>, Vec<Entry>)> {
+    (0..x.len())
+        .map(|i| {
+            let cutoff = if wall[i] { HP } else { RC };
+            let (mut near, mut far) = (Vec::new(), Vec::new());
+            for (j, xj) in x.iter().enumerate() {
+                let d = match domain {
+                    Some(domain) => domain.separation(&x[i], xj),
+                    None => std::array::from_fn(|k| xj[k] - x[i][k]),
+                };
+                let r = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if j == i || r >= cutoff {
+                    continue;
+                }
+                let entry = (j as u32, r, d.map(|v| v / r));
+                if r < HP {
+                    near.push(entry);
+                } else {
+                    far.push(entry);
+                }
             }
-            let entry = (j as u32, r, d.map(|v| v / r));
-            if r < HP {
-                lists.j.push(entry.0);
-                lists.r.push(entry.1);
-                lists.e.push(entry.2);
-                n_near += 1;
-            } else {
-                far.push(entry);
-            }
-        }
-        for (j, r, e) in far {
-            lists.j.push(j);
-            lists.r.push(r);
-            lists.e.push(e);
-        }
-        lists.n_pressure.push(n_near);
-        lists.start.push(lists.j.len());
-    }
-    lists
+            (near, far)
+        })
+        .collect()
 }
 
-/// Same lists, entry for entry and bit for bit.
-fn assert_same_lists(got: &Neighbors<3>, want: &Neighbors<3>, what: &str) {
-    assert_eq!(got.start, want.start, "{what}: list lengths (start)");
-    assert_eq!(got.n_pressure, want.n_pressure, "{what}: pairs within h_p");
-    for i in 0..got.n_pressure.len() {
-        let range = got.range(i);
-        assert_eq!(
-            got.j[range.clone()],
-            want.j[range.clone()],
-            "{what}: j of {i}"
+/// The same entries, bit for bit: j from the lists, r and e from `Neighbors::geometry`
+/// (stored within h_p, formed from the positions beyond), which must agree with both
+/// `Neighbors::distance` and the stored arrays.
+fn assert_same_lists(
+    got: &Neighbors<3>,
+    x: &[Vector<3>],
+    want: &[(Vec<Entry>, Vec<Entry>)],
+    what: &str,
+) {
+    assert_eq!(got.particles(), want.len(), "{what}: particles");
+    let bits = |e: &Entry| (e.0, e.1.to_bits(), e.2.map(f64::to_bits));
+    let entries = |range: std::ops::Range<usize>, i: usize| -> Vec<Entry> {
+        range
+            .map(|e| {
+                let (r, ev) = got.geometry(i, e, x);
+                assert_eq!(got.distance(i, e, x).to_bits(), r.to_bits());
+                (got.j[e], r, ev)
+            })
+            .collect()
+    };
+    for (i, (near, far)) in want.iter().enumerate() {
+        let (got_near, got_far) = (
+            entries(got.pressure_range(i), i),
+            entries(got.far_range(i), i),
         );
-        for e in range {
-            assert_eq!(got.r[e].to_bits(), want.r[e].to_bits(), "{what}: r of {i}");
-            for k in 0..3 {
-                assert_eq!(
-                    got.e[e][k].to_bits(),
-                    want.e[e][k].to_bits(),
-                    "{what}: e of {i}"
-                );
-            }
-        }
+        assert!(got.pressure_range(i).all(|e| got.is_near(e)));
+        assert!(got.far_range(i).all(|e| !got.is_near(e)));
+        let b = |v: &[Entry]| v.iter().map(bits).collect::<Vec<_>>();
+        assert_eq!(b(&got_near), b(near), "{what}: pairs of {i} within h_p");
+        assert_eq!(b(&got_far), b(far), "{what}: pairs of {i} beyond h_p");
+        assert_eq!(got.len(i), near.len() + far.len());
     }
+    // Only the entries within h_p keep their geometry.
+    let n_near: usize = want.iter().map(|w| w.0.len()).sum();
+    assert_eq!((got.r.len(), got.e.len()), (n_near, n_near), "{what}");
+}
+
+/// The same arrays, bit for bit.
+fn assert_same_arrays(a: &Neighbors<3>, b: &Neighbors<3>, what: &str) {
+    assert_eq!(a.near_start, b.near_start, "{what}: near_start");
+    assert_eq!(a.far_start, b.far_start, "{what}: far_start");
+    assert_eq!(a.j, b.j, "{what}: j");
+    let r = |n: &Neighbors<3>| n.r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let e = |n: &Neighbors<3>| n.e.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+    assert_eq!(r(a), r(b), "{what}: r");
+    assert_eq!(e(a), e(b), "{what}: e");
 }
 
 #[test]
@@ -137,7 +157,7 @@ fn lists_match_brute_force_in_3d_with_walls_and_a_periodic_axis() {
     let mut nbrs = Neighbors::default();
     build(&mut x, &mut wall, Some(&domain), &mut nbrs);
     let want = brute_force(&x, &wall, Some(&domain));
-    assert_same_lists(&nbrs, &want, "periodic slab");
+    assert_same_lists(&nbrs, &x, &want, "periodic slab");
 
     // The case exercises what it should: pairs across the periodic boundary, walls with
     // h_p lists only, fluid with pairs beyond h_p.
@@ -150,7 +170,7 @@ fn lists_match_brute_force_in_3d_with_walls_and_a_periodic_axis() {
         "only {across} pairs across the periodic boundary"
     );
     for (i, &is_wall) in wall.iter().enumerate() {
-        let far = nbrs.range(i).len() - nbrs.n_pressure[i] as usize;
+        let far = nbrs.far_range(i).len();
         assert_eq!(
             is_wall,
             far == 0,
@@ -164,7 +184,7 @@ fn lists_match_brute_force_without_a_domain() {
     let (mut x, mut wall, _) = dam_in_a_periodic_slab(1.0);
     let mut nbrs = Neighbors::default();
     build(&mut x, &mut wall, None, &mut nbrs);
-    assert_same_lists(&nbrs, &brute_force(&x, &wall, None), "bounding box");
+    assert_same_lists(&nbrs, &x, &brute_force(&x, &wall, None), "bounding box");
 }
 
 #[test]
@@ -181,7 +201,7 @@ fn one_and_two_threads_give_the_same_lists() {
             nbrs
         })
     };
-    assert_same_lists(&lists(2), &lists(1), "2 threads against 1");
+    assert_same_arrays(&lists(2), &lists(1), "2 threads against 1");
 }
 
 #[test]
@@ -190,27 +210,29 @@ fn a_rebuild_overwrites_the_old_lists_and_keeps_only_what_the_largest_needs() {
     // them. Rebuild one `Neighbors` through spread → squeezed → spread → squeezed.
     let configs = [1.1, 0.9, 1.1, 0.9].map(dam_in_a_periodic_slab);
     let mut nbrs = Neighbors::default();
-    let mut entries = Vec::new();
+    let (mut entries, mut near_entries) = (Vec::new(), Vec::new());
     for (step, (x, wall, domain)) in configs.into_iter().enumerate() {
         let (mut x, mut wall) = (x, wall);
         build(&mut x, &mut wall, Some(&domain), &mut nbrs);
-        assert_same_lists(&nbrs, &brute_force(&x, &wall, Some(&domain)), "rebuilt");
+        assert_same_lists(&nbrs, &x, &brute_force(&x, &wall, Some(&domain)), "rebuilt");
         entries.push(nbrs.j.len());
+        near_entries.push(nbrs.r.len());
         let most_entries = *entries.iter().max().unwrap();
+        let most_near = *near_entries.iter().max().unwrap();
         // Not Vec's doubling: at most 2 % beyond the largest list any step needed.
-        let slack = |capacity: usize| capacity as f64 / most_entries as f64;
-        for (name, capacity) in [
-            ("j", nbrs.j.capacity()),
-            ("r", nbrs.r.capacity()),
-            ("e", nbrs.e.capacity()),
+        for (name, capacity, most) in [
+            ("j", nbrs.j.capacity(), most_entries),
+            ("r", nbrs.r.capacity(), most_near),
+            ("e", nbrs.e.capacity(), most_near),
         ] {
             assert!(
-                slack(capacity) <= 1.02,
-                "step {step}: {name} holds {capacity} for {most_entries}"
+                capacity as f64 <= 1.02 * most as f64,
+                "step {step}: {name} holds {capacity} for {most}"
             );
         }
         let n = x.len();
-        let needed = 8 * (n + 1) + 4 * n + (4 + 8 + 24) * most_entries;
+        // Two start arrays, j of every entry, r and e of those within h_p.
+        let needed = 2 * 8 * (n + 1) + 4 * most_entries + (8 + 24) * most_near;
         assert!(
             nbrs.heap_bytes() as f64 <= 1.02 * needed as f64,
             "step {step}: {} heap bytes for {needed} of lists",

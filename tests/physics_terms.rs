@@ -373,16 +373,16 @@ fn energies_count_every_potential() {
     assert!((rest - sum).abs() <= 1e-12 * sum.abs(), "{rest} vs {sum}");
 }
 
-// The pair kernels hold |w'(r, h_p)|, |w'(r, h_v)| of every entry (0 beyond the radius)
-// exactly as the kernel gives them, and C[m,m] = Σ_j C[m,j].
+// The pair kernels hold |w'(r, h_p)| of every entry within h_p exactly as the kernel gives
+// it, and C[m,m] = Σ_j C[m,j].
 #[test]
 fn pair_kernels_are_the_kernel_values() {
     let (model, p) = perturbed::<3>(8);
     let d = Derived::new(&model, p);
-    assert_eq!(d.pairs.dwp.len(), d.nbrs.j.len());
+    assert_eq!(d.pairs.dwp.len(), d.nbrs.r.len());
     for (e, &r) in d.nbrs.r.iter().enumerate() {
+        assert!(r < model.kp.radius);
         assert_eq!(d.pairs.dwp[e], model.kp.dw(r).abs());
-        assert_eq!(d.pairs.dwv[e], model.kv.dw(r).abs());
     }
     for m in 0..d.particles.len() {
         let mut g = [0.0; 3];

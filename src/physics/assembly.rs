@@ -385,9 +385,7 @@ fn row_columns<'a, const D: usize>(
     let pi = fluid.particle[i] as usize;
     let near = nbrs.pressure_range(pi);
     let mut a = near.clone().filter_map(fluid_row).peekable();
-    let mut b = (near.end..nbrs.range(pi).end)
-        .filter_map(fluid_row)
-        .peekable();
+    let mut b = nbrs.far_range(pi).filter_map(fluid_row).peekable();
     let mut own = Some(i as u32);
     std::iter::from_fn(move || {
         // The smallest of the three heads.

@@ -217,7 +217,7 @@ impl<const D: usize> PairOperator<D> {
                 nbrs.range(pi)
                     .filter(|&e| {
                         let j = nbrs.j[e] as usize;
-                        nbrs.r[e] < hv
+                        nbrs.distance(pi, e, &particles.x) < hv
                             && fluid.row_of[j] != NOT_FLUID
                             && ShearViscosity.pair_viscosity(s, mu_i, j) != 0.0
                     })
@@ -249,7 +249,8 @@ impl<const D: usize> PairOperator<D> {
                 }
                 let mut slot = 0;
                 for e in nbrs.range(pi) {
-                    if nbrs.r[e] >= hv {
+                    let (r, ev) = nbrs.geometry(pi, e, &particles.x);
+                    if r >= hv {
                         continue;
                     }
                     let j = nbrs.j[e] as usize;
@@ -257,12 +258,12 @@ impl<const D: usize> PairOperator<D> {
                     if mu == 0.0 {
                         continue;
                     }
-                    let a = ShearViscosity.coefficient(s, mu, e);
-                    add_outer(b, a, &nbrs.e[e], &nbrs.e[e]);
+                    let a = ShearViscosity.coefficient(s, mu, r);
+                    add_outer(b, a, &ev, &ev);
                     let row = fluid.row_of[j];
                     if row != NOT_FLUID {
                         col[slot] = row;
-                        coef[slot] = a / (nbrs.r[e] * nbrs.r[e]);
+                        coef[slot] = a / (r * r);
                         slot += 1;
                     }
                 }
@@ -276,7 +277,7 @@ impl<const D: usize> PairOperator<D> {
             .map(|m| {
                 let p = particle_of_node(m);
                 if m < rows {
-                    nbrs.n_pressure[p] as usize
+                    nbrs.pressure_range(p).len()
                 } else {
                     nbrs.pressure_range(p)
                         .filter(|&e| fluid.row_of[nbrs.j[e] as usize] != NOT_FLUID)

@@ -2,27 +2,26 @@
 //! every term reads w' instead of re-evaluating it (strain, C, D, f^p, f^v, K_μ, CΛCᵀ, the
 //! dissipation rate used to evaluate it seven times over).
 //!
-//! Stored per neighbour entry: |w'(r, h_p)| and |w'(r, h_v)|, 16 bytes whatever the dimension
-//! (this replaced the assembly's C vectors e |w'(r, h_p)|, D · 8 bytes per entry: 24 in 3D).
-//! Not stored, because they are cheap to form where they are used and would cost D · 8
-//! bytes per entry (~180 entries per particle in 3D): C's vectors e |w'(r, h_p)| (one
-//! product per component, the same bits as the stored vectors had) and w(r, h_p), which only
-//! the strain reads, once per step. The shear coefficient μ_ij |w'(r, h_v)| / r is formed by
-//! [`crate::physics::terms::shear_viscosity`] because μ_ij will depend on the step (a
-//! strain-rate dependent viscosity).
+//! Stored per neighbour entry within h_p (~20 of the ~180 entries of a 3D fluid list):
+//! |w'(r, h_p)|, 8 bytes whatever the dimension (this replaced the assembly's C vectors
+//! e |w'(r, h_p)|, D · 8 bytes per entry: 24 in 3D). Not stored, because they are cheap to
+//! form where they are used: C's vectors e |w'(r, h_p)| (one product per component, the
+//! same bits as the stored vectors had), w(r, h_p), which only the strain reads, once per
+//! step, and |w'(r, h_v)|, a polynomial of r read only by the shear viscosity, which forms
+//! it with μ_ij |w'(r, h_v)| / r in [`crate::physics::terms::shear_viscosity`] (μ_ij will
+//! depend on the step: a strain-rate dependent viscosity); storing it cost 8 bytes on every
+//! entry of the lists.
 
 use super::model::Model;
 use crate::neighbor::Neighbors;
 use crate::vecd::{self, Vector};
 use rayon::prelude::*;
 
-/// Kernel values of every neighbour entry of the current step, and C's diagonal.
+/// Kernel values of the neighbour entries within h_p of the current step, and C's diagonal.
 #[derive(Debug, Clone, Default)]
 pub struct PairKernels<const D: usize> {
-    /// |w'(r, h_p)| of each neighbour entry (zero for r ≥ h_p).
+    /// |w'(r, h_p)| of each neighbour entry within h_p (indexed like `Neighbors::r`).
     pub dwp: Vec<f64>,
-    /// |w'(r, h_v)| of each neighbour entry (zero for r ≥ h_v).
-    pub dwv: Vec<f64>,
     /// C[m,m] = Σ_j e_mj |w'(r_mj, h_p)| of every particle.
     pub c_self: Vec<Vector<D>>,
 }
@@ -30,20 +29,14 @@ pub struct PairKernels<const D: usize> {
 impl<const D: usize> PairKernels<D> {
     /// Evaluates the kernels for the lists in `nbrs` (reusing the storage).
     pub fn build(&mut self, model: &Model<D>, nbrs: &Neighbors<D>) {
-        let (kp, kv) = (&model.kp, &model.kv);
+        let kp = &model.kp;
         self.dwp.clear();
         self.dwp.resize(nbrs.r.len(), 0.0);
-        self.dwv.clear();
-        self.dwv.resize(nbrs.r.len(), 0.0);
         self.dwp
             .par_iter_mut()
-            .zip(self.dwv.par_iter_mut())
             .zip(nbrs.r.par_iter())
-            .for_each(|((p, v), &r)| {
-                *p = kp.dw(r).abs();
-                *v = kv.dw(r).abs();
-            });
-        let n = nbrs.n_pressure.len();
+            .for_each(|(p, &r)| *p = kp.dw(r).abs());
+        let n = nbrs.particles();
         self.c_self.clear();
         self.c_self.resize(n, [0.0; D]);
         let dwp = &self.dwp;
@@ -65,6 +58,6 @@ impl<const D: usize> PairKernels<D> {
     /// Heap bytes of the per-entry kernel values and C's diagonal.
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        b(&self.dwp) + b(&self.dwv) + b(&self.c_self)
+        b(&self.dwp) + b(&self.c_self)
     }
 }

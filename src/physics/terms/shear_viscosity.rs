@@ -19,28 +19,31 @@ impl ShearViscosity {
         harmonic_mean(mu_i, s.model.material(s.particles, j).shear_viscosity)
     }
 
-    /// a = 2(d+2) μ |w'(r, h_v)| / r of neighbour entry e: the one place this is written.
+    /// a = 2(d+2) μ |w'(r, h_v)| / r of a pair at distance r: the one place this is written.
+    /// |w'(r, h_v)| is evaluated here (a polynomial of r) rather than stored per entry.
     #[inline]
-    pub fn coefficient<const D: usize>(&self, s: &State<D>, mu: f64, e: usize) -> f64 {
-        s.model.viscous_factor() * mu * s.pairs.dwv[e] / s.nbrs.r[e]
+    pub fn coefficient<const D: usize>(&self, s: &State<D>, mu: f64, r: f64) -> f64 {
+        s.model.viscous_factor() * mu * s.model.kv.dw(r).abs() / r
     }
 
-    /// Calls `f(e, j, μ_ij)` for every entry of i's list within h_v.
+    /// Calls `f(j, μ_ij, r_ij, e_ij)` for every entry of i's list within h_v.
     #[inline]
     fn for_each_pair<const D: usize>(
         &self,
         s: &State<D>,
         i: usize,
-        mut f: impl FnMut(usize, usize, f64),
+        mut f: impl FnMut(usize, f64, f64, &Vector<D>),
     ) {
         let mu_i = s.model.material(s.particles, i).shear_viscosity;
         let hv = s.model.kv.radius;
+        let x = &s.particles.x;
         for e in s.nbrs.range(i) {
-            if s.nbrs.r[e] >= hv {
+            let (r, ev) = s.nbrs.geometry(i, e, x);
+            if r >= hv {
                 continue;
             }
             let j = s.nbrs.j[e] as usize;
-            f(e, j, self.pair_viscosity(s, mu_i, j));
+            f(j, self.pair_viscosity(s, mu_i, j), r, &ev);
         }
     }
 }
@@ -53,12 +56,11 @@ impl<const D: usize> Dissipation<D> for ShearViscosity {
     #[inline]
     fn add_to_row(&self, s: &State<D>, row: &mut Row<D>) {
         let u = &s.particles.u;
-        self.for_each_pair(s, row.particle, |e, j, mu| {
+        self.for_each_pair(s, row.particle, |j, mu, r, ev| {
             if mu == 0.0 {
                 return;
             }
-            let a = self.coefficient(s, mu, e);
-            let ev = &s.nbrs.e[e];
+            let a = self.coefficient(s, mu, r);
             add_outer(&mut row.vals[row.diag], a, ev, ev);
             match row.slot(j) {
                 Some(sl) => add_outer(&mut row.vals[sl], -a, ev, ev),
@@ -77,10 +79,10 @@ impl<const D: usize> Dissipation<D> for ShearViscosity {
             if !s.particles.kind[i].has_coupling_list() {
                 return;
             }
-            self.for_each_pair(s, i, |e, j, mu| {
+            self.for_each_pair(s, i, |j, mu, r, ev| {
                 let du = vecd::sub(&u[j], &u[i]);
-                let c = self.coefficient(s, mu, e);
-                vecd::axpy(fi, c * vecd::dot(&du, &s.nbrs.e[e]), &s.nbrs.e[e]);
+                let c = self.coefficient(s, mu, r);
+                vecd::axpy(fi, c * vecd::dot(&du, ev), ev);
             });
         });
     }
@@ -91,15 +93,15 @@ impl<const D: usize> Dissipation<D> for ShearViscosity {
         if !kind[i].has_coupling_list() {
             return;
         }
-        self.for_each_pair(s, i, |e, j, mu| {
-            let dun = vecd::dot(&vecd::sub(&u[j], &u[i]), &s.nbrs.e[e]);
+        self.for_each_pair(s, i, |j, mu, r, ev| {
+            let dun = vecd::dot(&vecd::sub(&u[j], &u[i]), ev);
             // Pairs in both lists appear twice in this ordered sum, the others once.
             let weight = if kind[j].has_coupling_list() {
                 0.5
             } else {
                 1.0
             };
-            *acc += weight * self.coefficient(s, mu, e) * dun * dun;
+            *acc += weight * self.coefficient(s, mu, r) * dun * dun;
         });
     }
 }

@@ -154,14 +154,14 @@ impl SurfaceTension {
                 let mi = p.material[i] as usize;
                 let (mut n, mut g) = (0.0, [0.0; D]);
                 for e in nbrs.range(i) {
-                    let r = nbrs.r[e];
+                    let (r, ev) = nbrs.geometry(i, e, &p.x);
                     if r >= a.radius {
                         continue;
                     }
                     let rij = a.ratio(mi, p.material[nbrs.j[e] as usize] as usize);
                     n += rij * a.wa(r);
                     // x_ij = r e_ij
-                    vecd::axpy(&mut g, rij * a.wg.w(r) * r, &nbrs.e[e]);
+                    vecd::axpy(&mut g, rij * a.wg.w(r) * r, &ev);
                 }
                 ((n - a.n0a).min(0.0), vecd::scale(&g, scale))
             })
@@ -189,14 +189,14 @@ impl SurfaceTension {
         );
         let mut out = [0.0; D];
         for e in nbrs.range(i) {
-            let r = nbrs.r[e];
+            let (r, ev) = nbrs.geometry(i, e, &p.x);
             if r >= a.radius {
                 continue;
             }
             let j = nbrs.j[e] as usize;
             let mj = p.material[j] as usize;
             let (rij, rji) = (a.ratio(mi, mj), a.ratio(mj, mi));
-            let ev = &nbrs.e[e];
+            let ev = &ev;
             let pj = a.coefficient[mj] * inv_l * f.deficit[j];
             vecd::axpy(&mut out, (pi * rij + pj * rji) * a.dwa(r), ev);
             let bj = a.k2 * a.coefficient[mj];
