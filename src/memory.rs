@@ -127,14 +127,23 @@ pub mod per {
     /// id, strain, pressure) to fall back to on a failed step, per particle: counted from
     /// the field sizes (5·8·D + 25 bytes; the copy is allocated at its exact length).
     pub const SNAPSHOT: [f64; 2] = [105.0, 145.0];
-    /// Neighbour lists and their per-entry kernel values, per list entry (a fluid particle
-    /// lists its lattice neighbours within the coupling radius, a wall particle those
-    /// within h_p): 36 B (3D; 28 B in 2D) of list and 16 B of kernel values per entry
-    /// actually listed, fewer near free surfaces than the lattice count, so the measured
-    /// bytes per lattice entry are below that (2D: 44.3 at l = 1.25e-4, 43.8 at 2.5e-4;
-    /// 3D: 48.6 at l = 5e-4, 45.7 at 1e-3; `mph bench` after 2–3 steps measured the same
-    /// as the lists of the first step where run, 5e-4 is from the first step's lists).
-    pub const NEIGHBOUR_ENTRY: [f64; 2] = [44.3, 48.6];
+    /// Neighbour lists, per list entry (a fluid particle lists its lattice neighbours
+    /// within the coupling radius, a wall particle those within h_p): the neighbour index j,
+    /// 4 B, of every entry actually listed, fewer near free surfaces than the lattice count.
+    /// The entries within h_p add [`PRESSURE_ENTRY`]. Both are the nominal sizes times the
+    /// ratio of the measured neighbour bytes (lists, kernel values, C's diagonal) to the
+    /// nominal ones, [`NOMINAL_FILL`].
+    pub const NEIGHBOUR_ENTRY: [f64; 2] = [4.0 * NOMINAL_FILL[0], 4.0 * NOMINAL_FILL[1]];
+    /// Per lattice entry within h_p of every particle (fluid or wall): r, e and
+    /// |w'(r, h_p)|, 8 (D + 2) B (32 in 2D, 40 in 3D); the entries beyond h_p keep no
+    /// geometry (it is formed from the positions where it is read).
+    pub const PRESSURE_ENTRY: [f64; 2] = [32.0 * NOMINAL_FILL[0], 40.0 * NOMINAL_FILL[1]];
+    /// Measured neighbour bytes over the nominal 4 B per lattice entry + 8 (D + 2) B per
+    /// lattice entry within h_p, above 1 where the per-particle arrays (two list starts, C's
+    /// diagonal) outweigh the entries missing at free surfaces: 2D 1.056 at l = 2.5e-4,
+    /// 1.064 at 1.25e-4; 3D 0.897 at 1e-3, 0.933 at 5e-4 (`mph bench`, 2–4 steps; the
+    /// larger of each pair is taken).
+    pub const NOMINAL_FILL: [f64; 2] = [1.064, 0.933];
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
@@ -161,6 +170,8 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
     let n = input.n_fluid + input.n_wall;
     let fluid_entries = lattice_neighbours(input.dimension, input.rc_ratio);
     let wall_entries = lattice_neighbours(input.dimension, input.hp_ratio);
+    // Every particle's entries within h_p keep their geometry and |w'(r, h_p)|.
+    let pressure_entries = wall_entries;
     let hierarchy = match input.method {
         Method::Cg | Method::JacobiCg => 0.0,
         Method::Mgcg => per::HIERARCHY_MGCG[d],
@@ -171,7 +182,8 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
     MemoryUse {
         particles: n * (per::PARTICLE[d] + snapshot),
         neighbours: per::NEIGHBOUR_ENTRY[d]
-            * (input.n_fluid * fluid_entries + input.n_wall * wall_entries),
+            * (input.n_fluid * fluid_entries + input.n_wall * wall_entries)
+            + per::PRESSURE_ENTRY[d] * n * pressure_entries,
         operator: per::OPERATOR_BLOCK[d] * input.n_fluid * (fluid_entries + 1.0),
         hierarchy: hierarchy * input.n_fluid,
         vectors: per::VECTORS[d] * input.n_fluid,
