@@ -62,9 +62,9 @@ fn estimate_matches_the_peak_rss_of_a_2d_run() {
 
 #[test]
 fn estimate_matches_the_peak_rss_of_a_3d_run() {
-    // 8,000 fluid and ~11,000 wall particles, ~130 MB with the matrix-free operator of the
+    // 15,625 fluid and ~18,000 wall particles, ~140 MB with the matrix-free operator of the
     // shipped case, one step.
-    let ratio = estimate_over_peak("dam_break_3d.toml", 1e-3, 1, "rss3d");
+    let ratio = estimate_over_peak("dam_break_3d.toml", 8e-4, 1, "rss3d");
     assert!(
         (BAND.0..=BAND.1).contains(&ratio),
         "3D estimate / peak RSS = {ratio:.2}, outside {BAND:?}"
