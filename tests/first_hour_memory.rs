@@ -37,6 +37,17 @@ fn estimate_over_peak(case: &str, l: f64, steps: usize, name: &str) -> f64 {
         .as_f64()
         .expect("estimated_memory_mb");
     let peak = s["peak_rss_mb"].as_f64().expect("peak_rss_mb");
+    // The 2D case assembles A; the 3D case is matrix-free and must not report a count of 0.
+    let expected_operator = if case.contains("3d") {
+        "matrix-free"
+    } else {
+        "assembled"
+    };
+    assert_eq!(s["operator"], expected_operator, "{s}");
+    match expected_operator {
+        "assembled" => assert!(s["matrix_blocks"].as_u64().unwrap() > 0, "{s}"),
+        _ => assert!(s["matrix_blocks"].is_null(), "{s}"),
+    }
     let _ = std::fs::remove_dir_all(&out);
     // Large enough that the process's fixed ~7 MB is a few per cent of the peak.
     assert!(

@@ -24,12 +24,16 @@ pub(super) struct Summary<'a> {
     pub frames: usize,
     pub guards: GuardSummary,
     pub hierarchy_builds: usize,
-    pub matrix_blocks: usize,
+    /// Stored blocks of A after the last step; `null` when the operator mode keeps no
+    /// assembled matrix (`streamed`, `matrix-free`: the count would read 0).
+    pub matrix_blocks: Option<usize>,
     pub mean_iterations: f64,
     pub microseconds_per_fluid_particle_step: f64,
     pub n_fluid: usize,
     pub n_particles: usize,
     pub n_wall: usize,
+    /// `[solver] operator`: how the step applies A (`assembled`, `streamed`, `matrix-free`).
+    pub operator: crate::solver::OperatorMode,
     pub peak_rss_mb: f64,
     pub phase_seconds: PhaseSeconds,
     /// Set when this run continues a checkpoint.
@@ -162,7 +166,11 @@ impl<'a> Summary<'a> {
                 warnings: guards.warnings,
             },
             hierarchy_builds: sim.solver.hierarchy_builds,
-            matrix_blocks: sim.assembly.matrix.block_count(),
+            matrix_blocks: case
+                .solver
+                .operator
+                .is_assembled()
+                .then(|| sim.assembly.matrix.block_count()),
             mean_iterations: per_step(s.total_iterations as f64),
             microseconds_per_fluid_particle_step: if s.steps > 0 {
                 t.total() * 1e6 / (s.steps * s.n_fluid.max(1)) as f64
@@ -172,6 +180,7 @@ impl<'a> Summary<'a> {
             n_fluid: s.n_fluid,
             n_particles: s.n_fluid + s.n_wall,
             n_wall: s.n_wall,
+            operator: case.solver.operator,
             peak_rss_mb: peak_rss,
             phase_seconds: PhaseSeconds {
                 assembly: t.assembly,
