@@ -4,7 +4,8 @@
 //! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
 //! (d) with the AVX2+FMA one; the bytes per fluid row each streams; and the cost per row of
 //! building the matrix-free operator against assembling A (`physics::assemble`, the
-//! `assem` column of `mph bench`). Single thread; medians of repeated runs, in thread CPU
+//! `assem` column of `mph bench`), and of forming b alone (`assemble_rhs`, what the
+//! streamed modes' steps do) against forming it from full rows of A. Single thread; medians of repeated runs, in thread CPU
 //! time (the machines this runs on are shared) and, for the products, wall time too.
 //!
 //! Run: `cargo bench --bench fine_operator` (about a minute; `MPH_BENCH_STEPS=n` steps each
@@ -15,8 +16,9 @@
 use mph::case::load_case;
 use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::LinearOperator;
-use mph::physics::assemble;
+use mph::physics::assembly::stream_system;
 use mph::physics::matrix_free::{GatherKernel, PairOperator};
+use mph::physics::{assemble, assemble_rhs};
 use mph::setup::build_simulation;
 use mph::simulation::Simulation;
 use std::hint::black_box;
@@ -83,6 +85,8 @@ fn prepared<const D: usize>(file: &str, spacing: f64, steps: usize) -> Simulatio
         sim.step().expect("a step");
     }
     sim.prepare_step().expect("a prepared step");
+    // The shipped 3D case is matrix-free: the assembled A compared with is formed here.
+    sim.ensure_matrix();
     sim
 }
 
@@ -174,15 +178,24 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         let state = sim.state();
         let mut assembly = sim.assembly.clone();
         let (mut build, mut assem) = (Vec::new(), Vec::new());
+        let (mut b_rows, mut b_alone) = (Vec::new(), Vec::new());
         for round in 0..=7 {
             let b = wall_and_cpu(|| op.rebuild(&state, &sim.fluid, domain.as_ref()));
             let a = wall_and_cpu(|| assemble(&state, &sim.fluid, &mut assembly));
+            // b of the streamed modes: from full rows of A (until session 6) or alone.
+            let r = wall_and_cpu(|| {
+                stream_system(&state, &sim.fluid, None, &mut assembly);
+            });
+            let f = wall_and_cpu(|| assemble_rhs(&state, &sim.fluid, &mut assembly));
             if round > 0 {
                 build.push(b.1);
                 assem.push(a.1);
+                b_rows.push(r.1);
+                b_alone.push(f.1);
             }
         }
         let (build, assem) = (median(&mut build), median(&mut assem));
+        let (b_rows, b_alone) = (median(&mut b_rows), median(&mut b_alone));
         let (mu, c) = op.entry_counts();
 
         println!(
@@ -211,6 +224,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             per_row(build),
             per_row(assem),
             build / assem
+        );
+        println!(
+            "  b of the streamed modes: from the rows of A {:.0} cpu ns/row, alone \
+             (assemble_rhs) {:.0} cpu ns/row",
+            per_row(b_rows),
+            per_row(b_alone),
         );
         println!(
             "  heap: PairOperator {:.0} B/row, assembled A {:.0} B/row + triangle {:.0} B/row",

@@ -8,7 +8,7 @@ use crate::linalg::{CgError, LinearOperator};
 use crate::multigrid::{CoarseModes, FineLevel};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
-use crate::physics::assembly::stream_system;
+use crate::physics::assembly::{assemble_rhs, stream_system};
 use crate::physics::energy::{energies, Energies};
 use crate::physics::matrix_free::PairOperator;
 use crate::physics::operators;
@@ -536,9 +536,9 @@ impl<const D: usize> Simulation<D> {
         match self.solver.operator {
             OperatorMode::Assembled => assemble(&state, &self.fluid, &mut self.assembly),
             mode @ (OperatorMode::Streamed | OperatorMode::MatrixFree) => {
-                // b streamed from the rows (A dropped as it comes), the fine operator built
+                // b alone (the bits the rows of A would give it), the fine operator built
                 // its own way; A₁ is streamed by the solve if it builds a hierarchy.
-                stream_system(&state, &self.fluid, None, &mut self.assembly);
+                assemble_rhs(&state, &self.fluid, &mut self.assembly);
                 self.fine
                     .get_or_insert_with(|| new_fine_operator(mode))
                     .build(&state, &self.fluid, self.domain.as_ref());

@@ -2,7 +2,7 @@
 //! "streamed"`): the streamed A₁ = P₀ᵀ A P₀ and b against the assembled A (2D and 3D, walls,
 //! a moving wall, two materials), their independence of the thread count, the matrix-free
 //! solve and its kept-hierarchy refresh against the assembled solve, and whole runs in the
-//! streamed mode against the assembled mode.
+//! streamed mode against the assembled mode; b formed without the rows of A, bit for bit.
 
 mod common;
 
@@ -13,7 +13,7 @@ use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::{BlockCsr, CgParams};
 use mph::multigrid::hierarchy::{aggregate, piecewise_constant};
 use mph::multigrid::{CoarseOperatorSource, FineLevel, MultigridParams};
-use mph::physics::assembly::stream_system;
+use mph::physics::assembly::{assemble_rhs, stream_system};
 use mph::physics::Assembly;
 use mph::simulation::Simulation;
 use mph::solver::{LinearSolver, Method, OperatorMode, SolveReport};
@@ -188,6 +188,13 @@ fn check_streamed_coarse_operator<const D: usize>() {
     let none = stream_system(&sim.state(), &sim.fluid, None, &mut rhs_only);
     assert_eq!(none.n, 0);
     assert_eq!(rhs_only.rhs, full.rhs);
+
+    // b without filling any row of A (what the streamed modes' steps use): the same bits.
+    let mut direct = Assembly::default();
+    assemble_rhs(&sim.state(), &sim.fluid, &mut direct);
+    assert!(direct.matrix.val.is_empty());
+    assert_eq!(direct.rhs, full.rhs, "b without the rows");
+    assert_eq!(direct.known_pressure, full.known_pressure);
 }
 
 #[test]

@@ -41,7 +41,7 @@ pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut impl
         s,
         fluid,
         out,
-        |m| Elasticity.pressure(s, m) + BulkViscosity.known_pressure(s, m),
+        |m| known_pressure(s, m),
         |row, p| {
             let pi = row.particle;
             let mass = s.model.material(s.particles, pi).density / s.model.dt;
@@ -59,6 +59,46 @@ pub fn assemble<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut impl
             }
         },
     );
+}
+
+/// p_m of the known quantities: κ's pressure of the strain and λ's of the known velocities.
+#[inline]
+fn known_pressure<const D: usize>(s: &State<D>, m: usize) -> f64 {
+    Elasticity.pressure(s, m) + BulkViscosity.known_pressure(s, m)
+}
+
+/// b alone, with the known pressures, into `out` (its matrix left empty): the sums
+/// [`assemble`] adds to each row's b, in the same order and so with the same bits, without
+/// forming A's blocks. For operator modes that do not keep A: in 3D a row's C Λ Cᵀ blocks are
+/// ~600 outer products, its b a few dozen vector updates.
+pub fn assemble_rhs<const D: usize>(s: &State<D>, fluid: &FluidIndex, out: &mut Assembly<D>) {
+    let surface = SurfaceTension.fluid_force(s);
+    let mut p = std::mem::take(&mut out.known_pressure);
+    p.clear();
+    p.resize(s.particles.len(), 0.0);
+    p.par_iter_mut()
+        .enumerate()
+        .for_each(|(m, p)| *p = known_pressure(s, m));
+    out.matrix = BlockCsr::default();
+    out.rhs.clear();
+    out.rhs.resize(fluid.rows() * D, 0.0);
+    out.rhs
+        .par_chunks_mut(D)
+        .zip(fluid.particle.par_iter())
+        .with_min_len(64)
+        .for_each(|(rhs, &pi)| {
+            let pi = pi as usize;
+            let mass = s.model.material(s.particles, pi).density / s.model.dt;
+            let (u, g) = (&s.particles.u[pi], Gravity.acceleration(s, pi));
+            let mut b: Vector<D> = std::array::from_fn(|k| mass * (u[k] + s.model.dt * g[k]));
+            ShearViscosity.add_known_pull(s, pi, &mut b);
+            subtract_known_pressure_at(s, pi, &mut b, &p);
+            if let Some(f) = &surface {
+                vecd::axpy(&mut b, 1.0, &f[pi]);
+            }
+            rhs.copy_from_slice(&b);
+        });
+    out.known_pressure = p;
 }
 
 /// One dissipative term's part of the system alone: its matrix K (fluid blocks, in A's
@@ -85,11 +125,20 @@ pub fn assemble_dissipation<const D: usize>(
 /// b −= Σ_m C[i,m] p_m over m = i and the neighbours m of i within h_p.
 #[inline]
 fn subtract_known_pressure<const D: usize>(s: &State<D>, row: &mut Row<D>, p: &[f64]) {
-    let pi = row.particle;
-    vecd::axpy(&mut row.rhs, -p[pi], &s.pairs.c_self[pi]);
+    subtract_known_pressure_at(s, row.particle, &mut row.rhs, p);
+}
+
+#[inline]
+fn subtract_known_pressure_at<const D: usize>(
+    s: &State<D>,
+    pi: usize,
+    rhs: &mut Vector<D>,
+    p: &[f64],
+) {
+    vecd::axpy(rhs, -p[pi], &s.pairs.c_self[pi]);
     for e in s.nbrs.pressure_range(pi) {
         let m = s.nbrs.j[e] as usize;
-        vecd::axpy(&mut row.rhs, -p[m], &s.pairs.c(s.nbrs, e));
+        vecd::axpy(rhs, -p[m], &s.pairs.c(s.nbrs, e));
     }
 }
 

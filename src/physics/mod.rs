@@ -10,7 +10,7 @@ pub mod operators;
 pub mod pairs;
 pub mod terms;
 
-pub use assembly::{assemble, assemble_dissipation, Assembly};
+pub use assembly::{assemble, assemble_dissipation, assemble_rhs, Assembly};
 pub use model::{FluidIndex, Model};
 pub use pairs::PairKernels;
 pub use terms::State;

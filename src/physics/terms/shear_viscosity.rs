@@ -26,6 +26,21 @@ impl ShearViscosity {
         s.model.viscous_factor() * mu * s.model.kv.dw(r).abs() / r
     }
 
+    /// What [`Dissipation::add_to_row`] adds to b for fluid particle i: the pull of its
+    /// neighbours with known velocities, with the same operations in the same order (the same
+    /// bits), without forming A's blocks. For operator modes that do not keep A.
+    pub fn add_known_pull<const D: usize>(&self, s: &State<D>, i: usize, rhs: &mut Vector<D>) {
+        let u = &s.particles.u;
+        self.for_each_pair(s, i, |j, mu, r, ev| {
+            if mu == 0.0 || s.particles.kind[j].is_unknown() {
+                return;
+            }
+            let a = self.coefficient(s, mu, r);
+            let pull = a * vecd::dot(ev, &u[j]);
+            vecd::axpy(rhs, pull, ev);
+        });
+    }
+
     /// Calls `f(j, μ_ij, r_ij, e_ij)` for every entry of i's list within h_v.
     #[inline]
     fn for_each_pair<const D: usize>(
