@@ -2,7 +2,8 @@
 //! l = 1e-3 (3D, then 2D) a few steps in: ns per fluid row for one product y = A x with
 //! (a) the full block CSR (`BlockCsr::spmv`), (b) its upper triangle (`SymmetricBlockCsr`,
 //! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
-//! (d) with the AVX2+FMA one; the bytes per fluid row each streams; and the cost per row of
+//! (d) with the AVX2+FMA one, (e, f) the same with the f32 copy of its values the multigrid
+//! cycle reads with `[multigrid] precision = "f32"`; the bytes per fluid row each streams; and the cost per row of
 //! building the matrix-free operator against assembling A (`physics::assemble`, the
 //! `assem` column of `mph bench`). Single thread; medians of repeated runs, in thread CPU
 //! time (the machines this runs on are shared) and, for the products, wall time too.
@@ -14,7 +15,7 @@
 
 use mph::case::load_case;
 use mph::linalg::sym_csr::SymmetricBlockCsr;
-use mph::linalg::LinearOperator;
+use mph::linalg::{LinearOperator, Precision};
 use mph::physics::assemble;
 use mph::physics::matrix_free::{GatherKernel, PairOperator};
 use mph::setup::build_simulation;
@@ -122,7 +123,17 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             kernels.push(GatherKernel::Avx2Fma);
         }
         let rounds = 21;
-        let mut times = vec![(Vec::new(), Vec::new()); 2 + kernels.len()];
+        // The same operator with its f32 copy, for the preconditioner's products.
+        let mut single = op.clone();
+        single.set_cycle_precision(Precision::F32);
+        let mut approx = vec![0.0; n];
+        single.apply_for_preconditioner(&x, &mut approx);
+        let single_diff = approx
+            .iter()
+            .zip(&reference)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let k = kernels.len();
+        let mut times = vec![(Vec::new(), Vec::new()); 2 + 2 * k];
         // Round 0 warms up and is not kept.
         let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
             let (wall, cpu) = wall_and_cpu(f);
@@ -137,6 +148,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             for (k, kernel) in kernels.iter().enumerate() {
                 op.set_kernel(*kernel);
                 timed(round, 2 + k, &mut || op.apply(black_box(&x), &mut y));
+            }
+            for (j, kernel) in kernels.iter().enumerate() {
+                single.set_kernel(*kernel);
+                timed(round, 2 + k + j, &mut || {
+                    single.apply_for_preconditioner(black_box(&x), &mut y)
+                });
             }
         }
         let median = |t: &mut Vec<f64>| {
@@ -169,6 +186,13 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         if kernels.len() == 1 {
             lines.push("(d) PairOperator, AVX2+FMA       (this CPU has no AVX2+FMA)".into());
         }
+        for (j, name) in ["(e) f32 data, portable", "(f) f32 data, AVX2+FMA"]
+            .iter()
+            .take(k)
+            .enumerate()
+        {
+            line(name, &mut times[2 + k + j], single.cycle_bytes());
+        }
         op.set_kernel(GatherKernel::best());
 
         let state = sim.state();
@@ -197,7 +221,11 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             c as f64 / rows as f64,
             op.wall_nodes(),
         );
-        println!("  max |A_mf x − A x| = {:.1e} of max |A x|", diff / scale);
+        println!(
+            "  max |A_mf x − A x| = {:.1e}, max |Â x − A x| = {:.1e} (f32 data) of max |A x|",
+            diff / scale,
+            single_diff / scale
+        );
         println!(
             "  {:<32} {:>9} {:>9} {:>10} {:>7}",
             "product y = A x", "cpu ns/row", "wall", "bytes/row", "GB/s"
@@ -213,8 +241,10 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             build / assem
         );
         println!(
-            "  heap: PairOperator {:.0} B/row, assembled A {:.0} B/row + triangle {:.0} B/row",
+            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy), assembled A {:.0} B/row \
+             + triangle {:.0} B/row",
             op.heap_bytes() as f64 / rows as f64,
+            single.heap_bytes() as f64 / rows as f64,
             a.heap_bytes() as f64 / rows as f64,
             upper.heap_bytes() as f64 / rows as f64
         );

@@ -4,7 +4,7 @@
 use crate::error::{RunError, StepError};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
-use crate::linalg::{CgError, LinearOperator};
+use crate::linalg::{CgError, LinearOperator, Precision};
 use crate::multigrid::{CoarseModes, FineLevel};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
@@ -102,10 +102,18 @@ impl<const D: usize> FineOperator<D> for MatrixFree<D> {
     }
 }
 
-/// The fine operator of a mode that does not keep A.
-fn new_fine_operator<const D: usize>(mode: OperatorMode) -> Box<dyn FineOperator<D>> {
+/// The fine operator of a mode that does not keep A; `precision` that of the copy of its
+/// data the multigrid cycle reads (matrix-free only: the assembled triangle has none).
+fn new_fine_operator<const D: usize>(
+    mode: OperatorMode,
+    precision: Precision,
+) -> Box<dyn FineOperator<D>> {
     match mode {
-        OperatorMode::MatrixFree => Box::new(MatrixFree::<D>::default()),
+        OperatorMode::MatrixFree => {
+            let mut fine = MatrixFree::<D>::default();
+            fine.op.set_cycle_precision(precision);
+            Box::new(fine)
+        }
         _ => Box::new(AssembledUpper::<D>::default()),
     }
 }
@@ -539,8 +547,9 @@ impl<const D: usize> Simulation<D> {
                 // b streamed from the rows (A dropped as it comes), the fine operator built
                 // its own way; A₁ is streamed by the solve if it builds a hierarchy.
                 stream_system(&state, &self.fluid, None, &mut self.assembly);
+                let precision = self.solver.multigrid.as_ref().map(|p| p.precision);
                 self.fine
-                    .get_or_insert_with(|| new_fine_operator(mode))
+                    .get_or_insert_with(|| new_fine_operator(mode, precision.unwrap_or_default()))
                     .build(&state, &self.fluid, self.domain.as_ref());
             }
         }

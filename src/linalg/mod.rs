@@ -11,4 +11,4 @@ pub mod sym_csr;
 
 pub use block_csr::BlockCsr;
 pub use cg::{cg, CgError, CgInfo, CgParams, CgWorkspace};
-pub use precond::{Identity, Jacobi, LinearOperator, Preconditioner};
+pub use precond::{ForPreconditioner, Identity, Jacobi, LinearOperator, Precision, Preconditioner};

@@ -3,12 +3,50 @@
 
 use super::block_csr::{Block, BlockCsr};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// y ← A x for a symmetric positive definite A.
 pub trait LinearOperator: Sync {
     /// Number of scalar unknowns.
     fn size(&self) -> usize;
     fn apply(&self, x: &[f64], y: &mut [f64]);
+
+    /// y ← Â x for the operator a preconditioner built on this one uses in its place: A
+    /// itself unless the operator keeps a cheaper copy of its data (single precision, see
+    /// [`Precision`]). Â is symmetric positive definite like A; a preconditioner that uses
+    /// Â consistently (smoothing and residuals) is then SPD itself, and CG, which multiplies
+    /// with [`apply`](Self::apply), converges to A's solution at full accuracy.
+    fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
+        self.apply(x, y)
+    }
+}
+
+/// An operator's [`LinearOperator::apply_for_preconditioner`] as an operator of its own
+/// (what a multigrid cycle smooths and forms residuals with on its finest level).
+#[derive(Clone, Copy)]
+pub struct ForPreconditioner<'a>(pub &'a dyn LinearOperator);
+
+impl LinearOperator for ForPreconditioner<'_> {
+    fn size(&self) -> usize {
+        self.0.size()
+    }
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        self.0.apply_for_preconditioner(x, y)
+    }
+}
+
+/// The precision of the data a preconditioner's fine-level products read (`f64`, `f32` in a
+/// case file's `[multigrid] precision`). The Krylov vectors, CG's own products and the
+/// coarsest direct solve stay in f64 whatever this says.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// The operator's own data.
+    #[default]
+    F64,
+    /// A copy of the operator's per-pair and per-row values rounded once to f32 (half the
+    /// bytes per value), read and multiplied in f64.
+    F32,
 }
 
 impl<const D: usize> LinearOperator for BlockCsr<D> {

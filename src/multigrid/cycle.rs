@@ -3,7 +3,7 @@
 
 use super::hierarchy::{LevelWork, Multigrid};
 use super::params::Cycle;
-use crate::linalg::{ops, LinearOperator, Preconditioner};
+use crate::linalg::{ops, ForPreconditioner, LinearOperator, Preconditioner};
 
 /// Binds a hierarchy to the fine matrix it was built for (the fine matrix is not copied).
 pub struct MgPreconditioner<'a, const D: usize> {
@@ -17,7 +17,10 @@ impl<const D: usize> Preconditioner for MgPreconditioner<'_, D> {
     fn apply(&mut self, r: &[f64], z: &mut [f64]) {
         let mg = &mut *self.mg;
         let mut work = std::mem::take(&mut mg.work);
-        cycle(mg, self.fine, 0, &mut work, r, z);
+        // The fine operator's copy for preconditioners (single-precision data if it keeps
+        // one), for every fine-level product of the cycle: then the cycle is the symmetric
+        // V-cycle of that operator, SPD, whatever precision it is in.
+        cycle(mg, &ForPreconditioner(self.fine), 0, &mut work, r, z);
         mg.work = work;
     }
 }

@@ -12,7 +12,7 @@ use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose, transpose_into};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
-use crate::linalg::LinearOperator;
+use crate::linalg::{ForPreconditioner, LinearOperator};
 use std::fmt;
 
 /// One level k < L: its transfer from level k + 1 and its smoother.
@@ -190,11 +190,14 @@ fn identity_block<const D: usize>() -> [[f64; D]; D] {
     std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }))
 }
 
-/// The point smoother of a fine level known by its products and diagonal only.
+/// The point smoother of a fine level known by its products and diagonal only. Its spectrum
+/// is that of the operator the cycle smooths with (the fine operator's copy for
+/// preconditioners, [`ForPreconditioner`]).
 fn fine_smoother<const D: usize>(fine: FineLevel<'_, D>, params: &MultigridParams) -> Smoother {
     let mut diag = Vec::new();
     fine.diagonal(&mut diag);
-    let spectrum = Spectrum::from_diagonal(&diag, fine.operator, params.spectral_iterations);
+    let op = ForPreconditioner(fine.operator);
+    let spectrum = Spectrum::from_diagonal(&diag, &op, params.spectral_iterations);
     Smoother::from_spectrum(params, &spectrum)
 }
 

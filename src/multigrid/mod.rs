@@ -18,4 +18,6 @@ pub mod smoother;
 pub use cycle::MgPreconditioner;
 pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
-pub use params::{CoarseModes, Cycle, MultigridOverrides, MultigridParams, SmootherKind};
+pub use params::{
+    CoarseModes, Cycle, MultigridOverrides, MultigridParams, Precision, SmootherKind,
+};

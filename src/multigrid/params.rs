@@ -2,6 +2,7 @@
 //! typed overrides a case's `[multigrid]` table (or `mph solve-system --mg`) applies to them.
 
 use crate::error::InputError;
+pub use crate::linalg::Precision;
 use serde::{Deserialize, Serialize};
 
 /// The relaxation used on every level but the coarsest (`jacobi`, `l1-jacobi`, `chebyshev`
@@ -83,6 +84,10 @@ pub struct MultigridParams {
     pub rebuild_interval: usize,
     /// The coarse space of the tentative prolongator.
     pub coarse_modes: CoarseModes,
+    /// The precision of the fine operator's data inside the cycle (its smoothing and
+    /// residuals); the fine operator decides whether it keeps such a copy (the matrix-free
+    /// one does, see `physics::matrix_free`).
+    pub precision: Precision,
 }
 
 impl MultigridParams {
@@ -136,6 +141,7 @@ impl MultigridParams {
             patch_damping: None,
             rebuild_interval: 1,
             coarse_modes: CoarseModes::Constant,
+            precision: Precision::F64,
         }
     }
 
@@ -225,6 +231,10 @@ pub struct MultigridOverrides {
     /// `constant` (the bucket prolongator) or `affine` (plus the linear fields per aggregate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coarse_modes: Option<CoarseModes>,
+    /// `f64` or `f32`: the precision of the fine operator's data inside the cycle (with
+    /// `solver.operator = "matrix-free"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<Precision>,
 }
 
 impl MultigridOverrides {
@@ -252,6 +262,7 @@ impl MultigridOverrides {
         set(&mut p.patch_smoother, self.patch_smoother);
         set(&mut p.rebuild_interval, self.rebuild_interval);
         set(&mut p.coarse_modes, self.coarse_modes);
+        set(&mut p.precision, self.precision);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;

@@ -48,7 +48,7 @@
 //! the two agree to round-off (the sums are grouped differently). Each is deterministic.
 
 use crate::linalg::block_csr::Block;
-use crate::linalg::precond::LinearOperator;
+use crate::linalg::precond::{LinearOperator, Precision};
 use crate::neighbor::Domain;
 use crate::physics::model::{FluidIndex, NOT_FLUID};
 use crate::physics::terms::{add_outer, ShearViscosity, State};
@@ -119,6 +119,176 @@ pub struct PairOperator<const D: usize> {
     node_of: Vec<u32>,
     /// Particle of each wall node (build scratch).
     wall_nodes: Vec<u32>,
+    /// The precision of the values the preconditioner's products read
+    /// ([`LinearOperator::apply_for_preconditioner`]).
+    cycle_precision: Precision,
+    /// With `cycle_precision` = f32: the values above rounded once to f32 (the index arrays
+    /// are shared), for those products.
+    single: Option<SingleValues<D>>,
+}
+
+/// The per-pair and per-row values of a [`PairOperator`] rounded to f32, each once: the
+/// operator Â they define is symmetric exactly as A is (C[m,i] = −C[i,m] and g_ij = g_ji
+/// round to the same magnitudes, dx is formed from the rounded positions in f64, so
+/// dx_ji = −dx_ij still; B_i is made symmetric before rounding), and close to A to f32
+/// round-off, so positive definite.
+#[derive(Debug, Clone, Default)]
+struct SingleValues<const D: usize> {
+    pos: Vec<[f32; D]>,
+    diag: Vec<[[f32; D]; D]>,
+    mu_coef: Vec<f32>,
+    c_vec: Vec<[f32; D]>,
+    c_self: Vec<[f32; D]>,
+    lambda: Vec<f32>,
+}
+
+/// What one product reads besides the index arrays, in the precision `T` it is stored in.
+struct Values<'a, T, const D: usize> {
+    pos: &'a [[T; D]],
+    diag: &'a [[[T; D]; D]],
+    mu_coef: &'a [T],
+    c_vec: &'a [[T; D]],
+    c_self: &'a [[T; D]],
+    lambda: &'a [T],
+}
+
+/// A stored value, read as f64 (all arithmetic is in f64).
+trait Stored: Copy + Send + Sync {
+    fn get(self) -> f64;
+
+    /// The AVX2+FMA K_μ kernel for values stored as `Self`.
+    ///
+    /// # Safety
+    /// As [`avx2::shear_row`].
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn shear_row_avx2<const D: usize, const WRAP: bool>(
+        col: &[u32],
+        coef: &[Self],
+        pos: &[[Self; D]],
+        xs: &[Vector<D>],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D>;
+}
+
+impl Stored for f64 {
+    #[inline(always)]
+    fn get(self) -> f64 {
+        self
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn shear_row_avx2<const D: usize, const WRAP: bool>(
+        col: &[u32],
+        coef: &[f64],
+        pos: &[Vector<D>],
+        xs: &[Vector<D>],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        // SAFETY: the caller's contract.
+        unsafe { avx2::shear_row::<D, WRAP>(col, coef, pos, xs, i, period) }
+    }
+}
+
+impl Stored for f32 {
+    #[inline(always)]
+    fn get(self) -> f64 {
+        f64::from(self)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn shear_row_avx2<const D: usize, const WRAP: bool>(
+        col: &[u32],
+        coef: &[f32],
+        pos: &[[f32; D]],
+        xs: &[Vector<D>],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        // SAFETY: the caller's contract.
+        unsafe { avx2::shear_row_single::<D, WRAP>(col, coef, pos, xs, i, period) }
+    }
+}
+
+/// Σ_k a_k b_k in the order of `vecd::dot` (the same bits for f64 data).
+#[inline(always)]
+fn dot_stored<T: Stored, const D: usize>(a: &[T; D], b: &Vector<D>) -> f64 {
+    let mut s = 0.0;
+    for k in 0..D {
+        s += a[k].get() * b[k];
+    }
+    s
+}
+
+/// a += s b in the order of `vecd::axpy`.
+#[inline(always)]
+fn axpy_stored<T: Stored, const D: usize>(a: &mut Vector<D>, s: f64, b: &[T; D]) {
+    for k in 0..D {
+        a[k] += s * b[k].get();
+    }
+}
+
+impl<const D: usize> SingleValues<D> {
+    /// The values of `op` rounded to f32; None if one does not fit an f32 (then the
+    /// preconditioner reads the f64 values).
+    fn of(op: &PairOperator<D>, mut reuse: Self) -> Option<Self> {
+        fn round<const D: usize>(v: &[f64; D]) -> [f32; D] {
+            std::array::from_fn(|k| v[k] as f32)
+        }
+        reuse.pos.clear();
+        reuse.pos.extend(op.pos.iter().map(round));
+        reuse.diag.clear();
+        reuse.diag.extend(op.diag.iter().map(|b| {
+            std::array::from_fn(|r| std::array::from_fn(|c| (0.5 * (b[r][c] + b[c][r])) as f32))
+        }));
+        reuse.mu_coef.clear();
+        reuse.mu_coef.extend(op.mu_coef.iter().map(|&g| g as f32));
+        reuse.c_vec.clear();
+        reuse.c_vec.extend(op.c_vec.iter().map(round));
+        reuse.c_self.clear();
+        reuse.c_self.extend(op.c_self.iter().map(round));
+        reuse.lambda.clear();
+        reuse.lambda.extend(op.lambda.iter().map(|&l| l as f32));
+        let finite = reuse.pos.iter().flatten().all(|v| v.is_finite())
+            && reuse.diag.iter().flatten().flatten().all(|v| v.is_finite())
+            && reuse.mu_coef.iter().all(|v| v.is_finite())
+            && reuse.c_vec.iter().flatten().all(|v| v.is_finite())
+            && reuse.c_self.iter().flatten().all(|v| v.is_finite())
+            && reuse.lambda.iter().all(|v| v.is_finite());
+        finite.then_some(reuse)
+    }
+
+    fn values(&self) -> Values<'_, f32, D> {
+        Values {
+            pos: &self.pos,
+            diag: &self.diag,
+            mu_coef: &self.mu_coef,
+            c_vec: &self.c_vec,
+            c_self: &self.c_self,
+            lambda: &self.lambda,
+        }
+    }
+
+    fn heap_bytes(&self) -> usize {
+        use crate::memory::vec_bytes as b;
+        b(&self.pos)
+            + b(&self.diag)
+            + b(&self.mu_coef)
+            + b(&self.c_vec)
+            + b(&self.c_self)
+            + b(&self.lambda)
+    }
+
+    /// Bytes one product streams from these values.
+    fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.pos.len() * size_of::<[f32; D]>()
+            + self.diag.len() * size_of::<[[f32; D]; D]>()
+            + self.mu_coef.len() * 4
+            + (self.c_vec.len() + self.c_self.len()) * size_of::<[f32; D]>()
+            + self.lambda.len() * 4
+    }
 }
 
 impl<const D: usize> Default for PairOperator<D> {
@@ -139,6 +309,8 @@ impl<const D: usize> Default for PairOperator<D> {
             lambda: Vec::new(),
             node_of: Vec::new(),
             wall_nodes: Vec::new(),
+            cycle_precision: Precision::F64,
+            single: None,
         }
     }
 }
@@ -321,6 +493,44 @@ impl<const D: usize> PairOperator<D> {
         if !self.kernel.is_available() || !gather_indices_fit::<D>(rows) {
             self.kernel = GatherKernel::Portable;
         }
+        self.round_single();
+    }
+
+    /// The precision of the values the preconditioner's products read: with `F32` the
+    /// operator keeps them rounded to f32 besides its own (from now on, rebuilt with it).
+    pub fn set_cycle_precision(&mut self, precision: Precision) {
+        self.cycle_precision = precision;
+        self.round_single();
+    }
+
+    /// The precision the preconditioner's products read now: f64 if f32 was asked for but a
+    /// value does not fit an f32.
+    pub fn cycle_precision(&self) -> Precision {
+        if self.single.is_some() {
+            Precision::F32
+        } else {
+            Precision::F64
+        }
+    }
+
+    /// Fills (or drops) the f32 values for `cycle_precision`.
+    fn round_single(&mut self) {
+        let reuse = self.single.take().unwrap_or_default();
+        if self.cycle_precision == Precision::F32 {
+            self.single = SingleValues::of(self, reuse);
+        }
+    }
+
+    /// The f64 values.
+    fn values(&self) -> Values<'_, f64, D> {
+        Values {
+            pos: &self.pos,
+            diag: &self.diag,
+            mu_coef: &self.mu_coef,
+            c_vec: &self.c_vec,
+            c_self: &self.c_self,
+            lambda: &self.lambda,
+        }
     }
 
     /// Number of fluid (block) rows.
@@ -399,6 +609,22 @@ impl<const D: usize> PairOperator<D> {
             + self.lambda.len() * 8
     }
 
+    /// Bytes one of the preconditioner's products streams
+    /// ([`LinearOperator::apply_for_preconditioner`]): [`Self::bytes`] with the values in
+    /// the cycle's precision.
+    pub fn cycle_bytes(&self) -> usize {
+        match &self.single {
+            None => self.bytes(),
+            Some(v) => {
+                self.mu_col.len() * 4
+                    + self.mu_start.len() * 8
+                    + self.c_node.len() * 4
+                    + self.c_start.len() * 8
+                    + v.bytes()
+            }
+        }
+    }
+
     /// Heap bytes of everything the operator keeps.
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
@@ -414,26 +640,32 @@ impl<const D: usize> PairOperator<D> {
             + b(&self.lambda)
             + b(&self.node_of)
             + b(&self.wall_nodes)
+            + self.single.as_ref().map_or(0, SingleValues::heap_bytes)
     }
 
     /// Pass 1 at node m: λ_m (Cᵀ x)_m, the walls' velocities counted as zero.
     #[inline]
-    fn scaled_c_transpose(&self, m: usize, xs: &[Vector<D>]) -> f64 {
-        let lambda = self.lambda[m];
+    fn scaled_c_transpose<T: Stored>(
+        &self,
+        v: &Values<'_, T, D>,
+        m: usize,
+        xs: &[Vector<D>],
+    ) -> f64 {
+        let lambda = v.lambda[m].get();
         if lambda == 0.0 {
             return 0.0;
         }
         let rows = self.rows;
         let mut s = if m < rows {
-            vecd::dot(&self.c_self[m], &xs[m])
+            dot_stored(&v.c_self[m], &xs[m])
         } else {
             0.0
         };
         let range = self.c_start[m]..self.c_start[m + 1];
-        for (&k, c) in self.c_node[range.clone()].iter().zip(&self.c_vec[range]) {
+        for (&k, c) in self.c_node[range.clone()].iter().zip(&v.c_vec[range]) {
             let k = k as usize;
             if k < rows {
-                s -= vecd::dot(c, &xs[k]);
+                s -= dot_stored(c, &xs[k]);
             }
         }
         lambda * s
@@ -441,35 +673,73 @@ impl<const D: usize> PairOperator<D> {
 
     /// Pass 2 at fluid row i.
     #[inline]
-    fn row_product(&self, i: usize, xs: &[Vector<D>], t: &[f64]) -> Vector<D> {
-        let b = &self.diag[i];
+    fn row_product<T: Stored>(
+        &self,
+        v: &Values<'_, T, D>,
+        i: usize,
+        xs: &[Vector<D>],
+        t: &[f64],
+    ) -> Vector<D> {
+        let b = &v.diag[i];
         let xi = &xs[i];
-        let mut y: Vector<D> = std::array::from_fn(|r| vecd::dot(&b[r], xi));
+        let mut y: Vector<D> = std::array::from_fn(|r| dot_stored(&b[r], xi));
         let range = self.mu_start[i]..self.mu_start[i + 1];
-        let (col, coef) = (&self.mu_col[range.clone()], &self.mu_coef[range]);
+        let (col, coef) = (&self.mu_col[range.clone()], &v.mu_coef[range]);
         let shear = match (self.kernel, self.period.iter().any(|&p| p > 0.0)) {
             #[cfg(target_arch = "x86_64")]
             (GatherKernel::Avx2Fma, false) => {
                 // SAFETY: the kernel is only selected where the CPU has AVX2 and FMA
                 // (`set_kernel`, `rebuild`), every column is a fluid row (< rows = pos.len()
                 // = xs.len(), built so and checked by `apply`) and rows·D fits an i32.
-                unsafe { avx2::shear_row::<D, false>(col, coef, &self.pos, xs, i, &self.period) }
+                unsafe { T::shear_row_avx2::<D, false>(col, coef, v.pos, xs, i, &self.period) }
             }
             #[cfg(target_arch = "x86_64")]
             (GatherKernel::Avx2Fma, true) => unsafe {
                 // SAFETY: as above.
-                avx2::shear_row::<D, true>(col, coef, &self.pos, xs, i, &self.period)
+                T::shear_row_avx2::<D, true>(col, coef, v.pos, xs, i, &self.period)
             },
-            (_, false) => shear_row::<D, false>(col, coef, &self.pos, xs, i, &self.period),
-            (_, true) => shear_row::<D, true>(col, coef, &self.pos, xs, i, &self.period),
+            (_, false) => shear_row::<T, D, false>(col, coef, v.pos, xs, i, &self.period),
+            (_, true) => shear_row::<T, D, true>(col, coef, v.pos, xs, i, &self.period),
         };
         vecd::axpy(&mut y, 1.0, &shear);
-        vecd::axpy(&mut y, t[i], &self.c_self[i]);
+        axpy_stored(&mut y, t[i], &v.c_self[i]);
         let range = self.c_start[i]..self.c_start[i + 1];
-        for (&m, c) in self.c_node[range.clone()].iter().zip(&self.c_vec[range]) {
-            vecd::axpy(&mut y, t[m as usize], c);
+        for (&m, c) in self.c_node[range.clone()].iter().zip(&v.c_vec[range]) {
+            axpy_stored(&mut y, t[m as usize], c);
         }
         y
+    }
+
+    /// y = A x with the values `v` (A's own, or their f32 copy for Â).
+    fn product<T: Stored>(&self, v: &Values<'_, T, D>, x: &[f64], y: &mut [f64]) {
+        assert_eq!(x.len(), self.rows * D, "x has the operator's size");
+        assert_eq!(y.len(), self.rows * D, "y has the operator's size");
+        assert_eq!(v.pos.len(), self.rows, "the operator is built");
+        let (xs, _) = x.as_chunks::<D>();
+        let nodes = v.lambda.len();
+        let parallel = self.mu_col.len() >= PARALLEL_ENTRIES;
+        let t: Vec<f64> = if parallel {
+            (0..nodes)
+                .into_par_iter()
+                .with_min_len(4 * TASK_ROWS)
+                .map(|m| self.scaled_c_transpose(v, m, xs))
+                .collect()
+        } else {
+            (0..nodes)
+                .map(|m| self.scaled_c_transpose(v, m, xs))
+                .collect()
+        };
+        let (ys, _) = y.as_chunks_mut::<D>();
+        if parallel {
+            ys.par_iter_mut()
+                .with_min_len(TASK_ROWS)
+                .enumerate()
+                .for_each(|(i, yi)| *yi = self.row_product(v, i, xs, &t));
+        } else {
+            for (i, yi) in ys.iter_mut().enumerate() {
+                *yi = self.row_product(v, i, xs, &t);
+            }
+        }
     }
 }
 
@@ -479,31 +749,14 @@ impl<const D: usize> LinearOperator for PairOperator<D> {
     }
 
     fn apply(&self, x: &[f64], y: &mut [f64]) {
-        assert_eq!(x.len(), self.rows * D, "x has the operator's size");
-        assert_eq!(y.len(), self.rows * D, "y has the operator's size");
-        assert_eq!(self.pos.len(), self.rows, "the operator is built");
-        let (xs, _) = x.as_chunks::<D>();
-        let nodes = self.lambda.len();
-        let parallel = self.mu_col.len() >= PARALLEL_ENTRIES;
-        let t: Vec<f64> = if parallel {
-            (0..nodes)
-                .into_par_iter()
-                .with_min_len(4 * TASK_ROWS)
-                .map(|m| self.scaled_c_transpose(m, xs))
-                .collect()
-        } else {
-            (0..nodes).map(|m| self.scaled_c_transpose(m, xs)).collect()
-        };
-        let (ys, _) = y.as_chunks_mut::<D>();
-        if parallel {
-            ys.par_iter_mut()
-                .with_min_len(TASK_ROWS)
-                .enumerate()
-                .for_each(|(i, yi)| *yi = self.row_product(i, xs, &t));
-        } else {
-            for (i, yi) in ys.iter_mut().enumerate() {
-                *yi = self.row_product(i, xs, &t);
-            }
+        self.product(&self.values(), x, y)
+    }
+
+    /// Â x: the f32 values if the operator keeps them ([`Self::set_cycle_precision`]).
+    fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
+        match &self.single {
+            Some(v) => self.product(&v.values(), x, y),
+            None => self.apply(x, y),
         }
     }
 }
@@ -532,20 +785,21 @@ fn separation<const D: usize, const WRAP: bool>(
 /// −Σ_j g_ij dx_ij (dx_ij·x_j) of row i, portable. Two partial sums, alternating, so
 /// consecutive neighbours do not wait on each other's additions.
 #[inline(always)]
-fn shear_row<const D: usize, const WRAP: bool>(
+fn shear_row<T: Stored, const D: usize, const WRAP: bool>(
     col: &[u32],
-    coef: &[f64],
-    pos: &[Vector<D>],
+    coef: &[T],
+    pos: &[[T; D]],
     xs: &[Vector<D>],
     i: usize,
     period: &[f64; D],
 ) -> Vector<D> {
-    let pi = &pos[i];
+    let wide = |p: &[T; D]| -> Vector<D> { std::array::from_fn(|k| p[k].get()) };
+    let pi = wide(&pos[i]);
     let mut acc = [[0.0; D]; 2];
-    let term = |acc: &mut Vector<D>, j: u32, g: f64| {
+    let term = |acc: &mut Vector<D>, j: u32, g: T| {
         let j = j as usize;
-        let dx = separation::<D, WRAP>(pi, &pos[j], period);
-        let s = g * vecd::dot(&dx, &xs[j]);
+        let dx = separation::<D, WRAP>(&pi, &wide(&pos[j]), period);
+        let s = g.get() * vecd::dot(&dx, &xs[j]);
         for k in 0..D {
             acc[k] -= s * dx[k];
         }
@@ -637,6 +891,81 @@ mod avx2 {
                 dot += d * xs[c][k];
             }
             let s = g * dot;
+            for k in 0..D {
+                out[k] -= s * dx[k];
+            }
+        }
+        out
+    }
+
+    /// [`shear_row`] for positions and coefficients stored in f32: the same steps in f64,
+    /// with the four positions of a component gathered as f32 and widened (exactly), the
+    /// four coefficients loaded as f32 and widened.
+    ///
+    /// # Safety
+    /// As [`shear_row`].
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn shear_row_single<const D: usize, const WRAP: bool>(
+        col: &[u32],
+        coef: &[f32],
+        pos: &[[f32; D]],
+        xs: &[Vector<D>],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        let pi: Vector<D> = std::array::from_fn(|k| f64::from(pos[i][k]));
+        let pbase = pos.as_ptr().cast::<f32>();
+        let xbase = xs.as_ptr().cast::<f64>();
+        let mut acc = [_mm256_setzero_pd(); D];
+        let pi_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(pi[k]));
+        let len_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(period[k]));
+        let (c4, c_rest) = col.as_chunks::<4>();
+        let (g4, g_rest) = coef.as_chunks::<4>();
+        for (c, g) in c4.iter().zip(g4) {
+            // SAFETY: `c` holds four u32 (16 bytes), read unaligned.
+            let j = _mm_loadu_si128(c.as_ptr().cast());
+            let idx = match D {
+                2 => _mm_add_epi32(j, j),
+                3 => _mm_add_epi32(_mm_add_epi32(j, j), j),
+                _ => _mm_mullo_epi32(j, _mm_set1_epi32(D as i32)),
+            };
+            let mut dot = _mm256_setzero_pd();
+            let mut dx = [_mm256_setzero_pd(); D];
+            for k in 0..D {
+                // SAFETY: j·D + k < pos.len()·D, inside both arrays (caller's contract).
+                let pk = _mm256_cvtps_pd(_mm_i32gather_ps::<4>(pbase.add(k), idx));
+                let xk = _mm256_i32gather_pd::<8>(xbase.add(k), idx);
+                let mut d = _mm256_sub_pd(pk, pi_v[k]);
+                if WRAP && period[k] > 0.0 {
+                    let q = _mm256_round_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+                        _mm256_div_pd(d, len_v[k]),
+                    );
+                    d = _mm256_fnmadd_pd(len_v[k], q, d);
+                }
+                dx[k] = d;
+                dot = _mm256_fmadd_pd(d, xk, dot);
+            }
+            // SAFETY: `g` holds four f32 (16 bytes), read unaligned.
+            let g = _mm256_cvtps_pd(_mm_loadu_ps(g.as_ptr()));
+            let s = _mm256_mul_pd(g, dot);
+            for k in 0..D {
+                acc[k] = _mm256_fnmadd_pd(s, dx[k], acc[k]);
+            }
+        }
+        let mut out: Vector<D> = std::array::from_fn(|k| hsum(acc[k]));
+        for (&c, &g) in c_rest.iter().zip(g_rest) {
+            let c = c as usize;
+            let mut dx = [0.0; D];
+            let mut dot = 0.0;
+            for k in 0..D {
+                let mut d = f64::from(pos[c][k]) - pi[k];
+                if WRAP && period[k] > 0.0 {
+                    d -= period[k] * (d / period[k]).round();
+                }
+                dx[k] = d;
+                dot += d * xs[c][k];
+            }
+            let s = f64::from(g) * dot;
             for k in 0..D {
                 out[k] -= s * dx[k];
             }
