@@ -101,7 +101,10 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         .build()
         .expect("a thread pool");
     pool.install(|| {
-        let a = &sim.assembly.matrix;
+        // The assembled A of the step (the matrix-free cases never assemble it themselves).
+        let mut assembly = mph::physics::Assembly::default();
+        assemble(&sim.state(), &sim.fluid, &mut assembly);
+        let a = &assembly.matrix.clone();
         let upper = SymmetricBlockCsr::new(a);
         let domain = sim.domain.clone();
         let mut op = PairOperator::new(&sim.state(), &sim.fluid, domain.as_ref());
@@ -183,9 +186,6 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         {
             line(name, &mut times[2 + k], op.bytes());
         }
-        if kernels.len() == 1 {
-            lines.push("(d) PairOperator, AVX2+FMA       (this CPU has no AVX2+FMA)".into());
-        }
         for (j, name) in ["(e) f32 data, portable", "(f) f32 data, AVX2+FMA"]
             .iter()
             .take(k)
@@ -193,10 +193,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         {
             line(name, &mut times[2 + k + j], single.cycle_bytes());
         }
+        if kernels.len() == 1 {
+            lines.push("(d, f) AVX2+FMA                  (this CPU has no AVX2+FMA)".into());
+        }
         op.set_kernel(GatherKernel::best());
 
         let state = sim.state();
-        let mut assembly = sim.assembly.clone();
         let (mut build, mut assem) = (Vec::new(), Vec::new());
         for round in 0..=7 {
             let b = wall_and_cpu(|| op.rebuild(&state, &sim.fluid, domain.as_ref()));

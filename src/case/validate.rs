@@ -139,6 +139,18 @@ impl Case {
 
     fn validate_multigrid(&self, file: &str) -> Result<(), InputError> {
         self.multigrid.validate(file, "multigrid.")?;
+        // Only the matrix-free operator keeps an f32 copy of its data for the cycle.
+        if self.multigrid.precision == Some(crate::linalg::Precision::F32)
+            && self.solver.operator != crate::solver::OperatorMode::MatrixFree
+        {
+            return Err(InputError::new(
+                file,
+                Some("multigrid.precision"),
+                "\"f32\" needs solver.operator = \"matrix-free\" (the other operators keep no \
+                 f32 copy of their data)"
+                    .to_string(),
+            ));
+        }
         // A streamed operator hands the multigrid no fine matrix.
         if !self.solver.operator.is_assembled() {
             let params = crate::solver::multigrid_params(self.solver.method, &self.multigrid);

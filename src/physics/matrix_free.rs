@@ -132,7 +132,7 @@ pub struct PairOperator<const D: usize> {
 /// round to the same magnitudes, dx is formed from the rounded positions in f64, so
 /// dx_ji = −dx_ij still; B_i is made symmetric before rounding), and close to A to f32
 /// round-off, so positive definite.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct SingleValues<const D: usize> {
     pos: Vec<[f32; D]>,
     diag: Vec<[[f32; D]; D]>,
@@ -231,32 +231,37 @@ fn axpy_stored<T: Stored, const D: usize>(a: &mut Vector<D>, s: f64, b: &[T; D])
 
 impl<const D: usize> SingleValues<D> {
     /// The values of `op` rounded to f32; None if one does not fit an f32 (then the
-    /// preconditioner reads the f64 values).
-    fn of(op: &PairOperator<D>, mut reuse: Self) -> Option<Self> {
+    /// preconditioner reads the f64 values). Collected anew each build, so the capacity is
+    /// the length (the copy is ~1 kB per 3D row: no slack kept).
+    fn of(op: &PairOperator<D>) -> Option<Self> {
         fn round<const D: usize>(v: &[f64; D]) -> [f32; D] {
             std::array::from_fn(|k| v[k] as f32)
         }
-        reuse.pos.clear();
-        reuse.pos.extend(op.pos.iter().map(round));
-        reuse.diag.clear();
-        reuse.diag.extend(op.diag.iter().map(|b| {
-            std::array::from_fn(|r| std::array::from_fn(|c| (0.5 * (b[r][c] + b[c][r])) as f32))
-        }));
-        reuse.mu_coef.clear();
-        reuse.mu_coef.extend(op.mu_coef.iter().map(|&g| g as f32));
-        reuse.c_vec.clear();
-        reuse.c_vec.extend(op.c_vec.iter().map(round));
-        reuse.c_self.clear();
-        reuse.c_self.extend(op.c_self.iter().map(round));
-        reuse.lambda.clear();
-        reuse.lambda.extend(op.lambda.iter().map(|&l| l as f32));
-        let finite = reuse.pos.iter().flatten().all(|v| v.is_finite())
-            && reuse.diag.iter().flatten().flatten().all(|v| v.is_finite())
-            && reuse.mu_coef.iter().all(|v| v.is_finite())
-            && reuse.c_vec.iter().flatten().all(|v| v.is_finite())
-            && reuse.c_self.iter().flatten().all(|v| v.is_finite())
-            && reuse.lambda.iter().all(|v| v.is_finite());
-        finite.then_some(reuse)
+        let v = Self {
+            pos: op.pos.iter().map(round).collect(),
+            // B_i made symmetric before rounding (its two triangles are summed in different
+            // orders in f64), so that Â is symmetric exactly.
+            diag: op
+                .diag
+                .iter()
+                .map(|b| {
+                    std::array::from_fn(|r| {
+                        std::array::from_fn(|c| (0.5 * (b[r][c] + b[c][r])) as f32)
+                    })
+                })
+                .collect(),
+            mu_coef: op.mu_coef.iter().map(|&g| g as f32).collect(),
+            c_vec: op.c_vec.iter().map(round).collect(),
+            c_self: op.c_self.iter().map(round).collect(),
+            lambda: op.lambda.iter().map(|&l| l as f32).collect(),
+        };
+        let finite = v.pos.iter().flatten().all(|x| x.is_finite())
+            && v.diag.iter().flatten().flatten().all(|x| x.is_finite())
+            && v.mu_coef.iter().all(|x| x.is_finite())
+            && v.c_vec.iter().flatten().all(|x| x.is_finite())
+            && v.c_self.iter().flatten().all(|x| x.is_finite())
+            && v.lambda.iter().all(|x| x.is_finite());
+        finite.then_some(v)
     }
 
     fn values(&self) -> Values<'_, f32, D> {
@@ -515,9 +520,9 @@ impl<const D: usize> PairOperator<D> {
 
     /// Fills (or drops) the f32 values for `cycle_precision`.
     fn round_single(&mut self) {
-        let reuse = self.single.take().unwrap_or_default();
+        self.single = None;
         if self.cycle_precision == Precision::F32 {
-            self.single = SingleValues::of(self, reuse);
+            self.single = SingleValues::of(self);
         }
     }
 
