@@ -94,7 +94,7 @@ fn single_precision_operator_is_symmetric_and_close_to_a() {
     let mut rng = Rng::new(7);
     for _ in 0..3 {
         let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
-        let (ax, ay) = (product(&op, &x), product(&op, &y));
+        let ax = product(&op, &x);
         let (hx, hy) = (cycle_of(&single, &x), cycle_of(&single, &y));
         let scale = norm(&hx) * norm(&y) + norm(&hy) * norm(&x);
         let asym = (dot(&x, &hy) - dot(&y, &hx)).abs() / scale;
@@ -112,11 +112,14 @@ fn single_precision_operator_is_symmetric_and_close_to_a() {
         // CG's own product is A's, bit for bit.
         assert_eq!(product(&single, &x), ax, "apply must stay the f64 operator");
     }
+    let with_copy = single.heap_bytes();
     single.set_cycle_precision(Precision::F64);
     assert_eq!(single.cycle_precision(), Precision::F64);
     let x = rng.vector(n, 1.0);
     assert_eq!(cycle_of(&single, &x), product(&op, &x));
-    assert!(single.heap_bytes() == op.heap_bytes(), "the copy is freed");
+    // `single` was cloned from `op` (a clone's capacities are its lengths).
+    assert_eq!(single.heap_bytes(), op.clone().heap_bytes(), "the copy is freed");
+    assert!(with_copy > single.heap_bytes() + 4 * op.entry_counts().0);
 }
 
 // The f32 cycle, M = V-cycle of Â: xᵀMy = yᵀMx to round-off and xᵀMx > 0 (SPD, as CG
