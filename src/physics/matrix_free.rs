@@ -43,6 +43,12 @@
 //! The lists keep the neighbour lists' order, so [`PairOperator::block_diagonal`] adds the
 //! diagonal contributions in the assembly's order and gives its bits exactly.
 //!
+//! With `[multigrid] precision = "f32"` ([`PairOperator::set_cycle_precision`]) the operator
+//! also keeps its values (not its indices) rounded once to f32, ~0.9 kB more per 3D row, and
+//! [`LinearOperator::apply_for_preconditioner`] multiplies with the operator Â they define
+//! (1.6 kB streamed per row instead of 2.6): the multigrid cycle smooths with Â, CG multiplies
+//! with A. Arithmetic stays f64, so Â is symmetric exactly as A is (see `SingleValues`).
+//!
 //! The K_μ gather loop has an AVX2+FMA kernel (four neighbours per step with gathered
 //! positions and x), chosen at run time if the CPU has both; the portable kernel stays, and
 //! the two agree to round-off (the sums are grouped differently). Each is deterministic.
