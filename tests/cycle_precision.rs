@@ -118,7 +118,11 @@ fn single_precision_operator_is_symmetric_and_close_to_a() {
     let x = rng.vector(n, 1.0);
     assert_eq!(cycle_of(&single, &x), product(&op, &x));
     // `single` was cloned from `op` (a clone's capacities are its lengths).
-    assert_eq!(single.heap_bytes(), op.clone().heap_bytes(), "the copy is freed");
+    assert_eq!(
+        single.heap_bytes(),
+        op.clone().heap_bytes(),
+        "the copy is freed"
+    );
     assert!(with_copy > single.heap_bytes() + 4 * op.entry_counts().0);
 }
 
