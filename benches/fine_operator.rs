@@ -2,7 +2,8 @@
 //! l = 1e-3 (3D, then 2D) a few steps in: ns per fluid row for one product y = A x with
 //! (a) the full block CSR (`BlockCsr::spmv`), (b) its upper triangle (`SymmetricBlockCsr`,
 //! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
-//! (d) with the AVX2+FMA one; the bytes per fluid row each streams; and the cost per row of
+//! (d) with the AVX2+FMA one, (e, f) the same with the f32 copy of its values the multigrid
+//! cycle reads with `[multigrid] precision = "f32"`; the bytes per fluid row each streams; and the cost per row of
 //! building the matrix-free operator against assembling A (`physics::assemble`, the
 //! `assem` column of `mph bench`), and of forming b alone (`assemble_rhs`, what the
 //! streamed modes' steps do) against forming it from full rows of A. Single thread; medians of repeated runs, in thread CPU
@@ -15,7 +16,7 @@
 
 use mph::case::load_case;
 use mph::linalg::sym_csr::SymmetricBlockCsr;
-use mph::linalg::LinearOperator;
+use mph::linalg::{LinearOperator, Precision};
 use mph::physics::assembly::stream_system;
 use mph::physics::matrix_free::{GatherKernel, PairOperator};
 use mph::physics::{assemble, assemble_rhs};
@@ -85,8 +86,6 @@ fn prepared<const D: usize>(file: &str, spacing: f64, steps: usize) -> Simulatio
         sim.step().expect("a step");
     }
     sim.prepare_step().expect("a prepared step");
-    // The shipped 3D case is matrix-free: the assembled A compared with is formed here.
-    sim.ensure_matrix();
     sim
 }
 
@@ -104,7 +103,10 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         .build()
         .expect("a thread pool");
     pool.install(|| {
-        let a = &sim.assembly.matrix;
+        // The assembled A of the step (the matrix-free cases never assemble it themselves).
+        let mut assembly = mph::physics::Assembly::default();
+        assemble(&sim.state(), &sim.fluid, &mut assembly);
+        let a = &assembly.matrix.clone();
         let upper = SymmetricBlockCsr::new(a);
         let domain = sim.domain.clone();
         let mut op = PairOperator::new(&sim.state(), &sim.fluid, domain.as_ref());
@@ -126,7 +128,17 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             kernels.push(GatherKernel::Avx2Fma);
         }
         let rounds = 21;
-        let mut times = vec![(Vec::new(), Vec::new()); 2 + kernels.len()];
+        // The same operator with its f32 copy, for the preconditioner's products.
+        let mut single = op.clone();
+        single.set_cycle_precision(Precision::F32);
+        let mut approx = vec![0.0; n];
+        single.apply_for_preconditioner(&x, &mut approx);
+        let single_diff = approx
+            .iter()
+            .zip(&reference)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let k = kernels.len();
+        let mut times = vec![(Vec::new(), Vec::new()); 2 + 2 * k];
         // Round 0 warms up and is not kept.
         let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
             let (wall, cpu) = wall_and_cpu(f);
@@ -141,6 +153,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             for (k, kernel) in kernels.iter().enumerate() {
                 op.set_kernel(*kernel);
                 timed(round, 2 + k, &mut || op.apply(black_box(&x), &mut y));
+            }
+            for (j, kernel) in kernels.iter().enumerate() {
+                single.set_kernel(*kernel);
+                timed(round, 2 + k + j, &mut || {
+                    single.apply_for_preconditioner(black_box(&x), &mut y)
+                });
             }
         }
         let median = |t: &mut Vec<f64>| {
@@ -170,13 +188,19 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         {
             line(name, &mut times[2 + k], op.bytes());
         }
+        for (j, name) in ["(e) f32 data, portable", "(f) f32 data, AVX2+FMA"]
+            .iter()
+            .take(k)
+            .enumerate()
+        {
+            line(name, &mut times[2 + k + j], single.cycle_bytes());
+        }
         if kernels.len() == 1 {
-            lines.push("(d) PairOperator, AVX2+FMA       (this CPU has no AVX2+FMA)".into());
+            lines.push("(d, f) AVX2+FMA                  (this CPU has no AVX2+FMA)".into());
         }
         op.set_kernel(GatherKernel::best());
 
         let state = sim.state();
-        let mut assembly = sim.assembly.clone();
         let (mut build, mut assem) = (Vec::new(), Vec::new());
         let (mut b_rows, mut b_alone) = (Vec::new(), Vec::new());
         for round in 0..=7 {
@@ -210,7 +234,11 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             c as f64 / rows as f64,
             op.wall_nodes(),
         );
-        println!("  max |A_mf x − A x| = {:.1e} of max |A x|", diff / scale);
+        println!(
+            "  max |A_mf x − A x| = {:.1e}, max |Â x − A x| = {:.1e} (f32 data) of max |A x|",
+            diff / scale,
+            single_diff / scale
+        );
         println!(
             "  {:<32} {:>9} {:>9} {:>10} {:>7}",
             "product y = A x", "cpu ns/row", "wall", "bytes/row", "GB/s"
@@ -232,8 +260,10 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             per_row(b_alone),
         );
         println!(
-            "  heap: PairOperator {:.0} B/row, assembled A {:.0} B/row + triangle {:.0} B/row",
+            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy), assembled A {:.0} B/row \
+             + triangle {:.0} B/row",
             op.heap_bytes() as f64 / rows as f64,
+            single.heap_bytes() as f64 / rows as f64,
             a.heap_bytes() as f64 / rows as f64,
             upper.heap_bytes() as f64 / rows as f64
         );
