@@ -5,6 +5,7 @@ use crate::case::{resolve_coords, BlockKind, Case};
 use crate::error::{InputError, MphError};
 use crate::io::particle_list::read_particle_list;
 use crate::linalg::CgParams;
+use crate::multigrid::{material_contrast, ContrastSetting};
 use crate::neighbor::Domain;
 use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
 use crate::physics::terms::SurfaceModel;
@@ -218,7 +219,28 @@ pub fn build_simulation<const D: usize>(
     };
 
     let initial_guess = case.solver.initial_guess;
-    let mg = multigrid_params(method, &case.multigrid);
+    let mut mg = multigrid_params(method, &case.multigrid);
+    if let Some(p) = mg.as_mut() {
+        // The contrast of the materials the fluid particles are made of (docs/solver.md).
+        let mut present = vec![false; model.materials.len()];
+        for (k, &m) in particles.kind.iter().zip(&particles.material) {
+            if k.is_unknown() {
+                present[m as usize] = true;
+            }
+        }
+        let contrast = material_contrast(
+            (model.materials.iter().zip(&present))
+                .filter(|(_, &p)| p)
+                .map(|(m, _)| (m.shear_viscosity, m.bulk_viscosity)),
+        );
+        let setting = ContrastSetting {
+            dimension: D,
+            assembled: case.solver.operator.is_assembled(),
+        };
+        if let Some(line) = p.respond_to_contrast(contrast, setting, &case.multigrid) {
+            eprintln!("mph: {file}: {line}");
+        }
+    }
     if D == 3 && mg.as_ref().is_some_and(|p| p.patch_smoother) {
         // A 3D vertex patch (8 cells) holds ~1,000 unknowns: dense factors of every patch
         // would take gigabytes already at l = 1e-3.

@@ -3,7 +3,9 @@
 //! dumped system of the 3 × 3 lower-left squares of `cases/inclusions_2d.toml` (its `case.toml`
 //! says how it was made). Checked here: the affine coarse modes reproduce every affine field
 //! exactly, the cycle with them stays SPD, and they cut the iterations below a bound the
-//! constant (piecewise-constant bucket) coarse space does not reach.
+//! constant (piecewise-constant bucket) coarse space does not reach; the shipped default
+//! switches itself to the contrast-robust options under contrast (`material_contrast =
+//! "auto"`), which meets a bound the old default fails, and that cycle is SPD.
 
 mod common;
 
@@ -12,7 +14,10 @@ use mph::linalg::block_csr::BlockCsr;
 use mph::linalg::{cg, CgParams, CgWorkspace, Preconditioner};
 use mph::multigrid::affine::AffineModes;
 use mph::multigrid::hierarchy::aggregate;
-use mph::multigrid::{CoarseModes, MgPreconditioner, Multigrid, MultigridParams};
+use mph::multigrid::{
+    material_contrast, CoarseModes, ContrastResponse, ContrastSetting, Cycle, MgPreconditioner,
+    Multigrid, MultigridOverrides, MultigridParams,
+};
 use mph::solve_system::{read_dump, DumpedSystem};
 use mph::solver::{LinearSolver, Method};
 use std::path::Path;
@@ -36,6 +41,12 @@ fn iterations(sys: &DumpedSystem<2>, method: Method, modes: CoarseModes, coarses
     let mut params = method.multigrid_preset().expect("a multigrid method");
     params.coarse_modes = modes;
     params.coarsest_size = coarsest;
+    iterations_with(sys, method, params)
+}
+
+/// Iterations of `method` with the multigrid parameters `params`, checked as above.
+fn iterations_with(sys: &DumpedSystem<2>, method: Method, params: MultigridParams) -> usize {
+    let modes = params.coarse_modes;
     let cg_params = CgParams {
         tolerance: TOLERANCE,
         max_iterations: 5000,
@@ -292,4 +303,233 @@ fn coarse_modes_is_a_checked_option_of_solve_system() {
         .and_then(|s| s.parse().ok())
         .expect("a CSV line");
     assert!(its <= 35, "{out}");
+}
+
+/// The fixture's materials: the matrix (μ = 1e3, λ = 1e6) and the inclusions (1e6, 1e9).
+const FIXTURE_MATERIALS: [(f64, f64); 2] = [(1.0e3, 1.0e6), (1.0e6, 1.0e9)];
+
+const ASSEMBLED_2D: ContrastSetting = ContrastSetting {
+    dimension: 2,
+    assembled: true,
+};
+
+/// What a case with the fixture's materials gets from the shipped `sa-cheb-mgcg`.
+fn shipped_default_under_contrast(coarsest: usize) -> MultigridParams {
+    let mut params = Method::SaChebMgcg.multigrid_preset().unwrap();
+    assert_eq!(params.material_contrast, ContrastResponse::Auto);
+    let contrast = material_contrast(FIXTURE_MATERIALS);
+    assert_eq!(contrast, 1e3);
+    let line = params
+        .respond_to_contrast(contrast, ASSEMBLED_2D, &MultigridOverrides::default())
+        .expect("a contrast of 1e3 is reported");
+    assert!(line.contains("switched on"), "{line}");
+    params.coarsest_size = coarsest;
+    params
+}
+
+/// The solver a user gets by default on this contrast: at most 40 iterations with the default
+/// coarsest size and 60 five levels deep, where the old default (the preset kept,
+/// `material_contrast = "off"`) needs 429 and 442 (measured: 25 and 47 now).
+#[test]
+fn the_shipped_default_meets_the_iteration_bound_under_contrast() {
+    let sys = load();
+    for (coarsest, bound) in [(128, 40), (8, 60)] {
+        let new = iterations_with(
+            &sys,
+            Method::SaChebMgcg,
+            shipped_default_under_contrast(coarsest),
+        );
+        let old = iterations_with(
+            &sys,
+            Method::SaChebMgcg,
+            MultigridParams {
+                coarsest_size: coarsest,
+                material_contrast: ContrastResponse::Off,
+                ..MultigridParams::smoothed_chebyshev()
+            },
+        );
+        eprintln!("coarsest {coarsest}: old default {old}, new default {new}");
+        assert!(new <= bound, "coarsest {coarsest}: {new} > {bound}");
+        assert!(
+            old > bound,
+            "coarsest {coarsest}: the old default met it ({old})"
+        );
+    }
+}
+
+/// The new default's cycle (patch smoother, affine modes, W-cycle, Chebyshev on the cells) is
+/// symmetric positive definite: yᵀBx = xᵀBy, xᵀBx > 0 on random vectors, two and five levels.
+#[test]
+fn the_shipped_default_under_contrast_is_spd() {
+    let sys = load();
+    let n = sys.a.n * 2;
+    for coarsest in [128, 8] {
+        let params = shipped_default_under_contrast(coarsest);
+        assert!(params.patch_smoother && params.cycle == Cycle::W);
+        let mut mg = Multigrid::build_at_positions(
+            &sys.a,
+            &sys.a,
+            &sys.cells,
+            Some(&sys.positions),
+            &params,
+        )
+        .unwrap();
+        assert!(mg.levels.len() >= if coarsest == 8 { 4 } else { 1 });
+        let mut pre = MgPreconditioner {
+            fine: &sys.a,
+            mg: &mut mg,
+        };
+        let mut rng = Rng::new(11);
+        for _ in 0..6 {
+            let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
+            let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
+            pre.apply(&x, &mut bx);
+            pre.apply(&y, &mut by);
+            let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
+            let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
+            assert!(
+                (ybx - xby).abs() <= 1e-9 * scale,
+                "coarsest {coarsest}: not symmetric ({ybx} vs {xby})"
+            );
+            assert!(dot(&x, &bx) > 0.0 && dot(&y, &by) > 0.0, "xᵀBx ≤ 0");
+        }
+    }
+}
+
+/// The contrast is the largest viscosity ratio (shear or bulk) of the materials; below the
+/// threshold, with `off`, or for the paper's `mgcg` nothing changes; in 3D or without the
+/// assembled A nothing changes but the line says why; keys the user set are kept.
+#[test]
+fn the_contrast_response_switches_only_what_the_setting_allows() {
+    assert_eq!(material_contrast([(1e-3, 1.0), (1e-3, 1.0)]), 1.0);
+    assert_eq!(material_contrast([(1.0, 1e6), (2.0, 1e3)]), 1e3);
+    assert_eq!(
+        material_contrast([(0.0, 1e6), (5.0, 1e6)]),
+        1.0,
+        "μ = 0 has no scale"
+    );
+    assert_eq!(material_contrast(std::iter::empty()), 1.0);
+    let none = MultigridOverrides::default();
+    let preset = MultigridParams::smoothed_chebyshev();
+    let respond = |mut p: MultigridParams, c: f64, s: ContrastSetting, u: &MultigridOverrides| {
+        let line = p.respond_to_contrast(c, s, u);
+        (p, line)
+    };
+    // Below the threshold (10) and off: untouched, silent.
+    assert_eq!(
+        respond(preset.clone(), 9.9, ASSEMBLED_2D, &none),
+        (preset.clone(), None)
+    );
+    let off = MultigridParams {
+        material_contrast: ContrastResponse::Off,
+        ..preset.clone()
+    };
+    assert_eq!(respond(off.clone(), 1e6, ASSEMBLED_2D, &none), (off, None));
+    let paper = MultigridParams::paper();
+    assert_eq!(
+        respond(paper.clone(), 1e6, ASSEMBLED_2D, &none),
+        (paper, None)
+    );
+    // 2D assembled: patches, affine, W.
+    let (p, line) = respond(preset.clone(), 10.0, ASSEMBLED_2D, &none);
+    assert!(p.patch_smoother && p.coarse_modes == CoarseModes::Affine && p.cycle == Cycle::W);
+    assert!(line.unwrap().contains("patch_smoother"));
+    // 3D and matrix-free: the preset kept, and the line says so.
+    for (setting, why) in [
+        (
+            ContrastSetting {
+                dimension: 3,
+                assembled: true,
+            },
+            "3D",
+        ),
+        (
+            ContrastSetting {
+                dimension: 2,
+                assembled: false,
+            },
+            "assembled",
+        ),
+    ] {
+        let (p, line) = respond(preset.clone(), 1e3, setting, &none);
+        assert_eq!(p, preset);
+        let line = line.expect("reported");
+        assert!(
+            line.contains("kept the preset") && line.contains(why),
+            "{line}"
+        );
+    }
+    // A key the user set is the user's.
+    let user = MultigridOverrides {
+        coarse_modes: Some(CoarseModes::Constant),
+        cycle: Some(Cycle::V),
+        ..Default::default()
+    };
+    let mut mine = preset.clone();
+    user.apply_to(&mut mine);
+    let (p, _) = respond(mine, 1e3, ASSEMBLED_2D, &user);
+    assert!(p.patch_smoother && p.coarse_modes == CoarseModes::Constant && p.cycle == Cycle::V);
+}
+
+/// The shipped cases: the 2D inclusions case starts with the contrast-robust solver and says
+/// so; the dam break (one fluid material) keeps the preset exactly; a threshold below 1 and a
+/// matrix-free run forced to affine modes are refused with exit code 2.
+#[test]
+fn the_shipped_cases_get_the_response_at_start_up() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let load = |name: &str, sets: &[&str]| {
+        let path = Path::new(root).join("cases").join(name);
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let case = mph::case::load_case(&path, &sets).unwrap();
+        mph::setup::build_simulation::<2>(&case, name)
+            .unwrap()
+            .solver
+            .multigrid
+            .clone()
+            .unwrap()
+    };
+    let inclusions = load("inclusions_2d.toml", &[]);
+    assert!(inclusions.patch_smoother && inclusions.coarse_modes == CoarseModes::Affine);
+    let kept = load("inclusions_2d.toml", &["multigrid.material_contrast=off"]);
+    let off = MultigridParams {
+        material_contrast: ContrastResponse::Off,
+        ..MultigridParams::smoothed_chebyshev()
+    };
+    assert_eq!(kept, off);
+    let dam = load("dam_break_2d.toml", &[]);
+    assert_eq!(dam, MultigridParams::smoothed_chebyshev());
+
+    let case = format!("{root}/cases/inclusions_2d.toml");
+    let o = common::mph(&[
+        "run",
+        &case,
+        "--set",
+        "multigrid.contrast_threshold=0.5",
+        "--set",
+        "end_time=2e-3",
+        "--out",
+        common::temp_dir("contrast", "threshold").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("contrast_threshold"), "{err}");
+    let o = common::mph(&[
+        "run",
+        &case,
+        "--set",
+        "solver.operator=matrix-free",
+        "--set",
+        "multigrid.coarse_modes=affine",
+        "--set",
+        "multigrid.smooth_fine_transfer=false",
+        "--set",
+        "end_time=2e-3",
+        "--out",
+        common::temp_dir("contrast", "matrix_free")
+            .to_str()
+            .unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("affine"), "{err}");
 }

@@ -18,4 +18,7 @@ pub mod smoother;
 pub use cycle::MgPreconditioner;
 pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
-pub use params::{CoarseModes, Cycle, MultigridOverrides, MultigridParams, SmootherKind};
+pub use params::{
+    material_contrast, CoarseModes, ContrastResponse, ContrastSetting, Cycle, MultigridOverrides,
+    MultigridParams, SmootherKind,
+};

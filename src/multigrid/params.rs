@@ -49,6 +49,19 @@ pub enum CoarseModes {
     Affine,
 }
 
+/// What the multigrid does when the fluid's materials differ strongly in viscosity
+/// (`material_contrast` in a case's `[multigrid]`, docs/solver.md "Material contrast").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContrastResponse {
+    /// Above `contrast_threshold`, switch on what the contrast needs and the operator mode
+    /// allows (2D assembled: the vertex-patch smoother, affine coarse modes, W-cycle), reported once
+    /// at start-up ([`MultigridParams::respond_to_contrast`]).
+    Auto,
+    /// Keep the preset whatever the materials.
+    Off,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultigridParams {
     pub smoother: SmootherKind,
@@ -83,6 +96,37 @@ pub struct MultigridParams {
     pub rebuild_interval: usize,
     /// The coarse space of the tentative prolongator.
     pub coarse_modes: CoarseModes,
+    /// What to do under material contrast (see [`Self::respond_to_contrast`]).
+    pub material_contrast: ContrastResponse,
+    /// The contrast (largest ratio of shear or of bulk viscosities among the fluid's
+    /// materials) from which `material_contrast = "auto"` acts.
+    pub contrast_threshold: f64,
+}
+
+/// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
+/// materials of its particles (`(μ, λ)` per material present). Zero viscosities are left out
+/// of the minimum (an inviscid material has no scale to compare); 1 without any pair.
+pub fn material_contrast(materials: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    let mut range = [(f64::INFINITY, 0.0f64); 2];
+    for (mu, lambda) in materials {
+        for (r, v) in range.iter_mut().zip([mu, lambda]) {
+            if v > 0.0 && v.is_finite() {
+                *r = (r.0.min(v), r.1.max(v));
+            }
+        }
+    }
+    range
+        .iter()
+        .filter(|r| r.1 > 0.0)
+        .map(|r| r.1 / r.0)
+        .fold(1.0, f64::max)
+}
+
+/// Where the fluid's contrast lands: dimension and whether the fine matrix is assembled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ContrastSetting {
+    pub dimension: usize,
+    pub assembled: bool,
 }
 
 impl MultigridParams {
@@ -118,6 +162,74 @@ impl MultigridParams {
         Ok(())
     }
 
+    /// Adapts these parameters to the fluid's material `contrast` ([`material_contrast`])
+    /// and returns the line to report at start-up (None: below the threshold, or
+    /// `material_contrast = "off"`). Keys the user set (`user`) are never changed.
+    ///
+    /// What it switches on (2D, assembled A): the vertex-patch smoother on the particles,
+    /// affine coarse modes and the W-cycle, as `patch-mgcg` with `coarse_modes = "affine"`.
+    ///
+    /// Why (docs/solver.md, "Material contrast"): a near-rigid inclusion
+    /// makes error that point smoothers cannot reduce (even an exact solve of the affine
+    /// level 1 leaves `sa-cheb-mgcg` at 230 iterations on the l = 0.04 case) and whose
+    /// coarse representation needs more than the constants; the vertex patches on the
+    /// particles plus the affine coarse modes bring the whole 2D runs to 31–43 iterations
+    /// per step. Neither exists where the operator mode or dimension cannot build it: 3D
+    /// (dense 3D patches hold ~1,000 unknowns; affine 3D coarse operators are 16× denser)
+    /// and a fine level without its matrix (`fine_matrix_free`). There the preset is kept
+    /// and the line says so.
+    pub fn respond_to_contrast(
+        &mut self,
+        contrast: f64,
+        setting: ContrastSetting,
+        user: &MultigridOverrides,
+    ) -> Option<String> {
+        if self.material_contrast == ContrastResponse::Off || contrast < self.contrast_threshold {
+            return None;
+        }
+        let what = format!(
+            "material contrast {contrast:.3e} (largest viscosity ratio of the fluid's \
+             materials, multigrid.contrast_threshold = {:e})",
+            self.contrast_threshold
+        );
+        if setting.dimension != 2 {
+            return Some(format!(
+                "{what}: kept the preset; in 3D there is no contrast-robust multigrid option \
+                 yet (vertex patches are 2D only, affine coarse modes too costly), expect \
+                 hundreds of CG iterations per step"
+            ));
+        }
+        if !setting.assembled {
+            return Some(format!(
+                "{what}: kept the preset; the vertex-patch smoother and affine coarse modes \
+                 need the assembled A (solver.operator = \"assembled\")"
+            ));
+        }
+        let mut switched = Vec::new();
+        if user.patch_smoother.is_none() && !self.patch_smoother {
+            self.patch_smoother = true;
+            switched.push("multigrid.patch_smoother = true");
+        }
+        if user.coarse_modes.is_none() && self.coarse_modes != CoarseModes::Affine {
+            self.coarse_modes = CoarseModes::Affine;
+            switched.push("multigrid.coarse_modes = \"affine\"");
+        }
+        // W: 28 instead of 39 iterations (l = 0.02, after impact) for less time per solve.
+        if user.cycle.is_none() && self.cycle != Cycle::W {
+            self.cycle = Cycle::W;
+            switched.push("multigrid.cycle = \"w\"");
+        }
+        Some(if switched.is_empty() {
+            format!("{what}: the multigrid parameters are kept as set")
+        } else {
+            format!(
+                "{what}: switched on {} (set multigrid.material_contrast = \"off\" to keep \
+                 the preset)",
+                switched.join(", ")
+            )
+        })
+    }
+
     /// The paper's BMG: piecewise-constant transfers, 2 sweeps of damped Jacobi, V-cycle.
     pub fn paper() -> Self {
         Self {
@@ -136,6 +248,9 @@ impl MultigridParams {
             patch_damping: None,
             rebuild_interval: 1,
             coarse_modes: CoarseModes::Constant,
+            // The paper's method stays the paper's: no automatic switch.
+            material_contrast: ContrastResponse::Off,
+            contrast_threshold: 10.0,
         }
     }
 
@@ -148,6 +263,7 @@ impl MultigridParams {
             cycle: Cycle::W,
             patch_smoother: true,
             rebuild_interval: 10,
+            material_contrast: ContrastResponse::Auto,
             ..Self::paper()
         }
     }
@@ -173,6 +289,7 @@ impl MultigridParams {
             chebyshev_ratio: 60.0,
             smoothed_levels: usize::MAX,
             rebuild_interval: 10,
+            material_contrast: ContrastResponse::Auto,
             ..Self::paper()
         }
     }
@@ -225,6 +342,13 @@ pub struct MultigridOverrides {
     /// `constant` (the bucket prolongator) or `affine` (plus the linear fields per aggregate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coarse_modes: Option<CoarseModes>,
+    /// `auto` (the `sa-cheb-mgcg` and `patch-mgcg` presets) or `off` (`mgcg`): switch on the
+    /// contrast-robust options when the fluid's materials differ strongly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material_contrast: Option<ContrastResponse>,
+    /// The viscosity ratio from which `auto` acts (default 10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast_threshold: Option<f64>,
 }
 
 impl MultigridOverrides {
@@ -252,6 +376,8 @@ impl MultigridOverrides {
         set(&mut p.patch_smoother, self.patch_smoother);
         set(&mut p.rebuild_interval, self.rebuild_interval);
         set(&mut p.coarse_modes, self.coarse_modes);
+        set(&mut p.material_contrast, self.material_contrast);
+        set(&mut p.contrast_threshold, self.contrast_threshold);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -293,6 +419,14 @@ impl MultigridOverrides {
                 return Err(fail(
                     "multigrid.patch_damping",
                     format!("must be in (0, 2), got {d:?}"),
+                ));
+            }
+        }
+        if let Some(t) = m.contrast_threshold {
+            if !(t.is_finite() && t >= 1.0) {
+                return Err(fail(
+                    "multigrid.contrast_threshold",
+                    format!("must be finite and at least 1, got {t:?}"),
                 ));
             }
         }
