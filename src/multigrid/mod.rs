@@ -19,5 +19,6 @@ pub use cycle::MgPreconditioner;
 pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
 pub use params::{
-    CoarseModes, Cycle, MultigridOverrides, MultigridParams, Precision, SmootherKind,
+    material_contrast, CoarseModes, ContrastResponse, ContrastSetting, Cycle, MultigridOverrides,
+    MultigridParams, Precision, SmootherKind,
 };
