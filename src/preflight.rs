@@ -4,9 +4,11 @@
 //!   count of its blocks, its radii and its solver, before any particle is generated;
 //! - particles generated on top of each other (any two blocks, fluid or wall, overlapping),
 //!   which would give huge pressures in the first step or count a wall twice; refused, or
-//!   merged on request (`overlap = "merge"`).
+//!   merged on request (`overlap = "merge"`);
+//! - a time step beyond the explicit surface force's capillary limit (a warning only: a
+//!   viscous liquid carries it, see [`capillary_time_step`]).
 
-use crate::case::BlockSpec;
+use crate::case::{BlockKind, BlockSpec, Case};
 use crate::error::InputError;
 use crate::memory::{self, EstimateInput};
 use crate::sysinfo::available_memory;
@@ -233,4 +235,80 @@ pub fn find_overlaps<const D: usize>(
         ));
     }
     Ok(any.then_some(keep))
+}
+
+/// The capillary time-step limit of one liquid (docs/method.md §4.4, "Time step").
+#[derive(Debug, Clone, PartialEq)]
+pub struct CapillaryLimit {
+    /// The fluid material it is for.
+    pub material: String,
+    /// Δt_σ = √(ρ l³ / (2πσ)) (s): the inviscid limit.
+    pub inviscid: f64,
+    /// τ_μ = 8 μ l / (π σ) (s): the limit the implicit viscosity alone would allow.
+    pub viscous: f64,
+    /// Δt_cap = ½ (τ_μ + √(τ_μ² + 4 Δt_σ²)) (s).
+    pub limit: f64,
+}
+
+/// The smallest capillary limit over the materials of the fluid blocks, or `None` without
+/// surface tension. The surface force is explicit, so the shortest capillary wave the
+/// particles carry (wavelength 2l, k = π/l, ω² = σk³/ρ) limits the step. Brackbill's
+/// Δt_σ = √(ρl³/(2πσ)) is within 11 % of that wave's explicit limit 2/ω, and the runs of
+/// docs/method.md §4.4 become unstable between 2 and 4 Δt_σ without viscosity. The implicit
+/// viscosity damps the wave at γ = 4νk² (the amplitude decays at 2νk²), which extends the
+/// limit of x'' = −ω²x − γx' (damping implicit, force explicit) from ω²Δt² < 4 to
+/// ω²Δt² < 4 + 2γΔt: Δt < (γ + √(γ² + 4ω²))/ω², i.e. Δt_cap above with τ_μ = 2γ/ω² and
+/// 4/ω² rounded to Δt_σ². Δt_cap is Δt_σ for weak viscosity (τ_μ ≪ Δt_σ, a grid-scale
+/// Ohnesorge number μ/√(ρσl) ≪ 1) and τ_μ when viscosity damps the capillary waves
+/// (τ_μ ≫ Δt_σ). σ is the largest of the case (a neighbour's coefficient enters a
+/// particle's force as much as its own).
+pub fn capillary_time_step(case: &Case) -> Option<CapillaryLimit> {
+    let sigma = case
+        .materials
+        .iter()
+        .map(|m| m.surface_tension)
+        .fold(0.0, f64::max);
+    if sigma <= 0.0 {
+        return None;
+    }
+    let l = case.spacing;
+    case.materials
+        .iter()
+        .filter(|m| {
+            case.blocks
+                .iter()
+                .any(|b| b.kind == BlockKind::Fluid && b.material == m.name)
+        })
+        .map(|m| {
+            let inviscid = (m.density * l.powi(3) / (2.0 * std::f64::consts::PI * sigma)).sqrt();
+            let viscous = 8.0 * m.shear_viscosity * l / (std::f64::consts::PI * sigma);
+            CapillaryLimit {
+                material: m.name.clone(),
+                inviscid,
+                viscous,
+                limit: 0.5 * (viscous + (viscous * viscous + 4.0 * inviscid * inviscid).sqrt()),
+            }
+        })
+        .min_by(|a, b| a.limit.total_cmp(&b.limit))
+}
+
+/// The warning printed at start-up when `time_step` exceeds [`capillary_time_step`]: a few
+/// times beyond it the explicit surface force is unstable (measured in docs/method.md §4.4).
+pub fn capillary_warning(case: &Case, file: &str) -> Option<String> {
+    let c = capillary_time_step(case)?;
+    let dt = case.time_step;
+    (dt > c.limit).then(|| {
+        format!(
+            "{file}: time_step = {dt:e} s exceeds the capillary limit {:.3e} s of material \
+             {:?} ({:.1}×): the surface force is explicit, Δt_σ = √(ρl³/(2πσ)) = {:.3e} s, \
+             and its viscosity extends that only to ½(τ_μ + √(τ_μ² + 4Δt_σ²)) with \
+             τ_μ = 8μl/(πσ) = {:.3e} s; within a few times the limit particle-scale \
+             capillary waves grow (reduce time_step)",
+            c.limit,
+            c.material,
+            dt / c.limit,
+            c.inviscid,
+            c.viscous
+        )
+    })
 }

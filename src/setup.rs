@@ -54,6 +54,10 @@ pub fn build_simulation<const D: usize>(
         ));
     }
 
+    if let Some(w) = crate::preflight::capillary_warning(case, file) {
+        eprintln!("mph: warning: {w}");
+    }
+
     // Refuse a case the machine cannot hold before generating a single particle.
     let (mut n_fluid, mut n_wall) = (0.0, 0.0);
     for (b, block) in case.blocks.iter().enumerate() {

@@ -7,6 +7,7 @@
 mod common;
 
 use common::*;
+use mph::case::parse_case;
 use mph::neighbor::{Grid, Neighbors};
 use mph::particles::Particles;
 use mph::physics::operators::strain;
@@ -394,4 +395,122 @@ fn no_surface_tension_no_term() {
     assert_eq!(sim.model.wall_list_radius(), sim.model.kp.radius);
     let with = build::<2>(&drop_on_floor(2, 0.07), &[]);
     assert!(with.energies().surface > 0.0);
+}
+
+/// A weakly viscous 2D square (water-like μ, σ = 1 N/m) at l = 1 mm: Δt_σ = 0.399 ms.
+fn weak_drop(time_step: f64, viscosity: f64) -> String {
+    format!(
+        r#"
+dimension = 2
+spacing = 1.0e-3
+time_step = {time_step:e}
+end_time = {time_step:e}
+gravity = [0.0, 0.0]
+
+[[material]]
+name = "water"
+density = 1000.0
+shear_viscosity = {viscosity:e}
+bulk_viscosity = 1.0e4
+bulk_modulus = 1.0e6
+surface_tension = 1.0
+
+[[block]]
+kind = "fluid"
+material = "water"
+min = [-0.008, -0.008]
+max = [0.008, 0.008]
+"#
+    )
+}
+
+// The capillary limit: Δt_σ = √(ρl³/(2πσ)) without viscosity, τ_μ = 8μl/(πσ) when viscosity
+// dominates, and the warning exactly when time_step exceeds ½(τ_μ + √(τ_μ² + 4Δt_σ²)).
+#[test]
+fn capillary_time_step_limit_and_warning() {
+    use mph::preflight::{capillary_time_step, capillary_warning};
+    let case = |dt: f64, mu: f64| parse_case(&weak_drop(dt, mu), "drop.toml", &[]).unwrap();
+    let dt_sigma = (1000.0f64 * 1e-9 / (2.0 * std::f64::consts::PI)).sqrt();
+    let weak = capillary_time_step(&case(1e-4, 1e-3)).unwrap();
+    assert_eq!(weak.material, "water");
+    assert!((weak.inviscid - dt_sigma).abs() < 1e-12 * dt_sigma);
+    assert!((weak.viscous - 8e-6 / std::f64::consts::PI).abs() < 1e-15);
+    // Weak viscosity barely moves it; strong viscosity takes over (τ_μ ≫ Δt_σ).
+    assert!(weak.limit > dt_sigma && weak.limit < 1.01 * dt_sigma);
+    let viscous = capillary_time_step(&case(1e-4, 10.0)).unwrap();
+    assert!((viscous.limit - viscous.viscous) / viscous.viscous < 1e-3);
+    assert!(viscous.limit > 60.0 * dt_sigma);
+    // Just below the limit: no warning; above: a warning naming the key, the material and
+    // both time scales.
+    assert!(capillary_warning(&case(0.99 * weak.limit, 1e-3), "drop.toml").is_none());
+    let w = capillary_warning(&case(2.5 * dt_sigma, 1e-3), "drop.toml").expect("warns");
+    for part in ["drop.toml", "time_step", "\"water\"", "2.5×", "3.989e-4"] {
+        assert!(w.contains(part), "{part} missing in: {w}");
+    }
+    // The same step with a viscous liquid: the viscosity damps the capillary waves.
+    assert!(capillary_warning(&case(2.5 * dt_sigma, 10.0), "drop.toml").is_none());
+    // No surface tension, no limit.
+    let dry = weak_drop(1.0, 1e-3).replace("surface_tension = 1.0", "");
+    assert!(capillary_time_step(&parse_case(&dry, "dry.toml", &[]).unwrap()).is_none());
+}
+
+// `mph run` prints the warning at start-up (and runs: it is not an error).
+#[test]
+fn run_prints_the_capillary_warning() {
+    let dir = temp_dir("st", "dt-warning");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("drop.toml");
+    std::fs::write(&path, weak_drop(1e-3, 1e-3)).unwrap();
+    let out = mph(&[
+        "run",
+        path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("mph: warning:") && err.contains("capillary limit"),
+        "{err}"
+    );
+}
+
+// None of the shipped cases (and the capillary family's finer spacings) trigger it, and some
+// of them do have surface tension, so the check is not vacuous.
+#[test]
+fn shipped_cases_are_within_the_capillary_limit() {
+    use mph::preflight::{capillary_time_step, capillary_warning};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cases");
+    let mut files = Vec::new();
+    let mut dirs = vec![root];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "toml") {
+                files.push(p);
+            }
+        }
+    }
+    let mut with_tension = 0;
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let name = f.display().to_string();
+        let Ok(case) = parse_case(&text, &name, &[]) else {
+            continue; // not a case file (e.g. a family's settings)
+        };
+        let fine = parse_case(&text, &name, &["spacing=2.5e-4".into()]).unwrap();
+        if capillary_time_step(&case).is_some() {
+            with_tension += 1;
+        }
+        for c in [&case, &fine] {
+            assert_eq!(capillary_warning(c, &name), None);
+        }
+    }
+    assert!(
+        with_tension >= 2,
+        "{with_tension} shipped cases with surface tension"
+    );
 }
