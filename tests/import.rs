@@ -444,7 +444,7 @@ fn surface_tension_keys_are_imported() {
     assert_eq!(case.attraction_radius_ratio, 3.0);
     assert_eq!(case.wetting.len(), 1);
     assert_eq!(case.wetting[0].materials, vec!["type0", "type2"]);
-    assert_eq!(case.wetting[0].ratio, 0.4);
+    assert_eq!(case.wetting[0].ratio, Some(0.4));
     assert_eq!(case.wetting_ratio(0, 1), 0.4);
     // The imported case builds, with surface tension on.
     let sim = mph::setup::build_simulation::<2>(&case, "p").expect("build");

@@ -361,6 +361,20 @@ fn bad_surface_tension_input_names_the_key() {
         ),
         (wetting(r#"["liquid"]"#, "0.5"), "wetting.0.materials"),
         (
+            wetting(r#"["liquid", "wall"]"#, "0.5\ncontact_angle = 60.0"),
+            "wetting.0.contact_angle",
+        ),
+        (
+            format!(
+                "{base}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\ncontact_angle = 190.0\n"
+            ),
+            "wetting.0.contact_angle",
+        ),
+        (
+            format!("{base}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\n"),
+            "wetting.0.ratio",
+        ),
+        (
             format!("attraction_radius_ratio = 0.5\n{base}"),
             "attraction_radius_ratio",
         ),
@@ -513,4 +527,143 @@ fn shipped_cases_are_within_the_capillary_limit() {
         with_tension >= 2,
         "{with_tension} shipped cases with surface tension"
     );
+}
+
+/// A liquid slab (10 layers) over a wall slab (8 layers, thicker than h_a), periodic in x
+/// (and z), the liquid's bottom `gap` spacings above the wall's top face, both with σ and a
+/// liquid–wall ratio `ratio`.
+fn slab_on_wall(dim: usize, ratio: f64, gap: f64) -> String {
+    let v = |a: &str, b: &str, c: &str| vec_text(dim, [a, b, c]);
+    let periodic = if dim == 2 {
+        "[true, false]"
+    } else {
+        "[true, false, true]"
+    };
+    let (lo, hi) = (gap * 1e-3, (gap + 10.0) * 1e-3);
+    format!(
+        r#"
+dimension = {dim}
+spacing = 1e-3
+time_step = 1e-3
+end_time = 1.0
+gravity = {g}
+
+[domain]
+min = {dmin}
+max = {dmax}
+periodic = {periodic}
+
+[[material]]
+name = "liquid"
+density = 1000.0
+shear_viscosity = 1.0
+bulk_viscosity = 1e3
+bulk_modulus = 1e5
+surface_tension = 0.07
+
+[[material]]
+name = "wall"
+density = 1000.0
+shear_viscosity = 1.0
+bulk_viscosity = 1e3
+bulk_modulus = 1e5
+surface_tension = 0.07
+
+[[wetting]]
+materials = ["liquid", "wall"]
+ratio = {ratio}
+
+[[block]]
+kind = "wall"
+material = "wall"
+min = {wlo}
+max = {whi}
+
+[[block]]
+kind = "fluid"
+material = "liquid"
+min = {flo}
+max = {fhi}
+"#,
+        g = v("0.0", "0.0", "0.0"),
+        dmin = v("0.0", "-0.01", "0.0"),
+        dmax = v("0.012", "0.05", "0.012"),
+        wlo = v("0.0", "-0.008", "0.0"),
+        whi = v("0.012", "0.0", "0.012"),
+        flo = v("0.0", &format!("{lo}"), "0.0"),
+        fhi = v("0.012", &format!("{hi}"), "0.012"),
+    )
+}
+
+/// The static contact angle of the discrete energy by Young–Dupré: the work of adhesion
+/// W = σ_SV + σ_LV − σ_SL is the energy released per area when a flat liquid slab touches
+/// the wall (from 20 spacings away, beyond h_a, to the lattice contact), and
+/// cos θ = W/σ_LV − 1, σ_LV the liquid's own flat-surface energy.
+fn young_dupre_angle(dim: usize, ratio: f64) -> f64 {
+    let energy = |gap: f64| {
+        if dim == 2 {
+            build::<2>(&slab_on_wall(2, ratio, gap), &[])
+                .energies()
+                .surface
+        } else {
+            build::<3>(&slab_on_wall(3, ratio, gap), &[])
+                .energies()
+                .surface
+        }
+    };
+    let area = if dim == 2 { 0.012 } else { 0.012 * 0.012 };
+    let sigma_lv = if dim == 2 {
+        build::<2>(&slab(2, 10), &[]).energies().surface
+    } else {
+        build::<3>(&slab(3, 10), &[]).energies().surface
+    } / (2.0 * area);
+    let work = (energy(20.0) - energy(0.0)) / area;
+    (work / sigma_lv - 1.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+// The law cos θ = 1 − 2(1 − r)² is the discrete energy's own static angle on the lattice:
+// a flat liquid slab in contact with the wall releases the work of adhesion that Young–Dupré
+// turns into exactly the law's angle, for every ratio, in 2D and 3D (a ratio missing from g
+// or n^a, or a wall coefficient other than the liquid's, breaks it).
+#[test]
+fn young_dupre_contact_angle_is_the_law() {
+    use mph::physics::terms::surface_tension::law_contact_angle;
+    for dim in [2, 3] {
+        for r in [1.0, 0.75, 0.5, 1.0 - 0.5f64.sqrt(), 0.134, 0.0] {
+            let theta = young_dupre_angle(dim, r);
+            let law = law_contact_angle(r);
+            println!("{dim}D r = {r:.4}: Young–Dupré θ = {theta:.6}°, law {law:.6}°");
+            assert!(
+                (theta - law).abs() < 1e-4,
+                "{dim}D r = {r}: {theta} vs {law}"
+            );
+        }
+    }
+}
+
+// `contact_angle` (degrees) in [[wetting]] is converted by the law: r = 1 − sin(θ/2).
+#[test]
+fn contact_angle_key_sets_the_ratio_by_the_law() {
+    let text = format!(
+        "{}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\ncontact_angle = 90.0\n",
+        drop_on_floor(2, 0.07)
+    );
+    let case = parse_case(&text, "drop.toml", &[]).unwrap();
+    let (l, w) = (
+        case.materials
+            .iter()
+            .position(|m| m.name == "liquid")
+            .unwrap(),
+        case.materials
+            .iter()
+            .position(|m| m.name == "wall")
+            .unwrap(),
+    );
+    let r = case.wetting_ratio(l, w);
+    assert!((r - (1.0 - 0.5f64.sqrt())).abs() < 1e-15, "{r}");
+    assert_eq!(case.wetting_ratio(w, l), r);
+    // It survives the case.toml a run writes.
+    let again = parse_case(&case.to_toml_string(), "case.toml", &[]).unwrap();
+    assert_eq!(again.wetting_ratio(l, w), r);
+    assert_eq!(again.wetting[0].contact_angle, Some(90.0));
 }

@@ -273,7 +273,23 @@ pub struct WettingSpec {
     /// The two material names.
     pub materials: Vec<String>,
     /// r in [0, 1], the same both ways.
-    pub ratio: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ratio: Option<f64>,
+    /// Or the contact angle θ in degrees, [0, 180], for a liquid and a wall of equal σ:
+    /// r = 1 − sin(θ/2), the law cos θ = 1 − 2(1 − r)² (docs/method.md §4.4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_angle: Option<f64>,
+}
+
+impl WettingSpec {
+    /// The ratio r, given or converted from the contact angle (validated: one of them).
+    pub fn ratio(&self) -> f64 {
+        match (self.ratio, self.contact_angle) {
+            (Some(r), _) => r,
+            (None, Some(a)) => crate::physics::terms::surface_tension::law_ratio(a),
+            (None, None) => 1.0,
+        }
+    }
 }
 
 /// What a block's particles are.

@@ -261,11 +261,29 @@ impl Case {
                     format!("the pair {:?} is also wetting.{j}", spec.materials),
                 ));
             }
-            if !(spec.ratio.is_finite() && (0.0..=1.0).contains(&spec.ratio)) {
-                return Err(fail(
-                    &key("ratio"),
-                    format!("must be in [0, 1], got {:?}", spec.ratio),
-                ));
+            match (spec.ratio, spec.contact_angle) {
+                (Some(_), Some(_)) => {
+                    return Err(fail(
+                        &key("contact_angle"),
+                        "give either ratio or contact_angle, not both".into(),
+                    ))
+                }
+                (None, None) => {
+                    return Err(fail(
+                        &key("ratio"),
+                        "missing: give ratio (in [0, 1]) or contact_angle (degrees)".into(),
+                    ))
+                }
+                (Some(r), None) if !(r.is_finite() && (0.0..=1.0).contains(&r)) => {
+                    return Err(fail(&key("ratio"), format!("must be in [0, 1], got {r:?}")))
+                }
+                (None, Some(a)) if !(a.is_finite() && (0.0..=180.0).contains(&a)) => {
+                    return Err(fail(
+                        &key("contact_angle"),
+                        format!("must be in [0, 180] degrees, got {a:?}"),
+                    ))
+                }
+                _ => {}
             }
         }
         Ok(())
@@ -282,7 +300,7 @@ impl Case {
                     && ((&w.materials[0] == na && &w.materials[1] == nb)
                         || (&w.materials[0] == nb && &w.materials[1] == na))
             })
-            .map_or(1.0, |w| w.ratio)
+            .map_or(1.0, WettingSpec::ratio)
     }
 
     fn validate_blocks(&self, file: &str) -> Result<(), InputError> {

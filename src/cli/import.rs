@@ -195,7 +195,8 @@ pub fn convert(
             if b > a && r != 1.0 {
                 wetting.push(WettingSpec {
                     materials: vec![format!("type{a}"), format!("type{b}")],
-                    ratio: r,
+                    ratio: Some(r),
+                    contact_angle: None,
                 });
             }
         }

@@ -41,6 +41,19 @@ pub fn reference_constants(dim: usize) -> (f64, f64, f64) {
     }
 }
 
+/// The contact angle (degrees) of a wetting ratio r between a liquid and a wall of equal σ:
+/// cos θ = 1 − 2(1 − r)² (docs/method.md §4.4). It is the Young–Dupré angle of this energy
+/// for a flat interface on the lattice exactly: the deficits there are (1 − r) times a free
+/// surface's, so σ_SL = 2σ(1 − r)² (tests/surface_tension.rs).
+pub fn law_contact_angle(ratio: f64) -> f64 {
+    (1.0 - 2.0 * (1.0 - ratio).powi(2)).acos().to_degrees()
+}
+
+/// The ratio of [`law_contact_angle`] θ (degrees, in [0, 180]): 1 − r = sin(θ/2).
+pub fn law_ratio(angle: f64) -> f64 {
+    1.0 - (0.5 * angle.to_radians()).sin()
+}
+
 /// The constants of surface tension in a run: the attraction kernels, the lattice value
 /// N0a, the coefficient A of each material and the wetting ratios between materials.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,6 +10,7 @@ mod drum;
 mod energy;
 mod gravity_current;
 mod hydrostatic;
+mod sessile;
 
 use super::channel::ChannelFlow;
 use super::table::Row;
@@ -43,5 +44,6 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(gravity_current::GravityCurrent),
         Box::new(drum::Drum),
         Box::new(capillary::Capillary),
+        Box::new(sessile::Sessile),
     ]
 }
