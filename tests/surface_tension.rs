@@ -667,3 +667,25 @@ fn contact_angle_key_sets_the_ratio_by_the_law() {
     assert_eq!(again.wetting_ratio(l, w), r);
     assert_eq!(again.wetting[0].contact_angle, Some(90.0));
 }
+
+// The 3D Laplace pressure: a lattice-filled sphere of R = 10 l after 5 steps has its core at
+// 2σ/R within 3 % (the 3D constants; the 2D ones, or σ/R, are off by 12 % and 50 %).
+// `mph validate --case capillary` runs it to 0.03 s at three resolutions.
+#[test]
+fn sphere_core_pressure_is_laplace_3d() {
+    let dir = temp_dir("st", "sphere");
+    let s = mph::validation::capillary::run_sphere(0.01, 1e-3, &dir, &["end_time=2.5e-3".into()])
+        .expect("sphere runs");
+    let e = (s.core_pressure - s.laplace) / s.laplace;
+    println!(
+        "R = {:.3} l: core {:.2} Pa over {} particles, 2σ/R = {:.2} Pa ({:+.2} %)",
+        s.radius / s.spacing,
+        s.core_pressure,
+        s.core_count,
+        s.laplace,
+        100.0 * e
+    );
+    assert!(s.core_count > 100, "{}", s.core_count);
+    assert!(e.abs() < 0.03, "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,12 +1,13 @@
 //! `capillary`: surface tension on a 2D viscous square relaxing to a disc at three spacings
 //! (two with `--quick`): Laplace pressure against σ/R (error and observed order), mode-4 decay
 //! rate against γ₄ = 2σ/(μR) (held to a tolerance at R ≥ 40 l, falling with l below), the
-//! energy budget, and the final surface energy against 2πRσ; writes `capillary.csv` and
-//! `capillary.png`.
+//! energy budget, and the final surface energy against 2πRσ; and (not with `--quick`) the
+//! Laplace pressure 2σ/R of a lattice-filled 3D sphere at R = 10, 12, 14 l. Writes
+//! `capillary.csv`, `capillary_sphere.csv` and `capillary.png`.
 
 use super::ValidationFamily;
 use crate::error::MphError;
-use crate::validation::capillary::{run_capillary, CapillaryResult, FIT_WINDOW};
+use crate::validation::capillary::{run_capillary, run_sphere, CapillaryResult, FIT_WINDOW};
 use crate::validation::chart::Series;
 use crate::validation::measure::observed_orders;
 use crate::validation::output::{plot, write_csv};
@@ -24,6 +25,10 @@ const LAPLACE_TOL: f64 = 0.05;
 const GAMMA_TOL: f64 = 0.10;
 /// The disc radius in spacings from which the mode-4 rate is held to [`GAMMA_TOL`].
 const GAMMA_RESOLVED: f64 = 40.0;
+/// The 3D sphere's radius (m) and its resolutions R/l (full set only: the finest costs
+/// minutes).
+const SPHERE_RADIUS: f64 = 0.01;
+const SPHERE_RESOLUTIONS: [f64; 3] = [10.0, 12.0, 14.0];
 /// Energy budget: explicit surface forces close it to O(Δt).
 const BUDGET_TOL: f64 = 0.02;
 
@@ -159,6 +164,66 @@ impl ValidationFamily for Capillary {
                 res(r),
                 command,
             ));
+        }
+        if !quick {
+            let case3 = "capillary sphere 3D (lattice-filled)";
+            let mut spheres = Vec::new();
+            for n in SPHERE_RESOLUTIONS {
+                spheres.push(run_sphere(
+                    SPHERE_RADIUS,
+                    SPHERE_RADIUS / n,
+                    &out.join("capillary_sphere"),
+                    &[],
+                )?);
+            }
+            let errors: Vec<f64> = spheres
+                .iter()
+                .map(|s| (s.core_pressure - s.laplace) / s.laplace)
+                .collect();
+            for (s, e) in spheres.iter().zip(&errors) {
+                rows.push(
+                    row(
+                        case3,
+                        format!(
+                            "Laplace pressure: mean Ψ within R − 2h_a ({} particles), t = {:.2} s",
+                            s.core_count,
+                            s.history.last().map_or(0.0, |h| h.0)
+                        ),
+                        format!("2σ/R = {:.1} Pa", s.laplace),
+                        format!("{:.1} Pa", s.core_pressure),
+                        format!("{:+.2} %", 100.0 * e),
+                        format!("R = {:.1} l, l = {:.2e}", s.radius / s.spacing, s.spacing),
+                        command,
+                    )
+                    .at_most(&[e.abs()], LAPLACE_TOL, at_most_pct(LAPLACE_TOL)),
+                );
+            }
+            let h: Vec<f64> = spheres.iter().map(|s| s.spacing).collect();
+            let abs: Vec<f64> = errors.iter().map(|e| e.abs()).collect();
+            rows.push(row(
+                case3,
+                "Laplace pressure: observed order of |error|",
+                "—",
+                observed_orders(&h, &abs)
+                    .iter()
+                    .map(|o| format!("{o:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                "—",
+                format!("R/l = {SPHERE_RESOLUTIONS:?}"),
+                command,
+            ));
+            let mut lines = Vec::new();
+            for s in &spheres {
+                for &(t, p) in &s.history {
+                    lines.push(format!("{:e},{t:e},{p:e},{:e}", s.spacing, s.laplace));
+                }
+            }
+            write_csv(
+                &out.join("capillary_sphere.csv"),
+                "spacing,time,core_pressure,laplace",
+                &lines,
+            )?;
         }
         let mut lines = Vec::new();
         let mut moments = Vec::new();
