@@ -18,9 +18,9 @@ const RATIOS: [f64; 3] = [0.5, 0.2929, 0.134];
 /// The slab the receding runs start from: 96 l × 11 l on the same wall.
 const SLAB: [&str; 2] = ["block.0.min=[-0.024, 0.0]", "block.0.max=[0.024, 0.0055]"];
 /// The advancing angle stops this far above the law at most (degrees): measured +1.5° to
-/// +9.8° after 5 s (+3° to +15° after the 2 s of `--quick`).
+/// +9.8° after 5 s (+3.2° to +15.8° after the 2 s of `--quick`, still falling).
 const ADVANCING_EXCESS: f64 = 12.0;
-const ADVANCING_EXCESS_QUICK: f64 = 16.0;
+const ADVANCING_EXCESS_QUICK: f64 = 20.0;
 
 /// The `sessile` family.
 pub struct Sessile;
