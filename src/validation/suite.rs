@@ -99,7 +99,8 @@ mod tests {
                 "dam-break",
                 "gravity-current",
                 "drum",
-                "capillary"
+                "capillary",
+                "sessile"
             ]
         );
     }
@@ -115,7 +116,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 9);
+        assert_eq!(names.len(), 10);
         assert_eq!(names[0], "drum");
     }
 }
