@@ -7,6 +7,7 @@
 mod common;
 
 use common::*;
+use mph::case::parse_case;
 use mph::neighbor::{Grid, Neighbors};
 use mph::particles::Particles;
 use mph::physics::operators::strain;
@@ -360,6 +361,20 @@ fn bad_surface_tension_input_names_the_key() {
         ),
         (wetting(r#"["liquid"]"#, "0.5"), "wetting.0.materials"),
         (
+            wetting(r#"["liquid", "wall"]"#, "0.5\ncontact_angle = 60.0"),
+            "wetting.0.contact_angle",
+        ),
+        (
+            format!(
+                "{base}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\ncontact_angle = 190.0\n"
+            ),
+            "wetting.0.contact_angle",
+        ),
+        (
+            format!("{base}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\n"),
+            "wetting.0.ratio",
+        ),
+        (
             format!("attraction_radius_ratio = 0.5\n{base}"),
             "attraction_radius_ratio",
         ),
@@ -394,4 +409,283 @@ fn no_surface_tension_no_term() {
     assert_eq!(sim.model.wall_list_radius(), sim.model.kp.radius);
     let with = build::<2>(&drop_on_floor(2, 0.07), &[]);
     assert!(with.energies().surface > 0.0);
+}
+
+/// A weakly viscous 2D square (water-like μ, σ = 1 N/m) at l = 1 mm: Δt_σ = 0.399 ms.
+fn weak_drop(time_step: f64, viscosity: f64) -> String {
+    format!(
+        r#"
+dimension = 2
+spacing = 1.0e-3
+time_step = {time_step:e}
+end_time = {time_step:e}
+gravity = [0.0, 0.0]
+
+[[material]]
+name = "water"
+density = 1000.0
+shear_viscosity = {viscosity:e}
+bulk_viscosity = 1.0e4
+bulk_modulus = 1.0e6
+surface_tension = 1.0
+
+[[block]]
+kind = "fluid"
+material = "water"
+min = [-0.008, -0.008]
+max = [0.008, 0.008]
+"#
+    )
+}
+
+// The capillary limit: Δt_σ = √(ρl³/(2πσ)) without viscosity, τ_μ = 8μl/(πσ) when viscosity
+// dominates, and the warning exactly when time_step exceeds ½(τ_μ + √(τ_μ² + 4Δt_σ²)).
+#[test]
+fn capillary_time_step_limit_and_warning() {
+    use mph::preflight::{capillary_time_step, capillary_warning};
+    let case = |dt: f64, mu: f64| parse_case(&weak_drop(dt, mu), "drop.toml", &[]).unwrap();
+    let dt_sigma = (1000.0f64 * 1e-9 / (2.0 * std::f64::consts::PI)).sqrt();
+    let weak = capillary_time_step(&case(1e-4, 1e-3)).unwrap();
+    assert_eq!(weak.material, "water");
+    assert!((weak.inviscid - dt_sigma).abs() < 1e-12 * dt_sigma);
+    assert!((weak.viscous - 8e-6 / std::f64::consts::PI).abs() < 1e-15);
+    // Weak viscosity barely moves it; strong viscosity takes over (τ_μ ≫ Δt_σ).
+    assert!(weak.limit > dt_sigma && weak.limit < 1.01 * dt_sigma);
+    let viscous = capillary_time_step(&case(1e-4, 10.0)).unwrap();
+    assert!((viscous.limit - viscous.viscous) / viscous.viscous < 1e-3);
+    assert!(viscous.limit > 60.0 * dt_sigma);
+    // Just below the limit: no warning; above: a warning naming the key, the material and
+    // both time scales.
+    assert!(capillary_warning(&case(0.99 * weak.limit, 1e-3), "drop.toml").is_none());
+    let w = capillary_warning(&case(2.5 * dt_sigma, 1e-3), "drop.toml").expect("warns");
+    for part in ["drop.toml", "time_step", "\"water\"", "2.5×", "3.989e-4"] {
+        assert!(w.contains(part), "{part} missing in: {w}");
+    }
+    // The same step with a viscous liquid: the viscosity damps the capillary waves.
+    assert!(capillary_warning(&case(2.5 * dt_sigma, 10.0), "drop.toml").is_none());
+    // No surface tension, no limit.
+    let dry = weak_drop(1.0, 1e-3).replace("surface_tension = 1.0", "");
+    assert!(capillary_time_step(&parse_case(&dry, "dry.toml", &[]).unwrap()).is_none());
+}
+
+// `mph run` prints the warning at start-up (and runs: it is not an error).
+#[test]
+fn run_prints_the_capillary_warning() {
+    let dir = temp_dir("st", "dt-warning");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("drop.toml");
+    std::fs::write(&path, weak_drop(1e-3, 1e-3)).unwrap();
+    let out = mph(&[
+        "run",
+        path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("mph: warning:") && err.contains("capillary limit"),
+        "{err}"
+    );
+}
+
+// None of the shipped cases (and the capillary family's finer spacings) trigger it, and some
+// of them do have surface tension, so the check is not vacuous.
+#[test]
+fn shipped_cases_are_within_the_capillary_limit() {
+    use mph::preflight::{capillary_time_step, capillary_warning};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cases");
+    let mut files = Vec::new();
+    let mut dirs = vec![root];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "toml") {
+                files.push(p);
+            }
+        }
+    }
+    let mut with_tension = 0;
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let name = f.display().to_string();
+        let Ok(case) = parse_case(&text, &name, &[]) else {
+            continue; // not a case file (e.g. a family's settings)
+        };
+        let fine = parse_case(&text, &name, &["spacing=2.5e-4".into()]).unwrap();
+        if capillary_time_step(&case).is_some() {
+            with_tension += 1;
+        }
+        for c in [&case, &fine] {
+            assert_eq!(capillary_warning(c, &name), None);
+        }
+    }
+    assert!(
+        with_tension >= 2,
+        "{with_tension} shipped cases with surface tension"
+    );
+}
+
+/// A liquid slab (10 layers) over a wall slab (8 layers, thicker than h_a), periodic in x
+/// (and z), the liquid's bottom `gap` spacings above the wall's top face, both with σ and a
+/// liquid–wall ratio `ratio`.
+fn slab_on_wall(dim: usize, ratio: f64, gap: f64) -> String {
+    let v = |a: &str, b: &str, c: &str| vec_text(dim, [a, b, c]);
+    let periodic = if dim == 2 {
+        "[true, false]"
+    } else {
+        "[true, false, true]"
+    };
+    let (lo, hi) = (gap * 1e-3, (gap + 10.0) * 1e-3);
+    format!(
+        r#"
+dimension = {dim}
+spacing = 1e-3
+time_step = 1e-3
+end_time = 1.0
+gravity = {g}
+
+[domain]
+min = {dmin}
+max = {dmax}
+periodic = {periodic}
+
+[[material]]
+name = "liquid"
+density = 1000.0
+shear_viscosity = 1.0
+bulk_viscosity = 1e3
+bulk_modulus = 1e5
+surface_tension = 0.07
+
+[[material]]
+name = "wall"
+density = 1000.0
+shear_viscosity = 1.0
+bulk_viscosity = 1e3
+bulk_modulus = 1e5
+surface_tension = 0.07
+
+[[wetting]]
+materials = ["liquid", "wall"]
+ratio = {ratio}
+
+[[block]]
+kind = "wall"
+material = "wall"
+min = {wlo}
+max = {whi}
+
+[[block]]
+kind = "fluid"
+material = "liquid"
+min = {flo}
+max = {fhi}
+"#,
+        g = v("0.0", "0.0", "0.0"),
+        dmin = v("0.0", "-0.01", "0.0"),
+        dmax = v("0.012", "0.05", "0.012"),
+        wlo = v("0.0", "-0.008", "0.0"),
+        whi = v("0.012", "0.0", "0.012"),
+        flo = v("0.0", &format!("{lo}"), "0.0"),
+        fhi = v("0.012", &format!("{hi}"), "0.012"),
+    )
+}
+
+/// The static contact angle of the discrete energy by Young–Dupré: the work of adhesion
+/// W = σ_SV + σ_LV − σ_SL is the energy released per area when a flat liquid slab touches
+/// the wall (from 20 spacings away, beyond h_a, to the lattice contact), and
+/// cos θ = W/σ_LV − 1, σ_LV the liquid's own flat-surface energy.
+fn young_dupre_angle(dim: usize, ratio: f64) -> f64 {
+    let energy = |gap: f64| {
+        if dim == 2 {
+            build::<2>(&slab_on_wall(2, ratio, gap), &[])
+                .energies()
+                .surface
+        } else {
+            build::<3>(&slab_on_wall(3, ratio, gap), &[])
+                .energies()
+                .surface
+        }
+    };
+    let area = if dim == 2 { 0.012 } else { 0.012 * 0.012 };
+    let sigma_lv = if dim == 2 {
+        build::<2>(&slab(2, 10), &[]).energies().surface
+    } else {
+        build::<3>(&slab(3, 10), &[]).energies().surface
+    } / (2.0 * area);
+    let work = (energy(20.0) - energy(0.0)) / area;
+    (work / sigma_lv - 1.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+// The law cos θ = 1 − 2(1 − r)² is the discrete energy's own static angle on the lattice:
+// a flat liquid slab in contact with the wall releases the work of adhesion that Young–Dupré
+// turns into exactly the law's angle, for every ratio, in 2D and 3D (a ratio missing from g
+// or n^a, or a wall coefficient other than the liquid's, breaks it).
+#[test]
+fn young_dupre_contact_angle_is_the_law() {
+    use mph::physics::terms::surface_tension::law_contact_angle;
+    for dim in [2, 3] {
+        for r in [1.0, 0.75, 0.5, 1.0 - 0.5f64.sqrt(), 0.134, 0.0] {
+            let theta = young_dupre_angle(dim, r);
+            let law = law_contact_angle(r);
+            println!("{dim}D r = {r:.4}: Young–Dupré θ = {theta:.6}°, law {law:.6}°");
+            assert!(
+                (theta - law).abs() < 1e-4,
+                "{dim}D r = {r}: {theta} vs {law}"
+            );
+        }
+    }
+}
+
+// `contact_angle` (degrees) in [[wetting]] is converted by the law: r = 1 − sin(θ/2).
+#[test]
+fn contact_angle_key_sets_the_ratio_by_the_law() {
+    let text = format!(
+        "{}\n[[wetting]]\nmaterials = [\"liquid\", \"wall\"]\ncontact_angle = 90.0\n",
+        drop_on_floor(2, 0.07)
+    );
+    let case = parse_case(&text, "drop.toml", &[]).unwrap();
+    let (l, w) = (
+        case.materials
+            .iter()
+            .position(|m| m.name == "liquid")
+            .unwrap(),
+        case.materials
+            .iter()
+            .position(|m| m.name == "wall")
+            .unwrap(),
+    );
+    let r = case.wetting_ratio(l, w);
+    assert!((r - (1.0 - 0.5f64.sqrt())).abs() < 1e-15, "{r}");
+    assert_eq!(case.wetting_ratio(w, l), r);
+    // It survives the case.toml a run writes.
+    let again = parse_case(&case.to_toml_string(), "case.toml", &[]).unwrap();
+    assert_eq!(again.wetting_ratio(l, w), r);
+    assert_eq!(again.wetting[0].contact_angle, Some(90.0));
+}
+
+// The 3D Laplace pressure: a lattice-filled sphere of R = 10 l after 5 steps has its core at
+// 2σ/R within 3 % (the 3D constants; the 2D ones, or σ/R, are off by 12 % and 50 %).
+// `mph validate --case capillary` runs it to 0.03 s at three resolutions.
+#[test]
+fn sphere_core_pressure_is_laplace_3d() {
+    let dir = temp_dir("st", "sphere");
+    let s = mph::validation::capillary::run_sphere(0.01, 1e-3, &dir, &["end_time=2.5e-3".into()])
+        .expect("sphere runs");
+    let e = (s.core_pressure - s.laplace) / s.laplace;
+    println!(
+        "R = {:.3} l: core {:.2} Pa over {} particles, 2σ/R = {:.2} Pa ({:+.2} %)",
+        s.radius / s.spacing,
+        s.core_pressure,
+        s.core_count,
+        s.laplace,
+        100.0 * e
+    );
+    assert!(s.core_count > 100, "{}", s.core_count);
+    assert!(e.abs() < 0.03, "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
