@@ -3,6 +3,7 @@
 //! Particles are re-sorted into bucket order every step ([`Particles::permute`]); every
 //! per-particle array lives here so that nothing is forgotten when they move.
 
+use crate::physics::rheology::Rheology;
 use crate::vecd::{self, Vector};
 
 /// Whether a particle's velocity is an unknown (fluid) or prescribed (wall).
@@ -63,8 +64,10 @@ pub struct Material {
     pub name: String,
     /// ρ (kg/m³)
     pub density: f64,
-    /// μ (Pa·s)
+    /// μ (Pa·s) of a Newtonian material (0 for a viscoplastic one, whose μ is per particle).
     pub shear_viscosity: f64,
+    /// The viscoplastic law (docs/method.md §4.5); `None`: Newtonian with `shear_viscosity`.
+    pub rheology: Option<Rheology>,
     /// λ (Pa·s)
     pub bulk_viscosity: f64,
     /// κ (Pa)
@@ -160,6 +163,12 @@ pub struct Particles<const D: usize> {
     /// Total shift applied by periodic wrapping (m): x + unwrap is the particle's path,
     /// which the gravitational potential needs (it must not jump when a particle wraps).
     pub unwrap: Vec<Vector<D>>,
+    /// Lagged viscosity μ_i (Pa·s), strain rate γ̇_i (1/s) and yield stress τ_y,i (Pa) of the
+    /// step (docs/method.md §4.5): computed by `physics::rheology::update` before the
+    /// assembly, and empty unless some material is viscoplastic.
+    pub viscosity: Vec<f64>,
+    pub strain_rate: Vec<f64>,
+    pub yield_stress: Vec<f64>,
 }
 
 impl<const D: usize> Particles<D> {
@@ -202,6 +211,17 @@ impl<const D: usize> Particles<D> {
         permute_vec(&mut self.strain, order);
         permute_vec(&mut self.pressure, order);
         permute_vec(&mut self.unwrap, order);
+        // Recomputed every step before use; permuted so that outputs stay with their
+        // particle in between.
+        for v in [
+            &mut self.viscosity,
+            &mut self.strain_rate,
+            &mut self.yield_stress,
+        ] {
+            if !v.is_empty() {
+                permute_vec(v, order);
+            }
+        }
     }
 }
 
@@ -227,5 +247,8 @@ impl<const D: usize> Particles<D> {
             + b(&self.strain)
             + b(&self.pressure)
             + b(&self.unwrap)
+            + b(&self.viscosity)
+            + b(&self.strain_rate)
+            + b(&self.yield_stress)
     }
 }

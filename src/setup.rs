@@ -7,6 +7,7 @@ use crate::io::particle_list::read_particle_list;
 use crate::linalg::CgParams;
 use crate::neighbor::Domain;
 use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
+use crate::physics::rheology::Rheology;
 use crate::physics::terms::SurfaceModel;
 use crate::physics::Model;
 use crate::simulation::Simulation;
@@ -27,7 +28,8 @@ pub fn build_simulation<const D: usize>(
         .map(|m| Material {
             name: m.name.clone(),
             density: m.density,
-            shear_viscosity: m.shear_viscosity,
+            shear_viscosity: m.newtonian_viscosity(),
+            rheology: m.viscosity.as_ref().map(rheology),
             bulk_viscosity: m.bulk_viscosity,
             bulk_modulus: m.bulk_modulus,
         })
@@ -286,5 +288,24 @@ pub fn fill_box<const D: usize>(
             x[k] = lo[k] + (c as f64 + 0.5) * l;
         }
         f(x);
+    }
+}
+
+/// The model's form of a case's viscosity table (the friction angle as tan φ).
+fn rheology(spec: &crate::case::ViscositySpec) -> Rheology {
+    match *spec {
+        crate::case::ViscositySpec::HerschelBulkley {
+            consistency,
+            flow_index,
+            yield_stress,
+            friction_angle,
+            regularisation,
+        } => Rheology {
+            consistency,
+            flow_index,
+            cohesion: yield_stress,
+            friction: friction_angle.to_radians().tan(),
+            regularisation,
+        },
     }
 }

@@ -12,6 +12,7 @@ use crate::physics::assembly::stream_system;
 use crate::physics::energy::{energies, Energies};
 use crate::physics::matrix_free::PairOperator;
 use crate::physics::operators;
+use crate::physics::rheology;
 use crate::physics::{assemble, Assembly, FluidIndex, Model, PairKernels, State};
 use crate::solver::{LinearSolver, OperatorMode, SolveReport};
 use crate::vecd::{self, Vector};
@@ -226,6 +227,8 @@ impl<const D: usize> Simulation<D> {
         sim.update_neighbors()?;
         operators::strain(&sim.model, &sim.nbrs, &mut sim.particles.strain);
         sim.update_pressure();
+        // μ, γ̇, τ_y of the initial state for frame 0 (each step recomputes them).
+        rheology::update(&sim.model, &mut sim.particles, &sim.nbrs, &sim.pairs);
         Ok(sim)
     }
 
@@ -523,6 +526,9 @@ impl<const D: usize> Simulation<D> {
         // 3. Strain at the new positions.
         let t1 = Instant::now();
         operators::strain(&self.model, &self.nbrs, &mut self.particles.strain);
+        // Viscoplastic μ_i, lagged: the previous step's velocities and pressure at the new
+        // positions (docs/method.md §4.5; nothing to do without a viscoplastic material).
+        rheology::update(&self.model, &mut self.particles, &self.nbrs, &self.pairs);
         times.strain = t1.elapsed().as_secs_f64();
 
         // 4–5. u* = u + Δt g and the implicit system.

@@ -380,7 +380,7 @@ fn data_files_with_crlf_comments_and_repeated_keys_import() {
     // The later `Dt 0.001` wins over the file's `Dt 0.002`; the commented `#Dt 0.5` is skipped.
     assert_eq!(case.time_step, 0.001);
     assert_eq!(case.end_time, 0.2);
-    assert_eq!(case.materials[0].shear_viscosity, 10.0);
+    assert_eq!(case.materials[0].shear_viscosity, Some(10.0));
     assert_eq!(case.gravity, vec![0.0, -10.0]);
     assert!(
         summary

@@ -16,6 +16,7 @@ use mph::linalg::BlockCsr;
 use mph::neighbor::{Grid, Neighbors};
 use mph::particles::Particles;
 use mph::physics::operators::strain;
+use mph::physics::rheology;
 use mph::physics::terms::{dissipations, potentials, total_dissipation_rate, State};
 use mph::physics::{assemble, assemble_dissipation, Assembly, FluidIndex, Model, PairKernels};
 use mph::vecd::Vector;
@@ -130,6 +131,8 @@ impl<const D: usize> Derived<D> {
         let mut pairs = PairKernels::default();
         pairs.build(model, &nbrs);
         strain(model, &nbrs, &mut particles.strain);
+        // The lagged viscoplastic μ of these velocities and pressures (nothing if Newtonian).
+        rheology::update(model, &mut particles, &nbrs, &pairs);
         let mut fluid = FluidIndex::default();
         fluid.build(&particles);
         Self {
@@ -158,7 +161,27 @@ impl<const D: usize> Derived<D> {
 /// 3% towards its centre (so that the strain is positive inside), random velocities for all
 /// particles (walls included: the terms do not assume rigid walls).
 fn perturbed<const D: usize>(seed: u64) -> (Model<D>, Particles<D>) {
-    let sim = build::<D>(&small_box(D), &[]);
+    perturbed_case::<D>(&small_box(D), seed)
+}
+
+/// The small box with a viscoplastic fluid: Herschel–Bulkley (shear thinning) with cohesion
+/// and friction, so that the random velocities and pressures give μ_i spread over decades.
+fn viscoplastic_box(dim: usize) -> String {
+    let newtonian =
+        "shear_viscosity = 10.0\nbulk_viscosity = 1e4\nbulk_modulus = 1e6\nsurface_tension = 0.07";
+    let text = small_box(dim);
+    assert!(text.contains(newtonian));
+    text.replacen(
+        newtonian,
+        "viscosity = { model = \"herschel-bulkley\", consistency = 2.0, flow_index = 0.6, \
+         yield_stress = 40.0, friction_angle = 25.0, regularisation = 300.0 }\n\
+         bulk_viscosity = 1e4\nbulk_modulus = 1e6\nsurface_tension = 0.07",
+        1,
+    )
+}
+
+fn perturbed_case<const D: usize>(text: &str, seed: u64) -> (Model<D>, Particles<D>) {
+    let sim = build::<D>(text, &[]);
     let l = sim.model.spacing;
     let mut p = sim.particles.clone();
     let mut rng = Rng::new(seed);
@@ -171,6 +194,8 @@ fn perturbed<const D: usize>(seed: u64) -> (Model<D>, Particles<D>) {
             p.x[i][k] += 0.15 * l * rng.symmetric();
             p.u[i][k] = 0.01 * rng.symmetric();
         }
+        // Pressures of both signs: the friction term only takes compression.
+        p.pressure[i] = 2e3 * rng.symmetric();
     }
     (sim.model.clone(), p)
 }
@@ -237,7 +262,11 @@ fn fluid_part<const D: usize>(fluid: &FluidIndex, f: &[Vector<D>]) -> Vec<f64> {
 }
 
 fn check_dissipations<const D: usize>(seed: u64) {
-    let (model, p) = perturbed::<D>(seed);
+    check_dissipations_of::<D>(&small_box(D), seed);
+}
+
+fn check_dissipations_of<const D: usize>(text: &str, seed: u64) {
+    let (model, p) = perturbed_case::<D>(text, seed);
     let d = Derived::new(&model, p);
     let s = d.state(&model);
     let u = d.particles.u.clone();
@@ -316,6 +345,30 @@ fn check_dissipations<const D: usize>(seed: u64) {
 fn dissipation_contributions_match_their_direct_operators() {
     check_dissipations::<2>(3);
     check_dissipations::<3>(4);
+}
+
+// The same checks with a viscoplastic fluid (lagged μ_i from these velocities and pressures):
+// K_μ with per-particle μ stays symmetric PSD and 2R ≥ 0 matches V UᵀKU. The μ_i must really
+// be spread (a constant μ would not exercise the per-particle path).
+#[test]
+fn viscoplastic_dissipation_matches_its_direct_operator() {
+    fn spread<const D: usize>(seed: u64) {
+        let (model, p) = perturbed_case::<D>(&viscoplastic_box(D), seed);
+        let d = Derived::new(&model, p);
+        let mu: Vec<f64> = (0..d.particles.len())
+            .filter(|&i| d.particles.kind[i].is_unknown())
+            .map(|i| d.particles.viscosity[i])
+            .collect();
+        let (lo, hi) = mu
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+        println!("{D}D viscoplastic μ_i in [{lo:.3e}, {hi:.3e}]");
+        assert!(lo > 0.0 && hi > 3.0 * lo, "μ_i not spread: [{lo}, {hi}]");
+    }
+    spread::<2>(13);
+    spread::<3>(14);
+    check_dissipations_of::<2>(&viscoplastic_box(2), 13);
+    check_dissipations_of::<3>(&viscoplastic_box(3), 14);
 }
 
 fn check_whole_system<const D: usize>(seed: u64) {

@@ -252,8 +252,12 @@ pub struct MaterialSpec {
     pub name: String,
     /// ρ (kg/m³).
     pub density: f64,
-    /// μ (Pa·s).
-    pub shear_viscosity: f64,
+    /// μ (Pa·s) of a Newtonian material; a viscoplastic one gives `viscosity` instead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shear_viscosity: Option<f64>,
+    /// A strain-rate dependent viscosity in place of `shear_viscosity` (docs/method.md §4.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viscosity: Option<ViscositySpec>,
     /// λ (Pa·s).
     pub bulk_viscosity: f64,
     /// κ (Pa).
@@ -263,6 +267,43 @@ pub struct MaterialSpec {
     /// the contact angle.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub surface_tension: f64,
+}
+
+impl MaterialSpec {
+    /// μ of a Newtonian material (Pa·s); 0 for a viscoplastic one (its μ is per particle).
+    pub fn newtonian_viscosity(&self) -> f64 {
+        self.shear_viscosity.unwrap_or(0.0)
+    }
+}
+
+/// `viscosity = { model = "herschel-bulkley", … }` of a `[[material]]`: the
+/// Herschel–Bulkley–Papanastasiou law with a Mohr–Coulomb yield stress,
+/// μ = K (γ̇ + ε)^{n−1} + τ_y (1 − exp(−m (γ̇ + ε))) / (γ̇ + ε), τ_y = c + tan φ · max(p, 0).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ViscositySpec {
+    #[serde(alias = "herschel_bulkley")]
+    HerschelBulkley {
+        /// K (Pa·sⁿ): the viscosity of a Newtonian material when n = 1 and τ_y = 0.
+        consistency: f64,
+        /// n (> 0): 1 Bingham, < 1 shear thinning, > 1 shear thickening.
+        #[serde(default = "one")]
+        flow_index: f64,
+        /// c (Pa): the yield stress at zero pressure (Mohr–Coulomb cohesion).
+        #[serde(default)]
+        yield_stress: f64,
+        /// φ (degrees, in [0, 90)): the yield stress grows by tan φ per Pa of pressure.
+        #[serde(default)]
+        friction_angle: f64,
+        /// Papanastasiou's m (s): the plug's viscosity is K + m τ_y; needed (> 0) with a
+        /// yield stress. Larger is closer to the ideal plastic but stiffer.
+        #[serde(default)]
+        regularisation: f64,
+    },
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// `[[wetting]]`: the weight r of each material's particles in the other's attraction sums

@@ -193,8 +193,8 @@ impl Case {
                 ));
             }
             positive(file, &format!("material.{i}.density"), m.density)?;
+            validate_viscosity(file, i, m)?;
             for (field, value) in [
-                ("shear_viscosity", m.shear_viscosity),
                 ("bulk_viscosity", m.bulk_viscosity),
                 ("bulk_modulus", m.bulk_modulus),
             ] {
@@ -366,6 +366,68 @@ impl Case {
             ));
         }
         Ok(())
+    }
+}
+
+/// A material's viscosity: `shear_viscosity` (Newtonian) or a `viscosity` model, not both;
+/// the model's parameters within their physical ranges.
+fn validate_viscosity(file: &str, i: usize, m: &MaterialSpec) -> Result<(), InputError> {
+    let key = |k: &str| format!("material.{i}.{k}");
+    match (&m.shear_viscosity, &m.viscosity) {
+        (Some(_), Some(_)) => Err(InputError::new(
+            file,
+            Some(&key("viscosity")),
+            "give either shear_viscosity (Newtonian) or a viscosity model, not both",
+        )),
+        (None, None) => Err(InputError::new(
+            file,
+            Some(&key("shear_viscosity")),
+            "missing: give shear_viscosity (Pa·s) or a viscosity model table",
+        )),
+        (Some(mu), None) => non_negative(file, &key("shear_viscosity"), *mu),
+        (
+            None,
+            Some(ViscositySpec::HerschelBulkley {
+                consistency,
+                flow_index,
+                yield_stress,
+                friction_angle,
+                regularisation,
+            }),
+        ) => {
+            let key = |k: &str| format!("material.{i}.viscosity.{k}");
+            non_negative(file, &key("consistency"), *consistency)?;
+            positive(file, &key("flow_index"), *flow_index)?;
+            non_negative(file, &key("yield_stress"), *yield_stress)?;
+            non_negative(file, &key("regularisation"), *regularisation)?;
+            let phi = *friction_angle;
+            if !(phi.is_finite() && (0.0..90.0).contains(&phi)) {
+                return Err(InputError::new(
+                    file,
+                    Some(&key("friction_angle")),
+                    format!("must be in [0, 90) degrees, got {phi:?}"),
+                ));
+            }
+            if (*yield_stress > 0.0 || phi > 0.0) && *regularisation <= 0.0 {
+                return Err(InputError::new(
+                    file,
+                    Some(&key("regularisation")),
+                    format!(
+                        "must be > 0 with a yield stress (yield_stress = {yield_stress}, \
+                         friction_angle = {phi}): the unregularised law has an infinite \
+                         viscosity in the plug; got {regularisation:?}"
+                    ),
+                ));
+            }
+            if *consistency == 0.0 && *yield_stress == 0.0 && phi == 0.0 {
+                return Err(InputError::new(
+                    file,
+                    Some(&key("consistency")),
+                    "is 0 with no yield stress: the material would have no viscosity",
+                ));
+            }
+            Ok(())
+        }
     }
 }
 

@@ -240,7 +240,8 @@ pub fn convert(
         materials.push(MaterialSpec {
             name: mname.clone(),
             density: density[i],
-            shear_viscosity: mu[i],
+            shear_viscosity: Some(mu[i]),
+            viscosity: None,
             bulk_viscosity: lambda[i],
             bulk_modulus: kappa[i],
             surface_tension: sigma[i],

@@ -213,18 +213,24 @@ impl Frames {
             })
             .collect();
         let id: Vec<i32> = p.id.iter().map(|&i| i as i32).collect();
-        write_vtu(
-            &self.dir.join(&name),
-            &points,
-            &[
-                ("velocity", PointData::Vector3(&velocity)),
-                ("pressure", PointData::Scalar(&p.pressure)),
-                ("strain", PointData::Scalar(&p.strain)),
-                ("material", PointData::Int(&material)),
-                ("type", PointData::Int(&kind)),
-                ("id", PointData::Int(&id)),
-            ],
-        )?;
+        let mut fields = vec![
+            ("velocity", PointData::Vector3(&velocity)),
+            ("pressure", PointData::Scalar(&p.pressure)),
+            ("strain", PointData::Scalar(&p.strain)),
+            ("material", PointData::Int(&material)),
+            ("type", PointData::Int(&kind)),
+            ("id", PointData::Int(&id)),
+        ];
+        // With a viscoplastic material: the μ, γ̇ and τ_y the last step used (docs/method.md
+        // §4.5). Newtonian runs keep their frames as they were (the fields are not computed).
+        if !p.viscosity.is_empty() {
+            fields.extend([
+                ("viscosity", PointData::Scalar(&p.viscosity)),
+                ("strain_rate", PointData::Scalar(&p.strain_rate)),
+                ("yield_stress", PointData::Scalar(&p.yield_stress)),
+            ]);
+        }
+        write_vtu(&self.dir.join(&name), &points, &fields)?;
         self.frames.push((sim.time(), name));
         write_pvd(&self.dir.join("particles.pvd"), &self.frames)
     }

@@ -207,7 +207,7 @@ impl<const D: usize> PairOperator<D> {
 
         // K_μ: counts, then the entries and B_i row by row in parallel.
         let hv = model.kv.radius;
-        let mu_of = |i: usize| model.material(particles, i).shear_viscosity;
+        let mu_of = |i: usize| ShearViscosity.particle_viscosity(s, i);
         let counts: Vec<usize> = fluid
             .particle
             .par_iter()

@@ -8,6 +8,7 @@ pub mod matrix_free;
 pub mod model;
 pub mod operators;
 pub mod pairs;
+pub mod rheology;
 pub mod terms;
 
 pub use assembly::{assemble, assemble_dissipation, Assembly};

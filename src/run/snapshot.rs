@@ -54,6 +54,9 @@ fn copy_particles<const D: usize>(dst: &mut Particles<D>, src: &Particles<D>) {
         strain,
         pressure,
         unwrap,
+        viscosity,
+        strain_rate,
+        yield_stress,
     } = src;
     dst.x.clone_from(x);
     dst.u.clone_from(u);
@@ -66,4 +69,7 @@ fn copy_particles<const D: usize>(dst: &mut Particles<D>, src: &Particles<D>) {
     dst.strain.clone_from(strain);
     dst.pressure.clone_from(pressure);
     dst.unwrap.clone_from(unwrap);
+    dst.viscosity.clone_from(viscosity);
+    dst.strain_rate.clone_from(strain_rate);
+    dst.yield_stress.clone_from(yield_stress);
 }

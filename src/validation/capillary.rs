@@ -70,7 +70,7 @@ pub fn run_capillary(overrides: &[String]) -> Result<CapillaryResult, MphError> 
     let mut sim = build_simulation::<2>(&case, CAPILLARY_FILE)?;
     let l = case.spacing;
     let m = &case.materials[0];
-    let (sigma, mu) = (m.surface_tension, m.shear_viscosity);
+    let (sigma, mu) = (m.surface_tension, m.newtonian_viscosity());
     let n = sim
         .particles
         .kind

@@ -97,7 +97,7 @@ pub fn run_channel(
     let case = parse_case(text, file, &all)?;
     let mut sim = build_simulation::<2>(&case, file)?;
     let mat = &case.materials[0];
-    let nu = mat.shear_viscosity / mat.density;
+    let nu = mat.newtonian_viscosity() / mat.density;
     let factor = lattice_viscosity_factor(2, case.viscosity_radius_ratio);
     let g = case.gravity[0];
     let wall_speed = case

@@ -104,7 +104,7 @@ pub fn run_dam_break<const D: usize>(
         fluid,
         samples,
         fluid_measure: fluid as f64 * sim.model.volume,
-        nu: mat.shear_viscosity / mat.density,
+        nu: mat.newtonian_viscosity() / mat.density,
         gravity: crate::vecd::norm(&sim.model.gravity),
     })
 }

@@ -161,7 +161,7 @@ pub fn run_drum(dir: &Path, overrides: &[String]) -> Result<DrumResult, MphError
         .map(|s| (s.0, (1.0 - s.1).ln()))
         .collect();
     let mat = &case.materials[0];
-    let nu = mat.shear_viscosity / mat.density;
+    let nu = mat.newtonian_viscosity() / mat.density;
     let rate = ALPHA_1 * ALPHA_1 * nu / (DRUM_RADIUS * DRUM_RADIUS);
     Ok(DrumResult {
         fluid: p.fluid_count(),

@@ -1,22 +1,31 @@
 //! μ shear viscosity: R_μ = ½ V Σ_pairs a_ij ((u_j − u_i)·e_ij)² with the pair coefficient
 //! a_ij = 2(d+2) μ_ij |w'(r_ij, h_v)| / r_ij, μ_ij the harmonic mean of the two particles'
 //! viscosities. Its part of A is K_μ (blocks a e eᵀ), its force f^v (docs/method.md §4).
+//! A particle's μ is its material's, or for a viscoplastic material the value lagged from the
+//! previous step (`physics::rheology`, §4.5): fixed within the step, so R_μ stays quadratic.
 //!
 //! Only particles with the coupling list (fluid) reach h_v; a pair of two of them is in both
 //! lists, a pair with a wall only in the fluid particle's list.
 
 use super::{add_outer, Dissipation, Row, State};
 use crate::physics::model::harmonic_mean;
+use crate::physics::rheology::particle_viscosity;
 use crate::vecd::{self, Vector};
 
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ShearViscosity;
 
 impl ShearViscosity {
+    /// μ_i of particle i: its material's, or its lagged viscoplastic value.
+    #[inline]
+    pub fn particle_viscosity<const D: usize>(&self, s: &State<D>, i: usize) -> f64 {
+        particle_viscosity(s.model, s.particles, i)
+    }
+
     /// μ_ij = the harmonic mean of the particles' shear viscosities.
     #[inline]
     pub fn pair_viscosity<const D: usize>(&self, s: &State<D>, mu_i: f64, j: usize) -> f64 {
-        harmonic_mean(mu_i, s.model.material(s.particles, j).shear_viscosity)
+        harmonic_mean(mu_i, self.particle_viscosity(s, j))
     }
 
     /// a = 2(d+2) μ |w'(r, h_v)| / r of a pair at distance r: the one place this is written.
@@ -34,7 +43,7 @@ impl ShearViscosity {
         i: usize,
         mut f: impl FnMut(usize, f64, f64, &Vector<D>),
     ) {
-        let mu_i = s.model.material(s.particles, i).shear_viscosity;
+        let mu_i = self.particle_viscosity(s, i);
         let hv = s.model.kv.radius;
         let x = &s.particles.x;
         for e in s.nbrs.range(i) {

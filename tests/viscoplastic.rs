@@ -1,0 +1,469 @@
+//! The viscoplastic viscosity (docs/method.md §4.5, `physics::rheology`): its case keys and
+//! their errors, the strain rate of imposed linear fields on a lattice against the exact γ̇,
+//! the Mohr–Coulomb yield stress from the smoothed pressure, the Newtonian limit bit for bit,
+//! the matrix-free operator reading the lagged μ, and restart bits of a viscoplastic run.
+
+// Index loops over the D components read like the formulas they check.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+
+use common::*;
+use mph::case::parse_case;
+use mph::kernel::for_each_lattice_distance;
+use mph::linalg::LinearOperator;
+use mph::physics::matrix_free::PairOperator;
+use mph::physics::rheology;
+use mph::simulation::Simulation;
+
+/// A 2D column of viscoplastic fluid (10 × 10 particles) on a floor, against a left wall.
+fn column(viscosity: &str) -> String {
+    format!(
+        r#"
+dimension = 2
+spacing = 1e-3
+time_step = 1e-3
+end_time = 0.02
+output_interval = 0.005
+gravity = [0.0, -10.0]
+
+[solver]
+method = "sa-cheb-mgcg"
+
+[[material]]
+name = "paste"
+density = 1000.0
+{viscosity}
+bulk_viscosity = 1e4
+bulk_modulus = 1e6
+
+[[material]]
+name = "wall"
+density = 1000.0
+shear_viscosity = 5.0
+bulk_viscosity = 1e4
+bulk_modulus = 1e6
+
+[[block]]
+kind = "fluid"
+material = "paste"
+min = [0.0, 0.0]
+max = [0.01, 0.01]
+
+[[block]]
+kind = "wall"
+material = "wall"
+min = ["-t", "-t"]
+max = ["0.03+t", 0.0]
+
+[[block]]
+kind = "wall"
+material = "wall"
+min = ["-t", 0.0]
+max = [0.0, 0.02]
+"#
+    )
+}
+
+const BINGHAM: &str = "viscosity = { model = \"herschel-bulkley\", consistency = 1.0, \
+     yield_stress = 20.0, friction_angle = 10.0, regularisation = 100.0 }";
+
+// --- case input ------------------------------------------------------------------------
+
+fn error_key(viscosity: &str) -> (Option<String>, String) {
+    match parse_case(&column(viscosity), "paste.toml", &[]) {
+        Ok(_) => panic!("expected an error for {viscosity}"),
+        Err(e) => {
+            assert_eq!(e.file, "paste.toml");
+            (e.key.clone(), e.to_string())
+        }
+    }
+}
+
+// Every bad viscosity names its key (material 0 is the paste).
+#[test]
+fn bad_viscosity_input_names_the_key() {
+    let hb = |rest: &str| format!("viscosity = {{ model = \"herschel-bulkley\", {rest} }}");
+    let cases = [
+        (hb("consistency = -1.0"), "material.0.viscosity.consistency"),
+        (
+            hb("consistency = 1.0, flow_index = 0.0"),
+            "material.0.viscosity.flow_index",
+        ),
+        (
+            hb("consistency = 1.0, yield_stress = -3.0, regularisation = 1.0"),
+            "material.0.viscosity.yield_stress",
+        ),
+        (
+            hb("consistency = 1.0, friction_angle = 90.0, regularisation = 1.0"),
+            "material.0.viscosity.friction_angle",
+        ),
+        (
+            hb("consistency = 1.0, friction_angle = -5.0, regularisation = 1.0"),
+            "material.0.viscosity.friction_angle",
+        ),
+        (
+            hb("consistency = 1.0, yield_stress = 10.0"),
+            "material.0.viscosity.regularisation",
+        ),
+        (
+            hb("consistency = 1.0, friction_angle = 30.0, regularisation = 0.0"),
+            "material.0.viscosity.regularisation",
+        ),
+        (
+            format!("shear_viscosity = 3.0\n{}", hb("consistency = 1.0")),
+            "material.0.viscosity",
+        ),
+        (String::new(), "material.0.shear_viscosity"),
+    ];
+    for (text, key) in cases {
+        let (got, message) = error_key(&text);
+        assert_eq!(got.as_deref(), Some(key), "{text:?}: {message}");
+    }
+    // Unknown models and parameters are refused by the parser, naming the table.
+    let (got, message) = error_key("viscosity = { model = \"bingham\", consistency = 1.0 }");
+    assert!(
+        got.as_deref()
+            .unwrap_or("")
+            .starts_with("material.0.viscosity"),
+        "{message}"
+    );
+    let (got, message) = error_key(&hb("consistency = 1.0, yield = 3.0"));
+    assert!(
+        got.as_deref()
+            .unwrap_or("")
+            .starts_with("material.0.viscosity"),
+        "{message}"
+    );
+    // Both spellings of the model name are accepted.
+    for name in ["herschel-bulkley", "herschel_bulkley"] {
+        let text = column(&format!(
+            "viscosity = {{ model = \"{name}\", consistency = 2.0, flow_index = 0.5 }}"
+        ));
+        parse_case(&text, "ok.toml", &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+// The resolved case (case.toml of a run) keeps the model and loads back equal.
+#[test]
+fn resolved_case_round_trips_the_viscosity_table() {
+    let case = parse_case(&column(BINGHAM), "paste.toml", &[]).expect("case");
+    let again = parse_case(&case.to_toml_string(), "case.toml", &[]).expect("resolved");
+    assert_eq!(case, again);
+    assert!(case.to_toml_string().contains("herschel-bulkley"));
+}
+
+// --- the strain rate ---------------------------------------------------------------------
+
+/// (1/d) Σ_lattice r |w'(r, h_p)|: what D_i gives for u = G x, per unit of sym(G).
+fn lattice_factor<const D: usize>(sim: &Simulation<D>) -> f64 {
+    let kp = sim.model.kp;
+    let mut sum = 0.0;
+    for_each_lattice_distance(D, sim.model.spacing, kp.radius, |r| {
+        sum += r * kp.dw(r).abs()
+    });
+    sum / D as f64
+}
+
+/// A block of fluid alone (no walls, no gravity): 14² or 9³ particles.
+fn lattice_block(dim: usize) -> String {
+    let v = if dim == 2 {
+        "0.014, 0.014"
+    } else {
+        "0.009, 0.009, 0.009"
+    };
+    let zero = if dim == 2 {
+        "0.0, 0.0"
+    } else {
+        "0.0, 0.0, 0.0"
+    };
+    format!(
+        r#"
+dimension = {dim}
+spacing = 1e-3
+time_step = 1e-3
+end_time = 1.0
+gravity = [{zero}]
+
+[[material]]
+name = "paste"
+density = 1000.0
+viscosity = {{ model = "herschel-bulkley", consistency = 1.0, yield_stress = 5.0, friction_angle = 30.0, regularisation = 10.0 }}
+bulk_viscosity = 1.0
+bulk_modulus = 1.0
+
+[[block]]
+kind = "fluid"
+material = "paste"
+min = [{zero}]
+max = [{v}]
+"#
+    )
+}
+
+/// Particles at least `reach` inside the block [0, L]^d.
+fn interior<const D: usize>(sim: &Simulation<D>, reach: f64) -> Vec<usize> {
+    let hi = sim
+        .particles
+        .x
+        .iter()
+        .flat_map(|x| x.iter().copied())
+        .fold(0.0f64, f64::max)
+        + 0.5 * sim.model.spacing;
+    (0..sim.particles.len())
+        .filter(|&i| {
+            sim.particles.x[i]
+                .iter()
+                .all(|&c| c > reach && c < hi - reach)
+        })
+        .collect()
+}
+
+fn check_linear_fields<const D: usize>() {
+    let mut sim = build::<D>(&lattice_block(D), &[]);
+    let factor = lattice_factor(&sim);
+    println!("{D}D lattice factor of D_i at h_p: {factor:.6}");
+    assert!((factor - 1.0).abs() < 0.02, "{factor}");
+    let inside = interior(&sim, sim.model.kp.radius);
+    assert!(inside.len() >= 4, "{} interior particles", inside.len());
+    // Simple shear, pure (incompressible) extension, and a general gradient.
+    let mut fields: Vec<[[f64; D]; D]> = Vec::new();
+    let mut shear = [[0.0; D]; D];
+    shear[0][1] = 3.0;
+    fields.push(shear);
+    let mut ext = [[0.0; D]; D];
+    ext[0][0] = 2.0;
+    ext[1][1] = -2.0;
+    fields.push(ext);
+    let mut rng = Rng::new(5);
+    fields.push(std::array::from_fn(|_| {
+        std::array::from_fn(|_| rng.symmetric())
+    }));
+    for g in fields {
+        for i in 0..sim.particles.len() {
+            let x = sim.particles.x[i];
+            sim.particles.u[i] = std::array::from_fn(|a| (0..D).map(|b| g[a][b] * x[b]).sum());
+        }
+        rheology::update(&sim.model, &mut sim.particles, &sim.nbrs, &sim.pairs);
+        let sym: f64 = (0..D)
+            .flat_map(|a| (0..D).map(move |b| (a, b)))
+            .map(|(a, b)| (0.5 * (g[a][b] + g[b][a])).powi(2))
+            .sum();
+        let exact = (2.0 * sym).sqrt();
+        for &i in &inside {
+            let got = sim.particles.strain_rate[i];
+            assert!(
+                (got - factor * exact).abs() < 1e-10 * exact,
+                "{D}D particle {i}: γ̇ {got} vs {factor} × {exact}"
+            );
+        }
+        // A uniform translation has no strain rate anywhere; a rigid rotation none inside
+        // (near the surface the one-sided neighbourhood is not isotropic).
+        for (spin, on) in [
+            (0.0, (0..sim.particles.len()).collect()),
+            (2.0, inside.clone()),
+        ] {
+            for i in 0..sim.particles.len() {
+                let x = sim.particles.x[i];
+                sim.particles.u[i] = std::array::from_fn(|a| match a {
+                    0 => 0.3 - spin * x[1],
+                    1 => -0.1 + spin * x[0],
+                    _ => 0.7,
+                });
+            }
+            rheology::update(&sim.model, &mut sim.particles, &sim.nbrs, &sim.pairs);
+            let worst = on
+                .iter()
+                .map(|&i: &usize| sim.particles.strain_rate[i])
+                .fold(0.0f64, f64::max);
+            assert!(
+                worst < 1e-12,
+                "{D}D rigid motion (ω = {spin}): γ̇ up to {worst}"
+            );
+        }
+    }
+}
+
+// γ̇_i = √(2 D_i:D_i) of u = G x equals the exact √(2 sym G : sym G) times the lattice factor
+// (1/d) Σ r|w'(r, h_p)| (computed here from the kernel; within 2% of 1) to 1e-10 on interior
+// particles, for shear, extension and a random G in 2D and 3D; zero for a translation, and
+// for a rotation inside.
+#[test]
+fn strain_rate_of_linear_fields_on_a_lattice() {
+    check_linear_fields::<2>();
+    check_linear_fields::<3>();
+}
+
+// τ_y = c + tan φ · max(p̄, 0): for a linear pressure field the smoothed p̄ of an interior
+// particle is its own p (symmetric weights), so τ_y follows p exactly, and is c where p < 0;
+// μ is the law at (γ̇, τ_y).
+#[test]
+fn yield_stress_follows_the_smoothed_compressive_pressure() {
+    let mut sim = build::<2>(&lattice_block(2), &[]);
+    let (c, tan_phi) = (5.0, 30f64.to_radians().tan());
+    for i in 0..sim.particles.len() {
+        let y = sim.particles.x[i][1];
+        sim.particles.pressure[i] = 4e5 * (y - 0.006);
+        sim.particles.u[i] = [0.5 * y, 0.0];
+    }
+    rheology::update(&sim.model, &mut sim.particles, &sim.nbrs, &sim.pairs);
+    let rh = sim.model.materials[0].rheology.expect("viscoplastic");
+    let inside = interior(&sim, sim.model.kp.radius);
+    let (mut tension, mut compression) = (0, 0);
+    for &i in &inside {
+        let p = sim.particles.pressure[i];
+        let want = c + tan_phi * p.max(0.0);
+        let got = sim.particles.yield_stress[i];
+        assert!(
+            (got - want).abs() < 1e-9 * want,
+            "τ_y {got} vs {want} at p = {p}"
+        );
+        let mu = rh.viscosity(sim.particles.strain_rate[i], got);
+        assert_eq!(sim.particles.viscosity[i], mu);
+        if p < 0.0 {
+            tension += 1;
+        } else if p > 0.0 {
+            compression += 1;
+        }
+    }
+    assert!(tension > 0 && compression > 0);
+}
+
+// The smoothing takes fluid neighbours only: a wall at an absurd pressure next to the paste
+// changes no fluid particle's yield stress.
+#[test]
+fn yield_stress_ignores_wall_pressures() {
+    let mut sim = build::<2>(&column(BINGHAM), &[]);
+    let fluid: Vec<usize> = (0..sim.particles.len())
+        .filter(|&i| sim.particles.kind[i].is_unknown())
+        .collect();
+    for &i in &fluid {
+        sim.particles.pressure[i] = 100.0;
+    }
+    let mut before = sim.particles.clone();
+    rheology::update(&sim.model, &mut before, &sim.nbrs, &sim.pairs);
+    for i in 0..sim.particles.len() {
+        if !sim.particles.kind[i].is_unknown() {
+            sim.particles.pressure[i] = 1e12;
+        }
+    }
+    rheology::update(&sim.model, &mut sim.particles, &sim.nbrs, &sim.pairs);
+    for &i in &fluid {
+        assert_eq!(sim.particles.yield_stress[i], before.yield_stress[i]);
+        let want = 20.0 + 10f64.to_radians().tan() * 100.0;
+        assert!((sim.particles.yield_stress[i] - want).abs() < 1e-12 * want);
+    }
+}
+
+// --- the whole step ----------------------------------------------------------------------
+
+// n = 1 and no yield stress is Newtonian with μ = K: the same bits, step after step.
+#[test]
+fn newtonian_limit_gives_the_newtonian_bits() {
+    let mut newtonian = build::<2>(&column("shear_viscosity = 7.0"), &[]);
+    let mut hb = build::<2>(
+        &column("viscosity = { model = \"herschel-bulkley\", consistency = 7.0 }"),
+        &[],
+    );
+    for _ in 0..8 {
+        let a = newtonian.step().expect("step");
+        let b = hb.step().expect("step");
+        assert_eq!(a.solve.iterations, b.solve.iterations);
+    }
+    assert_eq!(newtonian.particles.x, hb.particles.x);
+    assert_eq!(newtonian.particles.u, hb.particles.u);
+    assert_eq!(newtonian.particles.pressure, hb.particles.pressure);
+    assert!(
+        newtonian.particles.viscosity.is_empty(),
+        "no fields without a model"
+    );
+    assert!(hb.particles.viscosity.iter().all(|&m| m == 7.0 || m == 5.0));
+}
+
+// The matrix-free operator reads the same per-particle μ as the assembly: A_mf x = A x on a
+// viscoplastic state whose μ_i spread over decades.
+#[test]
+fn matrix_free_operator_reads_the_lagged_viscosity() {
+    let mut sim = build::<2>(&column(BINGHAM), &["solver.operator=assembled"]);
+    run_steps(&mut sim, 5);
+    sim.prepare_step().expect("prepared");
+    let fluid_mu: Vec<f64> = sim
+        .fluid
+        .particle
+        .iter()
+        .map(|&p| sim.particles.viscosity[p as usize])
+        .collect();
+    let (lo, hi) = fluid_mu
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(a, b), &m| (a.min(m), b.max(m)));
+    println!("μ_i in [{lo:.3e}, {hi:.3e}]");
+    assert!(hi > 10.0 * lo, "μ_i not spread: [{lo}, {hi}]");
+    let a = &sim.assembly.matrix;
+    let op = PairOperator::new(&sim.state(), &sim.fluid, sim.domain.as_ref());
+    let n = a.scalar_rows();
+    let x = Rng::new(3).vector(n, 1.0);
+    let want = matvec(a, &x);
+    let mut got = vec![0.0; n];
+    op.apply(&x, &mut got);
+    let diff: Vec<f64> = got.iter().zip(&want).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / (frobenius(a) * norm(&x));
+    assert!(rel < 1e-12, "A_mf x differs from A x: {rel:e}");
+}
+
+// A viscoplastic run restarted from its checkpoint gives the bits of the uninterrupted run:
+// steps.csv (timing columns aside) and the last frame, μ, γ̇ and τ_y included.
+#[test]
+fn restart_of_a_viscoplastic_run_gives_the_same_bits() {
+    let dir = temp_dir("viscoplastic", "restart");
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let case = dir.join("paste.toml");
+    std::fs::write(&case, column(BINGHAM)).expect("write case");
+    let full = dir.join("full");
+    let o = mph(&[
+        "run",
+        case.to_str().unwrap(),
+        "--out",
+        full.to_str().unwrap(),
+        "--quiet",
+        "--checkpoint-interval",
+        "0.01",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let resumed = dir.join("resumed");
+    let o = mph(&[
+        "run",
+        "--restart",
+        full.join("checkpoint_000010.mphckpt").to_str().unwrap(),
+        "--out",
+        resumed.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = |d: &std::path::Path| -> Vec<String> {
+        let text = std::fs::read_to_string(d.join("steps.csv")).expect("steps.csv");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+        let keep: Vec<usize> = (0..header.len())
+            .filter(|&k| !header[k].ends_with("_seconds"))
+            .collect();
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                keep.iter().map(|&k| f[k]).collect::<Vec<_>>().join(",")
+            })
+            .filter(|l| l.split(',').next().and_then(|s| s.parse::<usize>().ok()) > Some(10))
+            .collect()
+    };
+    let (a, b) = (rows(&full), rows(&resumed));
+    assert_eq!(a.len(), 10);
+    assert_eq!(a, b);
+    let frame = |d: &std::path::Path| {
+        mph::io::vtk::read_vtu(&d.join("frames/particles_000020.vtu")).expect("frame")
+    };
+    let (fa, fb) = (frame(&full), frame(&resumed));
+    for name in ["velocity", "viscosity", "strain_rate", "yield_stress"] {
+        let (va, _) = fa.array(name).unwrap_or_else(|| panic!("no {name}"));
+        let (vb, _) = fb.array(name).expect("array");
+        assert_eq!(va, vb, "{name}");
+    }
+}
