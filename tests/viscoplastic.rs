@@ -467,3 +467,97 @@ fn restart_of_a_viscoplastic_run_gives_the_same_bits() {
         assert_eq!(va, vb, "{name}");
     }
 }
+
+// --- mph import ----------------------------------------------------------------------------
+
+const DATA: &str = "cases/mph_implicit/dam_break_2d.data";
+const GRID: &str = "cases/mph_implicit/dam_break_2d.grid";
+
+/// The shipped .data with `ShearViscosity` replaced by `lines`.
+fn hbp_data(dir: &std::path::Path, lines: &str) -> std::path::PathBuf {
+    let data = std::fs::read_to_string(DATA).expect("data");
+    let newtonian = "ShearViscosity      10.0   10.0   10.0   10.0";
+    assert!(data.contains(newtonian));
+    let path = dir.join("hbp.data");
+    std::fs::write(&path, data.replace(newtonian, lines)).expect("write");
+    path
+}
+
+// The reference code's HBP keys (4 values, one per type, in place of ShearViscosity) become
+// a Herschel–Bulkley table for the viscoplastic type and `shear_viscosity = K` for a type
+// with n = 1, c = φ = 0; the case builds with that rheology (φ as tan φ).
+#[test]
+fn import_maps_the_hbp_keys() {
+    let dir = temp_dir("viscoplastic", "import");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let data = hbp_data(
+        &dir,
+        "PseudoplasticFlowBehaviorIndexN     0.8  1.0  1.0  1.0\n\
+         PseudoplasticFlowConsistencyIndexK  3.0  1.0  10.0 10.0\n\
+         PapanastasiouRegularizationIndexM   200  0.0  0.0  0.0\n\
+         MohrCoulombInterceptC               25.0 0.0  0.0  0.0\n\
+         MohrCoulombFrictionAnglePhi         20.0 0.0  0.0  0.0",
+    );
+    let s = mph::cli::import::import(&data, std::path::Path::new(GRID), &dir.join("out"))
+        .expect("import");
+    let case = mph::case::load_case(&s.case_path, &[]).expect("load");
+    let paste = &case.materials[0];
+    assert_eq!(paste.shear_viscosity, None);
+    assert_eq!(
+        paste.viscosity,
+        Some(mph::case::ViscositySpec::HerschelBulkley {
+            consistency: 3.0,
+            flow_index: 0.8,
+            yield_stress: 25.0,
+            friction_angle: 20.0,
+            regularisation: 200.0,
+        })
+    );
+    assert_eq!(case.materials[1].shear_viscosity, Some(10.0));
+    assert_eq!(case.materials[1].viscosity, None);
+    let sim = mph::setup::build_simulation::<2>(&case, "hbp").expect("build");
+    let rh = sim.model.materials[0].rheology.expect("viscoplastic");
+    assert_eq!(rh.cohesion, 25.0);
+    assert!((rh.friction - 20f64.to_radians().tan()).abs() < 1e-15);
+    assert!(sim.model.materials[1].rheology.is_none());
+}
+
+// Bad HBP input stops the import with the .data key, its line and the type named.
+#[test]
+fn import_refuses_bad_hbp_keys() {
+    let dir = temp_dir("viscoplastic", "import-bad");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let k = "PseudoplasticFlowConsistencyIndexK  3.0  1.0  10.0 10.0";
+    let cases = [
+        (
+            format!("{k}\nMohrCoulombInterceptC 25.0 0.0 0.0 0.0"),
+            "PapanastasiouRegularizationIndexM",
+        ),
+        (
+            format!("{k}\nPseudoplasticFlowBehaviorIndexN 0.0 1.0 1.0 1.0"),
+            "PseudoplasticFlowBehaviorIndexN",
+        ),
+        (
+            format!("{k}\nMohrCoulombFrictionAnglePhi 95 0 0 0\nPapanastasiouRegularizationIndexM 1 1 1 1"),
+            "MohrCoulombFrictionAnglePhi",
+        ),
+        (
+            format!("{k}\nShearViscosity 1.0 1.0 1.0 1.0"),
+            "ShearViscosity",
+        ),
+    ];
+    for (lines, key) in cases {
+        let data = hbp_data(&dir, &lines);
+        let err = mph::cli::import::import(&data, std::path::Path::new(GRID), &dir.join("out"))
+            .err()
+            .unwrap_or_else(|| panic!("{lines}: imported"));
+        let text = err.to_string();
+        assert!(
+            text.contains(key) && text.contains("hbp.data"),
+            "{key}: {text}"
+        );
+        if key != "ShearViscosity" {
+            assert!(text.contains("type 0"), "{text}");
+        }
+    }
+}

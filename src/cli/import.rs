@@ -4,7 +4,8 @@
 
 use super::report;
 use crate::case::{
-    BlockKind, BlockSpec, Case, Coord, DomainSpec, MaterialSpec, SolverParams, WettingSpec,
+    BlockKind, BlockSpec, Case, Coord, DomainSpec, MaterialSpec, SolverParams, ViscositySpec,
+    WettingSpec,
 };
 use crate::error::{InputError, MphError, RunError};
 use crate::io::atomic::write_atomic;
@@ -98,6 +99,97 @@ pub struct Converted {
     pub notes: Vec<String>,
 }
 
+/// The reference code's HBP keys, checked for the types present.
+const HBP_KEYS: [&str; 5] = [
+    "PseudoplasticFlowConsistencyIndexK",
+    "PseudoplasticFlowBehaviorIndexN",
+    "PapanastasiouRegularizationIndexM",
+    "MohrCoulombInterceptC",
+    "MohrCoulombFrictionAnglePhi",
+];
+
+/// Each type's viscosity: `ShearViscosity` (Newtonian), or the HBP keys in its place (a
+/// Herschel–Bulkley table; a Newtonian μ = K where n = 1 and c = φ = 0, the same law). Errors
+/// name the `.data` key, the line and the type.
+fn import_viscosity(
+    params: &Params,
+    by_type: &BTreeMap<u32, Vec<GridParticle>>,
+) -> Result<Vec<(Option<f64>, Option<ViscositySpec>)>, InputError> {
+    let given: Vec<&str> = HBP_KEYS.iter().copied().filter(|k| params.has(k)).collect();
+    if given.is_empty() {
+        let mu = params.required("ShearViscosity")?;
+        return Ok(mu.into_iter().map(|m| (Some(m), None)).collect());
+    }
+    if params.has("ShearViscosity") {
+        return Err(params.err(
+            "ShearViscosity",
+            format!(
+                "given together with {}: the viscoplastic keys replace ShearViscosity, give one or the other",
+                given.join(", ")
+            ),
+        ));
+    }
+    let k = params.required(HBP_KEYS[0])?;
+    let or = |key: &str, default: f64| -> Result<Vec<f64>, InputError> {
+        Ok(params.values(key)?.unwrap_or(vec![default; 4]))
+    };
+    let (n, m, c, phi) = (
+        or(HBP_KEYS[1], 1.0)?,
+        or(HBP_KEYS[2], 0.0)?,
+        or(HBP_KEYS[3], 0.0)?,
+        or(HBP_KEYS[4], 0.0)?,
+    );
+    for &t in by_type.keys() {
+        let t = t as usize;
+        let bad = |key: &str, what: String| Err(params.err(key, format!("type {t}: {what}")));
+        if k[t] < 0.0 {
+            return bad(HBP_KEYS[0], format!("consistency {} must be >= 0", k[t]));
+        }
+        if n[t] <= 0.0 {
+            return bad(HBP_KEYS[1], format!("flow index {} must be > 0", n[t]));
+        }
+        if m[t] < 0.0 {
+            return bad(HBP_KEYS[2], format!("regularisation {} must be >= 0", m[t]));
+        }
+        if c[t] < 0.0 {
+            return bad(HBP_KEYS[3], format!("cohesion {} must be >= 0", c[t]));
+        }
+        if !(0.0..90.0).contains(&phi[t]) {
+            return bad(
+                HBP_KEYS[4],
+                format!("friction angle {} must be in [0, 90) degrees", phi[t]),
+            );
+        }
+        if (c[t] > 0.0 || phi[t] > 0.0) && m[t] <= 0.0 {
+            return bad(
+                HBP_KEYS[2],
+                format!(
+                    "must be > 0 with a yield stress (c = {}, φ = {}): mph regularises the plug, got {}",
+                    c[t], phi[t], m[t]
+                ),
+            );
+        }
+    }
+    Ok((0..4)
+        .map(|t| {
+            if n[t] == 1.0 && c[t] == 0.0 && phi[t] == 0.0 {
+                (Some(k[t]), None)
+            } else {
+                (
+                    None,
+                    Some(ViscositySpec::HerschelBulkley {
+                        consistency: k[t],
+                        flow_index: n[t],
+                        yield_stress: c[t],
+                        friction_angle: phi[t],
+                        regularisation: m[t],
+                    }),
+                )
+            }
+        })
+        .collect())
+}
+
 /// Builds the case (with `file` blocks named `type<N>.csv`) for a parameter set and grid, and
 /// the particle list of each block. `data_file`/`grid_file` name the inputs in errors.
 pub fn convert(
@@ -150,7 +242,7 @@ pub fn convert(
     let density = params.required("Density")?;
     let kappa = params.required("BulkModulus")?;
     let lambda = params.required("BulkViscosity")?;
-    let mu = params.required("ShearViscosity")?;
+    let viscosity = import_viscosity(params, &by_type)?;
     let sigma = params.values("SurfaceTension")?.unwrap_or(vec![0.0; 4]);
     for &k in by_type.keys() {
         let s = sigma[k as usize];
@@ -240,8 +332,8 @@ pub fn convert(
         materials.push(MaterialSpec {
             name: mname.clone(),
             density: density[i],
-            shear_viscosity: Some(mu[i]),
-            viscosity: None,
+            shear_viscosity: viscosity[i].0,
+            viscosity: viscosity[i].1.clone(),
             bulk_viscosity: lambda[i],
             bulk_modulus: kappa[i],
             surface_tension: sigma[i],

@@ -18,6 +18,12 @@
 //! (the type-pair factors of the attraction, default 1) become the materials'
 //! `surface_tension`, `attraction_radius_ratio` and `[[wetting]]` (symmetric ratios only;
 //! with zero surface tension they have no effect).
+//! The viscoplastic keys of the authors' HBP code, per type and in place of `ShearViscosity`
+//! (`PseudoplasticFlowConsistencyIndexK` K, `PseudoplasticFlowBehaviorIndexN` n,
+//! `PapanastasiouRegularizationIndexM` m, `MohrCoulombInterceptC` c,
+//! `MohrCoulombFrictionAnglePhi` φ in degrees; K required, n = 1 and m = c = φ = 0 by
+//! default), become a `viscosity = { model = "herschel-bulkley", … }` table, or
+//! `shear_viscosity = K` for a type with n = 1 and c = φ = 0 (the same law, and the same bits).
 //! `OutputInterval` (the authors' text output) is accepted and ignored: `steps.csv` has every
 //! step.
 
@@ -234,6 +240,11 @@ const KEYS: &[(&str, usize)] = &[
     ("BulkModulus", 4),
     ("BulkViscosity", 4),
     ("ShearViscosity", 4),
+    ("PseudoplasticFlowBehaviorIndexN", 4),
+    ("PseudoplasticFlowConsistencyIndexK", 4),
+    ("PapanastasiouRegularizationIndexM", 4),
+    ("MohrCoulombInterceptC", 4),
+    ("MohrCoulombFrictionAnglePhi", 4),
     ("SurfaceTension", 4),
     ("InteractionRatio(Type0)", 4),
     ("InteractionRatio(Type1)", 4),
