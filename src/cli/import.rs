@@ -108,13 +108,16 @@ const HBP_KEYS: [&str; 5] = [
     "MohrCoulombFrictionAnglePhi",
 ];
 
+/// A type's `shear_viscosity` or `viscosity` table (exactly one is set).
+type TypeViscosity = (Option<f64>, Option<ViscositySpec>);
+
 /// Each type's viscosity: `ShearViscosity` (Newtonian), or the HBP keys in its place (a
 /// Herschel–Bulkley table; a Newtonian μ = K where n = 1 and c = φ = 0, the same law). Errors
 /// name the `.data` key, the line and the type.
 fn import_viscosity(
     params: &Params,
     by_type: &BTreeMap<u32, Vec<GridParticle>>,
-) -> Result<Vec<(Option<f64>, Option<ViscositySpec>)>, InputError> {
+) -> Result<Vec<TypeViscosity>, InputError> {
     let given: Vec<&str> = HBP_KEYS.iter().copied().filter(|k| params.has(k)).collect();
     if given.is_empty() {
         let mu = params.required("ShearViscosity")?;
