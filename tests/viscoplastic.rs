@@ -561,3 +561,60 @@ fn import_refuses_bad_hbp_keys() {
         }
     }
 }
+
+// --- validation: the viscoplastic channels ---------------------------------------------------
+
+// Bingham and power-law Poiseuille at 10 and 20 across: steady, the error against the
+// analytic profile falls with l, and against the effective analytic profile (the Newtonian
+// channel's wall slip and lattice factor) it is within the `mph validate` bounds (4 l/H
+// Bingham, 1 l/H power law). A Newtonian fluid in the Bingham channel (τ_y = 0) would be
+// 2.8 times faster at the centre and fail the Bingham bound.
+#[test]
+fn viscoplastic_channels_converge_to_the_analytic_profiles() {
+    use mph::validation::viscoplastic::{run_viscoplastic, ViscoplasticFlow};
+    for (flow, per_l) in [
+        (ViscoplasticFlow::Bingham, 4.0),
+        (ViscoplasticFlow::PowerLaw, 1.0),
+    ] {
+        let a = run_viscoplastic(flow, 10, &[]).expect("run");
+        let b = run_viscoplastic(flow, 20, &[]).expect("run");
+        println!(
+            "{flow:?}: error {:.4} → {:.4}, effective {:.4} → {:.4}, plug {:.3} → {:.3}",
+            a.error,
+            b.error,
+            a.error_effective,
+            b.error_effective,
+            a.measured_plug,
+            b.measured_plug
+        );
+        for r in [&a, &b] {
+            assert!(r.steady_change < 1e-3, "{flow:?}: not steady");
+            assert!(
+                r.error_effective < per_l / r.across as f64,
+                "{flow:?} at {}: {}",
+                r.across,
+                r.error_effective
+            );
+        }
+        assert!(b.error < 0.7 * a.error, "{flow:?}: error does not fall");
+    }
+    let newtonian = run_viscoplastic(
+        ViscoplasticFlow::Bingham,
+        20,
+        &["material.0.viscosity.yield_stress=0".to_string()],
+    )
+    .expect("run");
+    let bingham_bound = 4.0 / 20.0;
+    let reference = mph::validation::viscoplastic::bingham_poiseuille(
+        0.0,
+        0.005 + 0.64 * 0.0005,
+        1000.0,
+        10.0 * mph::validation::analytic::lattice_viscosity_factor(2, 3.5),
+        2.0 * mph::validation::analytic::lattice_viscosity_factor(2, 3.5),
+    );
+    let umax = newtonian.profile.iter().map(|p| p.1).fold(0.0, f64::max);
+    assert!(
+        (umax - reference).abs() / reference > bingham_bound,
+        "a Newtonian fluid passes the Bingham check: {umax} vs {reference}"
+    );
+}

@@ -4,7 +4,7 @@
 //! `out/validation/`; the committed `docs/validation/` only when asked with `--out`) and
 //! gives each row a PASS/FAIL verdict against its stated tolerance.
 //!
-//! Runs and measurements: `hydrostatic`, `channel`, `dam_break`, `drum`, `capillary` (with `analytic`
+//! Runs and measurements: `hydrostatic`, `channel`, `dam_break`, `drum`, `capillary`, `viscoplastic` (with `analytic`
 //! and `measure`). Reporting: `families` (one module per `--case` family: rows with
 //! tolerances, CSV files, plots), `table` (rows, verdicts, table text), `output` (CSV and
 //! plot writing), `chart` (the plots), `suite` (selects families, writes the table).
@@ -21,3 +21,4 @@ pub mod measure;
 mod output;
 pub mod suite;
 pub mod table;
+pub mod viscoplastic;

@@ -10,9 +10,11 @@ mod drum;
 mod energy;
 mod gravity_current;
 mod hydrostatic;
+mod viscoplastic;
 
 use super::channel::ChannelFlow;
 use super::table::Row;
+use super::viscoplastic::ViscoplasticFlow;
 use crate::error::MphError;
 use std::path::Path;
 
@@ -43,5 +45,7 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(gravity_current::GravityCurrent),
         Box::new(drum::Drum),
         Box::new(capillary::Capillary),
+        Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::Bingham)),
+        Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::PowerLaw)),
     ]
 }
