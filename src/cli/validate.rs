@@ -9,7 +9,7 @@ use std::process::ExitCode;
 #[derive(clap::Args)]
 pub struct Args {
     /// Case families, comma-separated: all, hydrostatic, poiseuille, couette, energy,
-    /// dam-break, gravity-current, drum.
+    /// dam-break, gravity-current, drum, capillary, bingham-poiseuille, power-law-poiseuille.
     #[arg(long = "case", value_delimiter = ',', default_value = "all")]
     cases: Vec<String>,
     /// Coarser, shorter versions (what `cargo test` checks).

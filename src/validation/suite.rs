@@ -99,7 +99,9 @@ mod tests {
                 "dam-break",
                 "gravity-current",
                 "drum",
-                "capillary"
+                "capillary",
+                "bingham-poiseuille",
+                "power-law-poiseuille"
             ]
         );
     }
@@ -115,7 +117,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 9);
+        assert_eq!(names.len(), 11);
         assert_eq!(names[0], "drum");
     }
 }
