@@ -281,7 +281,10 @@ pub fn capillary_time_step(case: &Case) -> Option<CapillaryLimit> {
         })
         .map(|m| {
             let inviscid = (m.density * l.powi(3) / (2.0 * std::f64::consts::PI * sigma)).sqrt();
-            let viscous = 8.0 * m.shear_viscosity * l / (std::f64::consts::PI * sigma);
+            // A viscoplastic material counts as inviscid here (newtonian_viscosity is 0): its
+            // yielded μ can fall far below its plateau where the fluid shears, so only the
+            // inviscid limit is safe.
+            let viscous = 8.0 * m.newtonian_viscosity() * l / (std::f64::consts::PI * sigma);
             CapillaryLimit {
                 material: m.name.clone(),
                 inviscid,

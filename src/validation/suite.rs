@@ -100,7 +100,9 @@ mod tests {
                 "gravity-current",
                 "drum",
                 "capillary",
-                "sessile"
+                "sessile",
+                "bingham-poiseuille",
+                "power-law-poiseuille"
             ]
         );
     }
@@ -116,7 +118,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 10);
+        assert_eq!(names.len(), 12);
         assert_eq!(names[0], "drum");
     }
 }

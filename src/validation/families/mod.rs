@@ -11,9 +11,11 @@ mod energy;
 mod gravity_current;
 mod hydrostatic;
 mod sessile;
+mod viscoplastic;
 
 use super::channel::ChannelFlow;
 use super::table::Row;
+use super::viscoplastic::ViscoplasticFlow;
 use crate::error::MphError;
 use std::path::Path;
 
@@ -45,5 +47,7 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(drum::Drum),
         Box::new(capillary::Capillary),
         Box::new(sessile::Sessile),
+        Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::Bingham)),
+        Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::PowerLaw)),
     ]
 }
