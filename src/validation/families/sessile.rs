@@ -121,8 +121,10 @@ impl ValidationFamily for Sessile {
                 .first()
                 .and_then(|r| r.1.history.last())
                 .map_or(1.0, |h| h.0);
+            // The chart pairs colours only for marker series: the ratio in both labels says
+            // which law line belongs to which run.
             series.push(Series::line(
-                format!("law {theta:.0}°"),
+                format!("law {theta:.0}° (r = {r:.3})"),
                 vec![(0.0, theta), (t_end, theta)],
             ));
         }
