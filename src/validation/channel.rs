@@ -4,9 +4,10 @@
 
 use super::analytic::{couette, lattice_viscosity_factor, poiseuille};
 use super::measure::{l2_relative, layer_profile};
-use crate::case::parse_case;
+use crate::case::{parse_case, Case};
 use crate::error::MphError;
 use crate::setup::build_simulation;
+use crate::simulation::Simulation;
 
 pub const POISEUILLE_FILE: &str = "cases/validation/poiseuille_2d.toml";
 pub const POISEUILLE_CASE: &str = include_str!("../../cases/validation/poiseuille_2d.toml");
@@ -83,6 +84,22 @@ impl ChannelResult {
     }
 }
 
+/// A channel case file (`text`, named `file`) at `across` fluid layers between the walls
+/// (spacing H / across), with `overrides` (`--set` syntax), and its simulation.
+pub(super) fn channel_at(
+    text: &str,
+    file: &str,
+    across: usize,
+    overrides: &[String],
+) -> Result<(Case, Simulation<2>), MphError> {
+    let spacing = CHANNEL_HEIGHT / across as f64;
+    let mut all = vec![format!("spacing={spacing:e}")];
+    all.extend_from_slice(overrides);
+    let case = parse_case(text, file, &all)?;
+    let sim = build_simulation::<2>(&case, file)?;
+    Ok((case, sim))
+}
+
 /// Runs `flow` with `across` fluid layers between the walls (spacing H / across), to the
 /// case's end time, plus any `overrides` (`--set` syntax).
 pub fn run_channel(
@@ -91,11 +108,8 @@ pub fn run_channel(
     overrides: &[String],
 ) -> Result<ChannelResult, MphError> {
     let (text, file) = flow.case();
-    let spacing = CHANNEL_HEIGHT / across as f64;
-    let mut all = vec![format!("spacing={spacing:e}")];
-    all.extend_from_slice(overrides);
-    let case = parse_case(text, file, &all)?;
-    let mut sim = build_simulation::<2>(&case, file)?;
+    let (case, mut sim) = channel_at(text, file, across, overrides)?;
+    let spacing = case.spacing;
     let mat = &case.materials[0];
     let nu = mat.newtonian_viscosity() / mat.density;
     let factor = lattice_viscosity_factor(2, case.viscosity_radius_ratio);

@@ -4,11 +4,10 @@
 //! channel geometry (walls y = 0, y = H, periodic x, body force g_x) is the Newtonian one.
 
 use super::analytic::lattice_viscosity_factor;
-use super::channel::CHANNEL_HEIGHT;
+use super::channel::{channel_at, CHANNEL_HEIGHT};
 use super::measure::{l2_relative, layer_profile};
-use crate::case::{parse_case, ViscositySpec};
+use crate::case::ViscositySpec;
 use crate::error::MphError;
-use crate::setup::build_simulation;
 
 pub const BINGHAM_FILE: &str = "cases/validation/bingham_poiseuille_2d.toml";
 pub const BINGHAM_CASE: &str = include_str!("../../cases/validation/bingham_poiseuille_2d.toml");
@@ -91,11 +90,8 @@ pub fn run_viscoplastic(
     overrides: &[String],
 ) -> Result<ViscoplasticResult, MphError> {
     let (text, file) = flow.case();
-    let spacing = CHANNEL_HEIGHT / across as f64;
-    let mut all = vec![format!("spacing={spacing:e}")];
-    all.extend_from_slice(overrides);
-    let case = parse_case(text, file, &all)?;
-    let mut sim = build_simulation::<2>(&case, file)?;
+    let (case, mut sim) = channel_at(text, file, across, overrides)?;
+    let spacing = case.spacing;
     let mat = &case.materials[0];
     let Some(ViscositySpec::HerschelBulkley {
         consistency: k,
