@@ -90,7 +90,7 @@ pub struct MatrixFree<const D: usize> {
 impl<const D: usize> FineOperator<D> for MatrixFree<D> {
     fn build(&mut self, s: &State<D>, fluid: &FluidIndex, domain: Option<&Domain<D>>) {
         self.op.rebuild(s, fluid, domain);
-        self.diagonal = self.op.block_diagonal();
+        self.op.block_diagonal_into(&mut self.diagonal);
     }
     fn operator(&self) -> &dyn LinearOperator {
         &self.op

@@ -581,6 +581,14 @@ impl<const D: usize> PairOperator<D> {
     /// order, so the same bits): B_i, then λ_i C[i,i] C[i,i]ᵀ, then λ_m C[i,m] C[i,m]ᵀ over
     /// i's h_p neighbours in list order.
     pub fn block_diagonal(&self) -> Vec<Block<D>> {
+        let mut out = Vec::new();
+        self.block_diagonal_into(&mut out);
+        out
+    }
+
+    /// [`Self::block_diagonal`] into `out`, reusing its storage (the simulation refills it
+    /// every step).
+    pub fn block_diagonal_into(&self, out: &mut Vec<Block<D>>) {
         (0..self.rows)
             .into_par_iter()
             .with_min_len(TASK_ROWS)
@@ -602,7 +610,7 @@ impl<const D: usize> PairOperator<D> {
                 }
                 b
             })
-            .collect()
+            .collect_into_vec(out);
     }
 
     /// Bytes one product streams: the K_μ and C entries, B_i, C[i,i], positions and λ, and the

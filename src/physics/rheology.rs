@@ -152,30 +152,34 @@ pub fn update<const D: usize>(
         return;
     }
     let n = particles.len();
-    let mut fields: Vec<(f64, f64, f64)> = Vec::with_capacity(n);
+    // Filled in place (taken out of `particles` while it is read): no per-step buffer.
+    let mut strain_rate = std::mem::take(&mut particles.strain_rate);
+    let mut yield_stress = std::mem::take(&mut particles.yield_stress);
+    let mut viscosity = std::mem::take(&mut particles.viscosity);
+    for v in [&mut strain_rate, &mut yield_stress, &mut viscosity] {
+        v.resize(n, 0.0);
+    }
     let p = &*particles;
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
+    strain_rate
+        .par_iter_mut()
+        .zip(yield_stress.par_iter_mut())
+        .zip(viscosity.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, ((gamma_i, tau_i), mu_i))| {
             let gamma = strain_rate_magnitude(&strain_rate_tensor(nbrs, pairs, &p.u, i));
             let m = model.material(p, i);
-            match &m.rheology {
-                None => (gamma, 0.0, m.shear_viscosity),
+            let (tau, mu) = match &m.rheology {
+                None => (0.0, m.shear_viscosity),
                 Some(rh) => {
                     let tau = rh.yield_stress(smoothed_pressure(model, p, nbrs, i));
-                    (gamma, tau, rh.viscosity(gamma, tau))
+                    (tau, rh.viscosity(gamma, tau))
                 }
-            }
-        })
-        .collect_into_vec(&mut fields);
-    particles.strain_rate.clear();
-    particles.yield_stress.clear();
-    particles.viscosity.clear();
-    for (gamma, tau, mu) in fields {
-        particles.strain_rate.push(gamma);
-        particles.yield_stress.push(tau);
-        particles.viscosity.push(mu);
-    }
+            };
+            (*gamma_i, *tau_i, *mu_i) = (gamma, tau, mu);
+        });
+    particles.strain_rate = strain_rate;
+    particles.yield_stress = yield_stress;
+    particles.viscosity = viscosity;
 }
 
 #[cfg(test)]
