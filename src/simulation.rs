@@ -104,15 +104,18 @@ impl<const D: usize> FineOperator<D> for MatrixFree<D> {
 }
 
 /// The fine operator of a mode that does not keep A; `precision` that of the copy of its
-/// data the multigrid cycle reads (matrix-free only: the assembled triangle has none).
+/// data the multigrid cycle reads, `cycle_radius` the radius of the cycle's viscous
+/// operator (matrix-free only: the assembled triangle has neither).
 fn new_fine_operator<const D: usize>(
     mode: OperatorMode,
     precision: Precision,
+    cycle_radius: Option<f64>,
 ) -> Box<dyn FineOperator<D>> {
     match mode {
         OperatorMode::MatrixFree => {
             let mut fine = MatrixFree::<D>::default();
             fine.op.set_cycle_precision(precision);
+            fine.op.set_cycle_viscosity_radius(cycle_radius);
             Box::new(fine)
         }
         _ => Box::new(AssembledUpper::<D>::default()),
@@ -553,9 +556,13 @@ impl<const D: usize> Simulation<D> {
                 // b alone (the bits the rows of A would give it), the fine operator built
                 // its own way; A₁ is streamed by the solve if it builds a hierarchy.
                 assemble_rhs(&state, &self.fluid, &mut self.assembly);
-                let precision = self.solver.multigrid.as_ref().map(|p| p.precision);
+                let mg = self.solver.multigrid.as_ref();
+                let precision = mg.map(|p| p.precision).unwrap_or_default();
+                let spacing = self.model.spacing;
+                let cycle_radius =
+                    mg.and_then(|p| p.cycle_viscosity_radius_ratio.map(|r| r * spacing));
                 self.fine
-                    .get_or_insert_with(|| new_fine_operator(mode, precision.unwrap_or_default()))
+                    .get_or_insert_with(|| new_fine_operator(mode, precision, cycle_radius))
                     .build(&state, &self.fluid, self.domain.as_ref());
             }
         }

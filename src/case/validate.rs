@@ -151,6 +151,31 @@ impl Case {
                     .to_string(),
             ));
         }
+        // Only the matrix-free operator keeps a second viscous operator for the cycle, and
+        // its pairs must be within the lists' reach (h_v) and no shorter than C's (h_p).
+        if let Some(r) = self.multigrid.cycle_viscosity_radius_ratio {
+            let key = Some("multigrid.cycle_viscosity_radius_ratio");
+            if self.solver.operator != crate::solver::OperatorMode::MatrixFree {
+                return Err(InputError::new(
+                    file,
+                    key,
+                    "needs solver.operator = \"matrix-free\" (the other operators have no \
+                     separate operator for the multigrid cycle)"
+                        .to_string(),
+                ));
+            }
+            let (lo, hi) = (self.pressure_radius_ratio, self.viscosity_radius_ratio);
+            if !(lo..=hi).contains(&r) {
+                return Err(InputError::new(
+                    file,
+                    key,
+                    format!(
+                        "must be in [pressure_radius_ratio, viscosity_radius_ratio] = \
+                         [{lo:?}, {hi:?}], got {r:?}"
+                    ),
+                ));
+            }
+        }
         // A streamed operator hands the multigrid no fine matrix.
         if !self.solver.operator.is_assembled() {
             let params = crate::solver::multigrid_params(self.solver.method, &self.multigrid);

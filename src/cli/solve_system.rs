@@ -217,6 +217,14 @@ fn solve_system_command(args: &Args) -> Result<(), MphError> {
              a dumped system is solved with its assembled A, in f64",
         )));
     }
+    if spec.cycle_viscosity_radius_ratio.is_some() {
+        return Err(MphError::Input(InputError::new(
+            "--mg",
+            Some("cycle_viscosity_radius_ratio"),
+            "needs the matrix-free operator of a run (solver.operator = \"matrix-free\"); a \
+             dumped system is an assembled A without its pair data",
+        )));
+    }
     let params = CgParams {
         tolerance: args.tolerance,
         max_iterations: args.max_iterations,

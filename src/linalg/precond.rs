@@ -19,6 +19,14 @@ pub trait LinearOperator: Sync {
     fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
         self.apply(x, y)
     }
+
+    /// The scalar diagonal of Â if it differs from A's (None: the same as A's). A smoother
+    /// built on Â must divide by Â's diagonal, so that it is a polynomial in D̂⁻¹Â and the
+    /// Lanczos estimate of ρ(D̂⁻¹Â) bounds what it damps (the f32 copy's diagonal is A's to
+    /// f32 round-off and reports None).
+    fn diagonal_for_preconditioner(&self) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// An operator's [`LinearOperator::apply_for_preconditioner`] as an operator of its own
@@ -32,6 +40,9 @@ impl LinearOperator for ForPreconditioner<'_> {
     }
     fn apply(&self, x: &[f64], y: &mut [f64]) {
         self.0.apply_for_preconditioner(x, y)
+    }
+    fn diagonal_for_preconditioner(&self) -> Option<Vec<f64>> {
+        self.0.diagonal_for_preconditioner()
     }
 }
 

@@ -16,7 +16,8 @@ use crate::linalg::LinearOperator;
 pub struct FineLevel<'a, const D: usize> {
     /// y ← A x.
     pub operator: &'a dyn LinearOperator,
-    /// A's diagonal block of every row.
+    /// A's diagonal block of every row (the Jacobi fallback's; the cycle's smoother reads
+    /// [`Self::diagonal`]).
     pub block_diagonal: &'a [Block<D>],
 }
 
@@ -25,8 +26,15 @@ impl<const D: usize> FineLevel<'_, D> {
         self.block_diagonal.len()
     }
 
-    /// The scalar diagonal (length D · rows).
+    /// The scalar diagonal (length D · rows) of the operator the cycle smooths with: the
+    /// operator's [`LinearOperator::diagonal_for_preconditioner`] if it has one (a cheaper
+    /// Â), else A's.
     pub fn diagonal(&self, out: &mut Vec<f64>) {
+        if let Some(d) = self.operator.diagonal_for_preconditioner() {
+            assert_eq!(d.len(), self.rows() * D, "one diagonal entry per unknown");
+            *out = d;
+            return;
+        }
         out.clear();
         out.extend(
             self.block_diagonal

@@ -106,6 +106,11 @@ pub struct MultigridParams {
     /// The contrast (largest ratio of shear or of bulk viscosities among the fluid's
     /// materials) from which `material_contrast = "auto"` acts.
     pub contrast_threshold: f64,
+
+    /// The radius ratio h_c / l of the viscous operator K̂_μ in the cycle's fine-level
+    /// products (the matrix-free operator's Â = (ρ/Δt) I + K̂_μ + C Λ Cᵀ, CG keeps A);
+    /// None: the case's `viscosity_radius_ratio` (Â = A).
+    pub cycle_viscosity_radius_ratio: Option<f64>,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -257,6 +262,8 @@ impl MultigridParams {
             // The paper's method stays the paper's: no automatic switch.
             material_contrast: ContrastResponse::Off,
             contrast_threshold: 10.0,
+
+            cycle_viscosity_radius_ratio: None,
         }
     }
 
@@ -359,6 +366,12 @@ pub struct MultigridOverrides {
     /// The viscosity ratio from which `auto` acts (default 10).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contrast_threshold: Option<f64>,
+
+    /// h_c / l of the cycle's viscous operator, in [pressure_radius_ratio,
+    /// viscosity_radius_ratio] (with `solver.operator = "matrix-free"`; absent: the case's
+    /// viscosity_radius_ratio).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle_viscosity_radius_ratio: Option<f64>,
 }
 
 impl MultigridOverrides {
@@ -395,6 +408,9 @@ impl MultigridOverrides {
         }
         if self.patch_damping.is_some() {
             p.patch_damping = self.patch_damping;
+        }
+        if self.cycle_viscosity_radius_ratio.is_some() {
+            p.cycle_viscosity_radius_ratio = self.cycle_viscosity_radius_ratio;
         }
     }
 
@@ -438,6 +454,15 @@ impl MultigridOverrides {
                 return Err(fail(
                     "multigrid.contrast_threshold",
                     format!("must be finite and at least 1, got {t:?}"),
+                ));
+            }
+        }
+        // The range against the case's radii is checked with the case (`case::validate`).
+        if let Some(r) = m.cycle_viscosity_radius_ratio {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(fail(
+                    "multigrid.cycle_viscosity_radius_ratio",
+                    format!("must be finite and positive, got {r:?}"),
                 ));
             }
         }

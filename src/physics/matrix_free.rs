@@ -53,10 +53,11 @@
 //! positions and x), chosen at run time if the CPU has both; the portable kernel stays, and
 //! the two agree to round-off (the sums are grouped differently). Each is deterministic.
 
+use crate::kernel::Kernel;
 use crate::linalg::block_csr::Block;
 use crate::linalg::precond::{LinearOperator, Precision};
 use crate::neighbor::Domain;
-use crate::physics::model::{FluidIndex, NOT_FLUID};
+use crate::physics::model::{FluidIndex, Model, NOT_FLUID};
 use crate::physics::terms::{add_outer, ShearViscosity, State};
 use crate::vecd::{self, Vector};
 use rayon::prelude::*;
@@ -104,13 +105,13 @@ pub struct PairOperator<const D: usize> {
     period: [f64; D],
     /// Position of each fluid row.
     pos: Vec<Vector<D>>,
-    /// B_i = (ρ_i/Δt) I + Σ_{j within h_v} a_ij e_ij e_ijᵀ of each fluid row.
-    diag: Vec<Block<D>>,
-    /// K_μ entries of row i: `mu_start[i]..mu_start[i + 1]` (fluid j within h_v, μ_ij ≠ 0).
-    mu_start: Vec<usize>,
-    mu_col: Vec<u32>,
-    /// g_ij = a_ij / r_ij².
-    mu_coef: Vec<f64>,
+    /// K_μ within h_v and the inertia: A's.
+    shear: Shear<D>,
+    /// The radius h_c of the cycle's viscous operator K̂_μ
+    /// ([`Self::set_cycle_viscosity_radius`]); None: the cycle uses K_μ.
+    cycle_radius: Option<f64>,
+    /// With `cycle_radius`: K̂_μ, the same pair formula with the kernel of radius h_c.
+    cycle_shear: Option<Shear<D>>,
     /// C entries of node m: `c_start[m]..c_start[m + 1]`. Nodes are the fluid rows
     /// (0..rows: every h_p neighbour, fluid or wall, with C[i,m]) then the wall nodes (their
     /// fluid h_p neighbours j, with C[m,j]).
@@ -133,6 +134,21 @@ pub struct PairOperator<const D: usize> {
     single: Option<SingleValues<D>>,
 }
 
+/// The inertia and one viscous operator of a [`PairOperator`]: per fluid row B_i =
+/// (ρ_i/Δt) I + Σ_{all j within h} a_ij e_ij e_ijᵀ, and the entries g_ij = a_ij / r_ij² of its
+/// fluid neighbours within h, a_ij = 2(d+2) μ_ij |w'(r_ij, h)| / r_ij. A's has h = h_v; the
+/// cycle's K̂_μ a shorter h_c (`[multigrid] cycle_viscosity_radius_ratio`).
+#[derive(Debug, Clone, Default)]
+struct Shear<const D: usize> {
+    /// B_i of each fluid row.
+    diag: Vec<Block<D>>,
+    /// Entries of row i: `start[i]..start[i + 1]` (fluid j within h, μ_ij ≠ 0).
+    start: Vec<usize>,
+    col: Vec<u32>,
+    /// g_ij = a_ij / r_ij².
+    coef: Vec<f64>,
+}
+
 /// The per-pair and per-row values of a [`PairOperator`] rounded to f32, each once: the
 /// operator Â they define is symmetric exactly as A is (C[m,i] = −C[i,m] and g_ij = g_ji
 /// round to the same magnitudes, dx is formed from the rounded positions in f64, so
@@ -148,10 +164,13 @@ struct SingleValues<const D: usize> {
     lambda: Vec<f32>,
 }
 
-/// What one product reads besides the index arrays, in the precision `T` it is stored in.
+/// What one product reads besides C's index arrays, in the precision `T` its values are
+/// stored in.
 struct Values<'a, T, const D: usize> {
     pos: &'a [[T; D]],
     diag: &'a [[[T; D]; D]],
+    mu_start: &'a [usize],
+    mu_col: &'a [u32],
     mu_coef: &'a [T],
     c_vec: &'a [[T; D]],
     c_self: &'a [[T; D]],
@@ -236,10 +255,10 @@ fn axpy_stored<T: Stored, const D: usize>(a: &mut Vector<D>, s: f64, b: &[T; D])
 }
 
 impl<const D: usize> SingleValues<D> {
-    /// The values of `op` rounded to f32; None if one does not fit an f32 (then the
-    /// preconditioner reads the f64 values). Collected anew each build, so the capacity is
-    /// the length (the copy is ~1 kB per 3D row: no slack kept).
-    fn of(op: &PairOperator<D>) -> Option<Self> {
+    /// The values `op` (the cycle's f64 values) rounded to f32; None if one does not fit an
+    /// f32 (then the preconditioner reads the f64 values). Collected anew each build, so the
+    /// capacity is the length (the copy is ~1 kB per 3D row: no slack kept).
+    fn of(op: &Values<'_, f64, D>) -> Option<Self> {
         fn round<const D: usize>(v: &[f64; D]) -> [f32; D] {
             std::array::from_fn(|k| v[k] as f32)
         }
@@ -270,10 +289,13 @@ impl<const D: usize> SingleValues<D> {
         finite.then_some(v)
     }
 
-    fn values(&self) -> Values<'_, f32, D> {
+    /// The f32 values, with the index arrays of the K_μ entries they were rounded from.
+    fn values<'a>(&'a self, mu_start: &'a [usize], mu_col: &'a [u32]) -> Values<'a, f32, D> {
         Values {
             pos: &self.pos,
             diag: &self.diag,
+            mu_start,
+            mu_col,
             mu_coef: &self.mu_coef,
             c_vec: &self.c_vec,
             c_self: &self.c_self,
@@ -309,10 +331,9 @@ impl<const D: usize> Default for PairOperator<D> {
             kernel: GatherKernel::best(),
             period: [0.0; D],
             pos: Vec::new(),
-            diag: Vec::new(),
-            mu_start: Vec::new(),
-            mu_col: Vec::new(),
-            mu_coef: Vec::new(),
+            shear: Shear::default(),
+            cycle_radius: None,
+            cycle_shear: None,
             c_start: Vec::new(),
             c_node: Vec::new(),
             c_vec: Vec::new(),
@@ -323,6 +344,98 @@ impl<const D: usize> Default for PairOperator<D> {
             cycle_precision: Precision::F64,
             single: None,
         }
+    }
+}
+
+impl<const D: usize> Shear<D> {
+    /// The inertia and the viscous entries within the radius of `s.model.kv` (reusing the
+    /// storage): counts, then the entries and B_i row by row in parallel.
+    fn rebuild(&mut self, s: &State<D>, fluid: &FluidIndex) {
+        let (model, particles, nbrs) = (s.model, s.particles, s.nbrs);
+        let rows = fluid.rows();
+        let h = model.kv.radius;
+        // A radius within h_p reads only the entries that store r and e (the first part of
+        // each list, in the same order).
+        let near_only = h <= model.kp.radius;
+        let entries = |pi: usize| {
+            let far = if near_only { 0..0 } else { nbrs.far_range(pi) };
+            nbrs.pressure_range(pi).chain(far)
+        };
+        let mu_of = |i: usize| ShearViscosity.particle_viscosity(s, i);
+        let counts: Vec<usize> = fluid
+            .particle
+            .par_iter()
+            .with_min_len(TASK_ROWS)
+            .map(|&pi| {
+                let (pi, mu_i) = (pi as usize, mu_of(pi as usize));
+                entries(pi)
+                    .filter(|&e| {
+                        let j = nbrs.j[e] as usize;
+                        nbrs.distance(pi, e, &particles.x) < h
+                            && fluid.row_of[j] != NOT_FLUID
+                            && ShearViscosity.pair_viscosity(s, mu_i, j) != 0.0
+                    })
+                    .count()
+            })
+            .collect();
+        prefix_sum(&counts, &mut self.start);
+        let total = self.start[rows];
+        self.col.clear();
+        self.col.resize(total, 0);
+        self.coef.clear();
+        self.coef.resize(total, 0.0);
+        self.diag.clear();
+        self.diag.resize(rows, [[0.0; D]; D]);
+        let mu_parts = split_rows(&mut self.col, &self.start)
+            .into_par_iter()
+            .zip(split_rows(&mut self.coef, &self.start))
+            .zip(self.diag.par_iter_mut());
+        mu_parts
+            .with_min_len(TASK_ROWS)
+            .enumerate()
+            .for_each(|(i, ((col, coef), b))| {
+                let pi = fluid.particle[i] as usize;
+                let mu_i = mu_of(pi);
+                // The assembly's order: inertia, then the pairs in list order.
+                let mass = model.material(particles, pi).density / model.dt;
+                for r in 0..D {
+                    b[r][r] += mass;
+                }
+                let mut slot = 0;
+                for e in entries(pi) {
+                    let (r, ev) = nbrs.geometry(pi, e, &particles.x);
+                    if r >= h {
+                        continue;
+                    }
+                    let j = nbrs.j[e] as usize;
+                    let mu = ShearViscosity.pair_viscosity(s, mu_i, j);
+                    if mu == 0.0 {
+                        continue;
+                    }
+                    let a = ShearViscosity.coefficient(s, mu, r);
+                    add_outer(b, a, &ev, &ev);
+                    let row = fluid.row_of[j];
+                    if row != NOT_FLUID {
+                        col[slot] = row;
+                        coef[slot] = a / (r * r);
+                        slot += 1;
+                    }
+                }
+            });
+    }
+
+    /// Heap bytes.
+    fn heap_bytes(&self) -> usize {
+        use crate::memory::vec_bytes as b;
+        b(&self.diag) + b(&self.start) + b(&self.col) + b(&self.coef)
+    }
+
+    /// Bytes one product streams from these values and indices.
+    fn bytes(&self) -> usize {
+        self.col.len() * 4
+            + self.coef.len() * 8
+            + self.start.len() * 8
+            + self.diag.len() * std::mem::size_of::<Block<D>>()
     }
 }
 
@@ -388,69 +501,25 @@ impl<const D: usize> PairOperator<D> {
             }
         };
 
-        // K_μ: counts, then the entries and B_i row by row in parallel.
-        let hv = model.kv.radius;
-        let mu_of = |i: usize| ShearViscosity.particle_viscosity(s, i);
-        let counts: Vec<usize> = fluid
-            .particle
-            .par_iter()
-            .with_min_len(TASK_ROWS)
-            .map(|&pi| {
-                let (pi, mu_i) = (pi as usize, mu_of(pi as usize));
-                nbrs.range(pi)
-                    .filter(|&e| {
-                        let j = nbrs.j[e] as usize;
-                        nbrs.distance(pi, e, &particles.x) < hv
-                            && fluid.row_of[j] != NOT_FLUID
-                            && ShearViscosity.pair_viscosity(s, mu_i, j) != 0.0
-                    })
-                    .count()
-            })
-            .collect();
-        prefix_sum(&counts, &mut self.mu_start);
-        let total = self.mu_start[rows];
-        self.mu_col.clear();
-        self.mu_col.resize(total, 0);
-        self.mu_coef.clear();
-        self.mu_coef.resize(total, 0.0);
-        self.diag.clear();
-        self.diag.resize(rows, [[0.0; D]; D]);
-        let mu_parts = split_rows(&mut self.mu_col, &self.mu_start)
-            .into_par_iter()
-            .zip(split_rows(&mut self.mu_coef, &self.mu_start))
-            .zip(self.diag.par_iter_mut());
-        mu_parts
-            .with_min_len(TASK_ROWS)
-            .enumerate()
-            .for_each(|(i, ((col, coef), b))| {
-                let pi = fluid.particle[i] as usize;
-                let mu_i = mu_of(pi);
-                // The assembly's order: inertia, then the pairs in list order.
-                let mass = model.material(particles, pi).density / model.dt;
-                for r in 0..D {
-                    b[r][r] += mass;
-                }
-                let mut slot = 0;
-                for e in nbrs.range(pi) {
-                    let (r, ev) = nbrs.geometry(pi, e, &particles.x);
-                    if r >= hv {
-                        continue;
-                    }
-                    let j = nbrs.j[e] as usize;
-                    let mu = ShearViscosity.pair_viscosity(s, mu_i, j);
-                    if mu == 0.0 {
-                        continue;
-                    }
-                    let a = ShearViscosity.coefficient(s, mu, r);
-                    add_outer(b, a, &ev, &ev);
-                    let row = fluid.row_of[j];
-                    if row != NOT_FLUID {
-                        col[slot] = row;
-                        coef[slot] = a / (r * r);
-                        slot += 1;
-                    }
-                }
-            });
+        self.shear.rebuild(s, fluid);
+        // K̂_μ: the same formula with the kernel of radius h_c in place of h_v's (normalised
+        // as it is, by l^d / (S0 h_c^d)).
+        match self.cycle_radius {
+            Some(hc) => {
+                let short = Model {
+                    kv: Kernel::new(D, model.spacing, hc),
+                    ..model.clone()
+                };
+                let s = State {
+                    model: &short,
+                    ..*s
+                };
+                self.cycle_shear
+                    .get_or_insert_with(Shear::default)
+                    .rebuild(&s, fluid);
+            }
+            None => self.cycle_shear = None,
+        }
 
         // C: a fluid row lists all its h_p neighbours, a wall node its fluid ones.
         let node_of = &self.node_of;
@@ -524,20 +593,45 @@ impl<const D: usize> PairOperator<D> {
         }
     }
 
-    /// Fills (or drops) the f32 values for `cycle_precision`.
+    /// The radius h_c of the viscous operator K̂_μ of the preconditioner's products (from
+    /// the next [`Self::rebuild`] on): Â = (ρ/Δt) I + K̂_μ + C Λ Cᵀ, K̂_μ the shear
+    /// viscosity's pair formula with the kernel of radius h_c, within the lists' reach
+    /// (h_c ≤ h_v). None: Â = A (and no second set of entries is kept).
+    pub fn set_cycle_viscosity_radius(&mut self, radius: Option<f64>) {
+        self.cycle_radius = radius;
+    }
+
+    /// The radius of the cycle's viscous operator, if it is not A's.
+    pub fn cycle_viscosity_radius(&self) -> Option<f64> {
+        self.cycle_radius
+    }
+
+    /// Fills (or drops) the f32 values for `cycle_precision`, from the cycle's f64 values.
     fn round_single(&mut self) {
         self.single = None;
         if self.cycle_precision == Precision::F32 {
-            self.single = SingleValues::of(self);
+            self.single = SingleValues::of(&self.values_with(self.cycle_shear()));
         }
     }
 
-    /// The f64 values.
+    /// The viscous operator of the preconditioner's products: K̂_μ if kept, else K_μ.
+    fn cycle_shear(&self) -> &Shear<D> {
+        self.cycle_shear.as_ref().unwrap_or(&self.shear)
+    }
+
+    /// A's f64 values.
     fn values(&self) -> Values<'_, f64, D> {
+        self.values_with(&self.shear)
+    }
+
+    /// The f64 values with the viscous operator `shear`.
+    fn values_with<'a>(&'a self, shear: &'a Shear<D>) -> Values<'a, f64, D> {
         Values {
             pos: &self.pos,
-            diag: &self.diag,
-            mu_coef: &self.mu_coef,
+            diag: &shear.diag,
+            mu_start: &shear.start,
+            mu_col: &shear.col,
+            mu_coef: &shear.coef,
             c_vec: &self.c_vec,
             c_self: &self.c_self,
             lambda: &self.lambda,
@@ -552,7 +646,12 @@ impl<const D: usize> PairOperator<D> {
     /// K_μ entries (fluid pairs within h_v, each row's own) and C entries (h_p entries of the
     /// fluid rows and the wall nodes).
     pub fn entry_counts(&self) -> (usize, usize) {
-        (self.mu_col.len(), self.c_node.len())
+        (self.shear.col.len(), self.c_node.len())
+    }
+
+    /// K̂_μ entries of the cycle's operator (fluid pairs within h_c), if it keeps its own.
+    pub fn cycle_viscosity_entries(&self) -> Option<usize> {
+        self.cycle_shear.as_ref().map(|s| s.col.len())
     }
 
     /// Wall particles within h_p of a fluid one (the nodes of C Λ Cᵀ besides the fluid rows).
@@ -589,11 +688,23 @@ impl<const D: usize> PairOperator<D> {
     /// [`Self::block_diagonal`] into `out`, reusing its storage (the simulation refills it
     /// every step).
     pub fn block_diagonal_into(&self, out: &mut Vec<Block<D>>) {
+        self.block_diagonal_with(&self.shear, out);
+    }
+
+    /// The diagonal blocks of the preconditioner's operator Â (those of A if Â = A).
+    pub fn cycle_block_diagonal(&self) -> Vec<Block<D>> {
+        let mut out = Vec::new();
+        self.block_diagonal_with(self.cycle_shear(), &mut out);
+        out
+    }
+
+    /// The diagonal blocks with the viscous operator `shear`.
+    fn block_diagonal_with(&self, shear: &Shear<D>, out: &mut Vec<Block<D>>) {
         (0..self.rows)
             .into_par_iter()
             .with_min_len(TASK_ROWS)
             .map(|i| {
-                let mut b = self.diag[i];
+                let mut b = shear.diag[i];
                 let lambda = self.lambda[i];
                 if lambda != 0.0 {
                     let cs = &self.c_self[i];
@@ -616,27 +727,29 @@ impl<const D: usize> PairOperator<D> {
     /// Bytes one product streams: the K_μ and C entries, B_i, C[i,i], positions and λ, and the
     /// row pointers.
     pub fn bytes(&self) -> usize {
+        self.shear.bytes() + self.c_bytes()
+    }
+
+    /// Bytes one product streams besides the viscous operator's: C, positions, λ.
+    fn c_bytes(&self) -> usize {
         use std::mem::size_of;
-        self.mu_col.len() * 4
-            + self.mu_coef.len() * 8
-            + self.mu_start.len() * 8
-            + self.c_node.len() * 4
+        self.c_node.len() * 4
             + self.c_vec.len() * size_of::<Vector<D>>()
             + self.c_start.len() * 8
-            + self.diag.len() * size_of::<Block<D>>()
             + (self.c_self.len() + self.pos.len()) * size_of::<Vector<D>>()
             + self.lambda.len() * 8
     }
 
     /// Bytes one of the preconditioner's products streams
     /// ([`LinearOperator::apply_for_preconditioner`]): [`Self::bytes`] with the values in
-    /// the cycle's precision.
+    /// the cycle's precision and its viscous operator.
     pub fn cycle_bytes(&self) -> usize {
+        let shear = self.cycle_shear();
         match &self.single {
-            None => self.bytes(),
+            None => shear.bytes() + self.c_bytes(),
             Some(v) => {
-                self.mu_col.len() * 4
-                    + self.mu_start.len() * 8
+                shear.col.len() * 4
+                    + shear.start.len() * 8
                     + self.c_node.len() * 4
                     + self.c_start.len() * 8
                     + v.bytes()
@@ -648,10 +761,8 @@ impl<const D: usize> PairOperator<D> {
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
         b(&self.pos)
-            + b(&self.diag)
-            + b(&self.mu_start)
-            + b(&self.mu_col)
-            + b(&self.mu_coef)
+            + self.shear.heap_bytes()
+            + self.cycle_shear.as_ref().map_or(0, Shear::heap_bytes)
             + b(&self.c_start)
             + b(&self.c_node)
             + b(&self.c_vec)
@@ -702,8 +813,8 @@ impl<const D: usize> PairOperator<D> {
         let b = &v.diag[i];
         let xi = &xs[i];
         let mut y: Vector<D> = std::array::from_fn(|r| dot_stored(&b[r], xi));
-        let range = self.mu_start[i]..self.mu_start[i + 1];
-        let (col, coef) = (&self.mu_col[range.clone()], &v.mu_coef[range]);
+        let range = v.mu_start[i]..v.mu_start[i + 1];
+        let (col, coef) = (&v.mu_col[range.clone()], &v.mu_coef[range]);
         let shear = match (self.kernel, self.period.iter().any(|&p| p > 0.0)) {
             #[cfg(target_arch = "x86_64")]
             (GatherKernel::Avx2Fma, false) => {
@@ -736,7 +847,8 @@ impl<const D: usize> PairOperator<D> {
         assert_eq!(v.pos.len(), self.rows, "the operator is built");
         let (xs, _) = x.as_chunks::<D>();
         let nodes = v.lambda.len();
-        let parallel = self.mu_col.len() >= PARALLEL_ENTRIES;
+        // The size of the problem (A's entries) decides, for A and Â alike.
+        let parallel = self.shear.col.len() >= PARALLEL_ENTRIES;
         let t: Vec<f64> = if parallel {
             (0..nodes)
                 .into_par_iter()
@@ -772,11 +884,25 @@ impl<const D: usize> LinearOperator for PairOperator<D> {
     }
 
     /// Â x: the f32 values if the operator keeps them ([`Self::set_cycle_precision`]).
+    /// Â x: with K̂_μ if the operator keeps it ([`Self::set_cycle_viscosity_radius`]), with
+    /// the f32 values if it keeps them ([`Self::set_cycle_precision`]).
     fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
+        let shear = self.cycle_shear();
         match &self.single {
-            Some(v) => self.product(&v.values(), x, y),
-            None => self.apply(x, y),
+            Some(v) => self.product(&v.values(&shear.start, &shear.col), x, y),
+            None => self.product(&self.values_with(shear), x, y),
         }
+    }
+
+    fn diagonal_for_preconditioner(&self) -> Option<Vec<f64>> {
+        self.cycle_shear.as_ref()?;
+        let blocks = self.cycle_block_diagonal();
+        Some(
+            blocks
+                .iter()
+                .flat_map(|b| (0..D).map(move |r| b[r][r]))
+                .collect(),
+        )
     }
 }
 
