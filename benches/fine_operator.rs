@@ -3,7 +3,9 @@
 //! (a) the full block CSR (`BlockCsr::spmv`), (b) its upper triangle (`SymmetricBlockCsr`,
 //! what the solver multiplies with), (c) `PairOperator` with the portable K_μ kernel and
 //! (d) with the AVX2+FMA one, (e, f) the same with the f32 copy of its values the multigrid
-//! cycle reads with `[multigrid] precision = "f32"`; the bytes per fluid row each streams; and the cost per row of
+//! cycle reads with `[multigrid] precision = "f32"`, (g, h) the cycle's short-range Â of
+//! `[multigrid] cycle_viscosity_radius_ratio` (K̂_μ within h_c = 1.75 l, or
+//! `MPH_BENCH_CYCLE_RATIO` · l); the bytes per fluid row each streams; and the cost per row of
 //! building the matrix-free operator against assembling A (`physics::assemble`, the
 //! `assem` column of `mph bench`), and of forming b alone (`assemble_rhs`, what the
 //! streamed modes' steps do) against forming it from full rows of A. Single thread; medians of repeated runs, in thread CPU
@@ -137,8 +139,16 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             .iter()
             .zip(&reference)
             .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        // The operator with the cycle's short-range K̂_μ (h_c = ratio · l).
+        let ratio = std::env::var("MPH_BENCH_CYCLE_RATIO")
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(1.75);
+        let mut short = PairOperator::default();
+        short.set_cycle_viscosity_radius(Some(ratio * spacing));
+        short.rebuild(&sim.state(), &sim.fluid, domain.as_ref());
         let k = kernels.len();
-        let mut times = vec![(Vec::new(), Vec::new()); 2 + 2 * k];
+        let mut times = vec![(Vec::new(), Vec::new()); 2 + 3 * k];
         // Round 0 warms up and is not kept.
         let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
             let (wall, cpu) = wall_and_cpu(f);
@@ -158,6 +168,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
                 single.set_kernel(*kernel);
                 timed(round, 2 + k + j, &mut || {
                     single.apply_for_preconditioner(black_box(&x), &mut y)
+                });
+            }
+            for (j, kernel) in kernels.iter().enumerate() {
+                short.set_kernel(*kernel);
+                timed(round, 2 + 2 * k + j, &mut || {
+                    short.apply_for_preconditioner(black_box(&x), &mut y)
                 });
             }
         }
@@ -195,8 +211,15 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         {
             line(name, &mut times[2 + k + j], single.cycle_bytes());
         }
+        let short_names = [
+            format!("(g) Â, h_c = {ratio} l, portable"),
+            format!("(h) Â, h_c = {ratio} l, AVX2+FMA"),
+        ];
+        for (j, name) in short_names.iter().take(k).enumerate() {
+            line(name, &mut times[2 + 2 * k + j], short.cycle_bytes());
+        }
         if kernels.len() == 1 {
-            lines.push("(d, f) AVX2+FMA                  (this CPU has no AVX2+FMA)".into());
+            lines.push("(d, f, h) AVX2+FMA               (this CPU has no AVX2+FMA)".into());
         }
         op.set_kernel(GatherKernel::best());
 
@@ -221,6 +244,7 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         let (build, assem) = (median(&mut build), median(&mut assem));
         let (b_rows, b_alone) = (median(&mut b_rows), median(&mut b_alone));
         let (mu, c) = op.entry_counts();
+        let short_mu = short.cycle_viscosity_entries().unwrap_or(0);
 
         println!(
             "\n{file} at l = {spacing:e}: {rows} fluid rows after {steps} steps (set up in {setup:.0} s), \
@@ -233,6 +257,10 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             mu as f64 / rows as f64,
             c as f64 / rows as f64,
             op.wall_nodes(),
+        );
+        println!(
+            "  {:.1} K̂_μ entries (h_c = {ratio} l, fluid) per row for the cycle's Â",
+            short_mu as f64 / rows as f64
         );
         println!(
             "  max |A_mf x − A x| = {:.1e}, max |Â x − A x| = {:.1e} (f32 data) of max |A x|",
@@ -260,10 +288,11 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             per_row(b_alone),
         );
         println!(
-            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy), assembled A {:.0} B/row \
-             + triangle {:.0} B/row",
+            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy, {:.0} with K̂_μ), \
+             assembled A {:.0} B/row + triangle {:.0} B/row",
             op.heap_bytes() as f64 / rows as f64,
             single.heap_bytes() as f64 / rows as f64,
+            short.heap_bytes() as f64 / rows as f64,
             a.heap_bytes() as f64 / rows as f64,
             upper.heap_bytes() as f64 / rows as f64
         );
