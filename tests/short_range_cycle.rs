@@ -151,9 +151,8 @@ fn short_operator_is_the_short_radius_system_and_spd() {
         let d = op.cycle_block_diagonal();
         for (i, b) in d.iter().enumerate() {
             let k = a_hat.find(i, i).expect("diagonal block");
-            for r in 0..3 {
-                for s in 0..3 {
-                    let (p, q) = (b[r][s], a_hat.val[k][r][s]);
+            for (row, reference) in b.iter().zip(&a_hat.val[k]) {
+                for (&p, &q) in row.iter().zip(reference) {
                     assert!((p - q).abs() <= 1e-12 * q.abs().max(mass), "{p} vs {q}");
                 }
             }
