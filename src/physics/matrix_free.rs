@@ -49,6 +49,16 @@
 //! (1.6 kB streamed per row instead of 2.6): the multigrid cycle smooths with Â, CG multiplies
 //! with A. Arithmetic stays f64, so Â is symmetric exactly as A is (see `SingleValues`).
 //!
+//! With `[multigrid] cycle_viscosity_radius_ratio` ([`PairOperator::set_cycle_viscosity_radius`])
+//! the operator also keeps K̂_μ: the shear viscosity's own pair formula and normalisation with
+//! the kernel of a shorter radius h_c (its entries and B̂_i, built by the same code as K_μ's
+//! from a model whose h_v is h_c), another consistent discretisation of μ∇²u. The
+//! preconditioner's products and diagonal are then those of Â = (ρ/Δt) I + K̂_μ + C Λ Cᵀ: at
+//! h_c = h_p a row has ~25 K̂_μ entries instead of ~145, and since C Λ Cᵀ dominates A by
+//! λ/μ ~ 10³ on the rough modes the smoother damps, the cycle is hardly weaker (measured:
+//! the same iterations, docs/performance.md session 7). Both are SPD (sums of positive
+//! semi-definite pair terms plus the mass), so the cycle stays an SPD preconditioner.
+//!
 //! The K_μ gather loop has an AVX2+FMA kernel (four neighbours per step with gathered
 //! positions and x), chosen at run time if the CPU has both; the portable kernel stays, and
 //! the two agree to round-off (the sums are grouped differently). Each is deterministic.
