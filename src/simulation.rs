@@ -558,9 +558,13 @@ impl<const D: usize> Simulation<D> {
                 assemble_rhs(&state, &self.fluid, &mut self.assembly);
                 let mg = self.solver.multigrid.as_ref();
                 let precision = mg.map(|p| p.precision).unwrap_or_default();
-                let spacing = self.model.spacing;
-                let cycle_radius =
-                    mg.and_then(|p| p.cycle_viscosity_radius_ratio.map(|r| r * spacing));
+                // h_c = h_v is A itself: no second viscous operator (the same bits as without
+                // the key, no memory for it).
+                let (spacing, hv) = (self.model.spacing, self.model.kv.radius);
+                let cycle_radius = mg
+                    .and_then(|p| p.cycle_viscosity_radius_ratio)
+                    .map(|r| r * spacing)
+                    .filter(|&hc| hc != hv);
                 self.fine
                     .get_or_insert_with(|| new_fine_operator(mode, precision, cycle_radius))
                     .build(&state, &self.fluid, self.domain.as_ref());

@@ -340,9 +340,9 @@ fn short_range_cycle_is_thread_independent() {
 }
 
 // Values outside [pressure_radius_ratio, viscosity_radius_ratio], non-positive or not a
-// number, or the key with an operator that has no separate cycle operator (a case's streamed
-// or assembled operator, `mph solve-system`'s dumped A), are refused with the key named,
-// exit code 2.
+// number, or a ratio below h_v's with an operator that has no separate cycle operator (a
+// case's streamed or assembled operator, `mph solve-system`'s dumped A), are refused with the
+// key named, exit code 2.
 #[test]
 fn bad_cycle_viscosity_radius_ratio_is_exit_2() {
     let case = shipped_case("dam_break_3d.toml");
@@ -366,6 +366,28 @@ fn bad_cycle_viscosity_radius_ratio_is_exit_2() {
         assert!(err.contains(key), "{args:?}: names the key: {err}");
         assert!(err.contains(hint), "{args:?}: says why: {err}");
     }
+    // h_c = h_v is A itself: accepted with the assembled operator (the shipped case sets the
+    // key, and can still be switched to another operator this way).
+    let out = temp_dir("short_range_cycle", "assembled");
+    let o = mph(&[
+        "run",
+        &case,
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "spacing=4e-3",
+        "--set",
+        "time_step=4e-3",
+        "--set",
+        "end_time=4e-3",
+        "--set",
+        "solver.operator=assembled",
+        "--set",
+        &format!("{key}=3.5"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let _ = std::fs::remove_dir_all(&out);
     let fixture = format!(
         "{}/tests/data/dam_break_2d_l2e-3_step3",
         env!("CARGO_MANIFEST_DIR")

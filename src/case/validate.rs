@@ -153,17 +153,10 @@ impl Case {
         }
         // Only the matrix-free operator keeps a second viscous operator for the cycle, and
         // its pairs must be within the lists' reach (h_v) and no shorter than C's (h_p).
+        // h_c = h_v is A itself: accepted with any operator (so a case that sets the key can
+        // still be switched to another operator).
         if let Some(r) = self.multigrid.cycle_viscosity_radius_ratio {
             let key = Some("multigrid.cycle_viscosity_radius_ratio");
-            if self.solver.operator != crate::solver::OperatorMode::MatrixFree {
-                return Err(InputError::new(
-                    file,
-                    key,
-                    "needs solver.operator = \"matrix-free\" (the other operators have no \
-                     separate operator for the multigrid cycle)"
-                        .to_string(),
-                ));
-            }
             let (lo, hi) = (self.pressure_radius_ratio, self.viscosity_radius_ratio);
             if !(lo..=hi).contains(&r) {
                 return Err(InputError::new(
@@ -172,6 +165,17 @@ impl Case {
                     format!(
                         "must be in [pressure_radius_ratio, viscosity_radius_ratio] = \
                          [{lo:?}, {hi:?}], got {r:?}"
+                    ),
+                ));
+            }
+            if r != hi && self.solver.operator != crate::solver::OperatorMode::MatrixFree {
+                return Err(InputError::new(
+                    file,
+                    key,
+                    format!(
+                        "{r:?} needs solver.operator = \"matrix-free\" (the other operators \
+                         have no separate operator for the multigrid cycle); set it to the \
+                         viscosity_radius_ratio, {hi:?}, for the cycle to use A"
                     ),
                 ));
             }
