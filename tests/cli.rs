@@ -234,9 +234,12 @@ fn patch_smoother_in_3d_is_refused_with_exit_2() {
         out.to_str().unwrap(),
         "--set",
         "solver.method=patch-mgcg",
-        // The shipped 3D case is matrix-free, which refuses patches for its own reason.
+        // The shipped 3D case is matrix-free, which refuses patches for its own reason (and
+        // its short-range cycle operator, unless set back to A's radius).
         "--set",
         "solver.operator=assembled",
+        "--set",
+        "multigrid.cycle_viscosity_radius_ratio=3.5",
         "--set",
         "multigrid.smooth_fine_transfer=true",
     ]);
