@@ -21,6 +21,7 @@ pub mod linalg;
 pub mod memory;
 pub mod multigrid;
 pub mod neighbor;
+pub mod parallel;
 pub mod particles;
 pub mod physics;
 pub mod plot;

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod export_grid;
 pub mod import;
+pub mod partition;
 pub mod plot_scaling;
 pub mod render;
 pub mod run;
@@ -49,6 +50,9 @@ pub enum Command {
     Validate(validate::Args),
     /// The paper's Fig. 3 study: iterations of each solver on the same system, per spacing.
     Scaling(scaling::Args),
+    /// How the case at t = 0 would be decomposed over N MPI ranks: cells, particles, work,
+    /// ghosts and halo bytes per rank (needs no MPI).
+    Partition(partition::Args),
     /// Cost per fluid particle per step by phase, per spacing and thread count, with the
     /// fine-matrix product's memory bandwidth next to a stream copy's.
     Bench(bench::Args),
@@ -94,6 +98,7 @@ impl Command {
             Command::Validate(a) => validate::main(a),
             Command::Scaling(a) => scaling::main(a),
             Command::Bench(a) => bench::main(a),
+            Command::Partition(a) => partition::main(a),
         }
     }
 }

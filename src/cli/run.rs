@@ -39,6 +39,11 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
+    // Several ranks would each run the whole case into the same directory (docs/parallel.md).
+    if let Some((variable, ranks)) = crate::parallel::launch::multi_rank_launch() {
+        eprintln!("mph: {}", crate::parallel::launch::refusal(variable, ranks));
+        return ExitCode::from(crate::error::EXIT_INPUT as u8);
+    }
     let quiet = args.quiet;
     let opts = RunOptions {
         case_path: args.case.unwrap_or_default(),

@@ -1,0 +1,481 @@
+//! Domain decomposition over the background cells (docs/parallel.md): the non-empty cells,
+//! in Hilbert order ([`super::hilbert`]), are cut into `ranks` contiguous pieces of about
+//! equal work; each rank owns the particles of its cells and needs, as ghosts, the other
+//! particles its own ones have in their neighbour lists.
+//!
+//! Needs no MPI: every rank computes the same decomposition from the same cells (it is a
+//! pure function of the grid and the kinds), and `mph partition` prints it for planning.
+
+use super::hilbert::{bits_for, hilbert_key};
+use crate::neighbor::{Domain, Grid};
+use crate::particles::Kind;
+use crate::physics::Model;
+use crate::vecd::Vector;
+
+/// The neighbour-list radius of each particle, as `Simulation` builds its lists: the
+/// coupling radius max(2 h_p, h_v) for particles that receive every force, the wall list
+/// radius (h_p) for the others. It is the ghost width.
+pub fn list_cutoff<'a, const D: usize>(
+    model: &Model<D>,
+    kinds: &'a [Kind],
+) -> impl Fn(usize) -> f64 + 'a {
+    let (rc, wall_rc) = (model.coupling_radius(), model.wall_list_radius());
+    move |i| {
+        if kinds[i].has_coupling_list() {
+            rc
+        } else {
+            wall_rc
+        }
+    }
+}
+
+/// Work of one particle in integer units, so that the cut points are exact and every rank
+/// computes the same ones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WorkWeights {
+    pub fluid: u64,
+    pub wall: u64,
+}
+
+/// Units of work of a fluid particle: a wall particle's weight is a fraction of it in
+/// 1/64ths.
+pub const FLUID_UNITS: u64 = 64;
+
+/// A wall particle's work relative to a fluid particle's (docs/parallel.md "Weights"): the
+/// 3D cases' per-phase costs put a wall particle at about 1/23 of a fluid particle-step
+/// (it has a neighbour list within h_p and its pair kernels, but no row of A and no part in
+/// the solve); 1/16 rounds that up for the memory it takes and the halo it adds.
+pub const DEFAULT_WALL_WEIGHT: f64 = 1.0 / 16.0;
+
+impl WorkWeights {
+    /// A fluid particle [`FLUID_UNITS`], a wall particle `wall` of that (0 ≤ wall ≤ 1).
+    pub fn with_wall_weight(wall: f64) -> Result<Self, String> {
+        if !(0.0..=1.0).contains(&wall) {
+            return Err(format!(
+                "the wall weight must lie in [0, 1] (a fraction of a fluid particle's work), got {wall}"
+            ));
+        }
+        Ok(Self {
+            fluid: FLUID_UNITS,
+            wall: (wall * FLUID_UNITS as f64).round() as u64,
+        })
+    }
+
+    #[inline]
+    pub fn of(&self, kind: Kind) -> u64 {
+        if kind.is_unknown() {
+            self.fluid
+        } else {
+            self.wall
+        }
+    }
+}
+
+impl Default for WorkWeights {
+    fn default() -> Self {
+        Self::with_wall_weight(DEFAULT_WALL_WEIGHT).expect("default weight in range")
+    }
+}
+
+/// Marker in the owner map for an empty cell (owned by nobody).
+const NO_OWNER: u32 = u32::MAX;
+
+/// The cells of each rank.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Decomposition {
+    pub ranks: usize,
+    /// The non-empty cells (linear indices of the grid) in Hilbert order.
+    pub cells: Vec<usize>,
+    /// Work of each of `cells` (same order).
+    pub cell_weight: Vec<u64>,
+    /// Rank r owns `cells[piece_start[r]..piece_start[r + 1]]`.
+    pub piece_start: Vec<usize>,
+    /// Owner of every linear cell ([`NO_OWNER`] if empty).
+    owner: Vec<u32>,
+}
+
+impl Decomposition {
+    /// Cuts the non-empty cells of `grid` (particles already in cell order, `kinds` in the
+    /// same order) into `ranks` pieces along the Hilbert curve.
+    ///
+    /// Cell k, whose work interval along the curve is [P_k, P_k + w_k) (P the prefix sum),
+    /// goes to the rank whose share [r W/N, (r + 1) W/N) holds the interval's midpoint. The
+    /// owners then never decrease along the curve (the pieces are contiguous), and each
+    /// piece's cells lie within w_max/2 of its share at either end: its work is at most
+    /// W/N + w_max, so the imbalance max/mean is at most 1 + w_max/(W/N). Integer
+    /// arithmetic: the same cut on every rank and every machine.
+    pub fn new<const D: usize>(
+        grid: &Grid<D>,
+        kinds: &[Kind],
+        weights: WorkWeights,
+        ranks: usize,
+    ) -> Result<Self, String> {
+        if ranks == 0 {
+            return Err("the number of ranks must be at least 1".into());
+        }
+        let bits = bits_for(&grid.dims);
+        if D as u32 * bits > 64 {
+            return Err(format!(
+                "the grid of {:?} cells is too large for a 64-bit Hilbert key",
+                grid.dims
+            ));
+        }
+        let n_cells = grid.cell_count();
+        let mut keyed: Vec<(u64, usize)> = (0..n_cells)
+            .filter(|&c| grid.cell_start[c + 1] > grid.cell_start[c])
+            .map(|c| (hilbert_key(&grid.coords(c), bits), c))
+            .collect();
+        // Keys are distinct (one per cell), so the order is total.
+        keyed.sort_unstable();
+        let cells: Vec<usize> = keyed.into_iter().map(|(_, c)| c).collect();
+        let cell_weight: Vec<u64> = cells
+            .iter()
+            .map(|&c| {
+                (grid.cell_start[c]..grid.cell_start[c + 1])
+                    .map(|i| weights.of(kinds[i]))
+                    .sum()
+            })
+            .collect();
+        let total: u64 = cell_weight.iter().sum();
+        let n = ranks as u128;
+        let mut piece_start = vec![0usize; ranks + 1];
+        let mut owner = vec![NO_OWNER; n_cells];
+        let mut prefix = 0u64;
+        for (k, (&c, &w)) in cells.iter().zip(&cell_weight).enumerate() {
+            // rank = floor((P + w/2) N / W) = floor((2P + w) N / (2W)), clamped.
+            let rank = if total == 0 {
+                // No work at all (walls of weight 0 only): deal the cells out evenly.
+                (k as u128 * n / cells.len() as u128) as usize
+            } else {
+                ((((2 * prefix + w) as u128) * n) / (2 * total as u128)).min(n - 1) as usize
+            };
+            owner[c] = rank as u32;
+            piece_start[rank + 1] = k + 1;
+            prefix += w;
+        }
+        // Ranks that got no cell start where the previous piece ends.
+        for r in 1..=ranks {
+            piece_start[r] = piece_start[r].max(piece_start[r - 1]);
+        }
+        Ok(Self {
+            ranks,
+            cells,
+            cell_weight,
+            piece_start,
+            owner,
+        })
+    }
+
+    /// The cells of rank r, in Hilbert order.
+    pub fn owned_cells(&self, r: usize) -> &[usize] {
+        &self.cells[self.piece_start[r]..self.piece_start[r + 1]]
+    }
+
+    /// The rank owning linear cell `c`, `None` for an empty cell.
+    #[inline]
+    pub fn owner_of_cell(&self, c: usize) -> Option<usize> {
+        match self.owner[c] {
+            NO_OWNER => None,
+            r => Some(r as usize),
+        }
+    }
+
+    /// The rank owning particle i (which lies in a non-empty cell).
+    #[inline]
+    pub fn owner_of_particle<const D: usize>(&self, grid: &Grid<D>, i: usize) -> usize {
+        self.owner[grid.cell_of[i] as usize] as usize
+    }
+
+    /// Work of rank r.
+    pub fn rank_weight(&self, r: usize) -> u64 {
+        self.cell_weight[self.piece_start[r]..self.piece_start[r + 1]]
+            .iter()
+            .sum()
+    }
+
+    /// Largest rank's work over the mean (1 = perfect balance).
+    pub fn imbalance(&self) -> f64 {
+        let total: u64 = self.cell_weight.iter().sum();
+        if total == 0 {
+            return 1.0;
+        }
+        let max = (0..self.ranks)
+            .map(|r| self.rank_weight(r))
+            .max()
+            .unwrap_or(0);
+        max as f64 * self.ranks as f64 / total as f64
+    }
+
+    /// The cells next to rank r's cells (their 3^D blocks, periodic axes wrapped) owned by
+    /// another rank, in increasing linear index: where rank r's ghosts can lie, since the
+    /// cells are at least one list radius wide.
+    pub fn ghost_cells<const D: usize>(&self, grid: &Grid<D>, r: usize) -> Vec<usize> {
+        let mut out = Vec::new();
+        for &c in self.owned_cells(r) {
+            grid.for_each_adjacent_cell(&grid.coords(c), |a| {
+                if matches!(self.owner_of_cell(a), Some(o) if o != r) {
+                    out.push(a);
+                }
+            });
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Rank r's ghosts: every particle owned by another rank that some particle i of rank r
+    /// has in its neighbour list, i.e. within `cutoff(i)` (0 < r_ij, minimum image on the
+    /// periodic axes, with the neighbour search's own arithmetic so that the set is that of
+    /// the lists bit for bit). In increasing particle index.
+    pub fn ghost_particles<const D: usize>(
+        &self,
+        grid: &Grid<D>,
+        x: &[Vector<D>],
+        domain: Option<&Domain<D>>,
+        r: usize,
+        cutoff: impl Fn(usize) -> f64,
+    ) -> Vec<usize> {
+        let periodic = domain.filter(|d| d.any_periodic());
+        let mut out = Vec::new();
+        for c in self.ghost_cells(grid, r) {
+            for j in grid.cell_start[c]..grid.cell_start[c + 1] {
+                let mut needed = false;
+                grid.for_each_adjacent_cell(&grid.coords(c), |a| {
+                    if needed || self.owner_of_cell(a) != Some(r) {
+                        return;
+                    }
+                    for i in grid.cell_start[a]..grid.cell_start[a + 1] {
+                        let rc = cutoff(i);
+                        if within(periodic, &x[i], &x[j], rc * rc) {
+                            needed = true;
+                            return;
+                        }
+                    }
+                });
+                if needed {
+                    out.push(j);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Whether j is within the squared cutoff `rc2` of i, as `neighbor`'s search decides it:
+/// d = x_j − x_i (minimum image), r² = Σ d_k² in axis order, 0 < r² < rc².
+#[inline]
+pub fn within<const D: usize>(
+    periodic: Option<&Domain<D>>,
+    xi: &Vector<D>,
+    xj: &Vector<D>,
+    rc2: f64,
+) -> bool {
+    let d: Vector<D> = match periodic {
+        Some(domain) => domain.separation(xi, xj),
+        None => std::array::from_fn(|k| xj[k] - xi[k]),
+    };
+    let r2: f64 = d.iter().map(|v| v * v).sum();
+    r2 < rc2 && r2 > 0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid over jittered points with an uneven density (denser on the left), sorted.
+    fn sorted_points<const D: usize>(
+        n: usize,
+        width: f64,
+        domain: Option<&Domain<D>>,
+    ) -> (Grid<D>, Vec<Vector<D>>, Vec<Kind>) {
+        let mut s = 987654321u64;
+        let mut rand = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let x: Vec<Vector<D>> = (0..n)
+            .map(|_| std::array::from_fn(|k| if k == 0 { rand().powi(2) } else { rand() }))
+            .collect();
+        let kinds: Vec<Kind> = (0..n)
+            .map(|i| if i % 4 == 0 { Kind::Wall } else { Kind::Fluid })
+            .collect();
+        let mut grid = Grid::default();
+        let order = grid.build(&x, width, domain).expect("grid").to_vec();
+        let x = order.iter().map(|&o| x[o as usize]).collect();
+        let kinds = order.iter().map(|&o| kinds[o as usize]).collect();
+        (grid, x, kinds)
+    }
+
+    fn check_pieces<const D: usize>(grid: &Grid<D>, kinds: &[Kind], ranks: usize) {
+        let w = WorkWeights::default();
+        let dec = Decomposition::new(grid, kinds, w, ranks).expect("decomposition");
+        // Every non-empty cell owned exactly once, no empty cell owned.
+        let mut times = vec![0usize; grid.cell_count()];
+        for r in 0..ranks {
+            for &c in dec.owned_cells(r) {
+                times[c] += 1;
+                assert_eq!(dec.owner_of_cell(c), Some(r));
+            }
+        }
+        for c in 0..grid.cell_count() {
+            let filled = grid.cell_start[c + 1] > grid.cell_start[c];
+            assert_eq!(times[c], filled as usize, "cell {c}");
+        }
+        // Pieces contiguous on the curve: owners along the curve never decrease.
+        let owners: Vec<usize> = dec
+            .cells
+            .iter()
+            .map(|&c| dec.owner_of_cell(c).unwrap())
+            .collect();
+        assert!(owners.windows(2).all(|p| p[0] <= p[1]), "{owners:?}");
+        // The curve order is the Hilbert order of the cells.
+        let bits = bits_for(&grid.dims);
+        let keys: Vec<u64> = dec
+            .cells
+            .iter()
+            .map(|&c| hilbert_key(&grid.coords(c), bits))
+            .collect();
+        assert!(keys.windows(2).all(|k| k[0] < k[1]));
+        // Work adds up, and the imbalance bound holds.
+        let total: u64 = kinds.iter().map(|&k| w.of(k)).sum();
+        assert_eq!((0..ranks).map(|r| dec.rank_weight(r)).sum::<u64>(), total);
+        let mean = total as f64 / ranks as f64;
+        let largest = *dec.cell_weight.iter().max().unwrap() as f64;
+        assert!(
+            dec.imbalance() <= 1.0 + largest / mean + 1e-12,
+            "ranks {ranks}: imbalance {} above 1 + {largest}/{mean}",
+            dec.imbalance()
+        );
+        // Deterministic: the same input gives the same decomposition.
+        assert_eq!(dec, Decomposition::new(grid, kinds, w, ranks).unwrap());
+    }
+
+    #[test]
+    fn pieces_own_every_cell_once_contiguously_and_within_the_balance_bound() {
+        let (grid, _, kinds) = sorted_points::<2>(3000, 0.03, None);
+        for ranks in [1, 2, 3, 4, 7, 16, 64] {
+            check_pieces(&grid, &kinds, ranks);
+        }
+        let (grid, _, kinds) = sorted_points::<3>(4000, 0.08, None);
+        for ranks in [1, 2, 3, 5, 8, 27] {
+            check_pieces(&grid, &kinds, ranks);
+        }
+    }
+
+    #[test]
+    fn more_ranks_than_cells_leaves_some_ranks_empty_but_owns_every_cell() {
+        let (grid, _, kinds) = sorted_points::<2>(50, 0.5, None);
+        let ranks = grid.cell_count() + 3;
+        check_pieces(&grid, &kinds, ranks);
+    }
+
+    #[test]
+    fn bad_weights_and_zero_ranks_are_refused() {
+        assert!(WorkWeights::with_wall_weight(-0.1).is_err());
+        assert!(WorkWeights::with_wall_weight(1.5).is_err());
+        assert!(WorkWeights::with_wall_weight(f64::NAN).is_err());
+        let (grid, _, kinds) = sorted_points::<2>(50, 0.2, None);
+        assert!(Decomposition::new(&grid, &kinds, WorkWeights::default(), 0).is_err());
+    }
+
+    /// Ghosts of every rank = the non-owned particles some owned particle has within its
+    /// cutoff, by brute force over all pairs (walls a smaller cutoff, as in a run).
+    fn check_ghosts<const D: usize>(domain: Option<Domain<D>>, n: usize, rc: f64, ranks: usize) {
+        let (grid, x, kinds) = sorted_points::<D>(n, rc, domain.as_ref());
+        let cutoff = |i: usize| if kinds[i] == Kind::Wall { 0.5 * rc } else { rc };
+        let dec = Decomposition::new(&grid, &kinds, WorkWeights::default(), ranks).unwrap();
+        let periodic = domain.as_ref().filter(|d| d.any_periodic());
+        let mut wrapped = false;
+        for r in 0..ranks {
+            let ghosts = dec.ghost_particles(&grid, &x, domain.as_ref(), r, cutoff);
+            let owned = |i: usize| dec.owner_of_particle(&grid, i) == r;
+            let expect: Vec<usize> = (0..x.len())
+                .filter(|&j| !owned(j))
+                .filter(|&j| {
+                    (0..x.len()).any(|i| {
+                        owned(i) && {
+                            let d: Vector<D> = match periodic {
+                                Some(p) => p.separation(&x[i], &x[j]),
+                                None => std::array::from_fn(|k| x[j][k] - x[i][k]),
+                            };
+                            let r2: f64 = d.iter().map(|v| v * v).sum();
+                            r2 > 0.0 && r2 < cutoff(i).powi(2)
+                        }
+                    })
+                })
+                .collect();
+            assert_eq!(ghosts, expect, "rank {r} of {ranks}");
+            // The same set as the neighbour lists' own entries.
+            let mut nbrs = crate::neighbor::Neighbors::default();
+            nbrs.build(&grid, &x, domain.as_ref(), cutoff, 0.5 * rc);
+            let mut listed: Vec<usize> = (0..x.len())
+                .filter(|&i| owned(i))
+                .flat_map(|i| {
+                    nbrs.range(i)
+                        .map(|e| nbrs.j[e] as usize)
+                        .collect::<Vec<_>>()
+                })
+                .filter(|&j| !owned(j))
+                .collect();
+            listed.sort_unstable();
+            listed.dedup();
+            assert_eq!(ghosts, listed, "rank {r} of {ranks}: against the lists");
+            // Every ghost lies in a ghost cell.
+            let cells = dec.ghost_cells(&grid, r);
+            assert!(ghosts
+                .iter()
+                .all(|&j| cells.binary_search(&(grid.cell_of[j] as usize)).is_ok()));
+            // Some ghost is reached only across the periodic boundary.
+            if let Some(p) = periodic {
+                wrapped |= ghosts.iter().any(|&j| {
+                    (0..x.len()).all(|i| {
+                        !owned(i) || {
+                            let r2: f64 = (0..D).map(|k| (x[j][k] - x[i][k]).powi(2)).sum();
+                            r2 >= cutoff(i).powi(2)
+                        }
+                    }) && p.any_periodic()
+                });
+            }
+        }
+        if periodic.is_some() {
+            assert!(
+                wrapped,
+                "no ghost across the periodic axis: the test does not test it"
+            );
+        }
+    }
+
+    #[test]
+    fn ghosts_are_the_non_owned_particles_of_the_owned_lists_2d() {
+        for ranks in [2, 3, 5] {
+            check_ghosts::<2>(None, 1500, 0.06, ranks);
+        }
+    }
+
+    #[test]
+    fn ghosts_are_the_non_owned_particles_of_the_owned_lists_2d_periodic() {
+        let domain = Domain {
+            min: [0.0, 0.0],
+            max: [1.0, 1.0],
+            periodic: [false, true],
+        };
+        for ranks in [2, 4] {
+            check_ghosts::<2>(Some(domain.clone()), 1500, 0.06, ranks);
+        }
+    }
+
+    #[test]
+    fn ghosts_are_the_non_owned_particles_of_the_owned_lists_3d_periodic() {
+        let domain = Domain {
+            min: [0.0, 0.0, 0.0],
+            max: [1.0, 1.0, 1.0],
+            periodic: [false, true, false],
+        };
+        for ranks in [2, 3] {
+            check_ghosts::<3>(Some(domain.clone()), 2500, 0.15, ranks);
+        }
+        check_ghosts::<3>(None, 2500, 0.15, 4);
+    }
+}

@@ -1,0 +1,65 @@
+//! Whether this process was started as one of several MPI ranks, read from the launcher's
+//! environment (docs/parallel.md "Launching"). `mph run` refuses such a start until the
+//! distributed time step exists: N ranks would each run the whole case and write the same
+//! output directory. Read from the environment rather than from MPI, so that the default
+//! build (no MPI library) refuses too, and no MPI is initialised for a one-process run.
+
+/// The variables the common launchers set to the number of ranks: Open MPI's `mpirun`, the
+/// PMI launchers (MPICH/Hydra, Intel MPI, Slurm's `srun --mpi=pmi2`) and PMIx ones.
+const SIZE_VARIABLES: [&str; 3] = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE"];
+
+/// The number of ranks the launcher started, if it says so and it is more than one:
+/// (variable, value).
+pub fn multi_rank_launch() -> Option<(&'static str, usize)> {
+    multi_rank_launch_in(|k| std::env::var(k).ok())
+}
+
+/// [`multi_rank_launch`] over any environment (for the tests).
+pub fn multi_rank_launch_in(var: impl Fn(&str) -> Option<String>) -> Option<(&'static str, usize)> {
+    SIZE_VARIABLES.iter().find_map(|&k| {
+        let n: usize = var(k)?.trim().parse().ok()?;
+        (n > 1).then_some((k, n))
+    })
+}
+
+/// The message `mph run` gives when started as several ranks.
+pub fn refusal(variable: &str, ranks: usize) -> String {
+    format!(
+        "started as one of {ranks} MPI ranks ({variable} = {ranks}), but the distributed time \
+         step does not exist yet: `mph run` runs on one process (use --threads for the cores \
+         of one machine); `mph partition CASE --ranks {ranks}` shows how the case would be \
+         decomposed (docs/parallel.md)"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn several_ranks_are_detected_from_any_launcher_and_one_is_not() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| {
+                pairs
+                    .iter()
+                    .find(|(n, _)| *n == k)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        assert_eq!(multi_rank_launch_in(env(&[])), None);
+        assert_eq!(
+            multi_rank_launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "1")])),
+            None
+        );
+        assert_eq!(
+            multi_rank_launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "4")])),
+            Some(("OMPI_COMM_WORLD_SIZE", 4))
+        );
+        assert_eq!(
+            multi_rank_launch_in(env(&[("PMI_SIZE", "2")])),
+            Some(("PMI_SIZE", 2))
+        );
+        assert_eq!(multi_rank_launch_in(env(&[("PMIX_SIZE", "junk")])), None);
+        assert!(refusal("PMI_SIZE", 3).contains("3 MPI ranks"));
+    }
+}
