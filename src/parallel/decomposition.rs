@@ -38,17 +38,20 @@ pub struct WorkWeights {
 }
 
 /// Units of work of a fluid particle: a wall particle's weight is a fraction of it in
-/// 1/64ths.
-pub const FLUID_UNITS: u64 = 64;
+/// thousandths.
+pub const FLUID_UNITS: u64 = 1000;
 
-/// A wall particle's work relative to a fluid particle's (docs/parallel.md "Weights"): the
-/// 3D cases' per-phase costs put a wall particle at about 1/23 of a fluid particle-step
-/// (it has a neighbour list within h_p and its pair kernels, but no row of A and no part in
-/// the solve); 1/16 rounds that up for the memory it takes and the halo it adds.
-pub const DEFAULT_WALL_WEIGHT: f64 = 1.0 / 16.0;
+/// A wall particle's work relative to a fluid particle's (docs/parallel.md "Weights"),
+/// measured: the 3D dam break with 0.01 m walls (22,560 more wall particles for the same
+/// 8,000 fluid ones) costs 41–44 µs more CPU per fluid particle-step than the shipped one
+/// (`mph bench … --threads-list 1 --end-time 0.005`, two rounds), 15 µs per wall
+/// particle-step against 300–310 for a fluid one: a wall has a neighbour list within h_p and
+/// its pair kernels, but no row of A and no part in the solve.
+pub const DEFAULT_WALL_WEIGHT: f64 = 0.05;
 
 impl WorkWeights {
-    /// A fluid particle [`FLUID_UNITS`], a wall particle `wall` of that (0 ≤ wall ≤ 1).
+    /// A fluid particle [`FLUID_UNITS`], a wall particle `wall` of that (0 ≤ wall ≤ 1,
+    /// rounded to a thousandth).
     pub fn with_wall_weight(wall: f64) -> Result<Self, String> {
         if !(0.0..=1.0).contains(&wall) {
             return Err(format!(
