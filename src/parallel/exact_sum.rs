@@ -10,8 +10,8 @@
 //! the exact sum rounded to the nearest double, is the same for any split of the values over
 //! ranks, threads or chunks.
 //!
-//! Cost: a few integer operations per value instead of one addition; ~2 ns per element,
-//! next to the ~400 ns per row of the fine product it would sit beside in a distributed CG.
+//! Cost: a few integer operations per value instead of one addition, beside the ~400 ns per
+//! row of the fine product a distributed CG does per iteration.
 
 use rayon::prelude::*;
 
