@@ -618,3 +618,86 @@ fn viscoplastic_channels_converge_to_the_analytic_profiles() {
         "a Newtonian fluid passes the Bingham check: {umax} vs {reference}"
     );
 }
+
+// --- validation: the slump's final-surface measurement ---------------------------------------
+
+/// A particle layer built on a rest profile `h(x)` against a wall at x = 0: columns at
+/// (k + ½) l, each filled from the floor with as many particles as round(h/l), every particle
+/// shifted by a deterministic ±0.2 l in x and y (a disordered surface, not a lattice).
+fn layer_on(h: impl Fn(f64) -> f64, l: f64, columns: usize) -> Vec<(f64, f64)> {
+    let mut points = Vec::new();
+    let mut seed = 12345u64;
+    let mut jitter = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        0.4 * l * (((seed >> 11) as f64) / ((1u64 << 53) as f64) - 0.5)
+    };
+    for k in 0..columns {
+        let x = (k as f64 + 0.5) * l;
+        let n = (h(x) / l).round() as usize;
+        for j in 0..n {
+            let y = (j as f64 + 0.5) * l;
+            points.push((x + jitter(), y + jitter()));
+        }
+    }
+    points
+}
+
+// The slump's surface measurement recovers the law from a layer built on it: the front to
+// within l, the surface within 0.6 l RMS over h ≥ 3 l, and a = τ_y/(ρg) of the least-squares
+// fit of h² to within 6 %. A layer built on a law with 1.5 a (a heap held by a 50 % stronger
+// yield stress) is 1.5 a by the fit and far from the law with a; a wedge of the same volume
+// and front (a friction-held heap) is far from it too.
+#[test]
+fn slump_profile_measurement_recovers_the_shallow_layer_law() {
+    use mph::validation::viscoplastic::{measure_slump_profile, slump_law};
+    let (l, a, front): (f64, f64, f64) = (5.0e-3, 5.0e-3, 0.3);
+    let columns = (front / l).round() as usize;
+    let on_law = layer_on(|x| slump_law(x, front, a), l, columns);
+    let p = measure_slump_profile(&on_law, l, a);
+    println!(
+        "front {:.4} (law {front}), error {:.4}, rms {:.3} l, fitted a {:.5}, x_f {:.4}, compared {:?} ({})",
+        p.front, p.error, p.rms_in_l, p.fitted_a, p.fitted_front, p.compared, p.compared_count
+    );
+    assert!((p.front - front).abs() < l, "front {}", p.front);
+    assert!(p.rms_in_l < 0.6, "rms {} l", p.rms_in_l);
+    assert!(p.error < 0.05, "error {}", p.error);
+    assert!(
+        (p.fitted_a / a - 1.0).abs() < 0.06,
+        "fitted a {}",
+        p.fitted_a
+    );
+    assert!(
+        (p.fitted_front - front).abs() < 2.0 * l,
+        "fitted x_f {}",
+        p.fitted_front
+    );
+    // The compared part: from 4 l off the wall to where h falls below 3 l (the surface reads
+    // up to ~0.8 l high there, where dh/dx = a/h = 1/3: up to 2.4 l further out).
+    let h_min_x = front - (3.0 * l) * (3.0 * l) / (2.0 * a);
+    assert!((p.compared.0 - 4.5 * l).abs() < 1e-9, "{:?}", p.compared);
+    assert!((p.compared.1 - h_min_x).abs() < 3.0 * l, "{:?}", p.compared);
+
+    let stronger = layer_on(|x| slump_law(x, front, 1.5 * a), l, columns);
+    let q = measure_slump_profile(&stronger, l, a);
+    assert!(
+        (q.fitted_a / (1.5 * a) - 1.0).abs() < 0.06,
+        "fitted a {}",
+        q.fitted_a
+    );
+    // Above the 1.5 l bound of `mph validate --case bingham-slump`.
+    assert!(
+        q.rms_in_l > 1.5 && q.error > 0.15,
+        "{} l, {}",
+        q.rms_in_l,
+        q.error
+    );
+
+    // A wedge with the law's volume (2/3) h_max x_f over the same run-out.
+    let h_max = slump_law(0.0, front, a);
+    let wedge = layer_on(|x| (4.0 / 3.0) * h_max * (1.0 - x / front), l, columns);
+    let w = measure_slump_profile(&wedge, l, a);
+    println!("1.5 a: {:.2} l; wedge: {:.2} l", q.rms_in_l, w.rms_in_l);
+    assert!(w.rms_in_l > 1.5, "a wedge passes: {} l", w.rms_in_l);
+}

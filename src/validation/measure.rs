@@ -87,6 +87,44 @@ pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
     sxy / sxx
 }
 
+/// Free-surface height of a layer on a floor at y = 0, sampled every l from a wall at x = 0:
+/// at x_k = (k + ½) l, the top edge (y + l/2) of the highest of `points` (x, y) with
+/// |x − x_k| ≤ l. The window is two spacings wide so that a disordered surface, whose top
+/// particles are about l apart, always has one in it; on a sloping surface this reads high by
+/// at most |dh/dx| l. Samples run from the wall to the last one with a particle in its
+/// window.
+pub fn surface_heights(points: &[(f64, f64)], l: f64) -> Vec<(f64, f64)> {
+    let right = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    if !right.is_finite() {
+        return Vec::new();
+    }
+    let count = ((right + l) / l).floor().max(0.0) as usize;
+    let mut top = vec![f64::NEG_INFINITY; count];
+    for &(x, y) in points {
+        // Windows k with |x − (k + ½) l| ≤ l: k from ⌈x/l − 3/2⌉ to ⌊x/l + 1/2⌋.
+        let lo = (x / l - 1.5).ceil().max(0.0) as usize;
+        let hi = ((x / l + 0.5).floor().max(0.0) as usize).min(count.saturating_sub(1));
+        for t in top.iter_mut().take(hi + 1).skip(lo) {
+            *t = t.max(y + 0.5 * l);
+        }
+    }
+    top.iter()
+        .enumerate()
+        .take_while(|(_, h)| h.is_finite())
+        .map(|(k, &h)| ((k as f64 + 0.5) * l, h))
+        .collect()
+}
+
+/// Least-squares straight line y = c₀ + c₁ x through `points`: (c₀, c₁).
+pub fn linear_fit(points: &[(f64, f64)]) -> (f64, f64) {
+    let slope = linear_slope(points);
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    (my - slope * mx, slope)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

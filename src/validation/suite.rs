@@ -102,7 +102,8 @@ mod tests {
                 "capillary",
                 "sessile",
                 "bingham-poiseuille",
-                "power-law-poiseuille"
+                "power-law-poiseuille",
+                "bingham-slump"
             ]
         );
     }
@@ -118,7 +119,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 12);
+        assert_eq!(names.len(), 13);
         assert_eq!(names[0], "drum");
     }
 }

@@ -2,12 +2,15 @@
 //! `power_law_poiseuille_2d.toml`): the channel of [`super::channel`] with a Bingham or a
 //! power-law fluid, run to its steady state and compared with the analytic profiles. The
 //! channel geometry (walls y = 0, y = H, periodic x, body force g_x) is the Newtonian one.
+//! And the slump (`cases/validation/bingham_slump_2d.toml`): a Bingham column against a
+//! wall that collapses and stops, its final surface against the shallow-layer law.
 
 use super::analytic::lattice_viscosity_factor;
 use super::channel::{channel_at, CHANNEL_HEIGHT};
-use super::measure::{l2_relative, layer_profile};
-use crate::case::ViscositySpec;
+use super::measure::{l2_relative, layer_profile, linear_fit, surface_heights};
+use crate::case::{parse_case, ViscositySpec};
 use crate::error::MphError;
+use crate::setup::build_simulation;
 
 pub const BINGHAM_FILE: &str = "cases/validation/bingham_poiseuille_2d.toml";
 pub const BINGHAM_CASE: &str = include_str!("../../cases/validation/bingham_poiseuille_2d.toml");
@@ -178,6 +181,222 @@ pub fn run_viscoplastic(
         mean_iterations: iterations as f64 / total as f64,
         max_iterations,
         viscosity_ratio: hi / lo,
+    })
+}
+
+pub const SLUMP_FILE: &str = "cases/validation/bingham_slump_2d.toml";
+pub const SLUMP_CASE: &str = include_str!("../../cases/validation/bingham_slump_2d.toml");
+
+/// The shallow-layer rest profile of a Bingham layer against a wall at x = 0, with a =
+/// τ_y/(ρg): the basal stress ρ g h |dh/dx| equals τ_y everywhere, so h² = 2a(x_f − x); zero
+/// beyond the front x_f.
+pub fn slump_law(x: f64, front: f64, a: f64) -> f64 {
+    (2.0 * a * (front - x)).max(0.0).sqrt()
+}
+
+/// The final surface of a slump against [`slump_law`].
+#[derive(Debug, Clone)]
+pub struct SlumpProfile {
+    /// (x, measured h, law h with the measured front and the imposed a) per surface sample
+    /// ([`surface_heights`]), from the wall to the front.
+    pub samples: Vec<(f64, f64, f64)>,
+    /// The front: the largest x of a fluid particle plus l/2, where the layer thins below
+    /// one particle (m).
+    pub front: f64,
+    /// The compared part: samples at least [`SLUMP_WALL_GAP`] l from the wall with
+    /// h ≥ [`SLUMP_MIN_HEIGHT`] l, as (first x, last x).
+    pub compared: (f64, f64),
+    /// Their number.
+    pub compared_count: usize,
+    /// ‖h − h_law‖₂ / ‖h_law‖₂ over the compared part.
+    pub error: f64,
+    /// The RMS of h − h_law there, in l.
+    pub rms_in_l: f64,
+    /// a = τ_y/(ρg) (m) and x_f (m) of the least-squares line h² = 2a(x_f − x) through the
+    /// compared part (both free).
+    pub fitted_a: f64,
+    pub fitted_front: f64,
+}
+
+/// Samples closer to the wall than this (in l) are not compared: particles within the
+/// viscous reach h_v = 3.5 l of the rigid wall stick to it (its viscosity is the plug's).
+pub const SLUMP_WALL_GAP: f64 = 4.0;
+/// Only samples at least this high (in l) are compared: thinner, the layer is a few
+/// particles and its surface a staircase of l.
+pub const SLUMP_MIN_HEIGHT: f64 = 3.0;
+
+/// Measures the surface of the fluid `points` (x, y) of spacing `l` on a floor at y = 0
+/// against [`slump_law`] with `a` = τ_y/(ρg).
+pub fn measure_slump_profile(points: &[(f64, f64)], l: f64, a: f64) -> SlumpProfile {
+    let front = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) + 0.5 * l;
+    let samples: Vec<(f64, f64, f64)> = surface_heights(points, l)
+        .into_iter()
+        .map(|(x, h)| (x, h, slump_law(x, front, a)))
+        .collect();
+    let compared: Vec<(f64, f64, f64)> = samples
+        .iter()
+        .filter(|s| s.0 >= SLUMP_WALL_GAP * l && s.1 >= SLUMP_MIN_HEIGHT * l)
+        .copied()
+        .collect();
+    let error = l2_relative(compared.iter().map(|s| (s.1, s.2)));
+    let n = compared.len() as f64;
+    let rms_in_l = (compared.iter().map(|s| (s.1 - s.2).powi(2)).sum::<f64>() / n).sqrt() / l;
+    // h² = 2a x_f − 2a x: intercept c₀ = 2a x_f, slope c₁ = −2a.
+    let squares: Vec<(f64, f64)> = compared.iter().map(|s| (s.0, s.1 * s.1)).collect();
+    let (c0, c1) = linear_fit(&squares);
+    let first = compared.first().map_or(f64::NAN, |s| s.0);
+    let last = compared.last().map_or(f64::NAN, |s| s.0);
+    SlumpProfile {
+        samples,
+        front,
+        compared: (first, last),
+        compared_count: compared.len(),
+        error,
+        rms_in_l,
+        fitted_a: -0.5 * c1,
+        fitted_front: -c0 / c1,
+    }
+}
+
+/// The slump is taken to have stopped once its kinetic energy has fallen below this fraction
+/// of its peak (speeds ~1e-3 of the peak): at 1e-3 (3 % of the peak speed) the front still
+/// moved by 2 l.
+pub const SLUMP_STOP_DECAY: f64 = 1e-6;
+
+#[derive(Debug, Clone)]
+pub struct SlumpResult {
+    pub spacing: f64,
+    pub fluid_particles: usize,
+    pub yield_stress: f64,
+    /// a = τ_y/(ρg) (m).
+    pub a: f64,
+    /// K + m τ_y (Pa·s), the viscosity of the regularised plug.
+    pub plug_viscosity: f64,
+    /// Peak kinetic energy (J/m) and max speed over the run (m/s).
+    pub peak_kinetic: f64,
+    pub peak_speed: f64,
+    /// When the kinetic energy first fell below [`SLUMP_STOP_DECAY`] of its peak (s; NaN if
+    /// it never did), and the front then (m).
+    pub stop_time: f64,
+    pub stop_front: f64,
+    /// The interval run after the stop (s), the front's displacement over it (m) and the
+    /// largest max speed in it (m/s).
+    pub after: f64,
+    pub after_front_shift: f64,
+    pub after_max_speed: f64,
+    /// The largest height of the final surface (m): the tallest material, the particles the
+    /// wall holds included.
+    pub final_height: f64,
+    /// The same from [`SLUMP_WALL_GAP`] l off the wall on: the layer's own height (m).
+    pub layer_height: f64,
+    pub profile: SlumpProfile,
+    /// Mean CG iterations per step, and the largest.
+    pub mean_iterations: f64,
+    pub max_iterations: usize,
+    /// Largest μ_max/μ_min among the fluid over the steps.
+    pub viscosity_ratio: f64,
+    /// (t, kinetic energy, max speed, front) every 0.1 s.
+    pub history: Vec<(f64, f64, f64, f64)>,
+}
+
+/// Runs the slump at spacing `l` until it has stopped and then for `after` seconds more (or to
+/// the case's end time, whichever is first), and measures its final surface.
+pub fn run_slump(l: f64, after: f64, overrides: &[String]) -> Result<SlumpResult, MphError> {
+    let mut all = vec![format!("spacing={l:e}")];
+    all.extend_from_slice(overrides);
+    let case = parse_case(SLUMP_CASE, SLUMP_FILE, &all)?;
+    let mut sim = build_simulation::<2>(&case, SLUMP_FILE)?;
+    let mat = &case.materials[0];
+    let Some(ViscositySpec::HerschelBulkley {
+        consistency: k,
+        yield_stress: tau_y,
+        regularisation: m,
+        ..
+    }) = mat.viscosity.clone()
+    else {
+        unreachable!("the slump case has a viscosity table")
+    };
+    let rho_g = mat.density * case.gravity[1].abs();
+    let a = tau_y / rho_g;
+    let dt = case.time_step;
+    let total = (case.end_time / dt).round() as usize;
+    let every = ((0.1 / dt).round() as usize).max(1);
+    let (mut iterations, mut max_iterations, mut steps) = (0usize, 0usize, 0usize);
+    let (mut peak_kinetic, mut peak_speed, mut ratio) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut stop_time, mut stop_front) = (f64::NAN, f64::NAN);
+    let (mut last_time, mut last_front, mut after_speed) = (0.0, f64::NAN, 0.0f64);
+    let mut history = Vec::new();
+    while sim.step < total {
+        let report = sim.step()?;
+        steps += 1;
+        iterations += report.solve.iterations;
+        max_iterations = max_iterations.max(report.solve.iterations);
+        let p = &sim.particles;
+        let (lo, hi) = (0..p.len())
+            .filter(|&i| p.kind[i].is_unknown())
+            .fold((f64::MAX, 0.0f64), |(a, b), i| {
+                (a.min(p.viscosity[i]), b.max(p.viscosity[i]))
+            });
+        ratio = ratio.max(hi / lo);
+        let kinetic = report.energies.kinetic;
+        peak_kinetic = peak_kinetic.max(kinetic);
+        peak_speed = peak_speed.max(report.max_speed);
+        if sim.step % every == 0 {
+            history.push((report.time, kinetic, report.max_speed, report.front_x));
+        }
+        (last_time, last_front) = (report.time, report.front_x);
+        if stop_time.is_nan() {
+            if kinetic < SLUMP_STOP_DECAY * peak_kinetic {
+                (stop_time, stop_front) = (report.time, report.front_x);
+            }
+        } else {
+            after_speed = after_speed.max(report.max_speed);
+            if report.time >= stop_time + after - 0.5 * dt {
+                break;
+            }
+        }
+    }
+    let p = &sim.particles;
+    let points: Vec<(f64, f64)> = (0..p.len())
+        .filter(|&i| p.kind[i].is_unknown())
+        .map(|i| (p.x[i][0], p.x[i][1]))
+        .collect();
+    let profile = measure_slump_profile(&points, l, a);
+    let final_height = profile.samples.iter().map(|s| s.1).fold(0.0, f64::max);
+    let layer_height = profile
+        .samples
+        .iter()
+        .filter(|s| s.0 >= SLUMP_WALL_GAP * l)
+        .map(|s| s.1)
+        .fold(0.0, f64::max);
+    Ok(SlumpResult {
+        spacing: l,
+        fluid_particles: points.len(),
+        yield_stress: tau_y,
+        a,
+        plug_viscosity: k + m * tau_y,
+        peak_kinetic,
+        peak_speed,
+        stop_time,
+        stop_front,
+        after: if stop_time.is_nan() {
+            0.0
+        } else {
+            last_time - stop_time
+        },
+        after_front_shift: last_front - stop_front,
+        after_max_speed: if stop_time.is_nan() {
+            f64::NAN
+        } else {
+            after_speed
+        },
+        final_height,
+        layer_height,
+        profile,
+        mean_iterations: iterations as f64 / steps.max(1) as f64,
+        max_iterations,
+        viscosity_ratio: ratio,
+        history,
     })
 }
 

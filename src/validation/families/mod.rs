@@ -49,5 +49,6 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(sessile::Sessile),
         Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::Bingham)),
         Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::PowerLaw)),
+        Box::new(viscoplastic::BinghamSlump),
     ]
 }

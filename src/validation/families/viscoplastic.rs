@@ -11,7 +11,8 @@ use crate::validation::measure::observed_orders;
 use crate::validation::output::{plot, write_csv};
 use crate::validation::table::{at_most_pct, pct, row, Row};
 use crate::validation::viscoplastic::{
-    run_viscoplastic, ViscoplasticFlow, ViscoplasticResult, WALL_SLIP,
+    run_slump, run_viscoplastic, slump_law, SlumpResult, ViscoplasticFlow, ViscoplasticResult,
+    SLUMP_MIN_HEIGHT, SLUMP_STOP_DECAY, SLUMP_WALL_GAP, WALL_SLIP,
 };
 use std::path::Path;
 
@@ -213,6 +214,228 @@ impl ValidationFamily for Viscoplastic {
             &format!("{case}: steady profile"),
             "u_x (m/s)",
             "y (m)",
+            &series,
+        )?;
+        Ok(rows)
+    }
+}
+
+/// Resolutions of `bingham-slump` (m): the law's h_max ≈ 11, 22 particles high (the first
+/// with `--quick`).
+const SLUMP_SPACINGS: [f64; 2] = [5.0e-3, 2.5e-3];
+/// How long the slump runs on after it has stopped (s).
+const SLUMP_AFTER: f64 = 5.0;
+/// Bound on the RMS distance of the final surface from the law, in l: the surface is a
+/// staircase of particles (±l/2), its two-spacing window reads high by |dh/dx| l ≤ a/(3l) · l
+/// (≈ 0.3 l here) where h ≥ 3 l, and the front is known to ±l/2, which moves h by a l/(2h) ≤
+/// 0.2 l: about 1 l together, with a margin of half of it.
+const SLUMP_RMS_LIMIT: f64 = 1.5;
+
+/// `bingham-slump`: a 2D Bingham column that slumps and stops in a shallow state; its final
+/// surface against h = √(2τ_y(x_f − x)/(ρg)) with the measured front, the τ_y of a
+/// least-squares fit of h², whether it stays stopped, and what the solver met. Writes
+/// `bingham_slump_profiles.csv`, `bingham_slump_history.csv` and `bingham_slump_final.png`.
+pub struct BinghamSlump;
+
+impl ValidationFamily for BinghamSlump {
+    fn name(&self) -> &'static str {
+        "bingham-slump"
+    }
+
+    fn run(&self, quick: bool, out: &Path) -> Result<Vec<Row>, MphError> {
+        let command = &self.command(quick);
+        let spacings: &[f64] = if quick {
+            &SLUMP_SPACINGS[..1]
+        } else {
+            &SLUMP_SPACINGS
+        };
+        let results: Vec<SlumpResult> = spacings
+            .iter()
+            .map(|&l| run_slump(l, SLUMP_AFTER, &[]))
+            .collect::<Result<_, _>>()?;
+        let first = &results[0];
+        let case = format!(
+            "Bingham slump 2D (τ_y = {} Pa, a = τ_y/ρg = {} mm, K + mτ_y = {:.0e} Pa·s)",
+            first.yield_stress,
+            first.a * 1e3,
+            first.plug_viscosity
+        );
+        let case = case.as_str();
+        let mut rows = Vec::new();
+        for r in &results {
+            let l = r.spacing;
+            let p = &r.profile;
+            let res = format!(
+                "l = {:.2e} ({} fluid), layer h_max = {:.0} l",
+                l,
+                r.fluid_particles,
+                r.layer_height / l
+            );
+            let part = format!(
+                "x = {:.0}–{:.0} l ({} samples, h ≥ {SLUMP_MIN_HEIGHT} l, ≥ {SLUMP_WALL_GAP} l from the wall)",
+                p.compared.0 / l,
+                p.compared.1 / l,
+                p.compared_count
+            );
+            rows.push(row(
+                case,
+                format!("is it shallow? final h_max / x_f (from {SLUMP_WALL_GAP} l off the wall)"),
+                "≲ 0.2–0.3",
+                format!("{:.3}", r.layer_height / p.front),
+                "—",
+                res.clone(),
+                command,
+            ));
+            rows.push(
+                row(
+                    case,
+                    format!("final surface h(x), L2 rel. over {part}; RMS of h − law in l"),
+                    format!("√(2a(x_f − x)), x_f = {:.1} l measured", p.front / l),
+                    format!("{}; {:.2} l", pct(p.error), p.rms_in_l),
+                    format!("{:.2} l", p.rms_in_l),
+                    res.clone(),
+                    command,
+                )
+                .at_most(
+                    &[p.rms_in_l],
+                    SLUMP_RMS_LIMIT,
+                    format!("RMS ≤ {SLUMP_RMS_LIMIT} l"),
+                ),
+            );
+            rows.push(row(
+                case,
+                "τ_y implied by the least-squares line h² = 2a(x_f − x) (a, x_f free); its x_f",
+                format!("τ_y = {} Pa; x_f measured", r.yield_stress),
+                format!(
+                    "{:.1} Pa; x_f = {:.1} l",
+                    p.fitted_a * r.yield_stress / r.a,
+                    p.fitted_front / l
+                ),
+                pct(p.fitted_a / r.a - 1.0),
+                res.clone(),
+                command,
+            ));
+            // The regularised plug is a fluid of viscosity K + mτ_y: driven by at most the
+            // hydrostatic head ρ g h over h it creeps at u_c ~ ρ g h² / (K + mτ_y), with h the
+            // tallest material (the film the wall holds included: it drains fastest).
+            let rho_g = r.yield_stress / r.a;
+            let creep = rho_g * r.final_height * r.final_height / r.plug_viscosity;
+            let shift_limit = 1.0 + creep * r.after / l;
+            // A run that never stopped, or ended before the interval was over, checked nothing.
+            let shift_in_l = if r.after >= 0.99 * SLUMP_AFTER {
+                r.after_front_shift / l
+            } else {
+                f64::NAN
+            };
+            rows.push(
+                row(
+                    case,
+                    format!(
+                        "stopped stays stopped: front shift over {:.1} s after the stop (KE < {SLUMP_STOP_DECAY:.0e} of its peak at t = {:.2} s), in l",
+                        r.after, r.stop_time
+                    ),
+                    "0 (creep u_c T)",
+                    format!("{shift_in_l:.2} l"),
+                    format!("{shift_in_l:.2} l"),
+                    res.clone(),
+                    command,
+                )
+                .at_most(
+                    &[shift_in_l.abs()],
+                    shift_limit,
+                    format!("|·| ≤ 1 l + u_c T = {shift_limit:.2} l"),
+                ),
+            );
+            rows.push(
+                row(
+                    case,
+                    "max speed after the stop (the plug creeps: it is a fluid of viscosity K + mτ_y)",
+                    format!("u_c = ρgh_top²/(K + mτ_y) = {creep:.1e} m/s, h_top = {:.0} l", r.final_height / l),
+                    format!("{:.1e} m/s (peak {:.2} m/s)", r.after_max_speed, r.peak_speed),
+                    format!("{:.2} u_c", r.after_max_speed / creep),
+                    res.clone(),
+                    command,
+                )
+                .at_most(&[r.after_max_speed / creep], 1.0, "≤ u_c"),
+            );
+            rows.push(row(
+                case,
+                "CG iterations per step: mean (max); largest μ_max/μ_min of the fluid",
+                "—",
+                format!(
+                    "{:.1} ({}); {:.1e}",
+                    r.mean_iterations, r.max_iterations, r.viscosity_ratio
+                ),
+                "—",
+                res,
+                command,
+            ));
+        }
+        if results.len() > 1 {
+            let h: Vec<f64> = results.iter().map(|r| r.spacing).collect();
+            let errs: Vec<f64> = results.iter().map(|r| r.profile.error).collect();
+            let orders = observed_orders(&h, &errs);
+            rows.push(row(
+                case,
+                "observed order of the final-surface L2 error",
+                "—",
+                orders
+                    .iter()
+                    .map(|o| format!("{o:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                "—",
+                h.iter()
+                    .map(|l| format!("{l:.2e}"))
+                    .collect::<Vec<_>>()
+                    .join(" → "),
+                command,
+            ));
+        }
+        let mut profile_lines = Vec::new();
+        let mut history_lines = Vec::new();
+        let mut series = Vec::new();
+        for r in &results {
+            for s in &r.profile.samples {
+                profile_lines.push(format!("{:e},{:e},{:e},{:e}", r.spacing, s.0, s.1, s.2));
+            }
+            for h in &r.history {
+                history_lines.push(format!(
+                    "{:e},{:e},{:e},{:e},{:e}",
+                    r.spacing, h.0, h.1, h.2, h.3
+                ));
+            }
+            series.push(Series::markers(
+                format!("surface, l = {:.2e} m", r.spacing),
+                r.profile.samples.iter().map(|s| (s.0, s.1)).collect(),
+            ));
+            let front = r.profile.front;
+            series.push(Series::line(
+                format!("law, x_f = {:.3} m measured", front),
+                (0..=200)
+                    .map(|k| {
+                        let x = front * k as f64 / 200.0;
+                        (x, slump_law(x, front, r.a))
+                    })
+                    .collect(),
+            ));
+        }
+        write_csv(
+            &out.join("bingham_slump_profiles.csv"),
+            "spacing,x,h,law",
+            &profile_lines,
+        )?;
+        write_csv(
+            &out.join("bingham_slump_history.csv"),
+            "spacing,time,kinetic_energy,max_speed,front_x",
+            &history_lines,
+        )?;
+        plot(
+            quick,
+            &out.join("bingham_slump_final.png"),
+            &format!("{case}: final surface"),
+            "x (m)",
+            "h (m)",
             &series,
         )?;
         Ok(rows)
