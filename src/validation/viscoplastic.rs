@@ -216,6 +216,9 @@ pub struct SlumpProfile {
     /// compared part (both free).
     pub fitted_a: f64,
     pub fitted_front: f64,
+    /// a of the same fit over the compared samples in the front half (x ≥ x_f/2), where
+    /// physics-extensions.md states the law ("near the front").
+    pub fitted_a_front_half: f64,
 }
 
 /// Samples closer to the wall than this (in l) are not compared: particles within the
@@ -244,6 +247,12 @@ pub fn measure_slump_profile(points: &[(f64, f64)], l: f64, a: f64) -> SlumpProf
     // h² = 2a x_f − 2a x: intercept c₀ = 2a x_f, slope c₁ = −2a.
     let squares: Vec<(f64, f64)> = compared.iter().map(|s| (s.0, s.1 * s.1)).collect();
     let (c0, c1) = linear_fit(&squares);
+    let front_half: Vec<(f64, f64)> = squares
+        .iter()
+        .filter(|s| s.0 >= 0.5 * front)
+        .copied()
+        .collect();
+    let fitted_a_front_half = -0.5 * linear_fit(&front_half).1;
     let first = compared.first().map_or(f64::NAN, |s| s.0);
     let last = compared.last().map_or(f64::NAN, |s| s.0);
     SlumpProfile {
@@ -255,6 +264,7 @@ pub fn measure_slump_profile(points: &[(f64, f64)], l: f64, a: f64) -> SlumpProf
         rms_in_l,
         fitted_a: -0.5 * c1,
         fitted_front: -c0 / c1,
+        fitted_a_front_half,
     }
 }
 

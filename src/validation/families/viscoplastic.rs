@@ -304,12 +304,13 @@ impl ValidationFamily for BinghamSlump {
             );
             rows.push(row(
                 case,
-                "τ_y implied by the least-squares line h² = 2a(x_f − x) (a, x_f free); its x_f",
+                "τ_y implied by the least-squares line h² = 2a(x_f − x) (a, x_f free): over the compared part; its x_f; over its front half (x ≥ x_f/2)",
                 format!("τ_y = {} Pa; x_f measured", r.yield_stress),
                 format!(
-                    "{:.1} Pa; x_f = {:.1} l",
+                    "{:.1} Pa; x_f = {:.1} l; {:.1} Pa",
                     p.fitted_a * r.yield_stress / r.a,
-                    p.fitted_front / l
+                    p.fitted_front / l,
+                    p.fitted_a_front_half * r.yield_stress / r.a
                 ),
                 pct(p.fitted_a / r.a - 1.0),
                 res.clone(),
