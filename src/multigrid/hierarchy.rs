@@ -431,10 +431,12 @@ impl<const D: usize> Multigrid<D> {
         transpose_into(&level.p, &mut level.pt);
         let params = &self.params;
         level.smoother = match &level.smoother {
-            LevelSmoother::Patch(_) => LevelSmoother::Patch(PatchSmoother::new(
+            // The patches are refactored; ω is the build's (its power iteration cost more
+            // than the factors, and it moves by < 1 % over a kept hierarchy's steps).
+            LevelSmoother::Patch(built) => LevelSmoother::Patch(PatchSmoother::new(
                 a,
                 cells,
-                params.patch_damping,
+                params.patch_damping.or(Some(built.omega)),
                 params.spectral_iterations,
             )?),
             LevelSmoother::Point(_) => {

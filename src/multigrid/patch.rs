@@ -2,23 +2,32 @@
 //!
 //! A patch is the set of fluid particles in the 2^d background cells around one cell vertex
 //! (~50 particles, ~100 unknowns in 2D). Each patch's block of A is factored once per step
-//! (dense Cholesky, patches in parallel); one smoothing step is
-//! x ← x + ω Σ_p R_pᵀ A_p⁻¹ R_p (b − A x), which is symmetric. It removes the locally
-//! divergence-free error that point smoothers leave (docs/solver.md): the grad-div term's
-//! near-kernel is resolved exactly inside each patch.
+//! (dense Cholesky in f64, patches in parallel) and its factor stored in single precision,
+//! packed by rows ([`PackedCholesky`]): the solves stream half the bytes and run in AVX2 where
+//! the CPU has it. One smoothing step is x ← x + ω Σ_p R_pᵀ (L̂_p L̂_pᵀ)⁻¹ R_p (b − A x), with
+//! L̂_p the rounded factor: symmetric positive definite as with exact factors, so the cycle
+//! stays SPD. It removes the locally divergence-free error that point smoothers leave
+//! (docs/solver.md): the grad-div term's near-kernel is resolved inside each patch.
 
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
+use crate::linalg::dense::{
+    packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
+};
 use crate::linalg::{ops, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
-#[derive(Debug, Clone, Default)]
+/// A patch's factor: single-precision entries (the solve streams half the bytes of f64, and
+/// it is most of a cycle's time), f64 arithmetic.
+pub type PatchFactor = PackedCholesky<f32>;
+
+#[derive(Debug, Clone)]
 pub struct PatchSmoother {
     /// Rows (block rows) of each patch, sorted: `rows[start[p]..start[p + 1]]`.
     start: Vec<usize>,
     rows: Vec<u32>,
-    factors: Vec<Cholesky>,
+    factors: Vec<PatchFactor>,
+    kernel: TriangularKernel,
     /// For each block row, the positions in the patch-local vector (`rows` index) where its
     /// patch solutions are found: `row_slots[row_start[i]..row_start[i + 1]]`.
     row_start: Vec<usize>,
@@ -39,8 +48,19 @@ impl PatchSmoother {
         self.factors.len()
     }
 
+    /// The triangular-solve kernel (the fastest available is chosen at the build; the
+    /// portable one is there for CPUs without AVX2 and to check the other against).
+    pub fn set_kernel(&mut self, kernel: TriangularKernel) {
+        assert!(
+            kernel.is_available(),
+            "{kernel:?} is not available on this CPU"
+        );
+        self.kernel = kernel;
+    }
+
     /// Builds and factors the patches of `a`, whose row i lies in cell `cells[i]`.
-    /// `damping` None: ω from a power-iteration estimate of λ_max(M⁻¹A) (ω = 1/λ_max).
+    /// `damping` None: ω from a power-iteration estimate of λ_max(M⁻¹A) (ω = 1/λ_max); a kept
+    /// hierarchy's refresh passes the ω of its build.
     pub fn new<const D: usize>(
         a: &BlockCsr<D>,
         cells: &[[u32; D]],
@@ -94,25 +114,30 @@ impl PatchSmoother {
         }
 
         let n_patches = start.len() - 1;
-        let factors: Vec<Result<Cholesky, NotPositiveDefinite>> = (0..n_patches)
+        let factors: Vec<Result<PatchFactor, NotPositiveDefinite>> = (0..n_patches)
             .into_par_iter()
             .map(|p| {
                 let pr = &rows[start[p]..start[p + 1]];
                 let n = pr.len() * D;
-                let mut m = vec![0.0; n * n];
+                // The lower triangle of A_p, packed by rows: block (li, lj) with lj ≤ li.
+                let mut m = vec![0.0; packed_row_start(n)];
                 for (li, &i) in pr.iter().enumerate() {
                     let i = i as usize;
                     for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-                        if let Ok(lj) = pr.binary_search(&a.col[k]) {
+                        if let Ok(lj) = pr[..=li].binary_search(&a.col[k]) {
                             for r in 0..D {
+                                let row = li * D + r;
                                 for c in 0..D {
-                                    m[(li * D + r) * n + lj * D + c] = a.val[k][r][c];
+                                    let col = lj * D + c;
+                                    if col <= row {
+                                        m[packed_row_start(row) + col] = a.val[k][r][c];
+                                    }
                                 }
                             }
                         }
                     }
                 }
-                Cholesky::factor(m, n)
+                PatchFactor::factor(&mut m, n)
             })
             .collect();
         let factors = factors.into_iter().collect::<Result<Vec<_>, _>>()?;
@@ -137,6 +162,7 @@ impl PatchSmoother {
             start,
             rows,
             factors,
+            kernel: TriangularKernel::best(),
             row_start,
             row_slots,
             omega: 1.0,
@@ -154,6 +180,7 @@ impl PatchSmoother {
         let start = &self.start;
         let rows = &self.rows;
         let factors = &self.factors;
+        let kernel = self.kernel;
         // Each patch writes its own part of the local vector; the parts are handed out by
         // recursive halving (no per-application allocation of slice handles).
         let solve_patch = |p: usize, loc: &mut [f64]| {
@@ -161,7 +188,7 @@ impl PatchSmoother {
                 let i = i as usize;
                 loc[li * D..li * D + D].copy_from_slice(&r[i * D..i * D + D]);
             }
-            factors[p].solve_in_place(loc);
+            factors[p].solve_in_place(kernel, loc);
         };
         split_patches(
             0,
@@ -269,7 +296,7 @@ impl PatchSmoother {
     /// Heap bytes of the patch lists and their dense factors.
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        let factors: usize = self.factors.iter().map(Cholesky::heap_bytes).sum();
+        let factors: usize = self.factors.iter().map(PatchFactor::heap_bytes).sum();
         b(&self.start)
             + b(&self.rows)
             + b(&self.factors)
