@@ -174,6 +174,15 @@ fn strict_row_start(i: usize) -> usize {
     i * i.saturating_sub(1) / 2
 }
 
+/// 1/l_ii from the pivot d = a_ii − Σ_k l_ik², or why the matrix is not positive definite.
+fn inverse_pivot(i: usize, d: f64) -> Result<f64, NotPositiveDefinite> {
+    if d > 0.0 && d.is_finite() {
+        Ok(1.0 / d.sqrt())
+    } else {
+        Err(NotPositiveDefinite { index: i, pivot: d })
+    }
+}
+
 /// Start of row i of a packed lower triangle with its diagonal (row i has i + 1 entries).
 pub fn packed_row_start(i: usize) -> usize {
     i * (i + 1) / 2
@@ -214,8 +223,10 @@ impl<T: FactorEntry> PackedCholesky<T> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn factor_avx2(a: &mut [f64], n: usize) -> Result<Self, NotPositiveDefinite> {
-        // SAFETY: AVX2 + FMA (the caller's contract); `x` is as long as `row`.
-        Self::factor_by(a, n, |row, x| unsafe { avx2::dot_f64(row, x) })
+        assert_eq!(a.len(), packed_row_start(n));
+        // SAFETY: AVX2 + FMA (the caller's contract); `a` holds n packed rows.
+        let inv_diag = unsafe { avx2::factor_rows(a, n)? };
+        Ok(Self::store(a, n, inv_diag))
     }
 
     #[inline(always)]
@@ -236,18 +247,19 @@ impl<T: FactorEntry> PackedCholesky<T> {
                 let s = row_i[j] - dot(&row_i[..j], row_j);
                 row_i[j] = s * inv_diag[j];
             }
-            let d = row_i[i] - dot(&row_i[..i], &row_i[..i]);
-            if !(d > 0.0 && d.is_finite()) {
-                return Err(NotPositiveDefinite { index: i, pivot: d });
-            }
-            inv_diag[i] = 1.0 / d.sqrt();
+            inv_diag[i] = inverse_pivot(i, row_i[i] - dot(&row_i[..i], &row_i[..i]))?;
         }
+        Ok(Self::store(a, n, inv_diag))
+    }
+
+    /// The f64 factor (packed with its diagonal) in this storage.
+    fn store(a: &[f64], n: usize, inv_diag: Vec<f64>) -> Self {
         let mut l = Vec::with_capacity(strict_row_start(n));
         for i in 0..n {
             let start = packed_row_start(i);
             l.extend(a[start..start + i].iter().map(|&v| T::from_f64(v)));
         }
-        Ok(Self { n, l, inv_diag })
+        Self { n, l, inv_diag }
     }
 
     pub fn size(&self) -> usize {
@@ -339,7 +351,9 @@ fn axpy_portable<T: FactorEntry>(alpha: f64, row: &[T], y: &mut [f64]) {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{strict_row_start, PackedCholesky};
+    use super::{
+        inverse_pivot, packed_row_start, strict_row_start, NotPositiveDefinite, PackedCholesky,
+    };
     use std::arch::x86_64::*;
 
     /// Horizontal sum of four lanes.
@@ -347,6 +361,67 @@ mod avx2 {
     fn hsum(v: __m256d) -> f64 {
         let pair = _mm_add_pd(_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
         _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)))
+    }
+
+    /// The left-looking factorisation of [`PackedCholesky::factor`] in place (rows packed
+    /// with their diagonal, which keeps a_ii; returns 1/l_ii), four columns at a time: row
+    /// i's entries j0..j0+4 are four dot products with rows j0..j0+4 over the columns before
+    /// j0, run together (they share the loads of row i), then the 4×4 triangle in scalar code;
+    /// one entry after the other, each would wait for the previous one's result.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; `a.len() == packed_row_start(n)`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn factor_rows(
+        a: &mut [f64],
+        n: usize,
+    ) -> Result<Vec<f64>, NotPositiveDefinite> {
+        let mut inv_diag = vec![0.0; n];
+        for i in 0..n {
+            let si = packed_row_start(i);
+            let mut j0 = 0;
+            while j0 + 4 <= i {
+                let sj: [usize; 4] = std::array::from_fn(|r| packed_row_start(j0 + r));
+                let ap = a.as_ptr();
+                let mut acc = [_mm256_setzero_pd(); 4];
+                let mut k = 0;
+                while k + 4 <= j0 {
+                    // SAFETY: k + 4 <= j0 <= the length of rows i and j0..j0+4.
+                    unsafe {
+                        let x = _mm256_loadu_pd(ap.add(si + k));
+                        for r in 0..4 {
+                            acc[r] = _mm256_fmadd_pd(_mm256_loadu_pd(ap.add(sj[r] + k)), x, acc[r]);
+                        }
+                    }
+                    k += 4;
+                }
+                let mut s: [f64; 4] = std::array::from_fn(|r| hsum(acc[r]));
+                for (r, s) in s.iter_mut().enumerate() {
+                    for kk in k..j0 {
+                        *s = a[sj[r] + kk].mul_add(a[si + kk], *s);
+                    }
+                }
+                for r in 0..4 {
+                    let j = j0 + r;
+                    let mut v = a[si + j] - s[r];
+                    for kk in j0..j {
+                        v -= a[si + kk] * a[sj[r] + kk];
+                    }
+                    a[si + j] = v * inv_diag[j];
+                }
+                j0 += 4;
+            }
+            for j in j0..i {
+                let sj = packed_row_start(j);
+                // SAFETY: AVX2 + FMA; both slices have length j.
+                let s = a[si + j] - unsafe { dot_f64(&a[si..si + j], &a[sj..sj + j]) };
+                a[si + j] = s * inv_diag[j];
+            }
+            let row = &a[si..si + i];
+            // SAFETY: as above.
+            inv_diag[i] = inverse_pivot(i, a[si + i] - unsafe { dot_f64(row, row) })?;
+        }
+        Ok(inv_diag)
     }
 
     /// Generates the dot product and the axpy of one storage type; `$load` reads four
