@@ -271,3 +271,22 @@ fn the_single_precision_patch_smoother_is_spd_on_the_fixture() {
     let (after, before) = (dot(&e, &ae), dot(&xs, &axs));
     assert!(after < 0.9 * before, "‖e‖²_A {before:e} → {after:e}");
 }
+
+/// An entry beyond the f32 range is saturated, not turned into infinity: the solve stays
+/// finite and (L̂L̂ᵀ)⁻¹ positive definite (no NaN carried into the smoother).
+#[test]
+fn the_single_precision_factor_saturates_instead_of_overflowing() {
+    // l_21 = 5e39 > f32::MAX; l_22 = √(1e80 − 2.5e79) stays f64.
+    let f = PackedCholesky::<f32>::factor(&mut [1.0, 5e39, 1e80], 2).unwrap();
+    assert_eq!(f.row(1).0[0], f64::from(f32::MAX));
+    let mut rng = Rng::new(17);
+    for kernel in kernels() {
+        for _ in 0..4 {
+            let b = [rng.vector(1, 1.0)[0], 1e40 * rng.vector(1, 1.0)[0]];
+            let mut x = b.to_vec();
+            f.solve_in_place(kernel, &mut x);
+            assert!(x.iter().all(|v| v.is_finite()), "{kernel:?}: {x:?}");
+            assert!(dot(&x, &b) > 0.0, "{kernel:?}: bᵀ(L̂L̂ᵀ)⁻¹b ≤ 0");
+        }
+    }
+}

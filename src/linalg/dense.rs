@@ -1,6 +1,7 @@
-//! Dense Cholesky factorisation for small SPD systems: the coarsest multigrid level and the
-//! local patch solves. These are a few hundred unknowns at most, where a plain row-oriented
-//! factorisation is as fast as anything and needs no dependency.
+//! Dense Cholesky factorisation for small SPD systems: the coarsest multigrid level
+//! ([`Cholesky`], row-major) and the local patch solves ([`PackedCholesky`]: rows packed for
+//! contiguous sweeps, f32 or f64 entries, AVX2 kernels). These are a few hundred unknowns at
+//! most, where a plain factorisation is as fast as anything and needs no dependency.
 
 /// L with A = L Lᵀ, stored row-major as the lower triangle of an n×n array.
 #[derive(Debug, Clone, Default)]
@@ -99,8 +100,10 @@ impl FactorEntry for f64 {
 }
 
 impl FactorEntry for f32 {
+    /// Rounded to nearest, saturated at the largest finite f32: L̂ stays a finite triangular
+    /// factor with the f64 diagonal, so (L̂L̂ᵀ)⁻¹ stays SPD even for entries beyond f32.
     fn from_f64(v: f64) -> Self {
-        v as f32
+        v.clamp(-f64::from(f32::MAX), f64::from(f32::MAX)) as f32
     }
     fn to_f64(self) -> f64 {
         f64::from(self)
