@@ -103,7 +103,8 @@ mod tests {
                 "sessile",
                 "bingham-poiseuille",
                 "power-law-poiseuille",
-                "bingham-slump"
+                "bingham-slump",
+                "bingham-film"
             ]
         );
     }
@@ -119,7 +120,7 @@ mod tests {
             .iter()
             .map(|f| f.name())
             .collect();
-        assert_eq!(names.len(), 13);
+        assert_eq!(names.len(), 14);
         assert_eq!(names[0], "drum");
     }
 }

@@ -410,9 +410,153 @@ pub fn run_slump(l: f64, after: f64, overrides: &[String]) -> Result<SlumpResult
     })
 }
 
+pub const FILM_FILE: &str = "cases/validation/bingham_film_2d.toml";
+pub const FILM_CASE: &str = include_str!("../../cases/validation/bingham_film_2d.toml");
+/// The film's thickness H (m): its fluid block is 0 ≤ y ≤ H.
+pub const FILM_THICKNESS: f64 = 0.01;
+
+/// Steady plug (surface) speed of a Bingham film of thickness `h` on a no-slip floor, driven
+/// along the floor by the body force `drive` = ρ g sinθ: the yielded layer y ≤ Y = h − τ_y/drive
+/// carries u = (drive/K)(Y y − y²/2) and the plug above it moves at drive Y²/(2K); 0 if
+/// h ≤ τ_y/drive (the layer never yields).
+pub fn film_plug_speed(h: f64, drive: f64, k: f64, tau_y: f64) -> f64 {
+    let yielded = (h - tau_y / drive).max(0.0);
+    drive * yielded * yielded / (2.0 * k)
+}
+
+/// Steady surface speed of the same film with the regularised law the code solves,
+/// τ = K γ̇ + τ_y (1 − e^{−m γ̇}): the stress τ(y) = drive (h − y) is known, so each γ̇(y) follows
+/// by bisection (τ(γ̇) increases) and u(h) = ∫₀ʰ γ̇ dy by the midpoint rule. Below H_c it is the
+/// creep of the regularised plug (for m γ̇ ≪ 1 a fluid of viscosity K + mτ_y), above it it tends
+/// to [`film_plug_speed`] as m grows.
+pub fn film_regularised_speed(h: f64, drive: f64, k: f64, tau_y: f64, m: f64) -> f64 {
+    let stress = |rate: f64| k * rate + tau_y * (1.0 - (-m * rate).exp());
+    let rate_at = |tau: f64| {
+        // τ(γ̇) ≥ K γ̇, so γ̇ ≤ τ/K brackets the root.
+        let (mut lo, mut hi) = (0.0, tau / k);
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if stress(mid) > tau {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    };
+    let cells = 2000;
+    let dy = h / cells as f64;
+    (0..cells)
+        .map(|c| rate_at(drive * (h - (c as f64 + 0.5) * dy)) * dy)
+        .sum()
+}
+
+#[derive(Debug, Clone)]
+pub struct FilmResult {
+    /// H/H_c = ρ g H sinθ/τ_y, the tilt it was run at, and the resolution.
+    pub ratio: f64,
+    pub across: usize,
+    pub spacing: f64,
+    /// Mean, least and largest max fluid speed (the plug's: it is the fastest) over the
+    /// second half of the run (m/s).
+    pub speed: f64,
+    pub speed_min: f64,
+    pub speed_max: f64,
+    /// [`film_plug_speed`] and [`film_regularised_speed`] (m/s).
+    pub analytic: f64,
+    pub regularised: f64,
+    /// The threshold the measured speed implies: H − √(2K u/(ρ g sinθ)), over H_c.
+    pub threshold: f64,
+    pub mean_iterations: f64,
+}
+
+/// Runs the film at H/H_c = `ratio` (the tilt sinθ = ratio τ_y/(ρ g H)) with `across`
+/// particles across H, to the case's end time with `overrides`, and measures its plug speed.
+pub fn run_film(ratio: f64, across: usize, overrides: &[String]) -> Result<FilmResult, MphError> {
+    let base = parse_case(FILM_CASE, FILM_FILE, overrides)?;
+    let mat = &base.materials[0];
+    let Some(ViscositySpec::HerschelBulkley {
+        consistency: k,
+        yield_stress: tau_y,
+        regularisation: m,
+        ..
+    }) = mat.viscosity.clone()
+    else {
+        unreachable!("the film case has a viscosity table")
+    };
+    let g = base.gravity[0].hypot(base.gravity[1]);
+    let sin = ratio * tau_y / (mat.density * g * FILM_THICKNESS);
+    let cos = (1.0 - sin * sin).sqrt();
+    let mut all = vec![
+        format!("spacing={:e}", FILM_THICKNESS / across as f64),
+        format!("gravity=[{:e},{:e}]", g * sin, -g * cos),
+    ];
+    all.extend_from_slice(overrides);
+    let case = parse_case(FILM_CASE, FILM_FILE, &all)?;
+    let mut sim = build_simulation::<2>(&case, FILM_FILE)?;
+    let drive = mat.density * g * sin;
+    let total = (case.end_time / case.time_step).round() as usize;
+    let (mut iterations, mut speeds) = (0usize, Vec::new());
+    while sim.step < total {
+        let report = sim.step()?;
+        iterations += report.solve.iterations;
+        if 2 * sim.step > total {
+            speeds.push(report.max_speed);
+        }
+    }
+    let speed = speeds.iter().sum::<f64>() / speeds.len().max(1) as f64;
+    let yielded = (2.0 * k * speed / drive).sqrt();
+    Ok(FilmResult {
+        ratio,
+        across,
+        spacing: case.spacing,
+        speed,
+        speed_min: speeds.iter().copied().fold(f64::MAX, f64::min),
+        speed_max: speeds.iter().copied().fold(0.0, f64::max),
+        analytic: film_plug_speed(FILM_THICKNESS, drive, k, tau_y),
+        regularised: film_regularised_speed(FILM_THICKNESS, drive, k, tau_y, m),
+        threshold: (FILM_THICKNESS - yielded) * drive / tau_y,
+        mean_iterations: iterations as f64 / total.max(1) as f64,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn film_plug_speed_has_its_threshold_and_is_newtonian_without_yield_stress() {
+        let (h, k) = (0.01, 50.0);
+        // τ_y = 0: the Newtonian half-Poiseuille film, surface speed ρ g sinθ H²/(2K).
+        assert!((film_plug_speed(h, 5e3, k, 0.0) - 5e3 * h * h / (2.0 * k)).abs() < 1e-15);
+        // H_c = τ_y/(ρ g sinθ) = 5 mm: nothing at or below it, (H − H_c)² above it.
+        assert_eq!(film_plug_speed(h, 5e3, k, 50.0), 0.0);
+        assert_eq!(film_plug_speed(h, 5e3, k, 60.0), 0.0);
+        let u = film_plug_speed(h, 5e3, k, 25.0);
+        assert!((u - 5e3 * 0.005 * 0.005 / (2.0 * k)).abs() < 1e-15, "{u}");
+    }
+
+    #[test]
+    fn film_regularised_speed_is_newtonian_without_yield_stress_and_tends_to_bingham() {
+        let (h, k, drive) = (0.01, 50.0, 5e3);
+        let newtonian = drive * h * h / (2.0 * k);
+        let u = film_regularised_speed(h, drive, k, 0.0, 2e4);
+        assert!((u / newtonian - 1.0).abs() < 1e-6, "{u} vs {newtonian}");
+        // H = 2 H_c: the regularised film approaches the Bingham plug speed as m grows.
+        let bingham = film_plug_speed(h, drive, k, 25.0);
+        let errs: Vec<f64> = [1e2, 1e3, 1e4]
+            .iter()
+            .map(|&m| (film_regularised_speed(h, drive, k, 25.0, m) / bingham - 1.0).abs())
+            .collect();
+        assert!(
+            errs[0] > errs[1] && errs[1] > errs[2] && errs[2] < 1e-2,
+            "{errs:?}"
+        );
+        // Below H_c it creeps: slower than a fluid of viscosity K, faster than one of K + mτ_y.
+        let creep = film_regularised_speed(h, 2e3, k, 25.0, 2e4);
+        assert!(creep > 2e3 * h * h / (2.0 * (k + 2e4 * 25.0)), "{creep}");
+        assert!(creep < 2e3 * h * h / (2.0 * k) * 1e-2, "{creep}");
+    }
 
     #[test]
     fn bingham_profile_is_continuous_with_zero_shear_at_the_plug_edge() {

@@ -50,5 +50,6 @@ pub fn all_families() -> Vec<Box<dyn ValidationFamily>> {
         Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::Bingham)),
         Box::new(viscoplastic::Viscoplastic(ViscoplasticFlow::PowerLaw)),
         Box::new(viscoplastic::BinghamSlump),
+        Box::new(viscoplastic::BinghamFilm),
     ]
 }

@@ -11,8 +11,8 @@ use crate::validation::measure::observed_orders;
 use crate::validation::output::{plot, write_csv};
 use crate::validation::table::{at_most_pct, pct, row, Row};
 use crate::validation::viscoplastic::{
-    run_slump, run_viscoplastic, slump_law, SlumpResult, ViscoplasticFlow, ViscoplasticResult,
-    SLUMP_MIN_HEIGHT, SLUMP_STOP_DECAY, SLUMP_WALL_GAP, WALL_SLIP,
+    run_film, run_slump, run_viscoplastic, slump_law, FilmResult, SlumpResult, ViscoplasticFlow,
+    ViscoplasticResult, SLUMP_MIN_HEIGHT, SLUMP_STOP_DECAY, SLUMP_WALL_GAP, WALL_SLIP,
 };
 use std::path::Path;
 
@@ -438,6 +438,133 @@ impl ValidationFamily for BinghamSlump {
             "x (m)",
             "h (m)",
             &series,
+        )?;
+        Ok(rows)
+    }
+}
+
+/// H/H_c of `bingham-film` (the tilt sets H_c; H = 20 l): two below the threshold, three above
+/// (the second and fourth with `--quick`).
+const FILM_RATIOS: [f64; 5] = [0.5, 0.8, 1.25, 2.0, 3.0];
+/// From this H/H_c on the plug speed is checked against the analytic one. Closer to H_c the
+/// yielded layer H − H_c is within a pair length h_v = 3.5 l of the floor (4 l at 1.25 H_c)
+/// and the film decelerates for as long as it is run (docs/validation.md, "Diagnosis: a
+/// Bingham film on an incline"): those rows are the diagnosis, informational.
+const FILM_CHECKED_FROM: f64 = 2.0;
+/// Bound on |plug speed / analytic − 1| from [`FILM_CHECKED_FROM`] H_c on: measured −2.9 %
+/// (2 H_c) and +1.0 % (3 H_c), the speed oscillating by ±5 % as the sheared lattice passes
+/// the floor; a threshold 10 % high moves u_p by (1 − 0.1 H_c/Y)² − 1 = −19 % at 2 H_c, a K
+/// 10 % high by −9 %.
+const FILM_SPEED_LIMIT: f64 = 0.08;
+/// Bound on |surface speed / regularised creep − 1| below H_c: measured +13.9 % and +12.8 %,
+/// the lattice factor and the wall slip of a Newtonian film ((1 + 0.64 l/H)²/0.9404 − 1 =
+/// +13.3 %); a plug viscosity off by 10 % moves it by 10 %.
+const FILM_CREEP_LIMIT: f64 = 0.2;
+
+/// `bingham-film`: a uniform Bingham layer on a no-slip floor under tilted gravity, the yield
+/// criterion next to a wall. Its plug speed against ρ g sinθ (H − H_c)²/(2K) for H around
+/// H_c = τ_y/(ρ g sinθ) (below H_c against the creep of the regularised law), and the threshold
+/// the speeds imply. Writes `bingham_film_speeds.csv`.
+pub struct BinghamFilm;
+
+impl ValidationFamily for BinghamFilm {
+    fn name(&self) -> &'static str {
+        "bingham-film"
+    }
+
+    fn run(&self, quick: bool, out: &Path) -> Result<Vec<Row>, MphError> {
+        let command = &self.command(quick);
+        let ratios: Vec<f64> = if quick {
+            vec![FILM_RATIOS[1], FILM_RATIOS[3]]
+        } else {
+            FILM_RATIOS.to_vec()
+        };
+        let results: Vec<FilmResult> = ratios
+            .iter()
+            .map(|&r| run_film(r, 20, &[]))
+            .collect::<Result<_, _>>()?;
+        let case = "Bingham film on an incline (H = 0.01 m, τ_y = 25 Pa, K + mτ_y = 5e5 Pa·s, floor μ = K + mτ_y)";
+        let mut rows = Vec::new();
+        let mut lines = Vec::new();
+        for r in &results {
+            let res = format!("H/H_c = {}, l = H/{}", r.ratio, r.across);
+            let measured = format!(
+                "{:.3e} m/s ({:.3e}–{:.3e})",
+                r.speed, r.speed_min, r.speed_max
+            );
+            if r.analytic > 0.0 {
+                let rel = r.speed / r.analytic - 1.0;
+                let speed = row(
+                    case,
+                    "plug speed, mean over the second half of the run (range)",
+                    format!("ρg sinθ (H − H_c)²/(2K) = {:.3e} m/s", r.analytic),
+                    measured,
+                    pct(rel),
+                    res.clone(),
+                    command,
+                );
+                rows.push(if r.ratio >= FILM_CHECKED_FROM {
+                    speed.at_most(
+                        &[rel.abs()],
+                        FILM_SPEED_LIMIT,
+                        at_most_pct(FILM_SPEED_LIMIT),
+                    )
+                } else {
+                    speed
+                });
+                rows.push(row(
+                    case,
+                    "threshold implied by the plug speed, H − √(2Ku/(ρg sinθ)), / H_c",
+                    "1",
+                    format!("{:.3}", r.threshold),
+                    pct(r.threshold - 1.0),
+                    res.clone(),
+                    command,
+                ));
+            } else {
+                let rel = r.speed / r.regularised - 1.0;
+                rows.push(
+                    row(
+                        case,
+                        "surface speed below H_c (the regularised plug creeps)",
+                        format!("0 (Bingham); regularised law: {:.3e} m/s", r.regularised),
+                        measured,
+                        pct(rel),
+                        res.clone(),
+                        command,
+                    )
+                    .at_most(
+                        &[rel.abs()],
+                        FILM_CREEP_LIMIT,
+                        at_most_pct(FILM_CREEP_LIMIT),
+                    ),
+                );
+            }
+            rows.push(row(
+                case,
+                "CG iterations per step, mean",
+                "—",
+                format!("{:.1}", r.mean_iterations),
+                "—",
+                res,
+                command,
+            ));
+            lines.push(format!(
+                "{},{},{:e},{:e},{:e},{:e},{:e},{:e}",
+                r.ratio,
+                r.across,
+                r.speed,
+                r.speed_min,
+                r.speed_max,
+                r.analytic,
+                r.regularised,
+                r.threshold
+            ));
+        }
+        write_csv(
+            &out.join("bingham_film_speeds.csv"),
+            "ratio,across,speed,speed_min,speed_max,analytic,regularised,threshold",
+            &lines,
         )?;
         Ok(rows)
     }
