@@ -456,7 +456,7 @@ const FILM_CHECKED_FROM: f64 = 2.0;
 /// the floor; a threshold 10 % high moves u_p by (1 − 0.1 H_c/Y)² − 1 = −19 % at 2 H_c, a K
 /// 10 % high by −9 %.
 const FILM_SPEED_LIMIT: f64 = 0.08;
-/// Bound on |surface speed / regularised creep − 1| below H_c: measured +13.9 % and +12.8 %,
+/// Bound on |surface speed / regularised creep − 1| below H_c: measured +13.2 % and +12.8 %,
 /// the lattice factor and the wall slip of a Newtonian film ((1 + 0.64 l/H)²/0.9404 − 1 =
 /// +13.3 %); a plug viscosity off by 10 % moves it by 10 %.
 const FILM_CREEP_LIMIT: f64 = 0.2;
