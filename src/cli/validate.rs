@@ -10,7 +10,7 @@ use std::process::ExitCode;
 pub struct Args {
     /// Case families, comma-separated: all, hydrostatic, poiseuille, couette, energy,
     /// dam-break, gravity-current, drum, capillary, sessile, bingham-poiseuille,
-    /// power-law-poiseuille.
+    /// power-law-poiseuille, bingham-slump, bingham-film.
     #[arg(long = "case", value_delimiter = ',', default_value = "all")]
     cases: Vec<String>,
     /// Coarser, shorter versions (what `cargo test` checks).
