@@ -117,36 +117,7 @@ impl FactorEntry for f32 {
 
 /// The loops of a packed triangular solve: portable (four independent partial sums, which
 /// the compiler keeps in SSE2 registers) or AVX2 + FMA (sixteen lanes in flight).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TriangularKernel {
-    Portable,
-    Avx2Fma,
-}
-
-impl TriangularKernel {
-    /// The fastest kernel this CPU runs.
-    pub fn best() -> Self {
-        if Self::Avx2Fma.is_available() {
-            Self::Avx2Fma
-        } else {
-            Self::Portable
-        }
-    }
-
-    /// Whether this CPU can run the kernel.
-    pub fn is_available(self) -> bool {
-        match self {
-            Self::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Self::Avx2Fma => {
-                std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            Self::Avx2Fma => false,
-        }
-    }
-}
+pub use crate::linalg::simd::SimdKernel as TriangularKernel;
 
 /// A Cholesky factor L (A = L Lᵀ) laid out for fast solves: the strict lower triangle packed
 /// row by row (row i is l_i0..l_i,i−1, contiguous) in `T`, and 1/l_ii in f64. The forward

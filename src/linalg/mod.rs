@@ -7,6 +7,7 @@ pub mod cg;
 pub mod dense;
 pub mod ops;
 pub mod precond;
+pub mod simd;
 pub mod sym_csr;
 
 pub use block_csr::BlockCsr;
