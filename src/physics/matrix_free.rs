@@ -72,39 +72,9 @@ use crate::physics::terms::{add_outer, ShearViscosity, State};
 use crate::vecd::{self, Vector};
 use rayon::prelude::*;
 
-/// The kernel of the K_μ gather loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GatherKernel {
-    /// Plain Rust, any CPU.
-    Portable,
-    /// x86-64 AVX2 gathers and FMA, four neighbours per step.
-    Avx2Fma,
-}
-
-impl GatherKernel {
-    /// The fastest kernel this CPU runs.
-    pub fn best() -> Self {
-        if Self::Avx2Fma.is_available() {
-            Self::Avx2Fma
-        } else {
-            Self::Portable
-        }
-    }
-
-    /// Whether this CPU can run the kernel.
-    pub fn is_available(self) -> bool {
-        match self {
-            Self::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Self::Avx2Fma => {
-                std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            Self::Avx2Fma => false,
-        }
-    }
-}
+/// The kernel of the K_μ gather loop: portable, or AVX2 gathers and FMA four neighbours per
+/// step.
+pub use crate::linalg::simd::SimdKernel as GatherKernel;
 
 /// A applied from the pair data of one step (see the module documentation).
 #[derive(Debug, Clone)]
