@@ -17,15 +17,6 @@ use mph::physics::Assembly;
 use mph::simulation::Simulation;
 use mph::solver::{LinearSolver, Method};
 
-/// The shipped 3D dam break at l = 2e-3 (1,000 fluid particles), two steps in, the third
-/// prepared.
-fn dam_break_3d() -> Simulation<3> {
-    let mut sim = build::<3>(DAM_BREAK_3D, &["spacing=2e-3", "time_step=2e-3"]);
-    run_steps(&mut sim, 2);
-    sim.prepare_step().expect("a prepared step");
-    sim
-}
-
 /// A of the step and its copy with f32 values for the cycle.
 fn operators(sim: &Simulation<3>) -> (PairOperator<3>, PairOperator<3>) {
     let op = PairOperator::new(&sim.state(), &sim.fluid, sim.domain.as_ref());
@@ -33,18 +24,6 @@ fn operators(sim: &Simulation<3>) -> (PairOperator<3>, PairOperator<3>) {
     single.set_cycle_precision(Precision::F32);
     assert_eq!(single.cycle_precision(), Precision::F32);
     (op, single)
-}
-
-fn cycle_of(op: &impl LinearOperator, x: &[f64]) -> Vec<f64> {
-    let mut y = vec![f64::NAN; x.len()];
-    op.apply_for_preconditioner(x, &mut y);
-    y
-}
-
-fn product(op: &impl LinearOperator, x: &[f64]) -> Vec<f64> {
-    let mut y = vec![f64::NAN; x.len()];
-    op.apply(x, &mut y);
-    y
 }
 
 /// The shipped solver's multigrid (unsmoothed first transfer) with a small coarsest level,
@@ -88,7 +67,7 @@ fn precondition(mg: &mut Multigrid<3>, fine: &PairOperator<3>, r: &[f64]) -> Vec
 // differs from A by f32 round-off, not more, not zero. Dropping the copy gives A again.
 #[test]
 fn single_precision_operator_is_symmetric_and_close_to_a() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let (op, mut single) = operators(&sim);
     let n = op.size();
     let mut rng = Rng::new(7);
@@ -130,7 +109,7 @@ fn single_precision_operator_is_symmetric_and_close_to_a() {
 // requires); it differs from the f64 cycle by f32 round-off carried through the cycle.
 #[test]
 fn single_precision_cycle_is_symmetric_positive_definite() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let (op, single) = operators(&sim);
     let mut mg32 = hierarchy(&sim, &single, &params(Precision::F32));
     let mut mg64 = hierarchy(&sim, &op, &params(Precision::F64));
@@ -162,7 +141,7 @@ fn single_precision_cycle_is_symmetric_positive_definite() {
 // the true residual of the assembled A, in about as many iterations as with the f64 cycle.
 #[test]
 fn cg_with_the_single_precision_cycle_reaches_the_tolerance() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let full = reassemble(&sim);
     let (a, b) = (&full.matrix, &full.rhs);
     let (op, single) = operators(&sim);
@@ -227,7 +206,7 @@ fn single_precision_simd_kernel_agrees_with_portable() {
         println!("skipped: this CPU has no AVX2+FMA");
         return;
     }
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let (_, mut single) = operators(&sim);
     let x = Rng::new(13).vector(single.size(), 1.0);
     assert!(single.set_kernel(GatherKernel::Portable));
@@ -245,19 +224,11 @@ fn single_precision_simd_kernel_agrees_with_portable() {
     assert!(rel <= 1e-14, "kernels differ by {rel:.2e}");
 }
 
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool")
-        .install(f)
-}
-
 // Â x and the f32 cycle give the same bits on 1 and 2 threads (the products are large
 // enough to run in parallel).
 #[test]
 fn single_precision_cycle_is_thread_independent() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let x = Rng::new(17).vector(sim.fluid.rows() * 3, 1.0);
     let run = |threads| {
         in_pool(threads, || {

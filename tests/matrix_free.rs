@@ -226,14 +226,6 @@ fn matrix_free_product_is_the_assembled_product() {
     check_against_assembly::<3>(12);
 }
 
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool")
-        .install(f)
-}
-
 fn check_threads<const D: usize>(seed: u64) {
     let sim = prepared::<D>(seed);
     let n = sim.assembly.matrix.scalar_rows();

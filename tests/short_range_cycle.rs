@@ -21,33 +21,12 @@ use mph::physics::Assembly;
 use mph::simulation::Simulation;
 use mph::solver::{LinearSolver, Method};
 
-/// The shipped 3D dam break at l = 2e-3 (1,000 fluid particles), two steps in, the third
-/// prepared.
-fn dam_break_3d() -> Simulation<3> {
-    let mut sim = build::<3>(DAM_BREAK_3D, &["spacing=2e-3", "time_step=2e-3"]);
-    run_steps(&mut sim, 2);
-    sim.prepare_step().expect("a prepared step");
-    sim
-}
-
 /// A of the step, with the cycle's viscous operator at h_c = `ratio` · l.
 fn operator(sim: &Simulation<3>, ratio: Option<f64>) -> PairOperator<3> {
     let mut op = PairOperator::default();
     op.set_cycle_viscosity_radius(ratio.map(|r| r * sim.model.spacing));
     op.rebuild(&sim.state(), &sim.fluid, sim.domain.as_ref());
     op
-}
-
-fn cycle_of(op: &impl LinearOperator, x: &[f64]) -> Vec<f64> {
-    let mut y = vec![f64::NAN; x.len()];
-    op.apply_for_preconditioner(x, &mut y);
-    y
-}
-
-fn product(op: &impl LinearOperator, x: &[f64]) -> Vec<f64> {
-    let mut y = vec![f64::NAN; x.len()];
-    op.apply(x, &mut y);
-    y
 }
 
 fn bits(v: &[f64]) -> Vec<u64> {
@@ -98,7 +77,7 @@ fn precondition(mg: &mut Multigrid<3>, fine: &PairOperator<3>, r: &[f64]) -> Vec
 // The cycle's diagonal is Â's.
 #[test]
 fn short_operator_is_the_short_radius_system_and_spd() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let l = sim.model.spacing;
     let exact = operator(&sim, None);
     for ratio in [1.75, 2.5] {
@@ -167,7 +146,7 @@ fn short_operator_is_the_short_radius_system_and_spd() {
 // diagonal and the cycle are A's bit for bit.
 #[test]
 fn short_operator_at_the_viscosity_radius_is_a_exactly() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let exact = operator(&sim, None);
     let same = operator(&sim, Some(3.5));
     assert_eq!(same.cycle_viscosity_entries(), Some(exact.entry_counts().0));
@@ -187,7 +166,7 @@ fn short_operator_at_the_viscosity_radius_is_a_exactly() {
 // A₁ = P₀ᵀ A P₀; it differs from the cycle with A.
 #[test]
 fn short_range_cycle_is_symmetric_positive_definite() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let exact = operator(&sim, None);
     let n = exact.size();
     let mut mg_exact = hierarchy(&sim, &exact);
@@ -220,7 +199,7 @@ fn short_range_cycle_is_symmetric_positive_definite() {
 // f32 copy of Â's values.
 #[test]
 fn cg_with_the_short_range_cycle_reaches_the_tolerance() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let full = reassemble(&sim);
     let (a, b) = (&full.matrix, &full.rhs);
     let cg = CgParams {
@@ -293,7 +272,7 @@ fn short_operator_simd_kernel_agrees_with_portable() {
         println!("skipped: this CPU has no AVX2+FMA");
         return;
     }
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let mut op = operator(&sim, Some(1.75));
     let x = Rng::new(13).vector(op.size(), 1.0);
     assert!(op.set_kernel(GatherKernel::Portable));
@@ -309,19 +288,11 @@ fn short_operator_simd_kernel_agrees_with_portable() {
     assert!(rel <= 1e-14, "kernels differ by {rel:.2e}");
 }
 
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool")
-        .install(f)
-}
-
 // Â x and the cycle on it give the same bits on 1 and 2 threads (the products are large
 // enough to run in parallel).
 #[test]
 fn short_range_cycle_is_thread_independent() {
-    let sim = dam_break_3d();
+    let sim = dam_break_3d_prepared();
     let x = Rng::new(17).vector(sim.fluid.rows() * 3, 1.0);
     let run = |threads| {
         in_pool(threads, || {

@@ -161,3 +161,35 @@ pub fn fluid_momentum<const D: usize>(sim: &Simulation<D>) -> (Vector<D>, f64) {
     }
     (p, scale)
 }
+
+/// The shipped 3D dam break at l = 2e-3 (1,000 fluid particles), two steps in, the third
+/// prepared: a real 3D state with walls and a free surface for the operator tests.
+pub fn dam_break_3d_prepared() -> Simulation<3> {
+    let mut sim = build::<3>(DAM_BREAK_3D, &["spacing=2e-3", "time_step=2e-3"]);
+    run_steps(&mut sim, 2);
+    sim.prepare_step().expect("a prepared step");
+    sim
+}
+
+/// y = A x of an operator (NaN-filled first, so an entry it forgets to write shows).
+pub fn product(op: &impl mph::linalg::LinearOperator, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![f64::NAN; x.len()];
+    op.apply(x, &mut y);
+    y
+}
+
+/// y = Â x, the product the multigrid cycle uses (NaN-filled first).
+pub fn cycle_of(op: &impl mph::linalg::LinearOperator, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![f64::NAN; x.len()];
+    op.apply_for_preconditioner(x, &mut y);
+    y
+}
+
+/// Runs `f` on a rayon pool of `threads` threads.
+pub fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+        .install(f)
+}
