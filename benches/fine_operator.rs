@@ -144,11 +144,17 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             .ok()
             .and_then(|v| v.parse::<f64>().ok())
             .unwrap_or(1.75);
+        // Session 7's layout (K̂_μ on its own f64 lists, two list walks) and the fused one
+        // (K̂_μ's f32 coefficients on C's lists, one walk; the default for h_c ≤ h_p).
         let mut short = PairOperator::default();
         short.set_cycle_viscosity_radius(Some(ratio * spacing));
+        short.set_cycle_shared_lists(false);
         short.rebuild(&sim.state(), &sim.fluid, domain.as_ref());
+        let mut fused = PairOperator::default();
+        fused.set_cycle_viscosity_radius(Some(ratio * spacing));
+        fused.rebuild(&sim.state(), &sim.fluid, domain.as_ref());
         let k = kernels.len();
-        let mut times = vec![(Vec::new(), Vec::new()); 2 + 3 * k];
+        let mut times = vec![(Vec::new(), Vec::new()); 2 + 4 * k];
         // Round 0 warms up and is not kept.
         let mut timed = |round: usize, slot: usize, f: &mut dyn FnMut()| {
             let (wall, cpu) = wall_and_cpu(f);
@@ -174,6 +180,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
                 short.set_kernel(*kernel);
                 timed(round, 2 + 2 * k + j, &mut || {
                     short.apply_for_preconditioner(black_box(&x), &mut y)
+                });
+            }
+            for (j, kernel) in kernels.iter().enumerate() {
+                fused.set_kernel(*kernel);
+                timed(round, 2 + 3 * k + j, &mut || {
+                    fused.apply_for_preconditioner(black_box(&x), &mut y)
                 });
             }
         }
@@ -218,8 +230,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
         for (j, name) in short_names.iter().take(k).enumerate() {
             line(name, &mut times[2 + 2 * k + j], short.cycle_bytes());
         }
+        let fused_names = ["(i) Â fused, portable", "(j) Â fused, AVX2+FMA"];
+        for (j, name) in fused_names.iter().take(k).enumerate() {
+            line(name, &mut times[2 + 3 * k + j], fused.cycle_bytes());
+        }
         if kernels.len() == 1 {
-            lines.push("(d, f, h) AVX2+FMA               (this CPU has no AVX2+FMA)".into());
+            lines.push("(d, f, h, j) AVX2+FMA            (this CPU has no AVX2+FMA)".into());
         }
         op.set_kernel(GatherKernel::best());
 
@@ -288,11 +304,12 @@ fn report<const D: usize>(file: &str, spacing: f64, steps: usize) {
             per_row(b_alone),
         );
         println!(
-            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy, {:.0} with K̂_μ), \
-             assembled A {:.0} B/row + triangle {:.0} B/row",
+            "  heap: PairOperator {:.0} B/row ({:.0} with its f32 copy, {:.0} with K̂_μ on \
+             its own lists, {:.0} on C's), assembled A {:.0} B/row + triangle {:.0} B/row",
             op.heap_bytes() as f64 / rows as f64,
             single.heap_bytes() as f64 / rows as f64,
             short.heap_bytes() as f64 / rows as f64,
+            fused.heap_bytes() as f64 / rows as f64,
             a.heap_bytes() as f64 / rows as f64,
             upper.heap_bytes() as f64 / rows as f64
         );

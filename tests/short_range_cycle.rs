@@ -71,7 +71,8 @@ fn precondition(mg: &mut Multigrid<3>, fine: &PairOperator<3>, r: &[f64]) -> Vec
 }
 
 // Â x equals the assembled matrix of the same state with h_v replaced by h_c (the assembly's
-// rows, an independent code path), to round-off; Â is symmetric to round-off, and
+// rows, an independent code path), to round-off (to the f32 rounding of K̂_μ's coefficients
+// for h_c ≤ h_p, where they sit on C's lists: tests/fused_cycle_operator.rs); Â is symmetric to round-off, and
 // xᵀÂx ≥ (ρ/Δt)|x|² (K̂_μ and C Λ Cᵀ are sums of positive semi-definite pair terms), so it is
 // positive definite; it differs from A (the viscous operators differ); CG's product stays A.
 // The cycle's diagonal is Â's.
@@ -82,6 +83,10 @@ fn short_operator_is_the_short_radius_system_and_spd() {
     let exact = operator(&sim, None);
     for ratio in [1.75, 2.5] {
         let op = operator(&sim, Some(ratio));
+        // f32 coefficients on C's lists within h_p (1.75 l here), f64 on its own beyond.
+        let shared = ratio <= 1.75;
+        assert_eq!(op.cycle_on_shared_lists(), shared);
+        let tol = if shared { 1e-8 } else { 1e-12 };
         let short = Model {
             kv: Kernel::new(3, l, ratio * l),
             ..sim.model.clone()
@@ -111,7 +116,7 @@ fn short_operator_is_the_short_radius_system_and_spd() {
             let from_a: Vec<f64> = hx.iter().zip(&ax).map(|(a, b)| a - b).collect();
             let from_a = norm(&from_a) / norm(&ax);
             println!("  Âx vs assembled {rel:.1e}, asym {asym:.1e}, ‖Âx − Ax‖ {from_a:.1e}");
-            assert!(rel < 1e-12, "Âx differs from the assembled Â by {rel:.2e}");
+            assert!(rel < tol, "Âx differs from the assembled Â by {rel:.2e}");
             assert!(asym < 1e-13, "xᵀÂy − yᵀÂx = {asym:.2e}");
             assert!(from_a > 1e-6, "Â is not A");
             assert_eq!(bits(&ax), bits(&product(&exact, &x)), "CG's product is A's");
@@ -132,7 +137,7 @@ fn short_operator_is_the_short_radius_system_and_spd() {
             let k = a_hat.find(i, i).expect("diagonal block");
             for (row, reference) in b.iter().zip(&a_hat.val[k]) {
                 for (&p, &q) in row.iter().zip(reference) {
-                    assert!((p - q).abs() <= 1e-12 * q.abs().max(mass), "{p} vs {q}");
+                    assert!((p - q).abs() <= tol * q.abs().max(mass), "{p} vs {q}");
                 }
             }
         }

@@ -91,7 +91,9 @@ pub struct PairOperator<const D: usize> {
     /// ([`Self::set_cycle_viscosity_radius`]); None: the cycle uses K_μ.
     cycle_radius: Option<f64>,
     /// With `cycle_radius`: K̂_μ, the same pair formula with the kernel of radius h_c.
-    cycle_shear: Option<Shear<D>>,
+    cycle_shear: Option<CycleShear<D>>,
+    /// Whether K̂_μ goes on C's lists when h_c ≤ h_p ([`Self::set_cycle_shared_lists`]).
+    cycle_shared: bool,
     /// C entries of node m: `c_start[m]..c_start[m + 1]`. Nodes are the fluid rows
     /// (0..rows: every h_p neighbour, fluid or wall, with C[i,m]) then the wall nodes (their
     /// fluid h_p neighbours j, with C[m,j]).
@@ -127,6 +129,34 @@ struct Shear<const D: usize> {
     col: Vec<u32>,
     /// g_ij = a_ij / r_ij².
     coef: Vec<f64>,
+}
+
+/// The cycle's viscous operator K̂_μ when it is not A's.
+#[derive(Debug, Clone)]
+enum CycleShear<const D: usize> {
+    /// h_c > h_p: its own entries, laid out as K_μ's.
+    Own(Shear<D>),
+    /// h_c ≤ h_p: its entries are among C's (see [`SharedShear`]).
+    Shared(SharedShear<D>),
+}
+
+/// K̂_μ for h_c ≤ h_p, stored on C's lists: within h_p a fluid row's C list holds every
+/// neighbour in list order, so K̂_μ's entries are a subset of it in the same order, and one
+/// f32 coefficient per C entry of the fluid rows (zero for walls, for pairs beyond h_c and
+/// for μ_ij = 0) replaces K̂_μ's own u32 column, f64 coefficient and row pointer: 4 B per
+/// C entry instead of 12 B per K̂_μ entry + 8 B per row, and the product walks one list
+/// (the K̂_μ gather and C Λ Cᵀ's second pass fused: one x_j and position gather per entry).
+///
+/// f32 is enough: Â only preconditions (CG multiplies with A). g_ij rounds once, and
+/// g_ij = g_ji bit for bit in f64, so the rounded operator is symmetric exactly; B̂_i adds
+/// each fluid pair with the rounded coefficient (a = g r²), so every pair term stays the
+/// positive semi-definite g (x_i − x_j)-form and Â = (ρ/Δt) I + (PSD) is SPD, as before.
+#[derive(Debug, Clone, Default)]
+struct SharedShear<const D: usize> {
+    /// B̂_i of each fluid row.
+    diag: Vec<Block<D>>,
+    /// g_ij of C entry e of a fluid row (`c_start[i]..c_start[i + 1]`), 0 if not a K̂_μ pair.
+    coef: Vec<f32>,
 }
 
 /// The per-pair and per-row values of a [`PairOperator`] rounded to f32, each once: the
@@ -174,6 +204,32 @@ trait Stored: Copy + Send + Sync {
         i: usize,
         period: &[f64; D],
     ) -> Vector<D>;
+
+    /// The AVX2+FMA fused K̂_μ and C Λ Cᵀ kernel of a row's C list for values stored as
+    /// `Self`.
+    ///
+    /// # Safety
+    /// As [`avx2::short_row`].
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn short_row_avx2<const D: usize, const WRAP: bool>(
+        list: ShortList<'_, Self, D>,
+        pos: &[[Self; D]],
+        xs: &[Vector<D>],
+        t: &[f64],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D>;
+}
+
+/// One fluid row's C list with its K̂_μ coefficients (a [`SharedShear`] row), and the number
+/// of fluid rows (the nodes below it are fluid rows, the others walls).
+#[derive(Clone, Copy)]
+pub(crate) struct ShortList<'a, T, const D: usize> {
+    node: &'a [u32],
+    c_vec: &'a [[T; D]],
+    coef: &'a [f32],
+    rows: usize,
 }
 
 impl Stored for f64 {
@@ -194,6 +250,19 @@ impl Stored for f64 {
         // SAFETY: the caller's contract.
         unsafe { avx2::shear_row::<D, WRAP>(col, coef, pos, xs, i, period) }
     }
+
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn short_row_avx2<const D: usize, const WRAP: bool>(
+        list: ShortList<'_, f64, D>,
+        pos: &[Vector<D>],
+        xs: &[Vector<D>],
+        t: &[f64],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        // SAFETY: the caller's contract.
+        unsafe { avx2::short_row::<D, WRAP>(list, pos, xs, t, i, period) }
+    }
 }
 
 impl Stored for f32 {
@@ -213,6 +282,19 @@ impl Stored for f32 {
     ) -> Vector<D> {
         // SAFETY: the caller's contract.
         unsafe { avx2::shear_row_single::<D, WRAP>(col, coef, pos, xs, i, period) }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn short_row_avx2<const D: usize, const WRAP: bool>(
+        list: ShortList<'_, f32, D>,
+        pos: &[[f32; D]],
+        xs: &[Vector<D>],
+        t: &[f64],
+        i: usize,
+        period: &[f64; D],
+    ) -> Vector<D> {
+        // SAFETY: the caller's contract.
+        unsafe { avx2::short_row_single::<D, WRAP>(list, pos, xs, t, i, period) }
     }
 }
 
@@ -314,6 +396,7 @@ impl<const D: usize> Default for PairOperator<D> {
             shear: Shear::default(),
             cycle_radius: None,
             cycle_shear: None,
+            cycle_shared: true,
             c_start: Vec::new(),
             c_node: Vec::new(),
             c_vec: Vec::new(),
@@ -419,6 +502,86 @@ impl<const D: usize> Shear<D> {
     }
 }
 
+impl<const D: usize> SharedShear<D> {
+    /// B̂_i and the coefficients on C's fluid-row lists (`c_start`, the lists' first `rows`
+    /// parts) for the radius of `s.model.kv` (≤ h_p); false if a rounded coefficient is not
+    /// finite (then the caller keeps K̂_μ in f64 on its own lists).
+    fn rebuild(&mut self, s: &State<D>, fluid: &FluidIndex, c_start: &[usize]) -> bool {
+        let (model, particles, nbrs) = (s.model, s.particles, s.nbrs);
+        let rows = fluid.rows();
+        let h = model.kv.radius;
+        debug_assert!(h <= model.kp.radius);
+        self.coef.clear();
+        self.coef.resize(c_start[rows], 0.0);
+        self.diag.clear();
+        self.diag.resize(rows, [[0.0; D]; D]);
+        split_rows(&mut self.coef, &c_start[..=rows])
+            .into_par_iter()
+            .zip(self.diag.par_iter_mut())
+            .with_min_len(TASK_ROWS)
+            .enumerate()
+            .for_each(|(i, (coef, b))| {
+                let pi = fluid.particle[i] as usize;
+                let mu_i = ShearViscosity.particle_viscosity(s, pi);
+                // The order of `Shear::rebuild`: inertia, then the pairs in list order.
+                let mass = model.material(particles, pi).density / model.dt;
+                for r in 0..D {
+                    b[r][r] += mass;
+                }
+                // A fluid row's C list is its whole h_p list, so entry e sits at slot e − start.
+                for (slot, e) in nbrs.pressure_range(pi).enumerate() {
+                    let (r, ev) = nbrs.geometry(pi, e, &particles.x);
+                    if r >= h {
+                        continue;
+                    }
+                    let j = nbrs.j[e] as usize;
+                    let mu = ShearViscosity.pair_viscosity(s, mu_i, j);
+                    if mu == 0.0 {
+                        continue;
+                    }
+                    let a = ShearViscosity.coefficient(s, mu, r);
+                    if fluid.row_of[j] == NOT_FLUID {
+                        add_outer(b, a, &ev, &ev);
+                    } else {
+                        // The rounded coefficient on both sides of the pair term.
+                        let g = (a / (r * r)) as f32;
+                        coef[slot] = g;
+                        add_outer(b, f64::from(g) * (r * r), &ev, &ev);
+                    }
+                }
+            });
+        self.coef.iter().all(|g| g.is_finite())
+    }
+
+    /// Heap bytes.
+    fn heap_bytes(&self) -> usize {
+        use crate::memory::vec_bytes as b;
+        b(&self.diag) + b(&self.coef)
+    }
+
+    /// Bytes one product streams from these values (C's lists counted by the caller).
+    fn bytes(&self) -> usize {
+        self.coef.len() * 4 + self.diag.len() * std::mem::size_of::<Block<D>>()
+    }
+}
+
+impl<const D: usize> CycleShear<D> {
+    /// B̂_i of each fluid row.
+    fn diag(&self) -> &[Block<D>] {
+        match self {
+            Self::Own(s) => &s.diag,
+            Self::Shared(s) => &s.diag,
+        }
+    }
+
+    fn heap_bytes(&self) -> usize {
+        match self {
+            Self::Own(s) => s.heap_bytes(),
+            Self::Shared(s) => s.heap_bytes(),
+        }
+    }
+}
+
 /// Rows per parallel task in the build and the product (the results do not depend on it).
 const TASK_ROWS: usize = 64;
 /// Products with fewer K_μ entries run on the calling thread (waking the pool costs more).
@@ -482,24 +645,6 @@ impl<const D: usize> PairOperator<D> {
         };
 
         self.shear.rebuild(s, fluid);
-        // K̂_μ: the same formula with the kernel of radius h_c in place of h_v's (normalised
-        // as it is, by l^d / (S0 h_c^d)).
-        match self.cycle_radius {
-            Some(hc) => {
-                let short = Model {
-                    kv: Kernel::new(D, model.spacing, hc),
-                    ..model.clone()
-                };
-                let s = State {
-                    model: &short,
-                    ..*s
-                };
-                self.cycle_shear
-                    .get_or_insert_with(Shear::default)
-                    .rebuild(&s, fluid);
-            }
-            None => self.cycle_shear = None,
-        }
 
         // C: a fluid row lists all its h_p neighbours, a wall node its fluid ones.
         let node_of = &self.node_of;
@@ -549,11 +694,47 @@ impl<const D: usize> PairOperator<D> {
                 .material(particles, particle_of_node(m))
                 .bulk_viscosity
         }));
+        self.rebuild_cycle_shear(s, fluid);
 
-        if !self.kernel.is_available() || !gather_indices_fit::<D>(rows) {
+        if !self.kernel.is_available() || !gather_indices_fit::<D>(nodes) {
             self.kernel = GatherKernel::Portable;
         }
         self.round_single();
+    }
+
+    /// K̂_μ: the same formula with the kernel of radius h_c in place of h_v's (normalised as
+    /// it is, by l^d / (S0 h_c^d)); on C's lists if h_c ≤ h_p (C is built).
+    fn rebuild_cycle_shear(&mut self, s: &State<D>, fluid: &FluidIndex) {
+        let Some(hc) = self.cycle_radius else {
+            self.cycle_shear = None;
+            return;
+        };
+        let short = Model {
+            kv: Kernel::new(D, s.model.spacing, hc),
+            ..s.model.clone()
+        };
+        let s = State {
+            model: &short,
+            ..*s
+        };
+        // The storage of the last step's kind is reused.
+        let mut kept = self.cycle_shear.take();
+        if self.cycle_shared && hc <= short.kp.radius {
+            let mut shared = match kept.take() {
+                Some(CycleShear::Shared(x)) => x,
+                _ => SharedShear::default(),
+            };
+            if shared.rebuild(&s, fluid, &self.c_start) {
+                self.cycle_shear = Some(CycleShear::Shared(shared));
+                return;
+            }
+        }
+        let mut own = match kept {
+            Some(CycleShear::Own(x)) => x,
+            _ => Shear::default(),
+        };
+        own.rebuild(&s, fluid);
+        self.cycle_shear = Some(CycleShear::Own(own));
     }
 
     /// The precision of the values the preconditioner's products read: with `F32` the
@@ -581,6 +762,19 @@ impl<const D: usize> PairOperator<D> {
         self.cycle_radius = radius;
     }
 
+    /// Whether K̂_μ is kept on C's lists when h_c ≤ h_p, with f32 coefficients and the fused
+    /// product (true, the default), or on its own lists in f64 with the two-list product of
+    /// session 7 (false: the reference the tests and the bench compare with). From the next
+    /// [`Self::rebuild`] on.
+    pub fn set_cycle_shared_lists(&mut self, shared: bool) {
+        self.cycle_shared = shared;
+    }
+
+    /// Whether K̂_μ is kept on C's lists now.
+    pub fn cycle_on_shared_lists(&self) -> bool {
+        matches!(self.cycle_shear, Some(CycleShear::Shared(_)))
+    }
+
     /// The radius of the cycle's viscous operator, if it is not A's.
     pub fn cycle_viscosity_radius(&self) -> Option<f64> {
         self.cycle_radius
@@ -590,13 +784,28 @@ impl<const D: usize> PairOperator<D> {
     fn round_single(&mut self) {
         self.single = None;
         if self.cycle_precision == Precision::F32 {
-            self.single = SingleValues::of(&self.values_with(self.cycle_shear()));
+            self.single = SingleValues::of(&match &self.cycle_shear {
+                // Its coefficients are f32 already; B̂_i and the rest are rounded.
+                Some(CycleShear::Shared(sh)) => self.values_parts(&sh.diag, &[], &[], &[]),
+                _ => self.values_with(self.own_cycle_shear()),
+            });
         }
     }
 
-    /// The viscous operator of the preconditioner's products: K̂_μ if kept, else K_μ.
-    fn cycle_shear(&self) -> &Shear<D> {
-        self.cycle_shear.as_ref().unwrap_or(&self.shear)
+    /// The viscous operator of the preconditioner's products if it has its own lists: K̂_μ
+    /// if kept so, else K_μ.
+    fn own_cycle_shear(&self) -> &Shear<D> {
+        match &self.cycle_shear {
+            Some(CycleShear::Own(s)) => s,
+            _ => &self.shear,
+        }
+    }
+
+    /// B̂_i of the preconditioner's operator (A's B_i if Â = A).
+    fn cycle_diag(&self) -> &[Block<D>] {
+        self.cycle_shear
+            .as_ref()
+            .map_or(&self.shear.diag, CycleShear::diag)
     }
 
     /// A's f64 values.
@@ -606,12 +815,23 @@ impl<const D: usize> PairOperator<D> {
 
     /// The f64 values with the viscous operator `shear`.
     fn values_with<'a>(&'a self, shear: &'a Shear<D>) -> Values<'a, f64, D> {
+        self.values_parts(&shear.diag, &shear.start, &shear.col, &shear.coef)
+    }
+
+    /// The f64 values with these B_i and viscous entries.
+    fn values_parts<'a>(
+        &'a self,
+        diag: &'a [Block<D>],
+        mu_start: &'a [usize],
+        mu_col: &'a [u32],
+        mu_coef: &'a [f64],
+    ) -> Values<'a, f64, D> {
         Values {
             pos: &self.pos,
-            diag: &shear.diag,
-            mu_start: &shear.start,
-            mu_col: &shear.col,
-            mu_coef: &shear.coef,
+            diag,
+            mu_start,
+            mu_col,
+            mu_coef,
             c_vec: &self.c_vec,
             c_self: &self.c_self,
             lambda: &self.lambda,
@@ -631,7 +851,10 @@ impl<const D: usize> PairOperator<D> {
 
     /// K̂_μ entries of the cycle's operator (fluid pairs within h_c), if it keeps its own.
     pub fn cycle_viscosity_entries(&self) -> Option<usize> {
-        self.cycle_shear.as_ref().map(|s| s.col.len())
+        self.cycle_shear.as_ref().map(|s| match s {
+            CycleShear::Own(s) => s.col.len(),
+            CycleShear::Shared(s) => s.coef.iter().filter(|&&g| g != 0.0).count(),
+        })
     }
 
     /// Wall particles within h_p of a fluid one (the nodes of C Λ Cᵀ besides the fluid rows).
@@ -668,23 +891,23 @@ impl<const D: usize> PairOperator<D> {
     /// [`Self::block_diagonal`] into `out`, reusing its storage (the simulation refills it
     /// every step).
     pub fn block_diagonal_into(&self, out: &mut Vec<Block<D>>) {
-        self.block_diagonal_with(&self.shear, out);
+        self.block_diagonal_with(&self.shear.diag, out);
     }
 
     /// The diagonal blocks of the preconditioner's operator Â (those of A if Â = A).
     pub fn cycle_block_diagonal(&self) -> Vec<Block<D>> {
         let mut out = Vec::new();
-        self.block_diagonal_with(self.cycle_shear(), &mut out);
+        self.block_diagonal_with(self.cycle_diag(), &mut out);
         out
     }
 
     /// The diagonal blocks with the viscous operator `shear`.
-    fn block_diagonal_with(&self, shear: &Shear<D>, out: &mut Vec<Block<D>>) {
+    fn block_diagonal_with(&self, diag: &[Block<D>], out: &mut Vec<Block<D>>) {
         (0..self.rows)
             .into_par_iter()
             .with_min_len(TASK_ROWS)
             .map(|i| {
-                let mut b = shear.diag[i];
+                let mut b = diag[i];
                 let lambda = self.lambda[i];
                 if lambda != 0.0 {
                     let cs = &self.c_self[i];
@@ -724,10 +947,14 @@ impl<const D: usize> PairOperator<D> {
     /// ([`LinearOperator::apply_for_preconditioner`]): [`Self::bytes`] with the values in
     /// the cycle's precision and its viscous operator.
     pub fn cycle_bytes(&self) -> usize {
-        let shear = self.cycle_shear();
-        match &self.single {
-            None => shear.bytes() + self.c_bytes(),
-            Some(v) => {
+        let shear = self.own_cycle_shear();
+        match (&self.cycle_shear, &self.single) {
+            (Some(CycleShear::Shared(sh)), None) => sh.bytes() + self.c_bytes(),
+            (Some(CycleShear::Shared(sh)), Some(v)) => {
+                sh.coef.len() * 4 + self.c_node.len() * 4 + self.c_start.len() * 8 + v.bytes()
+            }
+            (_, None) => shear.bytes() + self.c_bytes(),
+            (_, Some(v)) => {
                 shear.col.len() * 4
                     + shear.start.len() * 8
                     + self.c_node.len() * 4
@@ -742,7 +969,7 @@ impl<const D: usize> PairOperator<D> {
         use crate::memory::vec_bytes as b;
         b(&self.pos)
             + self.shear.heap_bytes()
-            + self.cycle_shear.as_ref().map_or(0, Shear::heap_bytes)
+            + self.cycle_shear.as_ref().map_or(0, CycleShear::heap_bytes)
             + b(&self.c_start)
             + b(&self.c_node)
             + b(&self.c_vec)
@@ -820,8 +1047,66 @@ impl<const D: usize> PairOperator<D> {
         y
     }
 
+    /// Pass 2 at fluid row i of Â with K̂_μ on C's lists (`g`, a [`SharedShear`]): y_i =
+    /// B̂_i x_i + C[i,i] t_i + Σ_{e in i's C list} (C[i,m] t_m − g_e dx_im (dx_im·x_m)), one
+    /// walk over the list for both sums.
+    #[inline]
+    fn short_row_product<T: Stored>(
+        &self,
+        v: &Values<'_, T, D>,
+        g: &[f32],
+        i: usize,
+        xs: &[Vector<D>],
+        t: &[f64],
+    ) -> Vector<D> {
+        let b = &v.diag[i];
+        let xi = &xs[i];
+        let mut y: Vector<D> = std::array::from_fn(|r| dot_stored(&b[r], xi));
+        axpy_stored(&mut y, t[i], &v.c_self[i]);
+        let range = self.c_start[i]..self.c_start[i + 1];
+        let list = ShortList {
+            node: &self.c_node[range.clone()],
+            c_vec: &v.c_vec[range.clone()],
+            coef: &g[range],
+            rows: self.rows,
+        };
+        let sum = match (self.kernel, self.period.iter().any(|&p| p > 0.0)) {
+            #[cfg(target_arch = "x86_64")]
+            (GatherKernel::Avx2Fma, false) => {
+                // SAFETY: the kernel is only selected where the CPU has AVX2 and FMA
+                // (`set_kernel`, `rebuild`); nodes < t.len() and fluid nodes < rows =
+                // pos.len() = xs.len() (built so, checked by `apply`), and nodes·D fits an
+                // i32.
+                unsafe { T::short_row_avx2::<D, false>(list, v.pos, xs, t, i, &self.period) }
+            }
+            #[cfg(target_arch = "x86_64")]
+            (GatherKernel::Avx2Fma, true) => unsafe {
+                // SAFETY: as above.
+                T::short_row_avx2::<D, true>(list, v.pos, xs, t, i, &self.period)
+            },
+            (_, false) => short_row::<T, D, false>(list, v.pos, xs, t, i, &self.period),
+            (_, true) => short_row::<T, D, true>(list, v.pos, xs, t, i, &self.period),
+        };
+        vecd::axpy(&mut y, 1.0, &sum);
+        y
+    }
+
     /// y = A x with the values `v` (A's own, or their f32 copy for Â).
     fn product<T: Stored>(&self, v: &Values<'_, T, D>, x: &[f64], y: &mut [f64]) {
+        self.product_with(v, x, y, |i, xs, t| self.row_product(v, i, xs, t));
+    }
+
+    /// y = Â x with K̂_μ on C's lists (`g`) and the other values `v`.
+    fn short_product<T: Stored>(&self, v: &Values<'_, T, D>, g: &[f32], x: &[f64], y: &mut [f64]) {
+        assert_eq!(g.len(), self.c_start[self.rows], "K̂_μ is on C's lists");
+        self.product_with(v, x, y, |i, xs, t| self.short_row_product(v, g, i, xs, t));
+    }
+
+    /// Pass 1 with the values `v`, then pass 2 by `row` (row i from x and t).
+    fn product_with<T: Stored, F>(&self, v: &Values<'_, T, D>, x: &[f64], y: &mut [f64], row: F)
+    where
+        F: Fn(usize, &[Vector<D>], &[f64]) -> Vector<D> + Sync,
+    {
         assert_eq!(x.len(), self.rows * D, "x has the operator's size");
         assert_eq!(y.len(), self.rows * D, "y has the operator's size");
         assert_eq!(v.pos.len(), self.rows, "the operator is built");
@@ -845,10 +1130,10 @@ impl<const D: usize> PairOperator<D> {
             ys.par_iter_mut()
                 .with_min_len(TASK_ROWS)
                 .enumerate()
-                .for_each(|(i, yi)| *yi = self.row_product(v, i, xs, &t));
+                .for_each(|(i, yi)| *yi = row(i, xs, &t));
         } else {
             for (i, yi) in ys.iter_mut().enumerate() {
-                *yi = self.row_product(v, i, xs, &t);
+                *yi = row(i, xs, &t);
             }
         }
     }
@@ -867,10 +1152,17 @@ impl<const D: usize> LinearOperator for PairOperator<D> {
     /// Â x: with K̂_μ if the operator keeps it ([`Self::set_cycle_viscosity_radius`]), with
     /// the f32 values if it keeps them ([`Self::set_cycle_precision`]).
     fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
-        let shear = self.cycle_shear();
-        match &self.single {
-            Some(v) => self.product(&v.values(&shear.start, &shear.col), x, y),
-            None => self.product(&self.values_with(shear), x, y),
+        let shear = self.own_cycle_shear();
+        match (&self.cycle_shear, &self.single) {
+            (Some(CycleShear::Shared(sh)), Some(v)) => {
+                self.short_product(&v.values(&[], &[]), &sh.coef, x, y)
+            }
+            (Some(CycleShear::Shared(sh)), None) => {
+                let v = self.values_parts(&sh.diag, &[], &[], &[]);
+                self.short_product(&v, &sh.coef, x, y)
+            }
+            (_, Some(v)) => self.product(&v.values(&shear.start, &shear.col), x, y),
+            (_, None) => self.product(&self.values_with(shear), x, y),
         }
     }
 
@@ -941,8 +1233,37 @@ fn shear_row<T: Stored, const D: usize, const WRAP: bool>(
     std::array::from_fn(|k| acc[0][k] + acc[1][k])
 }
 
+/// Σ_e (C[i,m] t_m − g_e dx_im (dx_im·x_m)) over row i's C list, portable, in list order
+/// (the K̂_μ term only for fluid nodes with g_e ≠ 0).
+#[inline(always)]
+fn short_row<T: Stored, const D: usize, const WRAP: bool>(
+    list: ShortList<'_, T, D>,
+    pos: &[[T; D]],
+    xs: &[Vector<D>],
+    t: &[f64],
+    i: usize,
+    period: &[f64; D],
+) -> Vector<D> {
+    let wide = |p: &[T; D]| -> Vector<D> { std::array::from_fn(|k| p[k].get()) };
+    let pi = wide(&pos[i]);
+    let mut acc = [0.0; D];
+    for ((&m, c), &g) in list.node.iter().zip(list.c_vec).zip(list.coef) {
+        let m = m as usize;
+        axpy_stored(&mut acc, t[m], c);
+        if g != 0.0 && m < list.rows {
+            let dx = separation::<D, WRAP>(&pi, &wide(&pos[m]), period);
+            let s = f64::from(g) * vecd::dot(&dx, &xs[m]);
+            for k in 0..D {
+                acc[k] -= s * dx[k];
+            }
+        }
+    }
+    acc
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
+    use super::ShortList;
     use crate::vecd::Vector;
     use std::arch::x86_64::*;
 
@@ -1097,6 +1418,136 @@ mod avx2 {
         }
         out
     }
+
+    /// Four lanes of f64 values at `base` + `idx` (in f64 units).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn gather_f64(base: *const f64, idx: __m128i) -> __m256d {
+        // SAFETY: the caller's indices are inside the array.
+        unsafe { _mm256_i32gather_pd::<8>(base, idx) }
+    }
+
+    /// Four lanes of f32 values at `base` + `idx` (in f32 units), widened exactly.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn gather_f32(base: *const f32, idx: __m128i) -> __m256d {
+        // SAFETY: the caller's indices are inside the array.
+        unsafe { _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, idx)) }
+    }
+
+    /// The fused kernel of a row's C list (`super::short_row`), four entries per step, for
+    /// positions and C stored as `$t` (read by `$gather`): t_m gathered by node; a wall node
+    /// (m ≥ rows) reads row i's own position and x instead (dx = 0 exactly, and its g is 0),
+    /// so no lane branches; C[i,m]'s components gathered at stride D; the four lanes summed
+    /// at the end, then the last (< 4) entries added one by one.
+    macro_rules! short_row_kernel {
+        ($(#[$doc:meta])* $name:ident, $t:ty, $gather:ident) => {
+            $(#[$doc])*
+            ///
+            /// # Safety
+            /// The CPU must have AVX2 and FMA; every node must be < `t.len()`, the fluid ones
+            /// (< `list.rows`) < `pos.len()` = `xs.len()`, `i` < `list.rows`, and `t.len() ·
+            /// D` must fit an i32.
+            #[target_feature(enable = "avx2,fma")]
+            pub unsafe fn $name<const D: usize, const WRAP: bool>(
+                list: ShortList<'_, $t, D>,
+                pos: &[[$t; D]],
+                xs: &[Vector<D>],
+                t: &[f64],
+                i: usize,
+                period: &[f64; D],
+            ) -> Vector<D> {
+                let pi: Vector<D> = std::array::from_fn(|k| f64::from(pos[i][k]));
+                let pbase = pos.as_ptr().cast::<$t>();
+                let xbase = xs.as_ptr().cast::<f64>();
+                let mut acc = [_mm256_setzero_pd(); D];
+                let pi_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(pi[k]));
+                let len_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(period[k]));
+                let rows_v = _mm_set1_epi32(list.rows as i32);
+                let own_v = _mm_set1_epi32(i as i32);
+                let d = D as i32;
+                let c_idx = _mm_setr_epi32(0, d, 2 * d, 3 * d);
+                let (n4, n_rest) = list.node.as_chunks::<4>();
+                let (g4, g_rest) = list.coef.as_chunks::<4>();
+                let (c4, c_rest) = list.c_vec.as_chunks::<4>();
+                for ((n, g), c) in n4.iter().zip(g4).zip(c4) {
+                    // SAFETY: `n` holds four u32 and `g` four f32 (16 bytes each), read
+                    // unaligned.
+                    let m = _mm_loadu_si128(n.as_ptr().cast());
+                    let tm = _mm256_i32gather_pd::<8>(t.as_ptr(), m);
+                    // Signed compare: nodes fit an i32 (caller's contract).
+                    let fluid = _mm_cmpgt_epi32(rows_v, m);
+                    let j = _mm_blendv_epi8(own_v, m, fluid);
+                    let idx = match D {
+                        2 => _mm_add_epi32(j, j),
+                        3 => _mm_add_epi32(_mm_add_epi32(j, j), j),
+                        _ => _mm_mullo_epi32(j, _mm_set1_epi32(d)),
+                    };
+                    let mut dot = _mm256_setzero_pd();
+                    let mut dx = [_mm256_setzero_pd(); D];
+                    for k in 0..D {
+                        // SAFETY: j·D + k < pos.len()·D, inside both arrays.
+                        let pk = $gather(pbase.add(k), idx);
+                        let xk = _mm256_i32gather_pd::<8>(xbase.add(k), idx);
+                        let mut dk = _mm256_sub_pd(pk, pi_v[k]);
+                        if WRAP && period[k] > 0.0 {
+                            let q = _mm256_round_pd::<
+                                { _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC },
+                            >(_mm256_div_pd(dk, len_v[k]));
+                            dk = _mm256_fnmadd_pd(len_v[k], q, dk);
+                        }
+                        dx[k] = dk;
+                        dot = _mm256_fmadd_pd(dk, xk, dot);
+                    }
+                    let s = _mm256_mul_pd(_mm256_cvtps_pd(_mm_loadu_ps(g.as_ptr())), dot);
+                    let cbase = c.as_ptr().cast::<$t>();
+                    for k in 0..D {
+                        // SAFETY: the four entries' D components are inside `c`.
+                        let ck = $gather(cbase.add(k), c_idx);
+                        acc[k] = _mm256_fmadd_pd(tm, ck, acc[k]);
+                        acc[k] = _mm256_fnmadd_pd(s, dx[k], acc[k]);
+                    }
+                }
+                let mut out: Vector<D> = std::array::from_fn(|k| hsum(acc[k]));
+                for ((&m, c), &g) in n_rest.iter().zip(c_rest).zip(g_rest) {
+                    let m = m as usize;
+                    for k in 0..D {
+                        out[k] += t[m] * f64::from(c[k]);
+                    }
+                    if g != 0.0 && m < list.rows {
+                        let mut dx = [0.0; D];
+                        let mut dot = 0.0;
+                        for k in 0..D {
+                            let mut dk = f64::from(pos[m][k]) - pi[k];
+                            if WRAP && period[k] > 0.0 {
+                                dk -= period[k] * (dk / period[k]).round();
+                            }
+                            dx[k] = dk;
+                            dot += dk * xs[m][k];
+                        }
+                        let s = f64::from(g) * dot;
+                        for k in 0..D {
+                            out[k] -= s * dx[k];
+                        }
+                    }
+                }
+                out
+            }
+        };
+    }
+
+    short_row_kernel!(
+        /// The fused kernel with f64 positions and C.
+        short_row,
+        f64,
+        gather_f64
+    );
+    short_row_kernel!(
+        /// The fused kernel with f32 positions and C (`precision = "f32"`).
+        short_row_single,
+        f32,
+        gather_f32
+    );
 
     /// (a0 + a1) + (a2 + a3), a fixed order.
     #[inline(always)]
