@@ -133,11 +133,15 @@ fn short_operator_is_the_short_radius_system_and_spd() {
         assert!(dot(&x, &cycle_of(&op, &x)) >= mass * dot(&x, &x) * (1.0 - 1e-12));
         // The cycle's diagonal blocks are those of the assembled Â.
         let d = op.cycle_block_diagonal();
+        // (The f32 rounding moves an entry by at most 2^-24 Σ_j a_ij ≤ 2^-24 tr B̂_i.)
         for (i, b) in d.iter().enumerate() {
             let k = a_hat.find(i, i).expect("diagonal block");
+            let trace: f64 = (0..3).map(|r| b[r][r]).sum();
+            let scale = if shared { trace } else { 0.0 };
             for (row, reference) in b.iter().zip(&a_hat.val[k]) {
                 for (&p, &q) in row.iter().zip(reference) {
-                    assert!((p - q).abs() <= tol * q.abs().max(mass), "{p} vs {q}");
+                    let bound = tol * q.abs().max(mass).max(scale);
+                    assert!((p - q).abs() <= bound, "{p} vs {q}");
                 }
             }
         }

@@ -1435,13 +1435,33 @@ mod avx2 {
         unsafe { _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, idx)) }
     }
 
+    /// Four consecutive f64 values.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn load_f64(p: *const f64) -> __m256d {
+        // SAFETY: the caller's four values are inside the array.
+        unsafe { _mm256_loadu_pd(p) }
+    }
+
+    /// Four consecutive f32 values, widened exactly.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn load_f32(p: *const f32) -> __m256d {
+        // SAFETY: the caller's four values are inside the array.
+        unsafe { _mm256_cvtps_pd(_mm_loadu_ps(p)) }
+    }
+
     /// The fused kernel of a row's C list (`super::short_row`), four entries per step, for
-    /// positions and C stored as `$t` (read by `$gather`): t_m gathered by node; a wall node
-    /// (m ≥ rows) reads row i's own position and x instead (dx = 0 exactly, and its g is 0),
-    /// so no lane branches; C[i,m]'s components gathered at stride D; the four lanes summed
-    /// at the end, then the last (< 4) entries added one by one.
+    /// positions and C stored as `$t` (read by `$gather` and `$load`): t_m gathered by node;
+    /// a wall node (m ≥ rows) reads row i's own position and x instead (dx = 0 exactly, and
+    /// its g is 0), so no lane branches. In 3D the four C[i,m] (12 consecutive values) are
+    /// three plain loads multiplied by t spread to match ([t0 t0 t0 t1], [t1 t1 t2 t2],
+    /// [t2 t3 t3 t3]) into three interleaved accumulators, folded to x, y, z at the end
+    /// (gathering them at stride 3 cost more than the loads and permutes); other D gather
+    /// the components. The lanes are summed at the end, then the last (< 4) entries added one
+    /// by one.
     macro_rules! short_row_kernel {
-        ($(#[$doc:meta])* $name:ident, $t:ty, $gather:ident) => {
+        ($(#[$doc:meta])* $name:ident, $t:ty, $gather:ident, $load:ident) => {
             $(#[$doc])*
             ///
             /// # Safety
@@ -1461,6 +1481,8 @@ mod avx2 {
                 let pbase = pos.as_ptr().cast::<$t>();
                 let xbase = xs.as_ptr().cast::<f64>();
                 let mut acc = [_mm256_setzero_pd(); D];
+                // 3D: C Λ Cᵀ's sum in interleaved lanes (x y z x | y z x y | z x y z).
+                let mut mixed = [_mm256_setzero_pd(); 3];
                 let pi_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(pi[k]));
                 let len_v: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(period[k]));
                 let rows_v = _mm_set1_epi32(list.rows as i32);
@@ -1501,14 +1523,37 @@ mod avx2 {
                     }
                     let s = _mm256_mul_pd(_mm256_cvtps_pd(_mm_loadu_ps(g.as_ptr())), dot);
                     let cbase = c.as_ptr().cast::<$t>();
+                    if D == 3 {
+                        // SAFETY: the four entries' 12 components are inside `c`.
+                        let (c0, c1, c2) = ($load(cbase), $load(cbase.add(4)), $load(cbase.add(8)));
+                        let t0 = _mm256_permute4x64_pd::<0x40>(tm);
+                        let t1 = _mm256_permute4x64_pd::<0xA5>(tm);
+                        let t2 = _mm256_permute4x64_pd::<0xFE>(tm);
+                        mixed[0] = _mm256_fmadd_pd(t0, c0, mixed[0]);
+                        mixed[1] = _mm256_fmadd_pd(t1, c1, mixed[1]);
+                        mixed[2] = _mm256_fmadd_pd(t2, c2, mixed[2]);
+                    } else {
+                        for k in 0..D {
+                            // SAFETY: the four entries' D components are inside `c`.
+                            let ck = $gather(cbase.add(k), c_idx);
+                            acc[k] = _mm256_fmadd_pd(tm, ck, acc[k]);
+                        }
+                    }
                     for k in 0..D {
-                        // SAFETY: the four entries' D components are inside `c`.
-                        let ck = $gather(cbase.add(k), c_idx);
-                        acc[k] = _mm256_fmadd_pd(tm, ck, acc[k]);
                         acc[k] = _mm256_fnmadd_pd(s, dx[k], acc[k]);
                     }
                 }
                 let mut out: Vector<D> = std::array::from_fn(|k| hsum(acc[k]));
+                if D == 3 {
+                    let mut m = [[0.0; 4]; 3];
+                    for (lanes, v) in m.iter_mut().zip(&mixed) {
+                        _mm256_storeu_pd(lanes.as_mut_ptr(), *v);
+                    }
+                    // Lane q of vector p holds component (4p + q) mod 3.
+                    out[0] += (m[0][0] + m[0][3]) + (m[1][2] + m[2][1]);
+                    out[1] += (m[0][1] + m[1][0]) + (m[1][3] + m[2][2]);
+                    out[2] += (m[0][2] + m[1][1]) + (m[2][0] + m[2][3]);
+                }
                 for ((&m, c), &g) in n_rest.iter().zip(c_rest).zip(g_rest) {
                     let m = m as usize;
                     for k in 0..D {
@@ -1540,13 +1585,15 @@ mod avx2 {
         /// The fused kernel with f64 positions and C.
         short_row,
         f64,
-        gather_f64
+        gather_f64,
+        load_f64
     );
     short_row_kernel!(
         /// The fused kernel with f32 positions and C (`precision = "f32"`).
         short_row_single,
         f32,
-        gather_f32
+        gather_f32,
+        load_f32
     );
 
     /// (a0 + a1) + (a2 + a3), a fixed order.
