@@ -58,6 +58,10 @@
 //! λ/μ ~ 10³ on the rough modes the smoother damps, the cycle is hardly weaker (measured:
 //! the same iterations, docs/performance.md session 7). Both are SPD (sums of positive
 //! semi-definite pair terms plus the mass), so the cycle stays an SPD preconditioner.
+//! For h_c ≤ h_p (the shipped R = 1.75) K̂_μ's entries are a subset of a fluid row's C list
+//! in the same order, so K̂_μ keeps no lists of its own: one f32 coefficient per C entry
+//! (`SharedShear`, zero for walls and pairs beyond h_c), and Â's product walks each row's C
+//! list once for K̂_μ and C Λ Cᵀ's second pass together (docs/performance.md session 8).
 //!
 //! The K_μ gather loop has an AVX2+FMA kernel (four neighbours per step with gathered
 //! positions and x), chosen at run time if the CPU has both; the portable kernel stays, and
