@@ -1,8 +1,12 @@
 //! Distributed memory (docs/parallel.md): the domain decomposition over the background
 //! cells and the exact global sums, which need no MPI, and with the cargo feature `mpi` the
-//! halo exchange between ranks.
+//! halo exchange between ranks and one time step's system distributed over them, solved by
+//! a CG with exact sums (`exact_cg`, which needs no MPI either).
 
 pub mod decomposition;
+#[cfg(feature = "mpi")]
+pub mod distributed;
+pub mod exact_cg;
 pub mod exact_sum;
 #[cfg(feature = "mpi")]
 pub mod halo;

@@ -1,0 +1,398 @@
+//! `mpirun -np N mph-dist-check [--steps K] CASE[,KEY=VALUE...]...`: one time step's system
+//! built and solved on N ranks against one process, bit for bit (built with `--features
+//! mpi`; run by `tests/mpi_dist.rs`; docs/parallel.md "Distributed system").
+//!
+//! Every rank runs the case on its own for K steps (default 2) and prepares the next: the
+//! one-process state, b, the matrix-free A and their solve are the reference. It then keeps
+//! its owned particles, gets its ghosts from their owners (positions, velocities,
+//! attributes; then their owners' strain), builds the pair data, b and A over owned + ghost
+//! particles, and checks on every rank that
+//! - b and the diagonal blocks of A of its owned rows are the one-process bits;
+//! - y = A x distributed (one exchange of x's ghost rows, the local product) is the
+//!   one-process product on the owned rows, bit for bit;
+//! - Jacobi-CG with exact sums on the N ranks takes the iterations of the same CG on one
+//!   process and gives the same solution bits on the owned rows.
+//!
+//! Then prints per rank the traffic of each phase (messages and bytes it sent, all-reduces).
+//! Exits 0 if every check passed on every rank, 1 if one failed, 2 on bad input on any rank
+//! (every rank agrees on the status before it communicates, so none waits for a rank that
+//! has stopped, and the message names the rank that failed).
+
+use mph::case::load_case;
+use mph::linalg::precond::LinearOperator;
+use mph::linalg::{cg, CgParams, CgWorkspace, Jacobi};
+use mph::parallel::distributed::{GlobalReduction, LocalSet, LocalSystem};
+use mph::parallel::exact_cg::{exact_jacobi_cg, inverse_diagonal, Local};
+use mph::parallel::exact_sum::exact_dot;
+use mph::parallel::halo::{global_dot, HaloPlan};
+use mph::parallel::{Decomposition, WorkWeights};
+use mph::particles::Particles;
+use mph::physics::matrix_free::PairOperator;
+use mph::setup::build_simulation;
+use mph::simulation::Simulation;
+use mpi::collective::SystemOperation;
+use mpi::traits::*;
+use std::collections::HashMap;
+use std::process::ExitCode;
+
+/// Exit code of bad input (docs/cli.md's convention).
+const BAD_INPUT: u8 = 2;
+
+fn main() -> ExitCode {
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("mph-dist-check: MPI could not be initialised");
+        return ExitCode::from(BAD_INPUT);
+    };
+    let world = universe.world();
+    let rank = world.rank();
+    let mut args = std::env::args().skip(1).peekable();
+    let mut steps = 2usize;
+    let mut cases = Vec::new();
+    let mut usage = None;
+    while let Some(a) = args.next() {
+        if a == "--steps" {
+            match args.next().and_then(|v| v.parse().ok()) {
+                Some(k) => steps = k,
+                None => usage = Some("--steps needs a number".to_string()),
+            }
+        } else {
+            cases.push(a);
+        }
+    }
+    if cases.is_empty() {
+        usage = Some("no case given".into());
+    }
+    if let Some(u) = &usage {
+        eprintln!(
+            "mph-dist-check: rank {rank}: {u}\nusage: mpirun -np N mph-dist-check [--steps K] CASE[,KEY=VALUE...]..."
+        );
+    }
+    if !agree(&world, usage.is_some(), "its arguments") {
+        return ExitCode::from(BAD_INPUT);
+    }
+    let mut failures = 0u64;
+    for spec in &cases {
+        let mut parts = spec.split(',');
+        let path = parts.next().unwrap_or_default().to_string();
+        let overrides: Vec<String> = parts.map(str::to_string).collect();
+        // Reading and building the case: bad input on any rank stops every rank.
+        let loaded = load_case(std::path::Path::new(&path), &overrides).map_err(|e| e.to_string());
+        if let Err(e) = &loaded {
+            eprintln!("mph-dist-check: rank {rank}: {e}");
+        }
+        if !agree(&world, loaded.is_err(), &format!("the case {path}")) {
+            return ExitCode::from(BAD_INPUT);
+        }
+        let case = loaded.expect("agreed");
+        let result = match case.dimension {
+            2 => prepare::<2>(&world, &case, &path, steps).and_then(|sim| check(&world, sim, spec)),
+            _ => prepare::<3>(&world, &case, &path, steps).and_then(|sim| check(&world, sim, spec)),
+        };
+        match result {
+            Ok(f) => failures += f,
+            Err(Stop::Input) => return ExitCode::from(BAD_INPUT),
+            Err(Stop::Failed(e)) => {
+                eprintln!("mph-dist-check: rank {rank}: {spec}: {e}");
+                failures += 1;
+            }
+        }
+    }
+    let mut total = 0u64;
+    world.all_reduce_into(&failures, &mut total, SystemOperation::sum());
+    if total == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
+enum Stop {
+    /// Bad input somewhere: every rank has agreed to stop.
+    Input,
+    /// A check could not run on this rank.
+    Failed(String),
+}
+
+/// Every rank learns whether some rank failed (`failed` on this one) before anything else
+/// is exchanged: true if none did. The others name the lowest failing rank.
+fn agree(world: &impl Communicator, failed: bool, what: &str) -> bool {
+    let size = world.size();
+    let mine = if failed { world.rank() } else { size };
+    let mut first = size;
+    world.all_reduce_into(&mine, &mut first, SystemOperation::min());
+    if first < size && !failed {
+        eprintln!(
+            "mph-dist-check: rank {}: stopping: rank {first} could not use {what}",
+            world.rank()
+        );
+    }
+    first == size
+}
+
+/// The one-process state K steps in, the next step prepared (every rank alike).
+fn prepare<const D: usize>(
+    world: &impl Communicator,
+    case: &mph::case::Case,
+    path: &str,
+    steps: usize,
+) -> Result<Simulation<D>, Stop> {
+    let rank = world.rank();
+    let built = build_simulation::<D>(case, path).map_err(|e| e.to_string());
+    if let Err(e) = &built {
+        eprintln!("mph-dist-check: rank {rank}: {e}");
+    }
+    if !agree(world, built.is_err(), &format!("the case {path}")) {
+        return Err(Stop::Input);
+    }
+    let mut sim = built.expect("agreed");
+    for _ in 0..steps {
+        sim.step()
+            .map_err(|e| Stop::Failed(format!("one-process step: {e:?}")))?;
+    }
+    sim.prepare_step()
+        .map_err(|e| Stop::Failed(format!("one-process step: {e:?}")))?;
+    Ok(sim)
+}
+
+/// The checks of one case on this rank; the number that failed.
+fn check<const D: usize>(
+    world: &impl Communicator,
+    sim: Simulation<D>,
+    spec: &str,
+) -> Result<u64, Stop> {
+    let (rank, size) = (world.rank() as usize, world.size() as usize);
+    let p = &sim.particles;
+    let grid = &sim.grid;
+    let domain = sim.domain.as_ref();
+    let model = &sim.model;
+    let cutoff = mph::parallel::decomposition::list_cutoff(model, &p.kind);
+    let dec =
+        Decomposition::new(grid, &p.kind, WorkWeights::default(), size).map_err(Stop::Failed)?;
+
+    // The decomposition and the halo plan, as mph-halo-check builds them.
+    let owned: Vec<usize> = (0..p.len())
+        .filter(|&i| dec.owner_of_particle(grid, i) == rank)
+        .collect();
+    let local_of_id: HashMap<u32, usize> = owned
+        .iter()
+        .enumerate()
+        .map(|(l, &i)| (p.id[i], l))
+        .collect();
+    let ghosts = dec.ghost_particles(grid, &p.x, domain, rank, &cutoff);
+    let mut neighbours: Vec<usize> = dec
+        .ghost_cells(grid, rank)
+        .iter()
+        .filter_map(|&c| dec.owner_of_cell(c))
+        .collect();
+    neighbours.sort_unstable();
+    neighbours.dedup();
+    let needed: Vec<Vec<u32>> = neighbours
+        .iter()
+        .map(|&n| {
+            ghosts
+                .iter()
+                .filter(|&&j| dec.owner_of_particle(grid, j) == n)
+                .map(|&j| p.id[j])
+                .collect()
+        })
+        .collect();
+    let neighbours: Vec<i32> = neighbours.iter().map(|&n| n as i32).collect();
+    let plan = HaloPlan::new(world, owned.len(), neighbours, &needed, &local_of_id)
+        .map_err(Stop::Failed)?;
+
+    // This rank's own particles (what it would hold in a distributed run) and their places
+    // in the one-process order.
+    let mut mine = Particles::<D>::default();
+    for &i in &owned {
+        mine.push(p.x[i], p.u[i], p.kind[i], p.material[i], p.motion[i]);
+        *mine.id.last_mut().expect("pushed") = p.id[i];
+    }
+    let keys: Vec<u64> = owned.iter().map(|&i| i as u64).collect();
+    let mut set = LocalSet::gather(world, plan, &mine, &keys).map_err(Stop::Failed)?;
+    let mut sys = LocalSystem::build(world, &mut set, model, domain).map_err(Stop::Failed)?;
+
+    let mut failures = 0u64;
+    let mut fail = |what: String| {
+        if failures < 5 {
+            eprintln!("mph-dist-check: rank {rank} of {size}: {spec}: {what}");
+        }
+        failures += 1;
+    };
+    // One-process row of each owned local row.
+    let global_of_id: HashMap<u32, usize> = (0..p.len()).map(|i| (p.id[i], i)).collect();
+    let rows: Vec<usize> = sys
+        .owned_rows
+        .iter()
+        .map(|&r| {
+            let local = sys.fluid.particle[r as usize] as usize;
+            let g = global_of_id[&set.particles.id[local]];
+            sim.fluid.row_of[g] as usize
+        })
+        .collect();
+    let restrict = |v: &[f64]| -> Vec<f64> {
+        rows.iter()
+            .flat_map(|&r| v[r * D..r * D + D].iter().copied())
+            .collect()
+    };
+    let differing = |a: &[f64], b: &[f64]| -> usize {
+        a.iter()
+            .zip(b)
+            .filter(|(x, y)| x.to_bits() != y.to_bits())
+            .count()
+    };
+    let ghost_strain_mismatch = (0..set.particles.len())
+        .filter(|&l| {
+            let g = global_of_id[&set.particles.id[l]];
+            set.particles.strain[l].to_bits() != p.strain[g].to_bits()
+        })
+        .count();
+    if ghost_strain_mismatch > 0 {
+        fail(format!(
+            "{ghost_strain_mismatch} local particles have another strain than on one process"
+        ));
+    }
+
+    // b and the diagonal blocks.
+    let b = restrict(&sim.assembly.rhs);
+    let n = differing(&sys.rhs, &b);
+    if n > 0 {
+        fail(format!("{n} entries of b differ from one process"));
+    }
+    let serial_op = PairOperator::new(&sim.state(), &sim.fluid, domain);
+    let serial_blocks = serial_op.block_diagonal();
+    let blocks = sys.owned_block_diagonal();
+    let n = blocks
+        .iter()
+        .zip(&rows)
+        .filter(|(b, &r)| {
+            b.as_flattened()
+                .iter()
+                .map(|v| v.to_bits())
+                .ne(serial_blocks[r].as_flattened().iter().map(|v| v.to_bits()))
+        })
+        .count();
+    if n > 0 {
+        fail(format!("{n} diagonal blocks differ from one process"));
+    }
+
+    // The product, on a vector that differs per row and component.
+    let total = serial_op.size();
+    let x: Vec<f64> = (0..total)
+        .map(|k| (0.37 * k as f64).sin() + 0.1 * (k % D) as f64)
+        .collect();
+    let mut y = vec![f64::NAN; total];
+    serial_op.apply(&x, &mut y);
+    let mut yd = vec![f64::NAN; sys.size()];
+    sys.apply(world, &restrict(&x), &mut yd);
+    let n = differing(&yd, &restrict(&y));
+    if n > 0 {
+        fail(format!(
+            "{n} of {} entries of the distributed product differ from one process",
+            yd.len()
+        ));
+    }
+    let product_traffic = sys.rows_traffic;
+
+    // Jacobi-CG with exact sums: one process, then the N ranks.
+    let params = CgParams {
+        tolerance: sim.solver.params.tolerance,
+        max_iterations: sim.solver.params.max_iterations,
+    };
+    let mut xs = sim.last_x0.clone();
+    let serial = exact_jacobi_cg(
+        &mut |v, w| serial_op.apply(v, w),
+        &inverse_diagonal(&serial_blocks),
+        &sim.assembly.rhs,
+        &mut xs,
+        &params,
+        &mut Local,
+    )
+    .map_err(|e| Stop::Failed(format!("one-process exact CG: {e}")))?;
+    // The library's Jacobi-CG (chunked sums): the same iterations to round-off.
+    let mut xl = sim.last_x0.clone();
+    let mut jacobi = Jacobi::default();
+    jacobi.update_from_blocks(&serial_blocks);
+    let library = cg(
+        &serial_op,
+        &mut jacobi,
+        &sim.assembly.rhs,
+        &mut xl,
+        &params,
+        &mut CgWorkspace::default(),
+    )
+    .map_err(|e| Stop::Failed(format!("one-process linalg::cg: {e}")))?;
+
+    let mut xd = restrict(&sim.last_x0);
+    let inv = inverse_diagonal(&blocks);
+    let mut reduction = GlobalReduction::new(world);
+    let before = sys.rows_traffic;
+    let distributed = {
+        let sys = &mut sys;
+        exact_jacobi_cg(
+            &mut |v, w| sys.apply(world, v, w),
+            &inv,
+            &b,
+            &mut xd,
+            &params,
+            &mut reduction,
+        )
+    }
+    .map_err(|e| Stop::Failed(format!("distributed CG: {e}")))?;
+    if distributed.iterations != serial.iterations {
+        fail(format!(
+            "distributed CG took {} iterations, one process {}",
+            distributed.iterations, serial.iterations
+        ));
+    }
+    if distributed.rel_residual.to_bits() != serial.rel_residual.to_bits() {
+        fail(format!(
+            "distributed residual {:e}, one process {:e}",
+            distributed.rel_residual, serial.rel_residual
+        ));
+    }
+    let n = differing(&xd, &restrict(&xs));
+    if n > 0 {
+        fail(format!("{n} entries of the distributed solution differ"));
+    }
+    let checksum = global_dot(world, &xd, &xd);
+    if checksum.to_bits() != exact_dot(&xs, &xs).value().to_bits() {
+        fail("Σ x² over the ranks differs from one process".into());
+    }
+    let solve_traffic = Traffic3 {
+        messages: sys.rows_traffic.messages - before.messages,
+        bytes: sys.rows_traffic.bytes - before.bytes,
+        products: sys.rows_traffic.exchanges - before.exchanges,
+    };
+    println!(
+        "rank {rank} of {size}: {spec}: {} owned rows, {} ghost rows from {} ranks; \
+         positions {} msgs {} B; other fields {} msgs {} B in {} exchanges; \
+         x per product {} msgs {} B; CG {} iterations ({} with linalg::cg), {} products \
+         {} msgs {} B, {} allreduces {} B; residual {:.3e}; Σx² {checksum:.17e}, {failures} failures",
+        sys.owned_rows.len(),
+        sys.ghost_rows(),
+        set.plan.neighbours.len(),
+        set.positions.messages,
+        set.positions.bytes,
+        set.fields.messages,
+        set.fields.bytes,
+        set.fields.exchanges,
+        product_traffic.messages,
+        product_traffic.bytes,
+        distributed.iterations,
+        library.iterations,
+        solve_traffic.products,
+        solve_traffic.messages,
+        solve_traffic.bytes,
+        reduction.allreduces,
+        reduction.bytes,
+        distributed.rel_residual,
+    );
+    Ok(failures)
+}
+
+/// The row exchanges of the solve alone.
+struct Traffic3 {
+    messages: u64,
+    bytes: u64,
+    products: u64,
+}

@@ -1,0 +1,454 @@
+//! One time step's linear system on N ranks (docs/parallel.md "Distributed system"): each
+//! rank's owned particles and their ghosts as one local particle set, the step's pair data,
+//! b and the matrix-free A built over it by the one-process code, and the product y = A x
+//! on the owned rows with one halo exchange of x.
+//!
+//! **Why the local set is in the one-process order.** Every sum of a row of A and b runs
+//! over the row's neighbour list in increasing particle index (`neighbor::Neighbors`), and
+//! floating-point sums depend on their order. The local particles are therefore sorted by
+//! their position in the one-process order (a key shipped with each ghost), and the local
+//! cells are laid out on the global lattice (the same origin and width; the box is an
+//! exact min/max all-reduce when the case has none), so the counting sort by cell keeps
+//! that order and every owned row sums its terms in the one-process order: the same bits.
+//! (Across time steps that key is the one-process order of the previous step, within a
+//! cell; a run that migrates particles will need a canonical order within a cell, e.g. by
+//! id, in the one-process run too.)
+//!
+//! **Why owned + ghosts suffice for an owned row.** Row i reads its neighbours within
+//! max(h_v, h_p) (K_μ, B_i, C) and, through C Λ Cᵀ and the pressures in b, the nodes m
+//! within h_p and m's own neighbours within h_p: all within 2 h_p of i, inside the ghost
+//! layer of width max(2 h_p, h_v). A ghost's own row is incomplete; it is computed and
+//! thrown away. The strain a ghost needs its whole list for is computed by its owner and
+//! exchanged. The check binary `mph-dist-check` verifies the claim bit for bit rather than
+//! trusting it.
+
+use super::exact_cg::Reduction;
+use super::exact_sum::{ExactSum, WORDS};
+use super::halo::HaloPlan;
+use crate::linalg::precond::LinearOperator;
+use crate::neighbor::{Domain, Grid, Neighbors};
+use crate::particles::{Kind, Particles};
+use crate::physics::matrix_free::PairOperator;
+use crate::physics::model::{FluidIndex, Model, NOT_FLUID};
+use crate::physics::rheology::any_viscoplastic;
+use crate::physics::{assemble_rhs, Assembly, PairKernels, State};
+use mpi::collective::SystemOperation;
+use mpi::traits::*;
+
+/// Message tag of the row exchanges (the halo plan uses 1–3).
+const TAG_ROWS: i32 = 4;
+
+/// What this rank sent in one kind of exchange: exchanges, messages (one per neighbour and
+/// exchange, empty ones included: every neighbour posts its receive) and bytes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Traffic {
+    pub exchanges: u64,
+    pub messages: u64,
+    pub bytes: u64,
+}
+
+impl Traffic {
+    fn add(&mut self, messages: usize, bytes: usize) {
+        self.exchanges += 1;
+        self.messages += messages as u64;
+        self.bytes += bytes as u64;
+    }
+}
+
+/// The reduction of [`super::exact_cg`] over all ranks: one `MPI_Allreduce` (sum of i64)
+/// of the accumulators' words side by side, counted.
+pub struct GlobalReduction<'a, C: Communicator> {
+    comm: &'a C,
+    /// All-reduces made, and the bytes each rank contributed to them.
+    pub allreduces: u64,
+    pub bytes: u64,
+    words: Vec<i64>,
+    total: Vec<i64>,
+}
+
+impl<'a, C: Communicator> GlobalReduction<'a, C> {
+    pub fn new(comm: &'a C) -> Self {
+        Self {
+            comm,
+            allreduces: 0,
+            bytes: 0,
+            words: Vec::new(),
+            total: Vec::new(),
+        }
+    }
+}
+
+impl<C: Communicator> Reduction for GlobalReduction<'_, C> {
+    fn sums(&mut self, parts: &[ExactSum], out: &mut [f64]) {
+        self.words.clear();
+        for p in parts {
+            self.words.extend_from_slice(&p.to_words());
+        }
+        self.total.clear();
+        self.total.resize(self.words.len(), 0);
+        self.comm
+            .all_reduce_into(&self.words[..], &mut self.total[..], SystemOperation::sum());
+        self.allreduces += 1;
+        self.bytes += (self.words.len() * 8) as u64;
+        for (o, w) in out.iter_mut().zip(self.total.chunks_exact(WORDS)) {
+            let w: &[i64; WORDS] = w.try_into().expect("WORDS words per sum");
+            *o = ExactSum::from_words(w).value();
+        }
+    }
+}
+
+/// Per-particle attributes a ghost arrives with once per halo build: kind, material,
+/// motion, id and its one-process order key (all exact in f64).
+const ATTRIBUTES: usize = 5;
+
+/// A rank's owned particles and its ghosts, in the one-process order.
+pub struct LocalSet<const D: usize> {
+    pub plan: HaloPlan,
+    /// Local index of each slot of the plan (owned slots first, then the ghosts by owner).
+    pub local_of_slot: Vec<u32>,
+    /// The local particles, in the one-process order.
+    pub particles: Particles<D>,
+    /// Whether each local particle is owned.
+    pub owned: Vec<bool>,
+    /// The exchanges of particle data: positions, velocities, attributes, strain.
+    pub positions: Traffic,
+    pub fields: Traffic,
+    /// Scratch in the plan's layout.
+    slots: Vec<f64>,
+}
+
+impl<const D: usize> LocalSet<D> {
+    /// The local set from this rank's owned particles (`owned`, in the plan's order; `keys`
+    /// their positions in the one-process order) and the ghosts' data received from their
+    /// owners by the plan.
+    pub fn gather<C: Communicator>(
+        comm: &C,
+        mut plan: HaloPlan,
+        owned: &Particles<D>,
+        keys: &[u64],
+    ) -> Result<Self, String> {
+        let n_owned = plan.owned;
+        assert_eq!(owned.len(), n_owned);
+        assert_eq!(keys.len(), n_owned);
+        let n = n_owned + plan.ghosts();
+        let mut positions = Traffic::default();
+        let mut fields = Traffic::default();
+        let mut x = vec![[f64::NAN; D]; n];
+        let mut u = vec![[f64::NAN; D]; n];
+        let mut attr = vec![[f64::NAN; ATTRIBUTES]; n];
+        for i in 0..n_owned {
+            x[i] = owned.x[i];
+            u[i] = owned.u[i];
+            attr[i] = [
+                match owned.kind[i] {
+                    Kind::Fluid => 0.0,
+                    Kind::Wall => 1.0,
+                },
+                owned.material[i] as f64,
+                owned.motion[i] as f64,
+                owned.id[i] as f64,
+                keys[i] as f64,
+            ];
+        }
+        plan.exchange(comm, &mut x);
+        positions.add(plan.neighbours.len(), plan_send_bytes(&plan, D));
+        plan.exchange(comm, &mut u);
+        fields.add(plan.neighbours.len(), plan_send_bytes(&plan, D));
+        plan.exchange(comm, &mut attr);
+        fields.add(plan.neighbours.len(), plan_send_bytes(&plan, ATTRIBUTES));
+
+        // The one-process order: sort the slots by key.
+        let mut slot_order: Vec<u32> = (0..n as u32).collect();
+        slot_order.sort_unstable_by_key(|&s| attr[s as usize][4].to_bits());
+        let mut local_of_slot = vec![0u32; n];
+        let mut particles = Particles::default();
+        let mut is_owned = Vec::with_capacity(n);
+        for (l, &s) in slot_order.iter().enumerate() {
+            let s = s as usize;
+            local_of_slot[s] = l as u32;
+            let a = attr[s];
+            let kind = match a[0] as u32 {
+                0 => Kind::Fluid,
+                1 => Kind::Wall,
+                _ => {
+                    return Err(format!(
+                        "slot {s}: received an unknown particle kind {}",
+                        a[0]
+                    ))
+                }
+            };
+            particles.push(x[s], u[s], kind, a[1] as u16, a[2] as u16);
+            *particles.id.last_mut().expect("pushed") = a[3] as u32;
+            is_owned.push(s < n_owned);
+        }
+        for (l, &s) in slot_order.iter().enumerate() {
+            if s as usize >= n_owned {
+                continue;
+            }
+            let s = s as usize;
+            particles.strain[l] = owned.strain[s];
+            particles.u_prev[l] = owned.u_prev[s];
+            particles.u_prev2[l] = owned.u_prev2[s];
+        }
+        Ok(Self {
+            plan,
+            local_of_slot,
+            particles,
+            owned: is_owned,
+            positions,
+            fields,
+            slots: Vec::new(),
+        })
+    }
+
+    /// Overwrites the ghosts' entries of a per-particle scalar field (local order) with
+    /// their owners' values.
+    pub fn refresh_scalar<C: Communicator>(&mut self, comm: &C, field: &mut [f64]) {
+        let n = self.local_of_slot.len();
+        self.slots.clear();
+        self.slots
+            .extend(self.local_of_slot.iter().map(|&l| field[l as usize]));
+        let mut slots: Vec<[f64; 1]> = self.slots.iter().map(|&v| [v]).collect();
+        self.plan.exchange(comm, &mut slots);
+        self.fields
+            .add(self.plan.neighbours.len(), plan_send_bytes(&self.plan, 1));
+        for s in self.plan.owned..n {
+            field[self.local_of_slot[s] as usize] = slots[s][0];
+        }
+    }
+}
+
+/// Bytes this rank sends per exchange of `components` f64 per particle.
+fn plan_send_bytes(plan: &HaloPlan, components: usize) -> usize {
+    plan.send.iter().map(|s| s.len() * components * 8).sum()
+}
+
+/// The step's system on a rank: A over the local set (owned and ghost rows), b of the owned
+/// rows, and the exchange of the ghost rows of x.
+pub struct LocalSystem<const D: usize> {
+    pub grid: Grid<D>,
+    pub nbrs: Neighbors<D>,
+    pub pairs: PairKernels<D>,
+    pub fluid: FluidIndex,
+    pub op: PairOperator<D>,
+    /// Local rows of the owned fluid particles, increasing (= their one-process order).
+    pub owned_rows: Vec<u32>,
+    /// b of the owned rows.
+    pub rhs: Vec<f64>,
+    /// Per neighbour rank: the local rows it needs from this one, and the local rows its
+    /// values go to, both in the plan's order of the particles.
+    send_rows: Vec<Vec<u32>>,
+    recv_rows: Vec<Vec<u32>>,
+    neighbours: Vec<i32>,
+    send_buffer: Vec<Vec<f64>>,
+    recv_buffer: Vec<Vec<f64>>,
+    /// x and y on the local rows.
+    xl: Vec<f64>,
+    yl: Vec<f64>,
+    /// The exchanges of x, one per product.
+    pub rows_traffic: Traffic,
+}
+
+impl<const D: usize> LocalSystem<D> {
+    /// Builds the step's lists, strain, pair data, b and A over `set` (which gets its
+    /// strain: the owners' values on the ghosts). `domain` is the run's box, if any.
+    pub fn build<C: Communicator>(
+        comm: &C,
+        set: &mut LocalSet<D>,
+        model: &Model<D>,
+        domain: Option<&Domain<D>>,
+    ) -> Result<Self, String> {
+        if model.surface.is_some() {
+            return Err(
+                "surface tension is not distributed yet (its normals need a second \
+                        ghost layer): run this case on one process"
+                    .into(),
+            );
+        }
+        if any_viscoplastic(model) {
+            return Err(
+                "viscoplastic materials are not distributed yet (their lagged \
+                        viscosity needs the ghosts' pressures): run this case on one process"
+                    .into(),
+            );
+        }
+        let p = &mut set.particles;
+        // The global lattice: the run's box, or the box of all particles (min/max are exact,
+        // so every rank gets the one-process bounds).
+        let lattice = match domain {
+            Some(d) => d.clone(),
+            None => {
+                let mut lo = [f64::INFINITY; D];
+                let mut hi = [f64::NEG_INFINITY; D];
+                for (x, _) in p.x.iter().zip(&set.owned).filter(|(_, &o)| o) {
+                    for k in 0..D {
+                        lo[k] = lo[k].min(x[k]);
+                        hi[k] = hi[k].max(x[k]);
+                    }
+                }
+                let (mut glo, mut ghi) = ([0.0; D], [0.0; D]);
+                comm.all_reduce_into(&lo[..], &mut glo[..], SystemOperation::min());
+                comm.all_reduce_into(&hi[..], &mut ghi[..], SystemOperation::max());
+                Domain {
+                    min: glo,
+                    max: ghi,
+                    periodic: [false; D],
+                }
+            }
+        };
+        let rc = model.coupling_radius();
+        let mut grid = Grid::default();
+        let order = grid
+            .build(&p.x, rc, Some(&lattice))
+            .map_err(|e| e.message)?;
+        if order.iter().enumerate().any(|(i, &o)| o as usize != i) {
+            return Err(
+                "the local particles are not in the cell order of the global lattice: \
+                        their keys are not the one-process order"
+                    .into(),
+            );
+        }
+        let mut nbrs = Neighbors::default();
+        let cutoff = super::decomposition::list_cutoff(model, &p.kind);
+        nbrs.build(&grid, &p.x, domain, cutoff, model.kp.radius);
+        let mut pairs = PairKernels::default();
+        pairs.build(model, &nbrs);
+        // Strain: the owners' (from complete lists), exchanged onto the ghosts.
+        crate::physics::operators::strain(model, &nbrs, &mut p.strain);
+        let mut strain = std::mem::take(&mut p.strain);
+        set.refresh_scalar(comm, &mut strain);
+        let p = &mut set.particles;
+        p.strain = strain;
+
+        let mut fluid = FluidIndex::default();
+        fluid.build(p);
+        let state = State {
+            model,
+            particles: p,
+            nbrs: &nbrs,
+            pairs: &pairs,
+        };
+        let mut assembly = Assembly::default();
+        assemble_rhs(&state, &fluid, &mut assembly);
+        let op = PairOperator::new(&state, &fluid, domain);
+        let owned_rows: Vec<u32> = (0..fluid.rows() as u32)
+            .filter(|&r| set.owned[fluid.particle[r as usize] as usize])
+            .collect();
+        let rhs: Vec<f64> = owned_rows
+            .iter()
+            .flat_map(|&r| {
+                assembly.rhs[r as usize * D..r as usize * D + D]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+
+        // The row exchange: the fluid particles of the plan's lists, in the plan's order (the
+        // same filter on both sides keeps the two ends of every message in step).
+        let row_of_slot = |s: usize| fluid.row_of[set.local_of_slot[s] as usize];
+        let send_rows: Vec<Vec<u32>> = set
+            .plan
+            .send
+            .iter()
+            .map(|slots| {
+                slots
+                    .iter()
+                    .map(|&s| row_of_slot(s as usize))
+                    .filter(|&r| r != NOT_FLUID)
+                    .collect()
+            })
+            .collect();
+        let recv_rows: Vec<Vec<u32>> = set
+            .plan
+            .recv
+            .iter()
+            .map(|slots| {
+                slots
+                    .clone()
+                    .map(row_of_slot)
+                    .filter(|&r| r != NOT_FLUID)
+                    .collect()
+            })
+            .collect();
+        let neighbours = set.plan.neighbours.clone();
+        let rows = fluid.rows();
+        Ok(Self {
+            grid,
+            nbrs,
+            pairs,
+            send_buffer: vec![Vec::new(); neighbours.len()],
+            recv_buffer: recv_rows.iter().map(|r| vec![0.0; r.len() * D]).collect(),
+            send_rows,
+            recv_rows,
+            neighbours,
+            fluid,
+            op,
+            owned_rows,
+            rhs,
+            xl: vec![0.0; rows * D],
+            yl: vec![0.0; rows * D],
+            rows_traffic: Traffic::default(),
+        })
+    }
+
+    /// Unknowns of this rank (D per owned fluid row).
+    pub fn size(&self) -> usize {
+        self.owned_rows.len() * D
+    }
+
+    /// The diagonal blocks of A on the owned rows.
+    pub fn owned_block_diagonal(&self) -> Vec<[[f64; D]; D]> {
+        let all = self.op.block_diagonal();
+        self.owned_rows.iter().map(|&r| all[r as usize]).collect()
+    }
+
+    /// y = A x on the owned rows: the ghost rows of x from their owners (one exchange), the
+    /// local product, the owned rows kept.
+    pub fn apply<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
+        assert_eq!(x.len(), self.size());
+        assert_eq!(y.len(), self.size());
+        for (k, &r) in self.owned_rows.iter().enumerate() {
+            let r = r as usize;
+            self.xl[r * D..r * D + D].copy_from_slice(&x[k * D..k * D + D]);
+        }
+        for (buf, rows) in self.send_buffer.iter_mut().zip(&self.send_rows) {
+            buf.clear();
+            for &r in rows {
+                let r = r as usize;
+                buf.extend_from_slice(&self.xl[r * D..r * D + D]);
+            }
+        }
+        let n = self.neighbours.len();
+        let (neighbours, sends) = (&self.neighbours, &self.send_buffer);
+        mpi::request::multiple_scope(2 * n, |scope, reqs| {
+            for (buf, &r) in self.recv_buffer.iter_mut().zip(neighbours) {
+                let p = comm.process_at_rank(r);
+                reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..], TAG_ROWS));
+            }
+            for (buf, &r) in sends.iter().zip(neighbours) {
+                let p = comm.process_at_rank(r);
+                reqs.add(p.immediate_send_with_tag(scope, &buf[..], TAG_ROWS));
+            }
+            let mut done = Vec::with_capacity(2 * n);
+            reqs.wait_all(&mut done);
+        });
+        let sent: usize = self.send_buffer.iter().map(|b| b.len() * 8).sum();
+        self.rows_traffic.add(n, sent);
+        for (buf, rows) in self.recv_buffer.iter().zip(&self.recv_rows) {
+            for (k, &r) in rows.iter().enumerate() {
+                let r = r as usize;
+                self.xl[r * D..r * D + D].copy_from_slice(&buf[k * D..k * D + D]);
+            }
+        }
+        self.op.apply(&self.xl, &mut self.yl);
+        for (k, &r) in self.owned_rows.iter().enumerate() {
+            let r = r as usize;
+            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
+        }
+    }
+
+    /// Ghost fluid rows this rank receives per product.
+    pub fn ghost_rows(&self) -> usize {
+        self.recv_rows.iter().map(Vec::len).sum()
+    }
+}
