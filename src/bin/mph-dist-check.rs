@@ -299,6 +299,7 @@ fn check<const D: usize>(
         max_iterations: sim.solver.params.max_iterations,
     };
     let mut xs = sim.last_x0.clone();
+    let t0 = std::time::Instant::now();
     let serial = exact_jacobi_cg(
         &mut |v, w| serial_op.apply(v, w),
         &inverse_diagonal(&serial_blocks),
@@ -308,7 +309,9 @@ fn check<const D: usize>(
         &mut Local,
     )
     .map_err(|e| Stop::Failed(format!("one-process exact CG: {e}")))?;
+    let serial_seconds = t0.elapsed().as_secs_f64();
     // The library's Jacobi-CG (chunked sums): the same iterations to round-off.
+    let t0 = std::time::Instant::now();
     let mut xl = sim.last_x0.clone();
     let mut jacobi = Jacobi::default();
     jacobi.update_from_blocks(&serial_blocks);
@@ -322,7 +325,10 @@ fn check<const D: usize>(
     )
     .map_err(|e| Stop::Failed(format!("one-process linalg::cg: {e}")))?;
 
+    let library_seconds = t0.elapsed().as_secs_f64();
     let mut xd = restrict(&sim.last_x0);
+    world.barrier();
+    let t0 = std::time::Instant::now();
     let inv = inverse_diagonal(&blocks);
     let mut reduction = GlobalReduction::new(world);
     let before = sys.rows_traffic;
@@ -338,6 +344,7 @@ fn check<const D: usize>(
         )
     }
     .map_err(|e| Stop::Failed(format!("distributed CG: {e}")))?;
+    let distributed_seconds = t0.elapsed().as_secs_f64();
     if distributed.iterations != serial.iterations {
         fail(format!(
             "distributed CG took {} iterations, one process {}",
@@ -367,7 +374,8 @@ fn check<const D: usize>(
         "rank {rank} of {size}: {spec}: {} owned rows, {} ghost rows from {} ranks; \
          positions {} msgs {} B; other fields {} msgs {} B in {} exchanges; \
          x per product {} msgs {} B; CG {} iterations ({} with linalg::cg), {} products \
-         {} msgs {} B, {} allreduces {} B; residual {:.3e}; Σx² {checksum:.17e}, {failures} failures",
+         {} msgs {} B, {} allreduces {} B; residual {:.3e}; seconds: exact CG {:.3}, linalg::cg {:.3}, \
+         distributed {:.3}; Σx² {checksum:.17e}, {failures} failures",
         sys.owned_rows.len(),
         sys.ghost_rows(),
         set.plan.neighbours.len(),
@@ -386,6 +394,9 @@ fn check<const D: usize>(
         reduction.allreduces,
         reduction.bytes,
         distributed.rel_residual,
+        serial_seconds,
+        library_seconds,
+        distributed_seconds,
     );
     Ok(failures)
 }
