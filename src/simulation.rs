@@ -402,8 +402,8 @@ impl<const D: usize> Simulation<D> {
         );
         self.fill_row_cells(&mut cells);
         self.fill_row_ids(&mut ids);
-        let wants_positions =
-            (self.solver.multigrid.as_ref()).is_some_and(|p| p.coarse_modes == CoarseModes::Affine);
+        let wants_positions = (self.solver.multigrid.as_ref())
+            .is_some_and(|p| p.coarse_modes == CoarseModes::Affine || p.rigid_deflation);
         let mut positions = std::mem::take(&mut self.row_positions);
         positions.clear();
         if wants_positions {

@@ -204,7 +204,7 @@ impl<const D: usize> KeptHierarchy<D> {
     ) -> Result<bool, NotPositiveDefinite> {
         if self.mg.is_some() && self.uses < params.rebuild_interval && self.map_rows(ids) {
             let mg = self.mg.as_mut().expect("checked above");
-            mg.refresh_fine_level(a, fine, cells, &self.built_p, &self.build_row)?;
+            mg.refresh_fine_level_at(a, fine, cells, positions, &self.built_p, &self.build_row)?;
             self.uses += 1;
             return Ok(false);
         }

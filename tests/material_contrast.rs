@@ -434,14 +434,15 @@ fn the_contrast_response_switches_only_what_the_setting_allows() {
     let (p, line) = respond(preset.clone(), 10.0, ASSEMBLED_2D, &none);
     assert!(p.patch_smoother && p.coarse_modes == CoarseModes::Affine && p.cycle == Cycle::W);
     assert!(line.unwrap().contains("patch_smoother"));
-    // 3D and matrix-free: the preset kept, and the line says so.
+    // Matrix-free (2D and 3D): the preset kept, and the line says so (3D with the assembled
+    // A gets the rigid-body deflation: tests/rigid_deflation.rs).
     for (setting, why) in [
         (
             ContrastSetting {
                 dimension: 3,
-                assembled: true,
+                assembled: false,
             },
-            "3D",
+            "assembled",
         ),
         (
             ContrastSetting {

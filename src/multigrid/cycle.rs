@@ -20,7 +20,15 @@ impl<const D: usize> Preconditioner for MgPreconditioner<'_, D> {
         // The fine operator's copy for preconditioners (single-precision data if it keeps
         // one), for every fine-level product of the cycle: then the cycle is the symmetric
         // V-cycle of that operator, SPD, whatever precision it is in.
-        cycle(mg, &ForPreconditioner(self.fine), 0, &mut work, r, z);
+        let fine = ForPreconditioner(self.fine);
+        match mg.deflation.take() {
+            // The balancing preconditioner around the cycle (still SPD, `super::rigid`).
+            Some(mut d) => {
+                d.apply(r, z, |t, y| cycle(mg, &fine, 0, &mut work, t, y));
+                mg.deflation = Some(d);
+            }
+            None => cycle(mg, &fine, 0, &mut work, r, z),
+        }
         mg.work = work;
     }
 }

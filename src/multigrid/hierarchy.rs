@@ -7,6 +7,7 @@ use super::affine::{self, AffineModes};
 use super::fine_level::{dense_of_operator, CoarseOperatorSource, FineLevel};
 use super::params::{CoarseModes, MultigridParams};
 use super::patch::{PatchSmoother, PatchWork};
+use super::rigid::RigidDeflation;
 use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::block_ops::{galerkin, multiply, transpose, transpose_into};
@@ -87,6 +88,9 @@ pub struct Multigrid<const D: usize> {
     pub work: Vec<LevelWork>,
     /// Block rows and blocks of every level, 0..=L.
     pub sizes: Vec<(usize, usize)>,
+    /// The rigid-body deflation of the fine level's near-rigid inclusions
+    /// (`rigid_deflation`), applied around the cycle ([`super::rigid`]); None: plain cycle.
+    pub deflation: Option<RigidDeflation<D>>,
 }
 
 /// Groups nodes by their cell coordinates shifted right by `shift` bits (0: same cell,
@@ -283,6 +287,7 @@ impl<const D: usize> Coarsening<D> {
             coarse,
             work,
             sizes: self.sizes,
+            deflation: None,
         }
     }
 }
@@ -356,7 +361,19 @@ impl<const D: usize> Multigrid<D> {
             Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
             None => Cholesky::factor(dense(a), a.scalar_rows())?,
         };
-        Ok(h.finish(coarse, params))
+        let mut mg = h.finish(coarse, params);
+        mg.refresh_deflation(a, positions);
+        Ok(mg)
+    }
+
+    /// Rebuilds the rigid-body deflation for `a` (rows at `positions`) if the parameters ask
+    /// for it: every solve, as the particles move and are re-sorted (it costs one pass over
+    /// the stiff rows of A, far less than the hierarchy). Without positions: none.
+    pub fn refresh_deflation(&mut self, a: &BlockCsr<D>, positions: Option<&[[f64; D]]>) {
+        self.deflation = match (self.params.rigid_deflation, positions) {
+            (true, Some(x)) => RigidDeflation::build(a, x, self.params.rigid_strength),
+            _ => None,
+        };
     }
 
     /// Builds the hierarchy without the fine matrix: from its products and block diagonal
@@ -420,6 +437,21 @@ impl<const D: usize> Multigrid<D> {
         built_p: &BlockCsr<D>,
         build_row: &[u32],
     ) -> Result<(), NotPositiveDefinite> {
+        self.refresh_fine_level_at(a, fine, cells, None, built_p, build_row)
+    }
+
+    /// [`Self::refresh_fine_level`] with the rows' positions, from which the rigid-body
+    /// deflation (`rigid_deflation`) is rebuilt.
+    pub fn refresh_fine_level_at(
+        &mut self,
+        a: &BlockCsr<D>,
+        fine: &dyn LinearOperator,
+        cells: &[[u32; D]],
+        positions: Option<&[[f64; D]]>,
+        built_p: &BlockCsr<D>,
+        build_row: &[u32],
+    ) -> Result<(), NotPositiveDefinite> {
+        self.refresh_deflation(a, positions);
         assert_eq!(build_row.len(), a.n, "one build row per current row");
         assert_eq!(built_p.n, a.n, "the same particles");
         let Some(level) = self.levels.first_mut() else {
@@ -515,6 +547,13 @@ impl<const D: usize> fmt::Display for Multigrid<D> {
                 )?;
             }
         }
+        if let Some(d) = &self.deflation {
+            let (groups, columns) = d.size();
+            writeln!(
+                f,
+                "rigid-body deflation: {groups} stiff groups, {columns} columns"
+            )?;
+        }
         match self.operator_complexity() {
             Some(c) => write!(f, "operator complexity {c:.2}"),
             None => write!(f, "operator complexity: fine matrix not held"),
@@ -568,6 +607,10 @@ impl<const D: usize> Multigrid<D> {
             + b(&self.work)
             + work
             + b(&self.sizes)
+            + self
+                .deflation
+                .as_ref()
+                .map_or(0, RigidDeflation::heap_bytes)
     }
 }
 

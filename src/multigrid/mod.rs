@@ -13,6 +13,7 @@ pub mod fine_level;
 pub mod hierarchy;
 pub mod params;
 pub mod patch;
+pub mod rigid;
 pub mod smoother;
 
 pub use cycle::MgPreconditioner;

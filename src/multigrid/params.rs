@@ -111,6 +111,12 @@ pub struct MultigridParams {
     /// products (the matrix-free operator's Â = (ρ/Δt) I + K̂_μ + C Λ Cᵀ, CG keeps A);
     /// None: the case's `viscosity_radius_ratio` (Â = A).
     pub cycle_viscosity_radius_ratio: Option<f64>,
+    /// Deflate the rigid-body modes of the near-rigid inclusions found in A around the cycle
+    /// ([`super::rigid`]); needs the assembled A and the rows' positions.
+    pub rigid_deflation: bool,
+    /// A block of A is a stiff link (inside an inclusion) from this many median diagonal
+    /// blocks on (Frobenius norms).
+    pub rigid_strength: f64,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -169,6 +175,13 @@ impl MultigridParams {
                         use multigrid.smoother = \"jacobi\" or \"chebyshev\""
                 .into());
         }
+        if self.rigid_deflation {
+            return Err(
+                "rigid-body deflation finds the inclusions in the assembled A; \
+                        set multigrid.rigid_deflation = false"
+                    .into(),
+            );
+        }
         Ok(())
     }
 
@@ -203,11 +216,7 @@ impl MultigridParams {
             self.contrast_threshold
         );
         if setting.dimension != 2 {
-            return Some(format!(
-                "{what}: kept the preset; in 3D there is no contrast-robust multigrid option \
-                 yet (vertex patches are 2D only, affine coarse modes too costly), expect \
-                 hundreds of CG iterations per step"
-            ));
+            return Some(self.respond_in_3d(&what, setting, user));
         }
         if !setting.assembled {
             return Some(format!(
@@ -240,6 +249,38 @@ impl MultigridParams {
         })
     }
 
+    /// The 3D part of [`Self::respond_to_contrast`]: rigid-body deflation of the inclusions
+    /// (vertex patches hold ~1,000 unknowns in 3D, affine coarse operators are 16× denser;
+    /// docs/solver.md, "Material contrast in 3D"), which needs the assembled A.
+    fn respond_in_3d(
+        &mut self,
+        what: &str,
+        setting: ContrastSetting,
+        user: &MultigridOverrides,
+    ) -> String {
+        if !setting.assembled {
+            return format!(
+                "{what}: kept the preset; the 3D response (rigid-body deflation of the \
+                 inclusions) needs the assembled A (solver.operator = \"assembled\"), \
+                 expect hundreds of CG iterations per step"
+            );
+        }
+        let mut switched = Vec::new();
+        if user.rigid_deflation.is_none() && !self.rigid_deflation {
+            self.rigid_deflation = true;
+            switched.push("multigrid.rigid_deflation = true");
+        }
+        if switched.is_empty() {
+            format!("{what}: the multigrid parameters are kept as set")
+        } else {
+            format!(
+                "{what}: switched on {} (set multigrid.material_contrast = \"off\" to keep \
+                 the preset)",
+                switched.join(", ")
+            )
+        }
+    }
+
     /// The paper's BMG: piecewise-constant transfers, 2 sweeps of damped Jacobi, V-cycle.
     pub fn paper() -> Self {
         Self {
@@ -264,6 +305,8 @@ impl MultigridParams {
             contrast_threshold: 10.0,
 
             cycle_viscosity_radius_ratio: None,
+            rigid_deflation: false,
+            rigid_strength: 1.0,
         }
     }
 
@@ -372,6 +415,12 @@ pub struct MultigridOverrides {
     /// viscosity_radius_ratio).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cycle_viscosity_radius_ratio: Option<f64>,
+    /// Rigid-body deflation of the near-rigid inclusions (assembled A only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rigid_deflation: Option<bool>,
+    /// Stiff-link threshold of the deflation, in median diagonal blocks (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rigid_strength: Option<f64>,
 }
 
 impl MultigridOverrides {
@@ -402,6 +451,8 @@ impl MultigridOverrides {
         set(&mut p.precision, self.precision);
         set(&mut p.material_contrast, self.material_contrast);
         set(&mut p.contrast_threshold, self.contrast_threshold);
+        set(&mut p.rigid_deflation, self.rigid_deflation);
+        set(&mut p.rigid_strength, self.rigid_strength);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -462,6 +513,14 @@ impl MultigridOverrides {
             if !(r.is_finite() && r > 0.0) {
                 return Err(fail(
                     "multigrid.cycle_viscosity_radius_ratio",
+                    format!("must be finite and positive, got {r:?}"),
+                ));
+            }
+        }
+        if let Some(r) = m.rigid_strength {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(fail(
+                    "multigrid.rigid_strength",
                     format!("must be finite and positive, got {r:?}"),
                 ));
             }
