@@ -11,6 +11,8 @@ use crate::error::RunError;
 use crate::vecd::Vector;
 use rayon::prelude::*;
 
+mod verlet;
+
 /// Optional fixed box with periodic axes (minimum-image convention).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Domain<const D: usize> {
@@ -221,6 +223,12 @@ impl<const D: usize> Grid<D> {
         Ok(&self.order)
     }
 
+    /// The permutation of the last [`Grid::build`] (new index i holds old particle
+    /// `order()[i]`).
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
     /// Calls `f(cell)` for each cell of the 3^D block around cell `c` (wrapping periodic axes),
     /// in increasing linear order when nothing wraps.
     pub fn for_each_adjacent_cell(&self, c: &[usize; D], mut f: impl FnMut(usize)) {
@@ -307,6 +315,54 @@ impl<const D: usize> Grid<D> {
         }
         (cells, len)
     }
+
+    /// The cells that can hold a particle within `reach` of `x` (in cell `c`), however many
+    /// layers of cells that takes (the Verlet candidates reach beyond one cell), into `out`
+    /// in increasing linear order, each once (a periodic axis with fewer cells than the
+    /// block wraps onto itself). The same box test as [`Grid::adjacent_cells`].
+    pub fn cells_in_reach(&self, c: &[usize; D], x: &Vector<D>, reach: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let layers: [i64; D] =
+            std::array::from_fn(|k| ((reach / self.width[k]).ceil() as i64).max(1));
+        // Distance from x to the faces of its own cell along each axis.
+        let faces: [[f64; 2]; D] = std::array::from_fn(|k| {
+            let lo = self.origin[k] + c[k] as f64 * self.width[k];
+            let hi = self.origin[k] + (c[k] + 1) as f64 * self.width[k];
+            [(x[k] - lo).max(0.0), (hi - x[k]).max(0.0)]
+        });
+        let reach2 = reach * reach * (1.0 + 1e-6);
+        let total: i64 = layers.iter().map(|&m| 2 * m + 1).product();
+        'block: for t in 0..total {
+            let (mut rem, mut d2) = (t, 0.0);
+            let mut cc = [0usize; D];
+            for k in 0..D {
+                let side = 2 * layers[k] + 1;
+                let o = rem % side - layers[k];
+                rem /= side;
+                let gap = match o {
+                    0 => 0.0,
+                    o if o < 0 => faces[k][0] + (-o - 1) as f64 * self.width[k],
+                    o => faces[k][1] + (o - 1) as f64 * self.width[k],
+                };
+                d2 += gap * gap;
+                let (v, dim) = (c[k] as i64 + o, self.dims[k] as i64);
+                cc[k] = if self.periodic[k] {
+                    v.rem_euclid(dim) as usize
+                } else if v < 0 || v >= dim {
+                    continue 'block;
+                } else {
+                    v as usize
+                };
+            }
+            if d2 < reach2 {
+                out.push(self.linear(&cc));
+            }
+        }
+        if !out.is_sorted() {
+            out.sort_unstable();
+            out.dedup();
+        }
+    }
 }
 
 fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool; D]) {
@@ -363,6 +419,8 @@ pub struct Neighbors<const D: usize> {
     /// The domain the lists were built with if it has a periodic axis (minimum image), so
     /// that [`Neighbors::geometry`] separates the pairs the way the search did.
     periodic: Option<Domain<D>>,
+    /// The Verlet candidates [`Neighbors::update`] filters the lists from.
+    verlet: verlet::Candidates<D>,
 }
 
 /// Particles per parallel task of both passes. Each particle's list depends on nothing but
@@ -659,7 +717,12 @@ impl<const D: usize> Neighbors<D> {
     /// Heap bytes of the lists (all the storage they keep).
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        b(&self.near_start) + b(&self.far_start) + b(&self.j) + b(&self.r) + b(&self.e)
+        b(&self.near_start)
+            + b(&self.far_start)
+            + b(&self.j)
+            + b(&self.r)
+            + b(&self.e)
+            + self.verlet.heap_bytes()
     }
 }
 

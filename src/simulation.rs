@@ -122,6 +122,11 @@ fn new_fine_operator<const D: usize>(
     }
 }
 
+/// The skin of the Verlet candidate lists, in particle spacings (docs/performance.md,
+/// "Session 8"): particles move ≲ 0.05 l per step, so candidates found within the cutoff plus
+/// this skin serve several steps.
+pub const VERLET_SKIN_RATIO: f64 = 0.3;
+
 /// Wall-clock seconds spent in each phase of a step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PhaseTimes {
@@ -200,6 +205,9 @@ pub struct Simulation<const D: usize> {
     row_ids: Vec<u32>,
     /// Position of each block row, handed to the solver when its coarse modes are affine.
     row_positions: Vec<[f64; D]>,
+    /// Skin of the Verlet candidate lists (m); 0 searches afresh every step. Either way the
+    /// lists, and so the results, are the same bits.
+    pub verlet_skin: f64,
 }
 
 impl<const D: usize> Simulation<D> {
@@ -233,7 +241,9 @@ impl<const D: usize> Simulation<D> {
             row_cells: Vec::new(),
             row_ids: Vec::new(),
             row_positions: Vec::new(),
+            verlet_skin: 0.0,
         };
+        sim.verlet_skin = VERLET_SKIN_RATIO * sim.model.spacing;
         sim.set_wall_velocities();
         sim.update_neighbors()?;
         operators::strain(&sim.model, &sim.nbrs, &mut sim.particles.strain);
@@ -357,18 +367,20 @@ impl<const D: usize> Simulation<D> {
 
     fn update_neighbors(&mut self) -> Result<(), RunError> {
         let rc = self.model.coupling_radius();
-        let order = self
-            .grid
+        self.grid
             .build(&self.particles.x, rc, self.domain.as_ref())?;
+        let order = self.grid.order();
         self.particles.permute(order);
         self.fluid.build(&self.particles);
         let kinds = &self.particles.kind;
         let (hp, wall_rc) = (self.model.kp.radius, self.model.wall_list_radius());
         // Walls only need their pressure-radius neighbours (strain, C, D; with surface
         // tension their attraction radius); fluid particles need every particle they couple
-        // to through A.
-        self.nbrs.build(
+        // to through A. Filtered from Verlet candidates: the same lists as a fresh search.
+        let skin = self.verlet_skin;
+        self.nbrs.update(
             &self.grid,
+            order,
             &self.particles.x,
             self.domain.as_ref(),
             |i| {
@@ -379,6 +391,7 @@ impl<const D: usize> Simulation<D> {
                 }
             },
             hp,
+            skin,
         );
         self.pairs.build(&self.model, &self.nbrs);
         Ok(())

@@ -292,3 +292,196 @@ fn a_search_within_h_p_visits_only_the_cells_its_ball_reaches() {
         "cells visited: {visited_hp} within h_p, {visited_rc} within the coupling radius"
     );
 }
+
+/// The skin of the Verlet tests: 0.3 l, as the runs use.
+const SKIN: f64 = 0.3 * L;
+
+/// Moves the fluid particles by up to `step` along each axis (deterministically), wrapping
+/// them into the periodic domain as a time step does.
+fn move_fluid(
+    x: &mut [Vector<3>],
+    wall: &[bool],
+    domain: Option<&Domain<3>>,
+    step: f64,
+    s: &mut u64,
+) {
+    for (p, &is_wall) in x.iter_mut().zip(wall) {
+        if !is_wall {
+            for v in p.iter_mut() {
+                *v += 2.0 * step * jitter(s);
+            }
+            if let Some(d) = domain {
+                d.wrap(p);
+            }
+        }
+    }
+}
+
+/// Sorts the particles as a step does and updates `nbrs` from its Verlet candidates;
+/// returns whether it searched, and the fresh lists of the same particles.
+fn update(
+    x: &mut Vec<Vector<3>>,
+    wall: &mut Vec<bool>,
+    domain: Option<&Domain<3>>,
+    nbrs: &mut Neighbors<3>,
+    skin: f64,
+) -> (bool, Neighbors<3>) {
+    let mut grid = Grid::default();
+    let order = grid.build(x, RC, domain).expect("grid").to_vec();
+    *x = order.iter().map(|&o| x[o as usize]).collect();
+    *wall = order.iter().map(|&o| wall[o as usize]).collect();
+    let kinds = wall.clone();
+    let cutoff = |i: usize| if kinds[i] { HP } else { RC };
+    let searched = nbrs.update(&grid, &order, x, domain, cutoff, HP, skin);
+    let mut fresh = Neighbors::default();
+    fresh.build(&grid, x, domain, cutoff, HP);
+    (searched, fresh)
+}
+
+/// Steps of 0.05 l per axis (the runs' CFL bound per step is about that in length) over
+/// 16 steps: the filtered lists equal the fresh ones and brute force at every step, the
+/// candidates serve several steps, and the search runs again when it must.
+fn verlet_over_moving_steps(domain: Option<&Domain<3>>) {
+    let (mut x, mut wall, _) = dam_in_a_periodic_slab(1.0);
+    let mut nbrs = Neighbors::default();
+    let mut s = 7u64;
+    let mut searches = Vec::new();
+    for step in 0..16 {
+        if step > 0 {
+            move_fluid(&mut x, &wall, domain, 0.05 * L, &mut s);
+        }
+        let (searched, fresh) = update(&mut x, &mut wall, domain, &mut nbrs, SKIN);
+        if searched {
+            searches.push(step);
+        }
+        assert_same_arrays(
+            &nbrs,
+            &fresh,
+            &format!("step {step}: filtered against fresh"),
+        );
+        assert_same_lists(
+            &nbrs,
+            &x,
+            &brute_force(&x, &wall, domain),
+            &format!("step {step}"),
+        );
+    }
+    // A particle can move √3 · 0.05 l per step: s/2 = 0.15 l is reached after 2 steps at
+    // the earliest, and some particle gets there within a few.
+    assert_eq!(searches[0], 0, "the first update searches");
+    assert!(
+        searches.len() >= 3 && searches.len() <= 8,
+        "searches at steps {searches:?} of 16"
+    );
+    assert_eq!(nbrs.searches(), searches.len());
+}
+
+#[test]
+fn verlet_lists_equal_fresh_lists_over_moving_steps_with_a_periodic_axis() {
+    let (_, _, domain) = dam_in_a_periodic_slab(1.0);
+    verlet_over_moving_steps(Some(&domain));
+}
+
+#[test]
+fn verlet_lists_equal_fresh_lists_over_moving_steps_without_a_domain() {
+    verlet_over_moving_steps(None);
+}
+
+#[test]
+fn the_search_runs_again_once_a_particle_has_moved_half_the_skin() {
+    let (mut x, mut wall, domain) = dam_in_a_periodic_slab(1.0);
+    let d = Some(&domain);
+    let mut nbrs = Neighbors::default();
+    assert!(
+        update(&mut x, &mut wall, d, &mut nbrs, SKIN).0,
+        "first search"
+    );
+    assert!(
+        !update(&mut x, &mut wall, d, &mut nbrs, SKIN).0,
+        "nothing moved"
+    );
+    // One fluid particle in the middle of the block moves just under s/2, then past it
+    // (along x, towards its neighbours; other particles keep still).
+    let i = (0..x.len())
+        .find(|&i| {
+            !wall[i] && (x[i][0] - 4.0 * L).abs() < 0.5 * L && (x[i][2] - 4.0 * L).abs() < 0.5 * L
+        })
+        .expect("a particle in the block");
+    // The sort moves particles around: find the moved one by its position.
+    let find = |x: &[Vector<3>], at: Vector<3>| x.iter().position(|p| *p == at).expect("there");
+    x[i][0] += 0.49 * SKIN;
+    let at = x[i];
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    assert!(!searched, "0.49 s: the candidates still hold every pair");
+    assert_same_arrays(&nbrs, &fresh, "0.49 s");
+    let i = find(&x, at);
+    x[i][0] += 0.02 * SKIN;
+    let at = x[i];
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    assert!(searched, "0.51 s: the search must run again");
+    assert_same_arrays(&nbrs, &fresh, "0.51 s");
+    // A particle moving a whole skin in one step (here past the pairs it had) is caught too.
+    let i = find(&x, at);
+    x[i][0] += 1.5 * SKIN;
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    assert!(searched, "1.5 s in one step");
+    assert_same_arrays(&nbrs, &fresh, "1.5 s");
+    assert_same_lists(&nbrs, &x, &brute_force(&x, &wall, d), "1.5 s");
+}
+
+#[test]
+fn verlet_lists_are_the_same_on_one_and_two_threads() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        pool.install(|| {
+            let (mut x, mut wall, domain) = dam_in_a_periodic_slab(1.0);
+            let mut nbrs = Neighbors::default();
+            let mut s = 11u64;
+            for _ in 0..4 {
+                move_fluid(&mut x, &wall, Some(&domain), 0.05 * L, &mut s);
+                update(&mut x, &mut wall, Some(&domain), &mut nbrs, SKIN);
+            }
+            nbrs
+        })
+    };
+    assert_same_arrays(&run(2), &run(1), "Verlet lists, 2 threads against 1");
+}
+
+#[test]
+fn cells_in_reach_cover_every_particle_within_reach() {
+    // The candidates' reach (cutoff + skin) is beyond one cell: the cells found must hold
+    // every particle within it, on the 3-cell periodic axis (which wraps onto itself) too.
+    let (mut x, mut wall, domain) = dam_in_a_periodic_slab(1.0);
+    let mut nbrs = Neighbors::default();
+    build(&mut x, &mut wall, Some(&domain), &mut nbrs);
+    let mut grid = Grid::default();
+    grid.build(&x, RC, Some(&domain)).expect("grid");
+    let mut cells = Vec::new();
+    for reach in [RC + SKIN, HP + SKIN, 1.9 * RC] {
+        for (i, xi) in x.iter().enumerate().step_by(7) {
+            grid.cells_in_reach(
+                &grid.coords(grid.cell_of[i] as usize),
+                xi,
+                reach,
+                &mut cells,
+            );
+            assert!(
+                cells.windows(2).all(|w| w[0] < w[1]),
+                "increasing, each once"
+            );
+            for (j, xj) in x.iter().enumerate() {
+                let d = domain.separation(xi, xj);
+                let r = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if r < reach {
+                    assert!(
+                        cells.contains(&(grid.cell_of[j] as usize)),
+                        "particle {i}: {j} at {r} < {reach} in a cell left out"
+                    );
+                }
+            }
+        }
+    }
+}
