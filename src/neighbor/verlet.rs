@@ -83,8 +83,7 @@ impl<const D: usize> Candidates<D> {
             total += self.start[o + 1] - self.start[o];
             self.spare_start.push(total);
         }
-        self.spare_j.clear();
-        self.spare_j.resize(total, 0);
+        super::fit_length(&mut self.spare_j, total, 0);
         let (start, j, inverse) = (&self.start, &self.j, &self.inverse);
         let new_start = &self.spare_start;
         let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
@@ -172,8 +171,7 @@ impl<const D: usize> Candidates<D> {
         for i in 0..n {
             self.start[i + 1] += self.start[i];
         }
-        self.j.clear();
-        self.j.resize(self.start[n], 0);
+        super::fit_length(&mut self.j, self.start[n], 0);
         let start = &self.start;
         let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
         let mut rest = &mut self.j[..];
@@ -226,7 +224,11 @@ impl<const D: usize> Neighbors<D> {
         let periodic = self.periodic.clone();
         let mut verlet = std::mem::take(&mut self.verlet);
         let keep = verlet.is_valid_for(n, skin) && order.len() == n && {
+            // The lists' j is rewritten below: its storage takes the permuted candidates,
+            // and the old candidates' storage the new lists (one array fewer held).
+            std::mem::swap(&mut verlet.spare_j, &mut self.j);
             verlet.permute(order);
+            std::mem::swap(&mut verlet.spare_j, &mut self.j);
             !verlet.must_search(x, periodic.as_ref())
         };
         if !keep {
@@ -255,8 +257,7 @@ impl<const D: usize> Neighbors<D> {
     ) {
         let n = x.len();
         let (cand_start, cand_j) = (&verlet.start, &verlet.j);
-        verlet.class.clear();
-        verlet.class.resize(cand_j.len(), OUT);
+        super::fit_length(&mut verlet.class, cand_j.len(), OUT);
         super::fit_length(&mut self.near_start, n + 1, 0);
         super::fit_length(&mut self.far_start, n + 1, 0);
         {
