@@ -26,12 +26,21 @@ impl<const D: usize> Domain<D> {
     #[inline]
     pub fn separation(&self, a: &Vector<D>, b: &Vector<D>) -> Vector<D> {
         std::array::from_fn(|k| {
-            let mut d = b[k] - a[k];
+            let d = b[k] - a[k];
             if self.periodic[k] {
                 let len = self.max[k] - self.min[k];
-                d -= len * (d / len).round();
+                let q = d / len;
+                // Most pairs lie within half a period: round(q) = ±0 there, and d − len·(±0)
+                // is d + 0 (−0 becomes +0), without the call to `round` (a libm call that
+                // showed in the profile of the wall-heavy case).
+                if q.abs() < 0.5 {
+                    d + 0.0
+                } else {
+                    d - len * q.round()
+                }
+            } else {
+                d
             }
-            d
         })
     }
 
