@@ -8,6 +8,11 @@
 //! merge of the two, with no sort).
 
 use crate::error::RunError;
+
+/// The default skin of the Verlet candidate lists, in particle spacings (case key
+/// `verlet_skin_ratio`; docs/performance.md, "Session 8: neighbours"): particles move
+/// ≲ 0.05 l per step, so candidates found within the cutoff plus this skin serve several steps.
+pub const VERLET_SKIN_RATIO: f64 = 0.3;
 use crate::vecd::Vector;
 use rayon::prelude::*;
 

@@ -45,6 +45,7 @@ pub fn build_simulation<const D: usize>(
         case.viscosity_radius_ratio,
         materials,
     );
+    model.neighbour_skin = case.verlet_skin_ratio * l;
     // Surface tension only when a material has some: otherwise nothing of it is computed.
     if case.materials.iter().any(|m| m.surface_tension > 0.0) {
         let sigma: Vec<f64> = case.materials.iter().map(|m| m.surface_tension).collect();

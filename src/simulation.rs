@@ -122,10 +122,7 @@ fn new_fine_operator<const D: usize>(
     }
 }
 
-/// The skin of the Verlet candidate lists, in particle spacings (docs/performance.md,
-/// "Session 8"): particles move ≲ 0.05 l per step, so candidates found within the cutoff plus
-/// this skin serve several steps.
-pub const VERLET_SKIN_RATIO: f64 = 0.3;
+pub use crate::neighbor::VERLET_SKIN_RATIO;
 
 /// Wall-clock seconds spent in each phase of a step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -243,7 +240,7 @@ impl<const D: usize> Simulation<D> {
             row_positions: Vec::new(),
             verlet_skin: 0.0,
         };
-        sim.verlet_skin = VERLET_SKIN_RATIO * sim.model.spacing;
+        sim.verlet_skin = sim.model.neighbour_skin;
         sim.set_wall_velocities();
         sim.update_neighbors()?;
         operators::strain(&sim.model, &sim.nbrs, &mut sim.particles.strain);

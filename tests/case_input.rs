@@ -489,6 +489,22 @@ fn radius_ratio_below_one() {
 }
 
 #[test]
+fn verlet_skin_ratio_out_of_range() {
+    for bad in ["-0.1", "2.5", "nan"] {
+        let err = load_err(
+            VALID,
+            &[&format!("verlet_skin_ratio={bad}")],
+            Origin::Set,
+            Some("verlet_skin_ratio"),
+        );
+        has(&err, "[0, 2]");
+    }
+    let case = load_ok(VALID, &["verlet_skin_ratio=0"]);
+    assert_eq!(case.verlet_skin_ratio, 0.0);
+    assert_eq!(load_ok(VALID, &[]).verlet_skin_ratio, 0.3);
+}
+
+#[test]
 fn bad_solver_settings() {
     let err = load_err(
         VALID,

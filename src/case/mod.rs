@@ -40,6 +40,14 @@ pub struct Case {
     /// Wall thickness t in particle layers; block coordinates may refer to t (see [`Coord`]).
     #[serde(default = "default_wall_layers")]
     pub wall_layers: u32,
+    /// s / l, the skin of the Verlet candidate lists over spacing (0 = search afresh every
+    /// step): candidates within the cutoff plus s serve until a particle has moved s/2.
+    /// Faster neighbour lists for more memory (docs/performance.md, "Session 8: neighbours").
+    #[serde(
+        default = "default_verlet_skin_ratio",
+        skip_serializing_if = "is_default_verlet_skin_ratio"
+    )]
+    pub verlet_skin_ratio: f64,
     /// h_a / l, radius of the surface-tension attraction over spacing (only read when a
     /// material has `surface_tension`).
     #[serde(
@@ -89,6 +97,12 @@ fn default_viscosity_radius_ratio() -> f64 {
 }
 fn default_wall_layers() -> u32 {
     4
+}
+fn default_verlet_skin_ratio() -> f64 {
+    crate::neighbor::VERLET_SKIN_RATIO
+}
+fn is_default_verlet_skin_ratio(v: &f64) -> bool {
+    *v == default_verlet_skin_ratio()
 }
 fn default_attraction_radius_ratio() -> f64 {
     3.5

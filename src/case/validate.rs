@@ -62,6 +62,13 @@ impl Case {
                 return Err(fail(key, format!("must be finite and >= 1, got {ratio:?}")));
             }
         }
+        let skin = self.verlet_skin_ratio;
+        if !(skin.is_finite() && (0.0..=2.0).contains(&skin)) {
+            return Err(fail(
+                "verlet_skin_ratio",
+                format!("must be finite and in [0, 2] (spacings), got {skin:?}"),
+            ));
+        }
         self.validate_solver(file)?;
         self.validate_guards(file)?;
         self.validate_multigrid(file)?;

@@ -392,6 +392,7 @@ pub fn convert(
         pressure_radius_ratio: ratio_p,
         viscosity_radius_ratio: ratio_v,
         wall_layers: 4,
+        verlet_skin_ratio: crate::neighbor::VERLET_SKIN_RATIO,
         attraction_radius_ratio: if with_tension { ratio_a } else { 3.5 },
         wetting,
         solver: SolverParams {

@@ -23,6 +23,8 @@ pub struct Model<const D: usize> {
     /// Reference number density n0 (lattice sum of w(·, h_p)).
     pub n0: f64,
     pub materials: Vec<Material>,
+    /// Skin s of the Verlet candidate lists (m; 0 = a fresh search every step).
+    pub neighbour_skin: f64,
     /// Surface tension's attraction (kernels, coefficients, wetting ratios); `None` when no
     /// material has surface tension, and then nothing of it is computed.
     pub surface: Option<SurfaceModel>,
@@ -49,6 +51,7 @@ impl<const D: usize> Model<D> {
             kv,
             n0,
             materials,
+            neighbour_skin: crate::neighbor::VERLET_SKIN_RATIO * spacing,
             surface: None,
         }
     }
