@@ -91,6 +91,8 @@ pub struct EstimateInput {
     /// Coupling radius max(2 h_p, h_v) and pressure radius h_p, in spacings.
     pub rc_ratio: f64,
     pub hp_ratio: f64,
+    /// Skin of the Verlet candidate lists in spacings (`verlet_skin_ratio`; 0 = none kept).
+    pub skin_ratio: f64,
     /// For `mph run`: the copy of the state kept to fall back to, and frames if the case
     /// writes them. `mph bench` has neither.
     pub run: bool,
@@ -146,6 +148,12 @@ pub mod per {
     /// 1.064 at 1.25e-4; 3D 0.897 at 1e-3, 0.933 at 5e-4 (`mph bench`, 2–4 steps; the
     /// larger of each pair is taken).
     pub const NOMINAL_FILL: [f64; 2] = [1.064, 0.933];
+    /// Verlet candidates (`verlet_skin_ratio` > 0), per lattice point within a list's
+    /// radius plus the skin: the candidate j, its class and the permuted copies (docs/
+    /// performance.md, "Session 8: neighbours"): measured +409 B per fluid particle in 2D at
+    /// l = 1e-3, +1,779 in 3D at l = 1e-3 and +1,691 at 5e-4 (skin 0.3 l, against skin 0),
+    /// 6.6 B per 3D lattice candidate; rounded up.
+    pub const CANDIDATE_ENTRY: [f64; 2] = [8.5, 7.0];
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
@@ -183,6 +191,13 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
     let wall_entries = lattice_neighbours(input.dimension, input.hp_ratio);
     // Every particle's entries within h_p keep their geometry and |w'(r, h_p)|.
     let pressure_entries = wall_entries;
+    let candidates = if input.skin_ratio > 0.0 {
+        let s = input.skin_ratio;
+        input.n_fluid * lattice_neighbours(input.dimension, input.rc_ratio + s)
+            + input.n_wall * lattice_neighbours(input.dimension, input.hp_ratio + s)
+    } else {
+        0.0
+    };
     let hierarchy = match input.method {
         Method::Cg | Method::JacobiCg => 0.0,
         Method::Mgcg => per::HIERARCHY_MGCG[d],
@@ -195,7 +210,8 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
         particles: n * (per::PARTICLE[d] + snapshot),
         neighbours: per::NEIGHBOUR_ENTRY[d]
             * (input.n_fluid * fluid_entries + input.n_wall * wall_entries)
-            + per::PRESSURE_ENTRY[d] * n * pressure_entries,
+            + per::PRESSURE_ENTRY[d] * n * pressure_entries
+            + per::CANDIDATE_ENTRY[d] * candidates,
         operator: match input.operator {
             OperatorMode::Assembled => per::OPERATOR_BLOCK[d],
             OperatorMode::Streamed => 0.5 * per::OPERATOR_BLOCK[d],
@@ -220,6 +236,7 @@ pub fn estimate_for<const D: usize>(case: &Case, sim: &Simulation<D>, run: bool)
         operator: sim.solver.operator,
         rc_ratio: sim.model.coupling_radius() / sim.model.spacing,
         hp_ratio: sim.model.kp.radius / sim.model.spacing,
+        skin_ratio: sim.verlet_skin / sim.model.spacing,
         run,
         frames: run && case.output_interval > 0.0,
     })

@@ -34,6 +34,7 @@ pub fn memory_estimate(n_fluid: f64, n_wall: f64, dim: usize, rc_ratio: f64, hp_
         operator: crate::solver::OperatorMode::Assembled,
         rc_ratio,
         hp_ratio,
+        skin_ratio: crate::neighbor::VERLET_SKIN_RATIO,
         run: true,
         frames: true,
     })

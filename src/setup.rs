@@ -89,6 +89,7 @@ pub fn build_simulation<const D: usize>(
             operator: case.solver.operator,
             rc_ratio: model.coupling_radius() / l,
             hp_ratio: model.kp.radius / l,
+            skin_ratio: case.verlet_skin_ratio,
             run: true,
             frames: case.output_interval > 0.0,
         },
