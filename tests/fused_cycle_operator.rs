@@ -10,13 +10,10 @@
 mod common;
 
 use common::*;
-use mph::linalg::{CgParams, LinearOperator, Precision, Preconditioner};
-use mph::multigrid::{FineLevel, MgPreconditioner, Multigrid, MultigridParams};
-use mph::physics::assembly::stream_system;
+use mph::linalg::{LinearOperator, Precision, Preconditioner};
+use mph::multigrid::MgPreconditioner;
 use mph::physics::matrix_free::{GatherKernel, PairOperator};
-use mph::physics::Assembly;
 use mph::simulation::Simulation;
-use mph::solver::{LinearSolver, Method};
 
 /// A of the step with the cycle's K̂_μ at h_c = 1.75 l (= h_p), on C's lists or its own.
 fn operator(sim: &Simulation<3>, shared: bool) -> PairOperator<3> {
@@ -35,33 +32,6 @@ fn bits(v: &[f64]) -> Vec<u64> {
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
     let d: Vec<f64> = a.iter().zip(b).map(|(p, q)| p - q).collect();
     norm(&d) / norm(b)
-}
-
-fn params() -> MultigridParams {
-    MultigridParams {
-        smooth_fine_transfer: false,
-        coarsest_size: 8,
-        ..MultigridParams::smoothed_chebyshev()
-    }
-}
-
-fn hierarchy(sim: &Simulation<3>, fine: &PairOperator<3>) -> Multigrid<3> {
-    let diag = fine.block_diagonal();
-    let level = FineLevel {
-        operator: fine,
-        block_diagonal: &diag,
-    };
-    let state = sim.state();
-    let mut source = |agg: &[u32], nc: usize| {
-        stream_system(
-            &state,
-            &sim.fluid,
-            Some((agg, nc)),
-            &mut Assembly::default(),
-        )
-    };
-    Multigrid::build_matrix_free(level, &sim.row_cells(), &mut source, &params())
-        .expect("SPD levels")
 }
 
 // The fused Â equals session 7's Â to the f32 rounding of K̂_μ's coefficients (relative
@@ -184,7 +154,7 @@ fn fused_cycle_is_thread_independent() {
         in_pool(threads, || {
             let op = operator(&sim, true);
             assert!(op.entry_counts().0 > 20_000, "parallel products");
-            let mut mg = hierarchy(&sim, &op);
+            let mut mg = short_cycle_hierarchy(&sim, &op);
             let mut z = vec![f64::NAN; x.len()];
             MgPreconditioner {
                 fine: &op,
@@ -206,37 +176,8 @@ fn cg_with_the_fused_cycle_matches_the_two_list_cycle() {
     let sim = dam_break_3d_prepared();
     let full = reassemble(&sim);
     let (a, b) = (&full.matrix, &full.rhs);
-    let cg = CgParams {
-        tolerance: 1e-8,
-        max_iterations: 500,
-    };
     let solve = |fine: &PairOperator<3>| {
-        let diag = fine.block_diagonal();
-        let level = FineLevel {
-            operator: fine,
-            block_diagonal: &diag,
-        };
-        let state = sim.state();
-        let mut source = |agg: &[u32], nc: usize| {
-            stream_system(
-                &state,
-                &sim.fluid,
-                Some((agg, nc)),
-                &mut Assembly::default(),
-            )
-        };
-        let mut solver = LinearSolver::<3>::new(Method::SaChebMgcg, cg, Some(params()));
-        let mut x = vec![0.0; b.len()];
-        let report = solver
-            .solve_matrix_free(
-                level,
-                &mut source,
-                &sim.row_cells(),
-                &sim.row_ids(),
-                b,
-                &mut x,
-            )
-            .expect("converges");
+        let (report, x) = short_cycle_cg(&sim, fine, b);
         let ax = matvec(a, &x);
         let res: Vec<f64> = b.iter().zip(&ax).map(|(p, q)| p - q).collect();
         (report, norm(&res) / norm(b))

@@ -11,15 +11,14 @@ mod common;
 
 use common::*;
 use mph::kernel::Kernel;
-use mph::linalg::{CgParams, LinearOperator, Precision, Preconditioner};
-use mph::multigrid::{FineLevel, MgPreconditioner, Multigrid, MultigridParams};
-use mph::physics::assembly::{assemble, stream_system};
+use mph::linalg::{LinearOperator, Precision, Preconditioner};
+use mph::multigrid::{MgPreconditioner, Multigrid};
+use mph::physics::assembly::assemble;
 use mph::physics::matrix_free::{GatherKernel, PairOperator};
 use mph::physics::model::Model;
 use mph::physics::terms::State;
 use mph::physics::Assembly;
 use mph::simulation::Simulation;
-use mph::solver::{LinearSolver, Method};
 
 /// A of the step, with the cycle's viscous operator at h_c = `ratio` · l.
 fn operator(sim: &Simulation<3>, ratio: Option<f64>) -> PairOperator<3> {
@@ -35,35 +34,6 @@ fn bits(v: &[f64]) -> Vec<u64> {
 
 /// The shipped solver's multigrid (unsmoothed first transfer) with a small coarsest level,
 /// so that the 1,000 particles make a hierarchy of several levels.
-fn params() -> MultigridParams {
-    MultigridParams {
-        smooth_fine_transfer: false,
-        coarsest_size: 8,
-        ..MultigridParams::smoothed_chebyshev()
-    }
-}
-
-/// The hierarchy of the step on `fine` (A₁ = P₀ᵀ A P₀ streamed from the rows of A, as the
-/// simulation does).
-fn hierarchy(sim: &Simulation<3>, fine: &PairOperator<3>) -> Multigrid<3> {
-    let diag = fine.block_diagonal();
-    let level = FineLevel {
-        operator: fine,
-        block_diagonal: &diag,
-    };
-    let state = sim.state();
-    let mut source = |agg: &[u32], nc: usize| {
-        stream_system(
-            &state,
-            &sim.fluid,
-            Some((agg, nc)),
-            &mut Assembly::default(),
-        )
-    };
-    Multigrid::build_matrix_free(level, &sim.row_cells(), &mut source, &params())
-        .expect("SPD levels")
-}
-
 fn precondition(mg: &mut Multigrid<3>, fine: &PairOperator<3>, r: &[f64]) -> Vec<f64> {
     let mut z = vec![f64::NAN; r.len()];
     MgPreconditioner { fine, mg }.apply(r, &mut z);
@@ -163,8 +133,8 @@ fn short_operator_at_the_viscosity_radius_is_a_exactly() {
     let x = Rng::new(3).vector(exact.size(), 1.0);
     assert_eq!(bits(&cycle_of(&same, &x)), bits(&product(&exact, &x)));
     assert_eq!(same.cycle_block_diagonal(), exact.block_diagonal());
-    let mut mg_exact = hierarchy(&sim, &exact);
-    let mut mg_same = hierarchy(&sim, &same);
+    let mut mg_exact = short_cycle_hierarchy(&sim, &exact);
+    let mut mg_same = short_cycle_hierarchy(&sim, &same);
     assert_eq!(
         bits(&precondition(&mut mg_same, &same, &x)),
         bits(&precondition(&mut mg_exact, &exact, &x))
@@ -178,10 +148,10 @@ fn short_range_cycle_is_symmetric_positive_definite() {
     let sim = dam_break_3d_prepared();
     let exact = operator(&sim, None);
     let n = exact.size();
-    let mut mg_exact = hierarchy(&sim, &exact);
+    let mut mg_exact = short_cycle_hierarchy(&sim, &exact);
     for ratio in [1.75, 2.5] {
         let op = operator(&sim, Some(ratio));
-        let mut mg = hierarchy(&sim, &op);
+        let mut mg = short_cycle_hierarchy(&sim, &op);
         assert!(mg.levels.len() >= 2, "a real hierarchy:\n{mg}");
         let mut rng = Rng::new(11);
         for _ in 0..4 {
@@ -211,39 +181,7 @@ fn cg_with_the_short_range_cycle_reaches_the_tolerance() {
     let sim = dam_break_3d_prepared();
     let full = reassemble(&sim);
     let (a, b) = (&full.matrix, &full.rhs);
-    let cg = CgParams {
-        tolerance: 1e-8,
-        max_iterations: 500,
-    };
-    let solve = |fine: &PairOperator<3>| {
-        let diag = fine.block_diagonal();
-        let level = FineLevel {
-            operator: fine,
-            block_diagonal: &diag,
-        };
-        let state = sim.state();
-        let mut source = |agg: &[u32], nc: usize| {
-            stream_system(
-                &state,
-                &sim.fluid,
-                Some((agg, nc)),
-                &mut Assembly::default(),
-            )
-        };
-        let mut solver = LinearSolver::<3>::new(Method::SaChebMgcg, cg, Some(params()));
-        let mut x = vec![0.0; b.len()];
-        let report = solver
-            .solve_matrix_free(
-                level,
-                &mut source,
-                &sim.row_cells(),
-                &sim.row_ids(),
-                b,
-                &mut x,
-            )
-            .expect("converges");
-        (report, x)
-    };
+    let solve = |fine: &PairOperator<3>| short_cycle_cg(&sim, fine, b);
     let (r_exact, _) = solve(&operator(&sim, None));
     let mut single = operator(&sim, Some(1.75));
     single.set_cycle_precision(Precision::F32);
@@ -310,7 +248,7 @@ fn short_range_cycle_is_thread_independent() {
                 op.entry_counts().0 > 20_000,
                 "large enough for parallel products"
             );
-            let mut mg = hierarchy(&sim, &op);
+            let mut mg = short_cycle_hierarchy(&sim, &op);
             (cycle_of(&op, &x), precondition(&mut mg, &op, &x))
         })
     };

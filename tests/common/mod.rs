@@ -193,3 +193,87 @@ pub fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
         .expect("a thread pool")
         .install(f)
 }
+
+/// The multigrid of the short-range cycle tests (tests/short_range_cycle.rs,
+/// tests/fused_cycle_operator.rs): sa-cheb-mgcg with the unsmoothed first transfer the
+/// matrix-free operator requires, and a small coarsest level so the fixture has levels.
+pub fn short_cycle_params() -> mph::multigrid::MultigridParams {
+    mph::multigrid::MultigridParams {
+        smooth_fine_transfer: false,
+        coarsest_size: 8,
+        ..mph::multigrid::MultigridParams::smoothed_chebyshev()
+    }
+}
+
+/// The hierarchy of the step on `fine` (A₁ = P₀ᵀ A P₀ streamed from the rows of A, as the
+/// simulation does).
+pub fn short_cycle_hierarchy(
+    sim: &Simulation<3>,
+    fine: &mph::physics::matrix_free::PairOperator<3>,
+) -> mph::multigrid::Multigrid<3> {
+    let diag = fine.block_diagonal();
+    let level = mph::multigrid::FineLevel {
+        operator: fine,
+        block_diagonal: &diag,
+    };
+    let state = sim.state();
+    let mut source = |agg: &[u32], nc: usize| {
+        mph::physics::assembly::stream_system(
+            &state,
+            &sim.fluid,
+            Some((agg, nc)),
+            &mut Assembly::default(),
+        )
+    };
+    mph::multigrid::Multigrid::build_matrix_free(
+        level,
+        &sim.row_cells(),
+        &mut source,
+        &short_cycle_params(),
+    )
+    .expect("SPD levels")
+}
+
+/// CG with products of A (tolerance 1e-8, at most 500 iterations) preconditioned by the
+/// cycle on `fine`, as `LinearSolver::solve_matrix_free` runs it in a step: the report and x.
+pub fn short_cycle_cg(
+    sim: &Simulation<3>,
+    fine: &mph::physics::matrix_free::PairOperator<3>,
+    b: &[f64],
+) -> (mph::solver::SolveReport, Vec<f64>) {
+    let cg = mph::linalg::CgParams {
+        tolerance: 1e-8,
+        max_iterations: 500,
+    };
+    let diag = fine.block_diagonal();
+    let level = mph::multigrid::FineLevel {
+        operator: fine,
+        block_diagonal: &diag,
+    };
+    let state = sim.state();
+    let mut source = |agg: &[u32], nc: usize| {
+        mph::physics::assembly::stream_system(
+            &state,
+            &sim.fluid,
+            Some((agg, nc)),
+            &mut Assembly::default(),
+        )
+    };
+    let mut solver = mph::solver::LinearSolver::<3>::new(
+        mph::solver::Method::SaChebMgcg,
+        cg,
+        Some(short_cycle_params()),
+    );
+    let mut x = vec![0.0; b.len()];
+    let report = solver
+        .solve_matrix_free(
+            level,
+            &mut source,
+            &sim.row_cells(),
+            &sim.row_ids(),
+            b,
+            &mut x,
+        )
+        .expect("converges");
+    (report, x)
+}
