@@ -1,6 +1,6 @@
 //! The fused short-range cycle product (tests/fused_cycle_operator.rs) on rows whose pairs
-//! wrap around periodic axes. The shipped matrix-free 3D cases keep their fluid away from the periodic
-//! boundaries (the thick-wall case wraps only wall–wall pairs), so the fused kernels'
+//! wrap around periodic axes. The shipped matrix-free 3D cases keep their fluid away from the
+//! periodic boundaries (the thick-wall case wraps only wall–wall pairs), so the fused kernels'
 //! minimum-image branch needs a state of its own: a fluid layer that fills a box periodic
 //! along x and y, on a floor, two steps in.
 
