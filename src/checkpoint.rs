@@ -149,6 +149,33 @@ pub fn write<const D: usize>(path: &Path, ckpt: &Checkpoint<D>) -> std::io::Resu
 
 /// The file's bytes, checksum included.
 pub fn encode<const D: usize>(c: &Checkpoint<D>) -> Vec<u8> {
+    let p = &c.particles;
+    let mut bytes = encode_head(c, p.len());
+    bytes.reserve(p.len() * particle_record_bytes(D) + 4);
+    for i in 0..p.len() {
+        encode_particle(&mut bytes, p, i);
+    }
+    let sum = crc32(&bytes);
+    bytes.extend_from_slice(&sum.to_le_bytes());
+    bytes
+}
+
+/// Bytes of one particle's record in a checkpoint of dimension `d` (every record has this
+/// size, so a writer can place and sort records without decoding them).
+pub const fn particle_record_bytes(d: usize) -> usize {
+    8 * 5 * d + 8 + 8 + 4 + 2 + 2 + 1
+}
+
+/// Where the particle's id (u32) starts within its record: after the five vectors, strain
+/// and pressure.
+pub const fn record_id_offset(d: usize) -> usize {
+    8 * 5 * d + 16
+}
+
+/// Everything of the file before the particle records, ending with their count `n` (which
+/// need not be `c.particles.len()`: a distributed writer holds only its own particles).
+/// [`encode`] is this, the `n` records of [`encode_particle`], then the CRC-32 of it all.
+pub fn encode_head<const D: usize>(c: &Checkpoint<D>, n: usize) -> Vec<u8> {
     let mut e = Encoder(Vec::new());
     e.0.extend_from_slice(MAGIC);
     e.u32(FORMAT_VERSION);
@@ -175,28 +202,29 @@ pub fn encode<const D: usize>(c: &Checkpoint<D>) -> Vec<u8> {
         e.vector(&w.omega);
         e.vector(&w.center);
     }
-    let p = &c.particles;
-    e.u64(p.len() as u64);
-    for i in 0..p.len() {
-        e.vector(&p.x[i]);
-        e.vector(&p.u[i]);
-        e.vector(&p.u_prev[i]);
-        e.vector(&p.u_prev2[i]);
-        e.vector(&p.unwrap[i]);
-        e.f64(p.strain[i]);
-        e.f64(p.pressure[i]);
-        e.u32(p.id[i]);
-        e.u16(p.material[i]);
-        e.u16(p.motion[i]);
-        // The on-disk kind code, the inverse of the decoder's match.
-        e.0.push(match p.kind[i] {
-            Kind::Fluid => 0,
-            Kind::Wall => 1,
-        });
-    }
-    let sum = crc32(&e.0);
-    e.u32(sum);
+    e.u64(n as u64);
     e.0
+}
+
+/// Appends the record of particle `i` of `p` ([`particle_record_bytes`] bytes).
+pub fn encode_particle<const D: usize>(out: &mut Vec<u8>, p: &Particles<D>, i: usize) {
+    let mut e = Encoder(std::mem::take(out));
+    e.vector(&p.x[i]);
+    e.vector(&p.u[i]);
+    e.vector(&p.u_prev[i]);
+    e.vector(&p.u_prev2[i]);
+    e.vector(&p.unwrap[i]);
+    e.f64(p.strain[i]);
+    e.f64(p.pressure[i]);
+    e.u32(p.id[i]);
+    e.u16(p.material[i]);
+    e.u16(p.motion[i]);
+    // The on-disk kind code, the inverse of the decoder's match.
+    e.0.push(match p.kind[i] {
+        Kind::Fluid => 0,
+        Kind::Wall => 1,
+    });
+    *out = e.0;
 }
 
 /// The dimension stored in a checkpoint, after checking magic, version and checksum.
@@ -294,7 +322,7 @@ fn decode<const D: usize>(bytes: &[u8]) -> Result<Checkpoint<D>, String> {
             center: d.vector()?,
         });
     }
-    let n = d.count(8 * 5 * D + 8 + 8 + 4 + 2 + 2 + 1)?;
+    let n = d.count(particle_record_bytes(D))?;
     let mut p = Particles::<D>::default();
     for _ in 0..n {
         p.x.push(d.vector()?);

@@ -4,7 +4,7 @@
 
 use super::mtx::{write_mtx_coordinate, write_mtx_vector};
 use super::vtk::{write_pvd, write_vtu, PointData};
-use crate::particles::Kind;
+use crate::particles::{Kind, Particles};
 use crate::simulation::{Simulation, StepReport};
 use crate::vecd;
 use std::fs::File;
@@ -200,39 +200,83 @@ impl Frames {
     pub fn write<const D: usize>(&mut self, sim: &Simulation<D>) -> io::Result<()> {
         let name = format!("frames/particles_{:06}.vtu", sim.step);
         let p = &sim.particles;
-        let points: Vec<[f64; 3]> = p.x.iter().map(vecd::to3).collect();
-        let velocity: Vec<[f64; 3]> = p.u.iter().map(vecd::to3).collect();
-        let material: Vec<i32> = p.material.iter().map(|&m| m as i32).collect();
-        let kind: Vec<i32> = p
-            .kind
-            .iter()
-            // The VTU `type` encoding (0 fluid, 1 wall); exhaustive, so a new kind needs a code.
-            .map(|&k| match k {
-                Kind::Fluid => 0,
-                Kind::Wall => 1,
-            })
-            .collect();
-        let id: Vec<i32> = p.id.iter().map(|&i| i as i32).collect();
+        FrameArrays::of(p).write(&self.dir.join(&name), p, !p.viscosity.is_empty())?;
+        self.frames.push((sim.time(), name));
+        write_pvd(&self.dir.join("particles.pvd"), &self.frames)
+    }
+}
+
+/// The point arrays of a frame that are not stored as such in `Particles` (converted to
+/// the VTU types). One place for the frame's arrays, so that a one-process frame and a
+/// distributed run's pieces (`parallel::output`) hold the same arrays.
+pub struct FrameArrays {
+    points: Vec<[f64; 3]>,
+    velocity: Vec<[f64; 3]>,
+    material: Vec<i32>,
+    kind: Vec<i32>,
+    id: Vec<i32>,
+}
+
+impl FrameArrays {
+    pub fn of<const D: usize>(p: &Particles<D>) -> Self {
+        Self {
+            points: p.x.iter().map(vecd::to3).collect(),
+            velocity: p.u.iter().map(vecd::to3).collect(),
+            material: p.material.iter().map(|&m| m as i32).collect(),
+            kind: p
+                .kind
+                .iter()
+                // The VTU `type` encoding (0 fluid, 1 wall); exhaustive, so a new kind needs
+                // a code.
+                .map(|&k| match k {
+                    Kind::Fluid => 0,
+                    Kind::Wall => 1,
+                })
+                .collect(),
+            id: p.id.iter().map(|&i| i as i32).collect(),
+        }
+    }
+
+    pub fn points(&self) -> &[[f64; 3]] {
+        &self.points
+    }
+
+    /// The named point arrays of `p` (the particles these arrays were made of), in file
+    /// order. `rheology`: with the μ, γ̇ and τ_y of a viscoplastic material (docs/method.md
+    /// §4.5); Newtonian runs keep their frames as they were (the fields are not computed).
+    /// It is a parameter rather than read from `p` because a rank holding no particle must
+    /// still declare the arrays the other ranks write.
+    pub fn fields<'a, const D: usize>(
+        &'a self,
+        p: &'a Particles<D>,
+        rheology: bool,
+    ) -> Vec<(&'static str, PointData<'a>)> {
         let mut fields = vec![
-            ("velocity", PointData::Vector3(&velocity)),
+            ("velocity", PointData::Vector3(&self.velocity)),
             ("pressure", PointData::Scalar(&p.pressure)),
             ("strain", PointData::Scalar(&p.strain)),
-            ("material", PointData::Int(&material)),
-            ("type", PointData::Int(&kind)),
-            ("id", PointData::Int(&id)),
+            ("material", PointData::Int(&self.material)),
+            ("type", PointData::Int(&self.kind)),
+            ("id", PointData::Int(&self.id)),
         ];
-        // With a viscoplastic material: the μ, γ̇ and τ_y the last step used (docs/method.md
-        // §4.5). Newtonian runs keep their frames as they were (the fields are not computed).
-        if !p.viscosity.is_empty() {
+        if rheology {
             fields.extend([
                 ("viscosity", PointData::Scalar(&p.viscosity)),
                 ("strain_rate", PointData::Scalar(&p.strain_rate)),
                 ("yield_stress", PointData::Scalar(&p.yield_stress)),
             ]);
         }
-        write_vtu(&self.dir.join(&name), &points, &fields)?;
-        self.frames.push((sim.time(), name));
-        write_pvd(&self.dir.join("particles.pvd"), &self.frames)
+        fields
+    }
+
+    /// Writes the frame of `p` to `path` (atomically).
+    pub fn write<const D: usize>(
+        &self,
+        path: &Path,
+        p: &Particles<D>,
+        rheology: bool,
+    ) -> io::Result<()> {
+        write_vtu(path, &self.points, &self.fields(p, rheology))
     }
 }
 

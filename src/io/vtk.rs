@@ -265,6 +265,178 @@ pub fn write_pvd(path: &Path, frames: &[(f64, String)]) -> io::Result<()> {
     write_atomic(path, |w| w.write_all(s.as_bytes()))
 }
 
+/// Writes the `.pvtu` of a frame split into pieces (atomically): the arrays every piece
+/// holds, declared by name, type and components from `data` (their values are not read, so
+/// a rank holding no particle can declare what the others write), and the pieces' files,
+/// relative to the directory of `path`, in the given order.
+///
+/// The same checks on the names as [`write_vtu`]; no piece is an `InvalidInput` error.
+pub fn write_pvtu(path: &Path, data: &[(&str, PointData)], pieces: &[String]) -> io::Result<()> {
+    for (i, (name, _)) in data.iter().enumerate() {
+        if name.is_empty() || data[..i].iter().any(|(other, _)| other == name) {
+            return Err(invalid_input(format!(
+                "{}: point array {i} ({name:?}) has an empty or repeated name",
+                path.display()
+            )));
+        }
+    }
+    if pieces.is_empty() {
+        return Err(invalid_input(format!("{}: no piece", path.display())));
+    }
+    let mut s = String::with_capacity(512 + 128 * data.len() + 64 * pieces.len());
+    s.push_str(
+        "<?xml version=\"1.0\"?>\n\
+         <VTKFile type=\"PUnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" \
+         header_type=\"UInt64\">\n  <PUnstructuredGrid GhostLevel=\"0\">\n    <PPointData>\n",
+    );
+    for (name, array) in data {
+        let _ = writeln!(
+            s,
+            "      <PDataArray type=\"{}\" Name=\"{}\" NumberOfComponents=\"{}\"/>",
+            array.vtk_type(),
+            xml_escape(name),
+            array.components()
+        );
+    }
+    s.push_str(
+        "    </PPointData>\n    <PPoints>\n      \
+         <PDataArray type=\"Float64\" Name=\"Points\" NumberOfComponents=\"3\"/>\n    \
+         </PPoints>\n",
+    );
+    for piece in pieces {
+        let _ = writeln!(s, "    <Piece Source=\"{}\"/>", xml_escape(piece));
+    }
+    s.push_str("  </PUnstructuredGrid>\n</VTKFile>\n");
+    write_atomic(path, |w| w.write_all(s.as_bytes()))
+}
+
+/// What [`read_pvtu`] found: the declared point arrays (name, VTK type, components) and the
+/// pieces' files as written (relative to the `.pvtu`'s directory).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PvtuData {
+    pub arrays: Vec<(String, String, usize)>,
+    pub pieces: Vec<String>,
+}
+
+/// Reads back a file written by [`write_pvtu`] (for tests and tools): checks that it is a
+/// `PUnstructuredGrid` with 3-component `Float64` points, and that every element it opens
+/// is closed.
+pub fn read_pvtu(path: &Path) -> io::Result<PvtuData> {
+    let text = fs::read_to_string(path).map_err(|e| with_path(path, e))?;
+    let bad = |msg: &str| invalid_data(path, msg);
+    let mut arrays = Vec::new();
+    let mut pieces = Vec::new();
+    let mut points = false;
+    let mut section = "";
+    for (tag, attrs) in xml_tags(path, &text)? {
+        let attr = |key: &str| attribute(attrs, key);
+        match tag {
+            "VTKFile" if attr("type").as_deref() != Some("PUnstructuredGrid") => {
+                return Err(bad("not a PUnstructuredGrid"))
+            }
+            "PPointData" | "PPoints" => section = tag,
+            "/PPointData" | "/PPoints" => section = "",
+            "PDataArray" => {
+                let components = match attr("NumberOfComponents") {
+                    None => 1,
+                    some => parse_attr::<usize>(path, &some, "NumberOfComponents")?,
+                };
+                let vtk_type = attr("type").unwrap_or_default();
+                match section {
+                    "PPointData" => arrays.push((
+                        attr("Name").map(|s| xml_unescape(&s)).unwrap_or_default(),
+                        vtk_type,
+                        components,
+                    )),
+                    "PPoints" if vtk_type == "Float64" && components == 3 => points = true,
+                    _ => return Err(bad("unexpected PDataArray")),
+                }
+            }
+            "Piece" => pieces.push(
+                attr("Source")
+                    .map(|s| xml_unescape(&s))
+                    .ok_or_else(|| bad("Piece without Source"))?,
+            ),
+            _ => {}
+        }
+    }
+    if !points {
+        return Err(bad("no 3-component Float64 PPoints"));
+    }
+    Ok(PvtuData { arrays, pieces })
+}
+
+/// Reads back a collection written by [`write_pvd`]: its `(time, file)` entries in order.
+pub fn read_pvd(path: &Path) -> io::Result<Vec<(f64, String)>> {
+    let text = fs::read_to_string(path).map_err(|e| with_path(path, e))?;
+    let mut frames = Vec::new();
+    let mut collection = false;
+    for (tag, attrs) in xml_tags(path, &text)? {
+        match tag {
+            "VTKFile" => collection = attribute(attrs, "type").as_deref() == Some("Collection"),
+            "DataSet" => {
+                let t = parse_attr::<f64>(path, &attribute(attrs, "timestep"), "timestep")?;
+                let file = attribute(attrs, "file")
+                    .map(|s| xml_unescape(&s))
+                    .ok_or_else(|| invalid_data(path, "DataSet without file"))?;
+                frames.push((t, file));
+            }
+            _ => {}
+        }
+    }
+    if !collection {
+        return Err(invalid_data(path, "not a VTK Collection"));
+    }
+    Ok(frames)
+}
+
+/// The elements of a small XML file as (name, attributes), closing tags as `/name`;
+/// self-closing tags count as opened and closed. Checks that the file is XML, that every
+/// element is closed in order and that there is one root.
+fn xml_tags<'a>(path: &Path, text: &'a str) -> io::Result<Vec<(&'a str, &'a str)>> {
+    let bad = |msg: String| invalid_data(path, msg);
+    if !text.trim_start().starts_with("<?xml") {
+        return Err(bad("not an XML file".into()));
+    }
+    let mut tags = Vec::new();
+    let mut open: Vec<&str> = Vec::new();
+    let mut roots = 0;
+    let mut rest = text;
+    while let Some(lt) = rest.find('<') {
+        let gt = rest[lt..]
+            .find('>')
+            .ok_or_else(|| bad("unterminated XML tag".into()))?;
+        let tag = &rest[lt + 1..lt + gt];
+        rest = &rest[lt + gt + 1..];
+        if tag.starts_with('?') {
+            continue;
+        }
+        let closes_itself = tag.ends_with('/');
+        let tag = tag.trim_end_matches('/');
+        let (name, attrs) = tag.split_once(char::is_whitespace).unwrap_or((tag, ""));
+        if let Some(closed) = name.strip_prefix('/') {
+            if open.pop() != Some(closed) {
+                return Err(bad(format!("</{closed}> closes no open <{closed}>")));
+            }
+        } else {
+            if open.is_empty() {
+                roots += 1;
+            }
+            if !closes_itself {
+                open.push(name);
+            }
+        }
+        tags.push((name, attrs));
+    }
+    if let Some(unclosed) = open.last() {
+        return Err(bad(format!("<{unclosed}> is not closed")));
+    }
+    if roots != 1 {
+        return Err(bad(format!("{roots} root elements")));
+    }
+    Ok(tags)
+}
+
 fn xml_escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {

@@ -1,8 +1,10 @@
 //! Distributed memory (docs/parallel.md): the domain decomposition over the background
 //! cells and the exact global sums, which need no MPI, and with the cargo feature `mpi` the
 //! halo exchange between ranks and one time step's system distributed over them, solved by
-//! a CG with exact sums (`exact_cg`, which needs no MPI either).
+//! a CG with exact sums (`exact_cg`, which needs no MPI either); the frames and checkpoints
+//! of a distributed run (`output`, `checkpoint_dist`: pure writers, MPI glue with the feature).
 
+pub mod checkpoint_dist;
 pub mod decomposition;
 #[cfg(feature = "mpi")]
 pub mod distributed;
@@ -12,5 +14,6 @@ pub mod exact_sum;
 pub mod halo;
 pub mod hilbert;
 pub mod launch;
+pub mod output;
 
 pub use decomposition::{Decomposition, WorkWeights, DEFAULT_WALL_WEIGHT};
