@@ -164,10 +164,25 @@ impl Frames {
             if !same_dir {
                 let src = source_dir.join(&name);
                 if src.is_file() {
+                    // A distributed run's frame is a `.pvtu` and its pieces
+                    // (parallel::output): the pieces come along, before the file naming them.
+                    for piece in pvtu_pieces(&src) {
+                        let (from, to) =
+                            (frame_dir(&src).join(&piece), frame_dir(&dst).join(&piece));
+                        if from.is_file() {
+                            if let Some(parent) = to.parent() {
+                                std::fs::create_dir_all(parent)?;
+                            }
+                            super::atomic::link_or_copy(&from, &to)?;
+                        }
+                    }
                     super::atomic::link_or_copy(&src, &dst)?;
                 }
             }
-            if dst.is_file() {
+            let complete = pvtu_pieces(&dst)
+                .iter()
+                .all(|piece| frame_dir(&dst).join(piece).is_file());
+            if dst.is_file() && complete {
                 kept.push((t, name));
             }
         }
@@ -278,6 +293,27 @@ impl FrameArrays {
     ) -> io::Result<()> {
         write_vtu(path, &self.points, &self.fields(p, rheology))
     }
+}
+
+/// The pieces a `.pvtu` frame names (relative to its directory; none for a `.vtu` frame,
+/// or a `.pvtu` that cannot be read, which then counts as complete only if it exists). A
+/// piece naming a file outside the frames' directory is left out.
+fn pvtu_pieces(frame: &Path) -> Vec<String> {
+    if frame.extension().is_none_or(|e| e != "pvtu") {
+        return Vec::new();
+    }
+    match super::vtk::read_pvtu(frame) {
+        Ok(d) => d
+            .pieces
+            .into_iter()
+            .filter(|p| !p.contains("..") && !Path::new(p).is_absolute())
+            .collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn frame_dir(frame: &Path) -> &Path {
+    frame.parent().unwrap_or(Path::new("."))
 }
 
 /// Whether `a` and `b` name the same existing directory.

@@ -106,6 +106,22 @@ mod glue {
     use std::io::{self, Write};
     use std::path::Path;
 
+    /// A buffer to back empty sends.
+    static DUMMY: [u8; 1] = [0];
+
+    /// `bytes`, or an empty slice of `dummy` when it is empty. An empty `Vec<u8>`'s pointer
+    /// is the dangling address 1, which is Open MPI's `MPI_IN_PLACE`: passed as a send
+    /// buffer it makes `MPI_Gatherv` fail with MPI_ERR_ARG on a non-root rank (found on 4
+    /// ranks, a round in which one rank owns no id), and on the root it would mean "in
+    /// place". A slice of a real array has a real address.
+    fn sendable<'a>(bytes: &'a [u8], dummy: &'a [u8; 1]) -> &'a [u8] {
+        if bytes.is_empty() {
+            &dummy[..0]
+        } else {
+            bytes
+        }
+    }
+
     /// Writes the checkpoint of a distributed run to `path` (on rank 0, atomically), with
     /// the particles in id order: `c` holds this rank's owned particles and the run's
     /// state, which is the same on every rank (rank 0's is written). `block_ids`: ids per
@@ -148,7 +164,7 @@ mod glue {
                 let mine = block_records(p, &by_id, k * block_ids..(k + 1) * block_ids);
                 let count = mine.len() as Count;
                 root.gather_into(&count);
-                root.gather_varcount_into(&mine[..]);
+                root.gather_varcount_into(sendable(&mine, &DUMMY));
             }
         } else {
             let size = comm.size() as usize;
@@ -180,11 +196,13 @@ mod glue {
                         })
                         .collect();
                     let sum: usize = counts.iter().map(|&n| n as usize).sum();
-                    let mut all = vec![0u8; sum];
+                    // One spare byte: never an empty buffer (see `sendable`).
+                    let mut all = vec![0u8; sum + 1];
                     {
                         let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-                        root.gather_varcount_into_root(&mine[..], &mut part);
+                        root.gather_varcount_into_root(sendable(&mine, &DUMMY), &mut part);
                     }
+                    all.truncate(sum);
                     if first_error.is_some() {
                         continue;
                     }
