@@ -240,6 +240,8 @@ fn write_run<const D: usize>(
     let mut owned = Vec::new();
     // Wall time of the distributed writes (frames, checkpoint), for docs/parallel.md.
     let mut frame_seconds = 0.0;
+    // The same on one process (rank 0): frames, storage-order checkpoint.
+    let mut one_seconds = (0.0, 0.0);
     for s in 0..=args.steps {
         if s > 0 {
             let report = sim.step().map_err(|e| failed(format!("step: {e:?}")))?;
@@ -251,7 +253,9 @@ fn write_run<const D: usize>(
         write_frame(world, &mut pieces, sim.step, sim.time(), &mine).map_err(Stop::Failed)?;
         frame_seconds += t.elapsed().as_secs_f64();
         if let Some(f) = frames.as_mut() {
+            let t = Instant::now();
             f.write(&sim).map_err(|e| failed(e.to_string()))?;
+            one_seconds.0 += t.elapsed().as_secs_f64();
         }
     }
     run.next_frame = sim.time() + case.output_interval;
@@ -274,11 +278,17 @@ fn write_run<const D: usize>(
             frames: f.list().to_vec(),
             ..run.clone()
         };
+        let t = Instant::now();
         checkpoint::write(
             &reference.join(&name),
             &Checkpoint::of(&sim, &case_toml, &one),
         )
         .map_err(|e| failed(e.to_string()))?;
+        one_seconds.1 = t.elapsed().as_secs_f64();
+        println!(
+            "one process: frames {:.3} s; checkpoint {:.3} s",
+            one_seconds.0, one_seconds.1
+        );
     }
     println!(
         "rank {rank} of {size}: owned {} of {} particles; frames {} ({frame_seconds:.3} s); \

@@ -185,11 +185,11 @@ mod glue {
                 for k in 0..rounds {
                     let mine = block_records(p, &by_id, k * block_ids..(k + 1) * block_ids);
                     let count = mine.len() as Count;
-                    let mut counts = vec![0 as Count; size];
+                    let mut counts: Vec<Count> = vec![0; size];
                     root.gather_into_root(&count, &mut counts[..]);
                     let displs: Vec<Count> = counts
                         .iter()
-                        .scan(0 as Count, |at, &n| {
+                        .scan(0, |at: &mut Count, &n| {
                             let d = *at;
                             *at += n;
                             Some(d)
