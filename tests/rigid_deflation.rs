@@ -1,5 +1,7 @@
 //! Rigid-body deflation of near-rigid inclusions in 3D (`[multigrid] rigid_deflation`,
-//! `src/multigrid/rigid.rs`, docs/solver.md "Material contrast in 3D").
+//! `src/multigrid/rigid.rs`) and exact solves of their blocks (`[multigrid]
+//! inclusion_blocks`, `src/multigrid/inclusion_blocks.rs`), docs/solver.md "Material contrast
+//! in 3D".
 //!
 //! The system is a small 3D version of `cases/inclusions_3d.toml`, built in the test: a
 //! 0.6 m cube of 3 × 3 × 3 cubes of 0.2 m at l = 0.05 (1,728 fluid particles), the 8 corner
@@ -124,6 +126,14 @@ fn preset(deflation: bool) -> MultigridParams {
     }
 }
 
+/// The preset with the deflation and the inclusions' blocks (the 3D contrast response).
+fn with_blocks() -> MultigridParams {
+    MultigridParams {
+        inclusion_blocks: true,
+        ..preset(true)
+    }
+}
+
 fn iterations(sys: &System3, params: MultigridParams) -> usize {
     let mut solver = LinearSolver::new(
         Method::SaChebMgcg,
@@ -204,6 +214,67 @@ fn the_deflation_cuts_the_iterations_under_contrast() {
     assert!(deflated <= 540, "{deflated}");
 }
 
+/// The inclusions' blocks after the point smoother remove what the deflation leaves (the
+/// error inside and at the rims of the inclusions): the count the deflated preset needs
+/// (> 400) falls to the issue's ≤ 60.
+#[test]
+fn the_inclusion_blocks_meet_the_issue_target() {
+    let sys = small_system();
+    let deflated = iterations(&sys, preset(true));
+    let blocks = iterations(&sys, with_blocks());
+    eprintln!("small 3D inclusions: deflation {deflated}, deflation + inclusion blocks {blocks}");
+    assert!(
+        deflated > 400,
+        "the deflation alone leaves the rims: {deflated}"
+    );
+    assert!(blocks <= 60, "{blocks}");
+}
+
+/// Symmetry and positivity of the cycle with `params` on random vectors, with B A z = z
+/// for a rigid translation of one inclusion when the deflation is on.
+fn assert_cycle_spd(sys: &System3, params: &MultigridParams, expect: &str) {
+    let mut mg = Multigrid::build_at_positions(&sys.a, &sys.a, &sys.cells, Some(&sys.x), params)
+        .expect("SPD hierarchy");
+    assert!(mg.to_string().contains(expect), "{mg}");
+    let n = sys.b.len();
+    let mut rng = common::Rng::new(7);
+    for _ in 0..4 {
+        let x = rng.vector(n, 1.0);
+        let y = rng.vector(n, 1.0);
+        let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
+        let mut pre = MgPreconditioner {
+            fine: &sys.a,
+            mg: &mut mg,
+        };
+        pre.apply(&x, &mut bx);
+        pre.apply(&y, &mut by);
+        let (ybx, xby) = (common::dot(&y, &bx), common::dot(&x, &by));
+        let scale = common::norm(&x) * common::norm(&bx);
+        assert!((ybx - xby).abs() <= 1e-9 * scale, "{ybx} vs {xby}");
+        assert!(common::dot(&x, &bx) > 0.0);
+    }
+}
+
+/// The cycle with the inclusions' blocks (point smoother then blocks before the coarse
+/// correction, blocks then point smoother after) stays symmetric positive definite, with
+/// and without the deflation around it.
+#[test]
+fn the_cycle_with_inclusion_blocks_is_spd() {
+    let sys = small_system();
+    assert_cycle_spd(&sys, &with_blocks(), "8 inclusion blocks");
+    let no_deflation = MultigridParams {
+        rigid_deflation: false,
+        ..with_blocks()
+    };
+    assert_cycle_spd(&sys, &no_deflation, "8 inclusion blocks");
+    // A single fluid has no block: the smoother is the preset's exactly.
+    let mut dam = common::dam_break_3d_prepared();
+    dam.ensure_matrix();
+    let (a, _) = dam.system();
+    let mg = Multigrid::build(a, &dam.row_cells(), &with_blocks()).expect("SPD hierarchy");
+    assert!(!mg.to_string().contains("inclusion blocks"), "{mg}");
+}
+
 /// The deflated cycle is symmetric positive definite: yᵀBx = xᵀBy and xᵀBx > 0 on random
 /// vectors, so CG may use it.
 #[test]
@@ -270,15 +341,19 @@ fn the_3d_response_switches_the_deflation_on_where_it_can() {
     let base = MultigridParams::smoothed_chebyshev();
     let mut p = base.clone();
     let line = p.respond_to_contrast(1e3, assembled, &user).unwrap();
-    assert!(p.rigid_deflation, "{line}");
-    assert!(line.contains("rigid_deflation"), "{line}");
+    assert!(p.rigid_deflation && p.inclusion_blocks, "{line}");
+    assert!(
+        line.contains("rigid_deflation") && line.contains("inclusion_blocks"),
+        "{line}"
+    );
     assert_eq!(
         MultigridParams {
             rigid_deflation: false,
+            inclusion_blocks: false,
             ..p
         },
         base,
-        "only the deflation switches"
+        "only the deflation and the blocks switch"
     );
     let mut p = base.clone();
     let line = p.respond_to_contrast(1e3, free, &user).unwrap();
@@ -292,12 +367,16 @@ fn the_3d_response_switches_the_deflation_on_where_it_can() {
     );
     let mine = MultigridOverrides {
         rigid_deflation: Some(false),
+        inclusion_blocks: Some(false),
         ..Default::default()
     };
     let mut p = base.clone();
     mine.apply_to(&mut p);
     p.respond_to_contrast(1e3, assembled, &mine);
-    assert!(!p.rigid_deflation, "a key the user set is kept");
+    assert!(
+        !p.rigid_deflation && !p.inclusion_blocks,
+        "a key the user set is kept"
+    );
 }
 
 /// The shipped 3D cases at start-up: the inclusions get the deflation, the dam break
@@ -315,16 +394,21 @@ fn the_shipped_3d_cases_and_bad_values() {
             .clone()
             .unwrap()
     };
-    assert!(load("inclusions_3d.toml").rigid_deflation);
+    let inclusions = load("inclusions_3d.toml");
+    assert!(inclusions.rigid_deflation && inclusions.inclusion_blocks);
     // One fluid material: contrast 1, nothing switched (its own [multigrid] keys aside).
     let dam = load("dam_break_3d.toml");
-    assert!(!dam.rigid_deflation && !dam.patch_smoother, "{dam:?}");
+    assert!(
+        !dam.rigid_deflation && !dam.patch_smoother && !dam.inclusion_blocks,
+        "{dam:?}"
+    );
 
     let fixture = format!("{root}/tests/data/dam_break_3d_l5e-3_step3");
     for (kv, key) in [
         ("rigid_strength=-1", "rigid_strength"),
         ("rigid_strength=nan", "rigid_strength"),
         ("rigid_deflation=3", "rigid_deflation"),
+        ("inclusion_blocks=yes", "inclusion_blocks"),
     ] {
         let o = common::mph(&[
             "solve-system",
@@ -357,6 +441,28 @@ fn the_shipped_3d_cases_and_bad_values() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("solver.operator") && err.contains("deflation"),
+        "{err}"
+    );
+    let o = common::mph(&[
+        "run",
+        &case,
+        "--set",
+        "solver.operator=matrix-free",
+        "--set",
+        "multigrid.smooth_fine_transfer=false",
+        "--set",
+        "multigrid.inclusion_blocks=true",
+        "--set",
+        "end_time=2e-3",
+        "--out",
+        common::temp_dir("rigid", "matrix_free_blocks")
+            .to_str()
+            .unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("solver.operator") && err.contains("inclusion_blocks"),
         "{err}"
     );
 }

@@ -5,6 +5,7 @@
 
 use super::affine::{self, AffineModes};
 use super::fine_level::{dense_of_operator, CoarseOperatorSource, FineLevel};
+use super::inclusion_blocks;
 use super::params::{CoarseModes, MultigridParams};
 use super::patch::{PatchSmoother, PatchWork};
 use super::rigid::RigidDeflation;
@@ -31,6 +32,9 @@ pub struct Level<const D: usize> {
 pub enum LevelSmoother {
     Point(Smoother),
     Patch(PatchSmoother),
+    /// The point smoother and exact solves of the inclusions' blocks
+    /// (`inclusion_blocks`, [`super::inclusion_blocks`]).
+    Blocks(Smoother, PatchSmoother),
 }
 
 impl LevelSmoother {
@@ -47,6 +51,18 @@ impl LevelSmoother {
         match self {
             LevelSmoother::Point(s) => s.apply(a, b, x, x_is_zero, &mut w.smoother),
             LevelSmoother::Patch(s) => s.apply::<D>(a, b, x, x_is_zero, &mut w.patch),
+            // The cycle pre-smooths from x = 0 and post-smooths from a nonzero x: point
+            // then blocks before, blocks then point after (the adjoint order), so the
+            // cycle stays symmetric.
+            LevelSmoother::Blocks(s, blocks) => {
+                if x_is_zero {
+                    s.apply(a, b, x, true, &mut w.smoother);
+                    blocks.apply::<D>(a, b, x, false, &mut w.patch);
+                } else {
+                    blocks.apply::<D>(a, b, x, false, &mut w.patch);
+                    s.apply(a, b, x, false, &mut w.smoother);
+                }
+            }
         }
     }
 
@@ -56,8 +72,34 @@ impl LevelSmoother {
             LevelSmoother::Patch(s) => {
                 format!("{} patches, omega = {:.3}", s.patch_count(), s.omega)
             }
+            LevelSmoother::Blocks(s, blocks) => format!(
+                "rho(D^-1 A) = {:.2} + {} inclusion blocks ({} rows), omega = {:.3}",
+                s.rho,
+                blocks.patch_count(),
+                blocks.row_count(),
+                blocks.omega
+            ),
         }
     }
+}
+
+/// The fine level's point smoother, with the inclusions' blocks when `inclusion_blocks` is
+/// on and A has any ([`super::inclusion_blocks`]); `omega`: the blocks' damping of an earlier
+/// build (None: estimated).
+fn point_or_blocks<const D: usize>(
+    a: &BlockCsr<D>,
+    params: &MultigridParams,
+    spectrum: &Spectrum,
+    omega: Option<f64>,
+) -> Result<LevelSmoother, NotPositiveDefinite> {
+    let point = Smoother::new(a, params, spectrum);
+    if !params.inclusion_blocks {
+        return Ok(LevelSmoother::Point(point));
+    }
+    Ok(match inclusion_blocks::build(a, params, omega)? {
+        Some(blocks) => LevelSmoother::Blocks(point, blocks),
+        None => LevelSmoother::Point(point),
+    })
 }
 
 /// Work vectors of a level, reused across cycles and steps.
@@ -352,7 +394,7 @@ impl<const D: usize> Multigrid<D> {
                     params.spectral_iterations,
                 )?)
             } else {
-                LevelSmoother::Point(Smoother::new(a, params, &spectrum))
+                point_or_blocks(a, params, &spectrum, None)?
             };
             h.push(Level { p, pt, smoother }, coarse, coarse_cells);
             h.coarsen(params);
@@ -471,9 +513,13 @@ impl<const D: usize> Multigrid<D> {
                 params.patch_damping.or(Some(built.omega)),
                 params.spectral_iterations,
             )?),
-            LevelSmoother::Point(_) => {
+            LevelSmoother::Point(_) | LevelSmoother::Blocks(..) => {
                 let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
-                LevelSmoother::Point(Smoother::new(a, params, &spectrum))
+                let omega = match &level.smoother {
+                    LevelSmoother::Blocks(_, b) => Some(b.omega),
+                    _ => None,
+                };
+                point_or_blocks(a, params, &spectrum, omega)?
             }
         };
         self.sizes[0] = (a.n, a.block_count());
@@ -575,6 +621,7 @@ impl<const D: usize> Multigrid<D> {
                     + match &l.smoother {
                         LevelSmoother::Point(s) => s.heap_bytes(),
                         LevelSmoother::Patch(s) => s.heap_bytes(),
+                        LevelSmoother::Blocks(s, blocks) => s.heap_bytes() + blocks.heap_bytes(),
                     }
             })
             .sum();

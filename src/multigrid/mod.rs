@@ -11,6 +11,7 @@ pub mod affine;
 pub mod cycle;
 pub mod fine_level;
 pub mod hierarchy;
+pub mod inclusion_blocks;
 pub mod params;
 pub mod patch;
 pub mod rigid;

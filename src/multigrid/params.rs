@@ -117,6 +117,9 @@ pub struct MultigridParams {
     /// A block of A is a stiff link (inside an inclusion) from this many median diagonal
     /// blocks on (Frobenius norms).
     pub rigid_strength: f64,
+    /// After the fine level's point smoother, solve each near-rigid inclusion's block of A
+    /// exactly (its stiff group, [`super::inclusion_blocks`]); needs the assembled A.
+    pub inclusion_blocks: bool,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -173,6 +176,11 @@ impl MultigridParams {
         if self.smoother == SmootherKind::L1Jacobi {
             return Err("l1-jacobi needs the row sums of the assembled A; \
                         use multigrid.smoother = \"jacobi\" or \"chebyshev\""
+                .into());
+        }
+        if self.inclusion_blocks {
+            return Err("the inclusions' blocks are read from the assembled A; \
+                        set multigrid.inclusion_blocks = false"
                 .into());
         }
         if self.rigid_deflation {
@@ -250,8 +258,9 @@ impl MultigridParams {
     }
 
     /// The 3D part of [`Self::respond_to_contrast`]: rigid-body deflation of the inclusions
-    /// (vertex patches hold ~1,000 unknowns in 3D, affine coarse operators are 16× denser;
-    /// docs/solver.md, "Material contrast in 3D"), which needs the assembled A.
+    /// and exact solves of their blocks after the fine point smoother (vertex patches hold
+    /// ~1,000 unknowns in 3D everywhere, affine coarse operators are 16× denser;
+    /// docs/solver.md, "Material contrast in 3D"); both need the assembled A.
     fn respond_in_3d(
         &mut self,
         what: &str,
@@ -269,6 +278,12 @@ impl MultigridParams {
         if user.rigid_deflation.is_none() && !self.rigid_deflation {
             self.rigid_deflation = true;
             switched.push("multigrid.rigid_deflation = true");
+        }
+        // The blocks take the deflated solve from 511 to 52 iterations at l = 0.04 (179 → 46
+        // at l = 0.08) for a fifth of the solve time (docs/solver.md).
+        if user.inclusion_blocks.is_none() && !self.inclusion_blocks {
+            self.inclusion_blocks = true;
+            switched.push("multigrid.inclusion_blocks = true");
         }
         if switched.is_empty() {
             format!("{what}: the multigrid parameters are kept as set")
@@ -307,6 +322,7 @@ impl MultigridParams {
             cycle_viscosity_radius_ratio: None,
             rigid_deflation: false,
             rigid_strength: 1.0,
+            inclusion_blocks: false,
         }
     }
 
@@ -421,6 +437,10 @@ pub struct MultigridOverrides {
     /// Stiff-link threshold of the deflation, in median diagonal blocks (default 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rigid_strength: Option<f64>,
+    /// Exact solves of the inclusions' blocks after the fine point smoother (assembled A
+    /// only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_blocks: Option<bool>,
 }
 
 impl MultigridOverrides {
@@ -453,6 +473,7 @@ impl MultigridOverrides {
         set(&mut p.contrast_threshold, self.contrast_threshold);
         set(&mut p.rigid_deflation, self.rigid_deflation);
         set(&mut p.rigid_strength, self.rigid_strength);
+        set(&mut p.inclusion_blocks, self.inclusion_blocks);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;

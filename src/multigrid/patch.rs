@@ -48,6 +48,11 @@ impl PatchSmoother {
         self.factors.len()
     }
 
+    /// Rows over all patches (a row in several patches counts in each).
+    pub fn row_count(&self) -> usize {
+        self.rows.len()
+    }
+
     /// The triangular-solve kernel (the fastest available is chosen at the build; the
     /// portable one is there for CPUs without AVX2 and to check the other against).
     pub fn set_kernel(&mut self, kernel: TriangularKernel) {
@@ -112,7 +117,20 @@ impl PatchSmoother {
             rows[before..].sort_unstable();
             start.push(rows.len());
         }
+        Self::from_patches(a, start, rows, damping, spectral_iterations)
+    }
 
+    /// The smoother of given patches: patch p holds the block rows
+    /// `rows[start[p]..start[p + 1]]`, increasing (any row sets, overlapping or not: the
+    /// vertex patches of [`Self::new`], or the inclusions' blocks of
+    /// `multigrid.inclusion_blocks`). `damping` as in [`Self::new`].
+    pub fn from_patches<const D: usize>(
+        a: &BlockCsr<D>,
+        start: Vec<usize>,
+        rows: Vec<u32>,
+        damping: Option<f64>,
+        spectral_iterations: usize,
+    ) -> Result<Self, NotPositiveDefinite> {
         let n_patches = start.len() - 1;
         let factors: Vec<Result<PatchFactor, NotPositiveDefinite>> = (0..n_patches)
             .into_par_iter()
