@@ -223,11 +223,22 @@ fn the_inclusion_blocks_meet_the_issue_target() {
     let deflated = iterations(&sys, preset(true));
     let blocks = iterations(&sys, with_blocks());
     eprintln!("small 3D inclusions: deflation {deflated}, deflation + inclusion blocks {blocks}");
+    // Measured: 475 and 48 (211 with the stiff groups alone, inclusion_rim_strength = 1:
+    // the rim rows below a stiff link must be in the blocks).
     assert!(
         deflated > 400,
         "the deflation alone leaves the rims: {deflated}"
     );
     assert!(blocks <= 60, "{blocks}");
+    let no_rim = MultigridParams {
+        inclusion_rim_strength: 1.0,
+        ..with_blocks()
+    };
+    let core_only = iterations(&sys, no_rim);
+    assert!(
+        core_only > 2 * blocks,
+        "the rims matter: {core_only} vs {blocks}"
+    );
 }
 
 /// Symmetry and positivity of the cycle with `params` on random vectors, with B A z = z
@@ -409,6 +420,8 @@ fn the_shipped_3d_cases_and_bad_values() {
         ("rigid_strength=nan", "rigid_strength"),
         ("rigid_deflation=3", "rigid_deflation"),
         ("inclusion_blocks=yes", "inclusion_blocks"),
+        ("inclusion_rim_strength=0", "inclusion_rim_strength"),
+        ("inclusion_rim_strength=inf", "inclusion_rim_strength"),
     ] {
         let o = common::mph(&[
             "solve-system",

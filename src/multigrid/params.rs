@@ -120,6 +120,9 @@ pub struct MultigridParams {
     /// After the fine level's point smoother, solve each near-rigid inclusion's block of A
     /// exactly (its stiff group, [`super::inclusion_blocks`]); needs the assembled A.
     pub inclusion_blocks: bool,
+    /// The inclusions' blocks also hold the rows linked to a stiff group by a block from
+    /// this many median diagonal blocks on (below `rigid_strength`).
+    pub inclusion_rim_strength: f64,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -323,6 +326,7 @@ impl MultigridParams {
             rigid_deflation: false,
             rigid_strength: 1.0,
             inclusion_blocks: false,
+            inclusion_rim_strength: 0.25,
         }
     }
 
@@ -441,6 +445,9 @@ pub struct MultigridOverrides {
     /// only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_blocks: Option<bool>,
+    /// Rim threshold of the inclusions' blocks, in median diagonal blocks (default 0.25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_rim_strength: Option<f64>,
 }
 
 impl MultigridOverrides {
@@ -474,6 +481,7 @@ impl MultigridOverrides {
         set(&mut p.rigid_deflation, self.rigid_deflation);
         set(&mut p.rigid_strength, self.rigid_strength);
         set(&mut p.inclusion_blocks, self.inclusion_blocks);
+        set(&mut p.inclusion_rim_strength, self.inclusion_rim_strength);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -542,6 +550,14 @@ impl MultigridOverrides {
             if !(r.is_finite() && r > 0.0) {
                 return Err(fail(
                     "multigrid.rigid_strength",
+                    format!("must be finite and positive, got {r:?}"),
+                ));
+            }
+        }
+        if let Some(r) = m.inclusion_rim_strength {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(fail(
+                    "multigrid.inclusion_rim_strength",
                     format!("must be finite and positive, got {r:?}"),
                 ));
             }

@@ -60,7 +60,8 @@ pub struct RigidDeflation<const D: usize> {
     t: Vec<f64>,
 }
 
-fn frobenius<const D: usize>(b: &[[f64; D]; D]) -> f64 {
+/// The Frobenius norm of a block: what the stiff-link thresholds compare.
+pub fn frobenius<const D: usize>(b: &[[f64; D]; D]) -> f64 {
     b.iter().flatten().map(|v| v * v).sum::<f64>().sqrt()
 }
 
@@ -73,6 +74,17 @@ fn find(parent: &mut [u32], mut i: u32) -> u32 {
     i
 }
 
+/// The median Frobenius norm of the diagonal blocks of `a` (n > 0): the scale of the
+/// stiff-link thresholds.
+pub fn median_diagonal<const D: usize>(a: &BlockCsr<D>) -> f64 {
+    let mut diag: Vec<f64> = (0..a.n)
+        .map(|i| a.find(i, i).map_or(0.0, |k| frobenius(&a.val[k])))
+        .collect();
+    let mid = a.n / 2;
+    let (_, median, _) = diag.select_nth_unstable_by(mid, f64::total_cmp);
+    *median
+}
+
 /// The groups of stiff links of `a` (see the module doc): rows of each, increasing; groups in
 /// the order of their first row.
 pub fn stiff_groups<const D: usize>(a: &BlockCsr<D>, strength: f64) -> Vec<Vec<u32>> {
@@ -80,13 +92,7 @@ pub fn stiff_groups<const D: usize>(a: &BlockCsr<D>, strength: f64) -> Vec<Vec<u
     if n == 0 {
         return Vec::new();
     }
-    let mut diag: Vec<f64> = (0..n)
-        .map(|i| a.find(i, i).map_or(0.0, |k| frobenius(&a.val[k])))
-        .collect();
-    let mid = n / 2;
-    let (_, median, _) = diag.select_nth_unstable_by(mid, f64::total_cmp);
-    let tau = strength * *median;
-    diag.clear();
+    let tau = strength * median_diagonal(a);
     // Which blocks are stiff links, row by row in parallel; the unions sequentially (the same
     // components whatever the thread count).
     let strong: Vec<Vec<u32>> = (0..n)
