@@ -117,6 +117,12 @@ pub struct MultigridParams {
     /// A block of A is a stiff link (inside an inclusion) from this many median diagonal
     /// blocks on (Frobenius norms).
     pub rigid_strength: f64,
+    /// After the fine level's point smoother, solve each near-rigid inclusion's block of A
+    /// exactly (its stiff group, [`super::inclusion_blocks`]); needs the assembled A.
+    pub inclusion_blocks: bool,
+    /// The inclusions' blocks also hold the rows linked to a stiff group by a block from
+    /// this many median diagonal blocks on (below `rigid_strength`).
+    pub inclusion_rim_strength: f64,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -173,6 +179,11 @@ impl MultigridParams {
         if self.smoother == SmootherKind::L1Jacobi {
             return Err("l1-jacobi needs the row sums of the assembled A; \
                         use multigrid.smoother = \"jacobi\" or \"chebyshev\""
+                .into());
+        }
+        if self.inclusion_blocks {
+            return Err("the inclusions' blocks are read from the assembled A; \
+                        set multigrid.inclusion_blocks = false"
                 .into());
         }
         if self.rigid_deflation {
@@ -250,8 +261,9 @@ impl MultigridParams {
     }
 
     /// The 3D part of [`Self::respond_to_contrast`]: rigid-body deflation of the inclusions
-    /// (vertex patches hold ~1,000 unknowns in 3D, affine coarse operators are 16× denser;
-    /// docs/solver.md, "Material contrast in 3D"), which needs the assembled A.
+    /// and exact solves of their blocks after the fine point smoother (vertex patches hold
+    /// ~1,000 unknowns in 3D everywhere, affine coarse operators are 16× denser;
+    /// docs/solver.md, "Material contrast in 3D"); both need the assembled A.
     fn respond_in_3d(
         &mut self,
         what: &str,
@@ -269,6 +281,12 @@ impl MultigridParams {
         if user.rigid_deflation.is_none() && !self.rigid_deflation {
             self.rigid_deflation = true;
             switched.push("multigrid.rigid_deflation = true");
+        }
+        // The blocks take the deflated solve from 511 to 52 iterations at l = 0.04 (179 → 46
+        // at l = 0.08) for a fifth of the solve time (docs/solver.md).
+        if user.inclusion_blocks.is_none() && !self.inclusion_blocks {
+            self.inclusion_blocks = true;
+            switched.push("multigrid.inclusion_blocks = true");
         }
         if switched.is_empty() {
             format!("{what}: the multigrid parameters are kept as set")
@@ -307,6 +325,8 @@ impl MultigridParams {
             cycle_viscosity_radius_ratio: None,
             rigid_deflation: false,
             rigid_strength: 1.0,
+            inclusion_blocks: false,
+            inclusion_rim_strength: 0.25,
         }
     }
 
@@ -421,6 +441,13 @@ pub struct MultigridOverrides {
     /// Stiff-link threshold of the deflation, in median diagonal blocks (default 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rigid_strength: Option<f64>,
+    /// Exact solves of the inclusions' blocks after the fine point smoother (assembled A
+    /// only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_blocks: Option<bool>,
+    /// Rim threshold of the inclusions' blocks, in median diagonal blocks (default 0.25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_rim_strength: Option<f64>,
 }
 
 impl MultigridOverrides {
@@ -453,6 +480,8 @@ impl MultigridOverrides {
         set(&mut p.contrast_threshold, self.contrast_threshold);
         set(&mut p.rigid_deflation, self.rigid_deflation);
         set(&mut p.rigid_strength, self.rigid_strength);
+        set(&mut p.inclusion_blocks, self.inclusion_blocks);
+        set(&mut p.inclusion_rim_strength, self.inclusion_rim_strength);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -521,6 +550,14 @@ impl MultigridOverrides {
             if !(r.is_finite() && r > 0.0) {
                 return Err(fail(
                     "multigrid.rigid_strength",
+                    format!("must be finite and positive, got {r:?}"),
+                ));
+            }
+        }
+        if let Some(r) = m.inclusion_rim_strength {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(fail(
+                    "multigrid.inclusion_rim_strength",
                     format!("must be finite and positive, got {r:?}"),
                 ));
             }
