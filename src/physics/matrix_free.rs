@@ -394,7 +394,7 @@ impl<const D: usize> Default for PairOperator<D> {
     fn default() -> Self {
         Self {
             rows: 0,
-            kernel: GatherKernel::best(),
+            kernel: GatherKernel::best_for_gathers(),
             period: [0.0; D],
             pos: Vec::new(),
             shear: Shear::default(),
