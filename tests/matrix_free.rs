@@ -373,3 +373,38 @@ fn rebuild_keeps_nothing_of_the_previous_step() {
     assert_eq!(bits(apply(&op, &x)), bits(apply(&fresh, &x)));
     assert_eq!(op.block_diagonal(), fresh.block_diagonal());
 }
+
+/// The default kernel of the matrix-free products is `best_for_gathers`, which this CPU runs,
+/// and it is the portable one exactly on AMD CPUs without AVX-512 (microcoded gathers),
+/// checked against Linux's own report of the vendor and flags (an independent source from the
+/// CPUID reads of `SimdKernel`).
+#[test]
+fn gather_kernel_choice_follows_the_cpu() {
+    let chosen = GatherKernel::best_for_gathers();
+    assert!(chosen.is_available());
+    assert_eq!(PairOperator::<3>::default().kernel(), chosen);
+    assert_eq!(PairOperator::<2>::default().kernel(), chosen);
+    if !GatherKernel::Avx2Fma.is_available() {
+        assert_eq!(chosen, GatherKernel::Portable);
+        return;
+    }
+    let Ok(info) = std::fs::read_to_string("/proc/cpuinfo") else {
+        return; // not Linux: nothing independent to compare with
+    };
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split(':').nth(1))
+            .map(str::trim)
+            .unwrap_or("")
+            .to_string()
+    };
+    let amd = field("vendor_id") == "AuthenticAMD";
+    let avx512 = field("flags").split_whitespace().any(|f| f == "avx512f");
+    let expected = if amd && !avx512 {
+        GatherKernel::Portable
+    } else {
+        GatherKernel::Avx2Fma
+    };
+    assert_eq!(chosen, expected);
+}
