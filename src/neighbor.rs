@@ -237,6 +237,39 @@ impl<const D: usize> Grid<D> {
         Ok(&self.order)
     }
 
+    /// [`Grid::build`], then the particles of each cell in increasing `ids`: the canonical
+    /// order, a function of the positions and ids alone (docs/parallel.md "Particle order").
+    /// The counting sort keeps the previous order within a cell, so the result would depend
+    /// on the history of the run; a rank of a distributed run, holding other particles in
+    /// another order, could not reproduce it. Each cell's run is nearly sorted already (only
+    /// the particles that entered the cell this step are out of place), so an insertion sort
+    /// costs about one comparison per particle.
+    pub fn build_by_id(
+        &mut self,
+        x: &[Vector<D>],
+        ids: &[u32],
+        min_width: f64,
+        domain: Option<&Domain<D>>,
+    ) -> Result<&[u32], RunError> {
+        assert_eq!(ids.len(), x.len(), "one id per particle");
+        self.build(x, min_width, domain)?;
+        let order = &mut self.order;
+        for w in self.cell_start.windows(2) {
+            let run = &mut order[w[0]..w[1]];
+            for k in 1..run.len() {
+                let o = run[k];
+                let id = ids[o as usize];
+                let mut m = k;
+                while m > 0 && ids[run[m - 1] as usize] > id {
+                    run[m] = run[m - 1];
+                    m -= 1;
+                }
+                run[m] = o;
+            }
+        }
+        Ok(&self.order)
+    }
+
     /// The permutation of the last [`Grid::build`] (new index i holds old particle
     /// `order()[i]`).
     pub fn order(&self) -> &[u32] {

@@ -354,18 +354,17 @@ impl<const D: usize> Simulation<D> {
     }
 
     fn set_wall_velocities(&mut self) {
-        let p = &mut self.particles;
-        for i in 0..p.len() {
-            if p.motion[i] != NO_MOTION {
-                p.u[i] = self.walls[p.motion[i] as usize].velocity_at(&p.x[i]);
-            }
-        }
+        set_wall_velocities(&mut self.particles, &self.walls);
     }
 
     fn update_neighbors(&mut self) -> Result<(), RunError> {
         let rc = self.model.coupling_radius();
-        self.grid
-            .build(&self.particles.x, rc, self.domain.as_ref())?;
+        self.grid.build_by_id(
+            &self.particles.x,
+            &self.particles.id,
+            rc,
+            self.domain.as_ref(),
+        )?;
         let order = self.grid.order();
         self.particles.permute(order);
         self.fluid.build(&self.particles);
@@ -513,26 +512,9 @@ impl<const D: usize> Simulation<D> {
         let mut times = PhaseTimes::default();
         let t0 = Instant::now();
         // 1. Move: symplectic Euler for fluid, rigid motion for walls.
-        {
-            let p = &mut self.particles;
-            for i in 0..p.len() {
-                if p.kind[i].moves_with_solution() {
-                    let u = p.u[i];
-                    vecd::axpy(&mut p.x[i], dt, &u);
-                } else if p.motion[i] != NO_MOTION {
-                    let w = &self.walls[p.motion[i] as usize];
-                    if !w.is_fixed() {
-                        p.x[i] = w.advance_point(&p.x[i], dt);
-                    }
-                }
-                if let Some(d) = &self.domain {
-                    let shift = d.wrap(&mut p.x[i]);
-                    vecd::axpy(&mut p.unwrap[i], -1.0, &shift);
-                }
-            }
-            for w in &mut self.walls {
-                w.advance_center(dt);
-            }
+        move_particles(&mut self.particles, &self.walls, self.domain.as_ref(), dt);
+        for w in &mut self.walls {
+            w.advance_center(dt);
         }
         self.set_wall_velocities();
 
@@ -587,18 +569,7 @@ impl<const D: usize> Simulation<D> {
         x.clear();
         x.resize(rows * D, 0.0);
         for (r, &pi) in self.fluid.particle.iter().enumerate() {
-            let pi = pi as usize;
-            let guess: Vector<D> = match self.initial_guess {
-                InitialGuess::Previous => self.particles.u[pi],
-                InitialGuess::Zero => [0.0; D],
-                InitialGuess::Extrapolate => std::array::from_fn(|k| {
-                    2.0 * self.particles.u[pi][k] - self.particles.u_prev[pi][k]
-                }),
-                InitialGuess::Quadratic => std::array::from_fn(|k| {
-                    3.0 * (self.particles.u[pi][k] - self.particles.u_prev[pi][k])
-                        + self.particles.u_prev2[pi][k]
-                }),
-            };
+            let guess = initial_guess(self.initial_guess, &self.particles, pi as usize);
             x[r * D..r * D + D].copy_from_slice(&guess);
         }
         self.last_x0 = x;
@@ -618,10 +589,7 @@ impl<const D: usize> Simulation<D> {
         // 6. New fluid velocities.
         let t3 = Instant::now();
         for (r, &pi) in self.fluid.particle.iter().enumerate() {
-            let pi = pi as usize;
-            self.particles.u_prev2[pi] = self.particles.u_prev[pi];
-            self.particles.u_prev[pi] = self.particles.u[pi];
-            self.particles.u[pi] = std::array::from_fn(|k| x[r * D + k]);
+            set_velocity(&mut self.particles, pi as usize, &x[r * D..r * D + D]);
         }
         self.last_x = x;
         self.step = step;
@@ -651,4 +619,62 @@ impl<const D: usize> Simulation<D> {
         }
         Ok(report)
     }
+}
+
+// The per-particle updates of a step, as free functions so that a distributed run
+// (`parallel::migrate`) advances its owned particles with the same operations.
+
+/// Step 1 of docs/method.md §5: symplectic Euler for fluid, rigid motion for walls, and the
+/// wrap into a periodic box (recorded in `unwrap`). The walls' centres are advanced by the
+/// caller, once per step.
+pub fn move_particles<const D: usize>(
+    p: &mut Particles<D>,
+    walls: &[WallMotion<D>],
+    domain: Option<&Domain<D>>,
+    dt: f64,
+) {
+    for i in 0..p.len() {
+        if p.kind[i].moves_with_solution() {
+            let u = p.u[i];
+            vecd::axpy(&mut p.x[i], dt, &u);
+        } else if p.motion[i] != NO_MOTION {
+            let w = &walls[p.motion[i] as usize];
+            if !w.is_fixed() {
+                p.x[i] = w.advance_point(&p.x[i], dt);
+            }
+        }
+        if let Some(d) = domain {
+            let shift = d.wrap(&mut p.x[i]);
+            vecd::axpy(&mut p.unwrap[i], -1.0, &shift);
+        }
+    }
+}
+
+/// The prescribed velocity of every moving wall particle at its position.
+pub fn set_wall_velocities<const D: usize>(p: &mut Particles<D>, walls: &[WallMotion<D>]) {
+    for i in 0..p.len() {
+        if p.motion[i] != NO_MOTION {
+            p.u[i] = walls[p.motion[i] as usize].velocity_at(&p.x[i]);
+        }
+    }
+}
+
+/// The solver's initial guess for fluid particle i.
+pub fn initial_guess<const D: usize>(guess: InitialGuess, p: &Particles<D>, i: usize) -> Vector<D> {
+    match guess {
+        InitialGuess::Previous => p.u[i],
+        InitialGuess::Zero => [0.0; D],
+        InitialGuess::Extrapolate => std::array::from_fn(|k| 2.0 * p.u[i][k] - p.u_prev[i][k]),
+        InitialGuess::Quadratic => {
+            std::array::from_fn(|k| 3.0 * (p.u[i][k] - p.u_prev[i][k]) + p.u_prev2[i][k])
+        }
+    }
+}
+
+/// Step 6: fluid particle i takes the solution `x` (D values) as its velocity; the two
+/// previous ones are kept for the initial guess.
+pub fn set_velocity<const D: usize>(p: &mut Particles<D>, i: usize, x: &[f64]) {
+    p.u_prev2[i] = p.u_prev[i];
+    p.u_prev[i] = p.u[i];
+    p.u[i] = std::array::from_fn(|k| x[k]);
 }

@@ -4,7 +4,11 @@
 //! A's diagonal blocks and of y = A x against one process bit for bit, and that Jacobi-CG
 //! with exact sums on the N ranks takes the one-process iterations to the same solution bits
 //! (src/bin/mph-dist-check.rs); the test compares the printed iterations and Σ x² across
-//! ranks and rank counts. And a rank with bad input stops every rank with exit 2, naming
+//! ranks and rank counts. Then many steps advanced on the ranks with particle migration
+//! (`--advance K`): every rank checks its owned particles' positions and velocities against
+//! one process advancing the same steps with the same solver, bit for bit, and the
+//! iterations of every step; the test compares the iterations across rank counts and that
+//! particles did migrate. And a rank with bad input stops every rank with exit 2, naming
 //! itself, without a hang.
 #![cfg(feature = "mpi")]
 
@@ -101,25 +105,103 @@ fn a_step_system_and_its_jacobi_cg_on_1_to_4_ranks_are_the_one_process_bits() {
 }
 
 #[test]
+fn many_steps_with_migration_on_1_to_4_ranks_are_the_one_process_bits() {
+    // (case, steps): small cases, few steps, to keep the test short on a loaded machine.
+    let cases = [
+        (shipped_case("dam_break_2d.toml"), 20),
+        (
+            shipped_case("dam_break_3d.toml") + ",spacing=2e-3,time_step=2e-3",
+            3,
+        ),
+        (
+            shipped_case("dam_break_3d_thick_walls.toml") + ",spacing=2e-3,time_step=2e-3",
+            2,
+        ),
+    ];
+    let mut per_np: Vec<Vec<String>> = Vec::new();
+    for np in 1..=4 {
+        let mut summary = Vec::new();
+        for (case, steps) in &cases {
+            let args = vec![
+                "-np".to_string(),
+                np.to_string(),
+                env!("CARGO_BIN_EXE_mph-dist-check").to_string(),
+                "--advance".into(),
+                steps.to_string(),
+                case.clone(),
+            ];
+            let o = mpirun(&args, Duration::from_secs(300));
+            let out = String::from_utf8_lossy(&o.stdout);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(o.status.success(), "np = {np}: {case}:\n{out}\n{err}");
+            let lines: Vec<&str> = out
+                .lines()
+                .filter(|l| l.starts_with("rank ") && l.contains(" advanced "))
+                .collect();
+            assert_eq!(lines.len(), np, "np = {np}: {case}:\n{out}");
+            assert!(lines.iter().all(|l| l.ends_with(" 0 failures")), "{out}");
+            // Each rank printed every step.
+            let step_lines = out.lines().filter(|l| l.contains(": step ")).count();
+            assert_eq!(step_lines, np * steps, "np = {np}: {case}:\n{out}");
+            let mut seen: Vec<(String, String)> = lines
+                .iter()
+                .map(|l| {
+                    (
+                        field(l, "iterations ").to_string(),
+                        field(l, "migrated ").to_string(),
+                    )
+                })
+                .collect();
+            seen.dedup();
+            assert_eq!(seen.len(), 1, "np = {np}: {case}: ranks differ: {seen:?}");
+            let (its, migrated) = seen.pop().expect("one");
+            let migrated: u64 = migrated.parse().expect("a count");
+            let its: Vec<usize> = its
+                .split(',')
+                .map(|i| i.parse().expect("a count"))
+                .collect();
+            assert_eq!(its.len(), *steps, "{case}: {its:?}");
+            assert!(its.iter().all(|&i| i > 10), "{case}: real solves: {its:?}");
+            // One process migrates nothing; on more ranks particles change rank.
+            if np == 1 {
+                assert_eq!(migrated, 0, "{case}");
+            } else {
+                assert!(migrated > 0, "np = {np}: {case}: no particle migrated");
+            }
+            eprintln!("np = {np}: {case}: iterations {its:?}, {migrated} particles migrated");
+            summary.push(format!("{its:?}"));
+        }
+        per_np.push(summary);
+    }
+    // The same iterations at every step for every number of ranks.
+    assert!(per_np.windows(2).all(|w| w[0] == w[1]), "{per_np:#?}");
+}
+
+#[test]
 fn a_rank_with_bad_input_stops_every_rank_with_exit_2_and_is_named() {
     let bin = env!("CARGO_BIN_EXE_mph-dist-check").to_string();
     let good = shipped_case("dam_break_2d.toml");
     let missing = shipped_case("no_such_case.toml");
-    // MPMD: rank 0 reads a good case, rank 1 a missing one.
-    let args: Vec<String> = ["-np", "1", &bin, &good, ":", "-np", "1", &bin, &missing]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    let o = mpirun(&args, Duration::from_secs(120));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("mph-dist-check: rank 1: ") && err.contains("no_such_case.toml"),
-        "{err}"
-    );
-    assert!(
-        err.contains("rank 0: stopping: rank 1 could not use the case"),
-        "{err}"
-    );
-    assert!(!err.contains("panicked"), "{err}");
+    // MPMD: rank 0 reads a good case, rank 1 a missing one; the one-step check and the
+    // many-step one.
+    for mode in [vec![], vec!["--advance", "2"]] {
+        let mut args: Vec<&str> = vec!["-np", "1", &bin];
+        args.extend(&mode);
+        args.extend([good.as_str(), ":", "-np", "1", &bin]);
+        args.extend(&mode);
+        args.push(&missing);
+        let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        let o = mpirun(&args, Duration::from_secs(120));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{mode:?}: {err}");
+        assert!(
+            err.contains("mph-dist-check: rank 1: ") && err.contains("no_such_case.toml"),
+            "{err}"
+        );
+        assert!(
+            err.contains("rank 0: stopping: rank 1 could not use the case"),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
 }

@@ -1,6 +1,17 @@
-//! `mpirun -np N mph-dist-check [--steps K] CASE[,KEY=VALUE...]...`: one time step's system
-//! built and solved on N ranks against one process, bit for bit (built with `--features
-//! mpi`; run by `tests/mpi_dist.rs`; docs/parallel.md "Distributed system").
+//! `mpirun -np N mph-dist-check [--steps K | --advance K] CASE[,KEY=VALUE...]...`: one time
+//! step's system built and solved on N ranks against one process, bit for bit, or K whole
+//! steps advanced on the N ranks with particle migration against K one-process steps
+//! (built with `--features mpi`; run by `tests/mpi_dist.rs`; docs/parallel.md "Distributed
+//! system", "Many steps: migration").
+//!
+//! With `--advance K` every rank builds the case at t = 0, keeps the particles of its cells
+//! (the cut at t = 0) and advances them K steps with `parallel::migrate` (the move, the cut
+//! again, the migration, the halo, the system and its exact-sum Jacobi-CG), while it also
+//! advances the whole case on its own with the same solver (`exact_jacobi_cg` with `Local`
+//! sums) as the reference. After every step each rank checks that its owned particles'
+//! positions and velocities are the reference's bits (by id), that the distributed CG took
+//! the reference's iterations, and that every particle is owned by exactly one rank; it
+//! prints the step's migration, halo and cut, then a summary line.
 //!
 //! Every rank runs the case on its own for K steps (default 2) and prepares the next: the
 //! one-process state, b, the matrix-free A and their solve are the reference. It then keeps
@@ -25,11 +36,13 @@ use mph::parallel::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use mph::parallel::exact_cg::{exact_jacobi_cg, inverse_diagonal, Local};
 use mph::parallel::exact_sum::exact_dot;
 use mph::parallel::halo::{global_dot, HaloPlan};
+use mph::parallel::migrate::{select, DistributedRun};
 use mph::parallel::{Decomposition, WorkWeights};
 use mph::particles::Particles;
 use mph::physics::matrix_free::PairOperator;
 use mph::setup::build_simulation;
 use mph::simulation::Simulation;
+use mph::solver::SolveReport;
 use mpi::collective::SystemOperation;
 use mpi::traits::*;
 use std::collections::HashMap;
@@ -47,6 +60,7 @@ fn main() -> ExitCode {
     let rank = world.rank();
     let mut args = std::env::args().skip(1).peekable();
     let mut steps = 2usize;
+    let mut advance = None;
     let mut cases = Vec::new();
     let mut usage = None;
     while let Some(a) = args.next() {
@@ -54,6 +68,11 @@ fn main() -> ExitCode {
             match args.next().and_then(|v| v.parse().ok()) {
                 Some(k) => steps = k,
                 None => usage = Some("--steps needs a number".to_string()),
+            }
+        } else if a == "--advance" {
+            match args.next().and_then(|v| v.parse().ok()) {
+                Some(k) => advance = Some(k),
+                None => usage = Some("--advance needs a number".to_string()),
             }
         } else {
             cases.push(a);
@@ -64,7 +83,7 @@ fn main() -> ExitCode {
     }
     if let Some(u) = &usage {
         eprintln!(
-            "mph-dist-check: rank {rank}: {u}\nusage: mpirun -np N mph-dist-check [--steps K] CASE[,KEY=VALUE...]..."
+            "mph-dist-check: rank {rank}: {u}\nusage: mpirun -np N mph-dist-check [--steps K | --advance K] CASE[,KEY=VALUE...]..."
         );
     }
     if !agree(&world, usage.is_some(), "its arguments") {
@@ -84,9 +103,15 @@ fn main() -> ExitCode {
             return ExitCode::from(BAD_INPUT);
         }
         let case = loaded.expect("agreed");
-        let result = match case.dimension {
-            2 => prepare::<2>(&world, &case, &path, steps).and_then(|sim| check(&world, sim, spec)),
-            _ => prepare::<3>(&world, &case, &path, steps).and_then(|sim| check(&world, sim, spec)),
+        let result = match (case.dimension, advance) {
+            (2, Some(k)) => prepare::<2>(&world, &case, &path, 0)
+                .and_then(|sim| advance_check(&world, sim, spec, k)),
+            (_, Some(k)) => prepare::<3>(&world, &case, &path, 0)
+                .and_then(|sim| advance_check(&world, sim, spec, k)),
+            (2, None) => prepare::<2>(&world, &case, &path, steps)
+                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec))),
+            _ => prepare::<3>(&world, &case, &path, steps)
+                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec))),
         };
         match result {
             Ok(f) => failures += f,
@@ -129,7 +154,7 @@ fn agree(world: &impl Communicator, failed: bool, what: &str) -> bool {
     first == size
 }
 
-/// The one-process state K steps in, the next step prepared (every rank alike).
+/// The one-process state K steps in (every rank alike).
 fn prepare<const D: usize>(
     world: &impl Communicator,
     case: &mph::case::Case,
@@ -149,9 +174,160 @@ fn prepare<const D: usize>(
         sim.step()
             .map_err(|e| Stop::Failed(format!("one-process step: {e:?}")))?;
     }
+    Ok(sim)
+}
+
+/// `sim` with its next step prepared (moved, sorted, its system built).
+fn sim_prepared<const D: usize>(mut sim: Simulation<D>) -> Result<Simulation<D>, Stop> {
     sim.prepare_step()
         .map_err(|e| Stop::Failed(format!("one-process step: {e:?}")))?;
     Ok(sim)
+}
+
+/// One one-process step solved with the exact-sum Jacobi-CG (the reference of a
+/// distributed run): its iterations.
+fn reference_step<const D: usize>(
+    sim: &mut Simulation<D>,
+    params: &CgParams,
+) -> Result<usize, String> {
+    let times = sim
+        .prepare_step()
+        .map_err(|e| format!("one-process step: {e:?}"))?;
+    let op = PairOperator::new(&sim.state(), &sim.fluid, sim.domain.as_ref());
+    let inv = inverse_diagonal(&op.block_diagonal());
+    let mut x = sim.last_x0.clone();
+    let r = exact_jacobi_cg(
+        &mut |v, w| op.apply(v, w),
+        &inv,
+        &sim.assembly.rhs,
+        &mut x,
+        params,
+        &mut Local,
+    )
+    .map_err(|e| format!("one-process exact CG: {e}"))?;
+    let report = SolveReport {
+        iterations: r.iterations,
+        rel_residual: r.rel_residual,
+        ..SolveReport::default()
+    };
+    sim.finish_step(x, report, times)
+        .map_err(|e| format!("one-process step: {e:?}"))?;
+    Ok(r.iterations)
+}
+
+/// `steps` steps on the ranks with migration against one process; the checks that failed.
+fn advance_check<const D: usize>(
+    world: &impl Communicator,
+    mut sim: Simulation<D>,
+    spec: &str,
+    steps: usize,
+) -> Result<u64, Stop> {
+    let (rank, size) = (world.rank() as usize, world.size() as usize);
+    let weights = WorkWeights::default();
+    let dec =
+        Decomposition::new(&sim.grid, &sim.particles.kind, weights, size).map_err(Stop::Failed)?;
+    let mine = select(&sim.particles, |i| {
+        dec.owner_of_particle(&sim.grid, i) == rank
+    });
+    let mut run = DistributedRun {
+        mine,
+        walls: sim.walls.clone(),
+        domain: sim.domain.clone(),
+        weights,
+        guess: sim.initial_guess,
+        step: 0,
+    };
+    let params = CgParams {
+        tolerance: sim.solver.params.tolerance,
+        max_iterations: sim.solver.params.max_iterations,
+    };
+    let mut failures = 0u64;
+    let mut fail = |what: String| {
+        if failures < 5 {
+            eprintln!("mph-dist-check: rank {rank} of {size}: {spec}: {what}");
+        }
+        failures += 1;
+    };
+    let (mut iterations, mut migrated) = (Vec::new(), 0u64);
+    let (mut max_imbalance, mut ghosts_max) = (1.0f64, 0usize);
+    let t0 = std::time::Instant::now();
+    for step in 1..=steps {
+        let stats = run
+            .step(world, &sim.model, &params)
+            .map_err(|e| Stop::Failed(format!("distributed step {step}: {e}")))?;
+        let reference = reference_step(&mut sim, &params).map_err(Stop::Failed)?;
+        if stats.iterations != reference {
+            fail(format!(
+                "step {step}: distributed CG took {} iterations, one process {reference}",
+                stats.iterations
+            ));
+        }
+        let p = &sim.particles;
+        let index_of_id: HashMap<u32, usize> = (0..p.len()).map(|i| (p.id[i], i)).collect();
+        let bits = |v: &[f64; D]| v.map(f64::to_bits);
+        let mut differing = 0usize;
+        let mut unknown = 0usize;
+        let m = &run.mine;
+        for i in 0..m.len() {
+            match index_of_id.get(&m.id[i]) {
+                Some(&g) => {
+                    if bits(&m.x[i]) != bits(&p.x[g]) || bits(&m.u[i]) != bits(&p.u[g]) {
+                        differing += 1;
+                    }
+                }
+                None => unknown += 1,
+            }
+        }
+        if differing > 0 || unknown > 0 {
+            fail(format!(
+                "step {step}: {differing} of {} owned particles have other positions or \
+                 velocities than on one process, {unknown} unknown ids",
+                m.len()
+            ));
+        }
+        // Every particle owned once: the counts and the sums of the ids add up.
+        let mine = [m.len() as u64, m.id.iter().map(|&i| i as u64).sum::<u64>()];
+        let mut all = [0u64; 2];
+        world.all_reduce_into(&mine[..], &mut all[..], SystemOperation::sum());
+        let want = [p.len() as u64, p.id.iter().map(|&i| i as u64).sum::<u64>()];
+        if all != want {
+            fail(format!(
+                "step {step}: the ranks own {} particles (id sum {}), one process has {} ({})",
+                all[0], all[1], want[0], want[1]
+            ));
+        }
+        let mut sent = 0u64;
+        world.all_reduce_into(&(stats.sent as u64), &mut sent, SystemOperation::sum());
+        migrated += sent;
+        iterations.push(stats.iterations);
+        max_imbalance = max_imbalance.max(stats.imbalance);
+        ghosts_max = ghosts_max.max(stats.ghosts);
+        println!(
+            "rank {rank} of {size}: {spec}: step {step}: {} owned, {} ghosts from {} ranks; \
+             migration sent {} received {} particles, {} msgs {} B; cell work gather {} B; \
+             ghost offers {} msgs {} B; imbalance {:.4}; CG {} iterations (one process {reference})",
+            stats.owned,
+            stats.ghosts,
+            stats.neighbours,
+            stats.sent,
+            stats.received,
+            stats.migration.messages,
+            stats.migration.bytes,
+            stats.cell_gather_bytes,
+            stats.offers.messages,
+            stats.offers.bytes,
+            stats.imbalance,
+            stats.iterations,
+        );
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let its: Vec<String> = iterations.iter().map(usize::to_string).collect();
+    println!(
+        "rank {rank} of {size}: {spec}: advanced {steps} steps: iterations {}; migrated {migrated}; \
+         max imbalance {max_imbalance:.4}; max ghosts {ghosts_max}; seconds {seconds:.2}; {failures} failures",
+        its.join(",")
+    );
+    Ok(failures)
 }
 
 /// The checks of one case on this rank; the number that failed.
@@ -207,8 +383,7 @@ fn check<const D: usize>(
         mine.push(p.x[i], p.u[i], p.kind[i], p.material[i], p.motion[i]);
         *mine.id.last_mut().expect("pushed") = p.id[i];
     }
-    let keys: Vec<u64> = owned.iter().map(|&i| i as u64).collect();
-    let mut set = LocalSet::gather(world, plan, &mine, &keys).map_err(Stop::Failed)?;
+    let mut set = LocalSet::gather(world, plan, &mine).map_err(Stop::Failed)?;
     let mut sys = LocalSystem::build(world, &mut set, model, domain).map_err(Stop::Failed)?;
 
     let mut failures = 0u64;

@@ -113,6 +113,26 @@ impl Decomposition {
         weights: WorkWeights,
         ranks: usize,
     ) -> Result<Self, String> {
+        let cell_weights: Vec<(usize, u64)> = (0..grid.cell_count())
+            .filter(|&c| grid.cell_start[c + 1] > grid.cell_start[c])
+            .map(|c| {
+                let w = (grid.cell_start[c]..grid.cell_start[c + 1])
+                    .map(|i| weights.of(kinds[i]))
+                    .sum();
+                (c, w)
+            })
+            .collect();
+        Self::from_cell_weights(grid, &cell_weights, ranks)
+    }
+
+    /// The same cut from the non-empty cells' work alone (`(linear cell, work)`, each cell
+    /// once, any order): what a distributed run has once every rank has gathered the work of
+    /// every rank's cells. `grid` gives only the lattice (dimensions, periodic axes).
+    pub fn from_cell_weights<const D: usize>(
+        grid: &Grid<D>,
+        cell_weights: &[(usize, u64)],
+        ranks: usize,
+    ) -> Result<Self, String> {
         if ranks == 0 {
             return Err("the number of ranks must be at least 1".into());
         }
@@ -124,21 +144,14 @@ impl Decomposition {
             ));
         }
         let n_cells = grid.cell_count();
-        let mut keyed: Vec<(u64, usize)> = (0..n_cells)
-            .filter(|&c| grid.cell_start[c + 1] > grid.cell_start[c])
-            .map(|c| (hilbert_key(&grid.coords(c), bits), c))
+        let mut keyed: Vec<(u64, usize, u64)> = cell_weights
+            .iter()
+            .map(|&(c, w)| (hilbert_key(&grid.coords(c), bits), c, w))
             .collect();
         // Keys are distinct (one per cell), so the order is total.
         keyed.sort_unstable();
-        let cells: Vec<usize> = keyed.into_iter().map(|(_, c)| c).collect();
-        let cell_weight: Vec<u64> = cells
-            .iter()
-            .map(|&c| {
-                (grid.cell_start[c]..grid.cell_start[c + 1])
-                    .map(|i| weights.of(kinds[i]))
-                    .sum()
-            })
-            .collect();
+        let cells: Vec<usize> = keyed.iter().map(|k| k.1).collect();
+        let cell_weight: Vec<u64> = keyed.iter().map(|k| k.2).collect();
         let total: u64 = cell_weight.iter().sum();
         let n = ranks as u128;
         let mut piece_start = vec![0usize; ranks + 1];

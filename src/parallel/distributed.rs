@@ -5,14 +5,13 @@
 //!
 //! **Why the local set is in the one-process order.** Every sum of a row of A and b runs
 //! over the row's neighbour list in increasing particle index (`neighbor::Neighbors`), and
-//! floating-point sums depend on their order. The local particles are therefore sorted by
-//! their position in the one-process order (a key shipped with each ghost), and the local
-//! cells are laid out on the global lattice (the same origin and width; the box is an
-//! exact min/max all-reduce when the case has none), so the counting sort by cell keeps
-//! that order and every owned row sums its terms in the one-process order: the same bits.
-//! (Across time steps that key is the one-process order of the previous step, within a
-//! cell; a run that migrates particles will need a canonical order within a cell, e.g. by
-//! id, in the one-process run too.)
+//! floating-point sums depend on their order. The one-process order is canonical: by cell,
+//! and by id within a cell (`Grid::build_by_id`), a function of the positions and ids
+//! alone. The local cells are laid out on the global lattice (the same origin and width;
+//! the box is an exact min/max all-reduce when the case has none) and sorted the same way,
+//! so the local particles are the one-process ones in the one-process relative order, and
+//! every owned row sums its terms in the one-process order: the same bits, whatever order
+//! the particles arrived in (migrated or not).
 //!
 //! **Why owned + ghosts suffice for an owned row.** Row i reads its neighbours within
 //! max(h_v, h_p) (K_μ, B_i, C) and, through C Λ Cᵀ and the pressures in b, the nodes m
@@ -98,15 +97,63 @@ impl<C: Communicator> Reduction for GlobalReduction<'_, C> {
 }
 
 /// Per-particle attributes a ghost arrives with once per halo build: kind, material,
-/// motion, id and its one-process order key (all exact in f64).
-const ATTRIBUTES: usize = 5;
+/// motion and id (all exact in f64).
+const ATTRIBUTES: usize = 4;
 
-/// A rank's owned particles and its ghosts, in the one-process order.
+/// A particle kind as an f64 of a message.
+pub(super) fn kind_code(k: Kind) -> f64 {
+    match k {
+        Kind::Fluid => 0.0,
+        Kind::Wall => 1.0,
+    }
+}
+
+/// The kind of a received code.
+pub(super) fn kind_of_code(code: f64) -> Result<Kind, String> {
+    match code {
+        0.0 => Ok(Kind::Fluid),
+        1.0 => Ok(Kind::Wall),
+        _ => Err(format!("received an unknown particle kind {code}")),
+    }
+}
+
+/// The lattice of the one-process cells: the run's box, or the box of all particles on all
+/// ranks (min/max are exact, so every rank gets the one-process bounds).
+pub fn global_lattice<C: Communicator, const D: usize>(
+    comm: &C,
+    x: &[[f64; D]],
+    domain: Option<&Domain<D>>,
+) -> Domain<D> {
+    match domain {
+        Some(d) => d.clone(),
+        None => {
+            let mut lo = [f64::INFINITY; D];
+            let mut hi = [f64::NEG_INFINITY; D];
+            for x in x {
+                for k in 0..D {
+                    lo[k] = lo[k].min(x[k]);
+                    hi[k] = hi[k].max(x[k]);
+                }
+            }
+            let (mut glo, mut ghi) = ([0.0; D], [0.0; D]);
+            comm.all_reduce_into(&lo[..], &mut glo[..], SystemOperation::min());
+            comm.all_reduce_into(&hi[..], &mut ghi[..], SystemOperation::max());
+            Domain {
+                min: glo,
+                max: ghi,
+                periodic: [false; D],
+            }
+        }
+    }
+}
+
+/// A rank's owned particles and its ghosts, in the one-process order (once
+/// [`LocalSystem::build`] has sorted them).
 pub struct LocalSet<const D: usize> {
     pub plan: HaloPlan,
     /// Local index of each slot of the plan (owned slots first, then the ghosts by owner).
     pub local_of_slot: Vec<u32>,
-    /// The local particles, in the one-process order.
+    /// The local particles.
     pub particles: Particles<D>,
     /// Whether each local particle is owned.
     pub owned: Vec<bool>,
@@ -118,18 +165,15 @@ pub struct LocalSet<const D: usize> {
 }
 
 impl<const D: usize> LocalSet<D> {
-    /// The local set from this rank's owned particles (`owned`, in the plan's order; `keys`
-    /// their positions in the one-process order) and the ghosts' data received from their
-    /// owners by the plan.
+    /// The local set from this rank's owned particles (`owned`, in the plan's order) and
+    /// the ghosts' data received from their owners by the plan, in the plan's slot order.
     pub fn gather<C: Communicator>(
         comm: &C,
         mut plan: HaloPlan,
         owned: &Particles<D>,
-        keys: &[u64],
     ) -> Result<Self, String> {
         let n_owned = plan.owned;
         assert_eq!(owned.len(), n_owned);
-        assert_eq!(keys.len(), n_owned);
         let n = n_owned + plan.ghosts();
         let mut positions = Traffic::default();
         let mut fields = Traffic::default();
@@ -140,14 +184,10 @@ impl<const D: usize> LocalSet<D> {
             x[i] = owned.x[i];
             u[i] = owned.u[i];
             attr[i] = [
-                match owned.kind[i] {
-                    Kind::Fluid => 0.0,
-                    Kind::Wall => 1.0,
-                },
+                kind_code(owned.kind[i]),
                 owned.material[i] as f64,
                 owned.motion[i] as f64,
                 owned.id[i] as f64,
-                keys[i] as f64,
             ];
         }
         plan.exchange(comm, &mut x);
@@ -157,38 +197,24 @@ impl<const D: usize> LocalSet<D> {
         plan.exchange(comm, &mut attr);
         fields.add(plan.neighbours.len(), plan_send_bytes(&plan, ATTRIBUTES));
 
-        // The one-process order: sort the slots by key.
-        let mut slot_order: Vec<u32> = (0..n as u32).collect();
-        slot_order.sort_unstable_by_key(|&s| attr[s as usize][4].to_bits());
-        let mut local_of_slot = vec![0u32; n];
+        // Local index = slot for now; `LocalSystem::build` sorts them into the canonical
+        // order.
+        let local_of_slot: Vec<u32> = (0..n as u32).collect();
         let mut particles = Particles::default();
         let mut is_owned = Vec::with_capacity(n);
-        for (l, &s) in slot_order.iter().enumerate() {
-            let s = s as usize;
-            local_of_slot[s] = l as u32;
+        for s in 0..n {
             let a = attr[s];
-            let kind = match a[0] as u32 {
-                0 => Kind::Fluid,
-                1 => Kind::Wall,
-                _ => {
-                    return Err(format!(
-                        "slot {s}: received an unknown particle kind {}",
-                        a[0]
-                    ))
-                }
-            };
+            let kind = kind_of_code(a[0]).map_err(|e| format!("slot {s}: {e}"))?;
             particles.push(x[s], u[s], kind, a[1] as u16, a[2] as u16);
             *particles.id.last_mut().expect("pushed") = a[3] as u32;
             is_owned.push(s < n_owned);
         }
-        for (l, &s) in slot_order.iter().enumerate() {
-            if s as usize >= n_owned {
-                continue;
-            }
-            let s = s as usize;
-            particles.strain[l] = owned.strain[s];
-            particles.u_prev[l] = owned.u_prev[s];
-            particles.u_prev2[l] = owned.u_prev2[s];
+        for s in 0..n_owned {
+            particles.strain[s] = owned.strain[s];
+            particles.u_prev[s] = owned.u_prev[s];
+            particles.u_prev2[s] = owned.u_prev2[s];
+            particles.unwrap[s] = owned.unwrap[s];
+            particles.pressure[s] = owned.pressure[s];
         }
         Ok(Self {
             plan,
@@ -272,42 +298,30 @@ impl<const D: usize> LocalSystem<D> {
                     .into(),
             );
         }
-        let p = &mut set.particles;
-        // The global lattice: the run's box, or the box of all particles (min/max are exact,
-        // so every rank gets the one-process bounds).
-        let lattice = match domain {
-            Some(d) => d.clone(),
-            None => {
-                let mut lo = [f64::INFINITY; D];
-                let mut hi = [f64::NEG_INFINITY; D];
-                for (x, _) in p.x.iter().zip(&set.owned).filter(|(_, &o)| o) {
-                    for k in 0..D {
-                        lo[k] = lo[k].min(x[k]);
-                        hi[k] = hi[k].max(x[k]);
-                    }
-                }
-                let (mut glo, mut ghi) = ([0.0; D], [0.0; D]);
-                comm.all_reduce_into(&lo[..], &mut glo[..], SystemOperation::min());
-                comm.all_reduce_into(&hi[..], &mut ghi[..], SystemOperation::max());
-                Domain {
-                    min: glo,
-                    max: ghi,
-                    periodic: [false; D],
-                }
-            }
-        };
+        let n_owned = set.plan.owned;
+        let owned_x = &set.particles.x[..n_owned];
+        let lattice = global_lattice(comm, owned_x, domain);
         let rc = model.coupling_radius();
         let mut grid = Grid::default();
+        // The canonical order (by cell of the global lattice, by id within a cell): the
+        // one-process order of these particles.
         let order = grid
-            .build(&p.x, rc, Some(&lattice))
+            .build_by_id(&set.particles.x, &set.particles.id, rc, Some(&lattice))
             .map_err(|e| e.message)?;
         if order.iter().enumerate().any(|(i, &o)| o as usize != i) {
-            return Err(
-                "the local particles are not in the cell order of the global lattice: \
-                        their keys are not the one-process order"
-                    .into(),
-            );
+            set.particles.permute(order);
+            let was_owned = std::mem::take(&mut set.owned);
+            set.owned = order.iter().map(|&o| was_owned[o as usize]).collect();
+            // Slot s held local index l = local_of_slot[s]; l is now at new index inverse[l].
+            let mut inverse = vec![0u32; order.len()];
+            for (i, &o) in order.iter().enumerate() {
+                inverse[o as usize] = i as u32;
+            }
+            for l in &mut set.local_of_slot {
+                *l = inverse[*l as usize];
+            }
         }
+        let p = &mut set.particles;
         let mut nbrs = Neighbors::default();
         let cutoff = super::decomposition::list_cutoff(model, &p.kind);
         nbrs.build(&grid, &p.x, domain, cutoff, model.kp.radius);

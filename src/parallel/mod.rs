@@ -1,7 +1,8 @@
 //! Distributed memory (docs/parallel.md): the domain decomposition over the background
 //! cells and the exact global sums, which need no MPI, and with the cargo feature `mpi` the
-//! halo exchange between ranks and one time step's system distributed over them, solved by
-//! a CG with exact sums (`exact_cg`, which needs no MPI either).
+//! halo exchange between ranks, one time step's system distributed over them, solved by
+//! a CG with exact sums (`exact_cg`, which needs no MPI either), and many steps with the
+//! particles migrating between ranks (`migrate`).
 
 pub mod decomposition;
 #[cfg(feature = "mpi")]
@@ -12,5 +13,7 @@ pub mod exact_sum;
 pub mod halo;
 pub mod hilbert;
 pub mod launch;
+#[cfg(feature = "mpi")]
+pub mod migrate;
 
 pub use decomposition::{Decomposition, WorkWeights, DEFAULT_WALL_WEIGHT};

@@ -1,0 +1,412 @@
+//! Many time steps on N ranks (docs/parallel.md "Many steps: migration"): each rank advances
+//! only the particles it owns, with the one-process update formulas
+//! (`simulation::move_particles`, `set_velocity`, …); after the move the cut is recomputed
+//! from every rank's per-cell work, every particle goes to the rank owning its new cell, the
+//! halo is planned again, and the step's system is built and solved on the ranks
+//! ([`super::distributed`], [`super::exact_cg`]).
+//!
+//! **Why the result is the one-process bits.** The one-process order is canonical (by cell,
+//! by id within a cell: `Grid::build_by_id`), so the order in which a rank holds its
+//! particles, migrated or not, does not matter: the local set is sorted the same way on the
+//! same lattice. The per-particle updates are the one-process functions on the same values;
+//! the sums of the solve are exact. Nothing depends on the number of ranks.
+//!
+//! **The cut, every step.** The cut is a pure function of the non-empty cells and their
+//! work ([`Decomposition::from_cell_weights`]): every rank gathers the (cell, work) pairs of
+//! every rank (one `MPI_Allgatherv`, 16 B per non-empty cell of a rank; a cell two ranks
+//! hold particles of before the migration is summed, in integers) and computes the same
+//! cut. Recomputing it every step is simpler than a threshold on the imbalance and keeps
+//! the pieces within the bound 1 + w_max/(W/N) at every step; the gather is O(cells) per
+//! rank, which is what limits it at scale (a threshold and a gather of the changed cells
+//! only would be the next step).
+//!
+//! **Ghosts.** A rank offers each neighbour rank every particle of its cells next to that
+//! neighbour's cells (the whole adjacent cells: a superset of the exact ghosts, since the
+//! owner does not know the neighbour's positions); the neighbour requests them all through
+//! [`HaloPlan::new`]. Extra ghosts only add rows that are computed and thrown away: the
+//! owned rows' lists are complete either way (the cells are at least one list radius wide).
+
+use super::decomposition::{Decomposition, WorkWeights};
+use super::distributed::{
+    global_lattice, kind_code, kind_of_code, GlobalReduction, LocalSet, LocalSystem, Traffic,
+};
+use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
+use super::halo::HaloPlan;
+use crate::linalg::CgParams;
+use crate::neighbor::{Domain, Grid};
+use crate::particles::{Particles, WallMotion};
+use crate::physics::Model;
+use crate::simulation::{
+    initial_guess, move_particles, set_velocity, set_wall_velocities, InitialGuess,
+};
+use mpi::datatype::{Partition, PartitionMut};
+use mpi::traits::*;
+use mpi::Count;
+use std::collections::HashMap;
+
+/// Message tags of the ghost offers (the halo plan uses 1–3, the row exchange 4).
+const TAG_OFFER_COUNT: i32 = 5;
+const TAG_OFFER_IDS: i32 = 6;
+
+/// What one distributed step did on this rank.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepStats {
+    /// Particles owned after the migration, and ghosts received.
+    pub owned: usize,
+    pub ghosts: usize,
+    /// Particles this rank sent to others / received, this step.
+    pub sent: usize,
+    pub received: usize,
+    /// The migration's point-to-point part: non-empty messages and bytes sent.
+    pub migration: Traffic,
+    /// Bytes this rank contributed to the gather of the per-cell work.
+    pub cell_gather_bytes: u64,
+    /// The ghost offers (count and ids per neighbour).
+    pub offers: Traffic,
+    /// Largest rank's work over the mean, of this step's cut.
+    pub imbalance: f64,
+    pub neighbours: usize,
+    pub iterations: usize,
+    pub rel_residual: f64,
+}
+
+/// This rank's share of a distributed run: its owned particles and the walls' motion (every
+/// rank holds all walls and advances their centres alike).
+pub struct DistributedRun<const D: usize> {
+    pub mine: Particles<D>,
+    pub walls: Vec<WallMotion<D>>,
+    pub domain: Option<Domain<D>>,
+    pub weights: WorkWeights,
+    pub guess: InitialGuess,
+    /// Completed steps.
+    pub step: usize,
+}
+
+/// f64 per migrating particle: x, u, u_prev, u_prev2, unwrap (D each), kind, material,
+/// motion, id, strain, pressure.
+fn record_len(d: usize) -> usize {
+    5 * d + 6
+}
+
+impl<const D: usize> DistributedRun<D> {
+    /// Advances one step Δt; the caller compares or writes the result.
+    pub fn step<C: Communicator>(
+        &mut self,
+        comm: &C,
+        model: &Model<D>,
+        params: &CgParams,
+    ) -> Result<StepStats, String> {
+        let (rank, size) = (comm.rank() as usize, comm.size() as usize);
+        let mut stats = StepStats::default();
+        // 1. Move, as one process does.
+        let dt = model.dt;
+        move_particles(&mut self.mine, &self.walls, self.domain.as_ref(), dt);
+        for w in &mut self.walls {
+            w.advance_center(dt);
+        }
+        set_wall_velocities(&mut self.mine, &self.walls);
+
+        // 2. The cut of the new positions, from every rank's per-cell work.
+        let lattice = global_lattice(comm, &self.mine.x, self.domain.as_ref());
+        let rc = model.coupling_radius();
+        let mut grid = Grid::default();
+        self.sort(&mut grid, rc, &lattice)?;
+        let mut mine_cells: Vec<u64> = Vec::new();
+        for c in 0..grid.cell_count() {
+            let range = grid.cell_start[c]..grid.cell_start[c + 1];
+            if !range.is_empty() {
+                let w: u64 = range.map(|i| self.weights.of(self.mine.kind[i])).sum();
+                mine_cells.extend([c as u64, w]);
+            }
+        }
+        stats.cell_gather_bytes = (mine_cells.len() * 8) as u64;
+        let all = all_gather(comm, &mine_cells);
+        let mut pairs: Vec<(usize, u64)> =
+            all.chunks_exact(2).map(|p| (p[0] as usize, p[1])).collect();
+        pairs.sort_unstable();
+        let mut merged: Vec<(usize, u64)> = Vec::with_capacity(pairs.len());
+        for (c, w) in pairs {
+            match merged.last_mut() {
+                Some(last) if last.0 == c => last.1 += w,
+                _ => merged.push((c, w)),
+            }
+        }
+        let dec = Decomposition::from_cell_weights(&grid, &merged, size)?;
+        stats.imbalance = dec.imbalance();
+
+        // 3. Migration: every particle to the owner of its cell.
+        let dest: Vec<usize> = (0..self.mine.len())
+            .map(|i| {
+                dec.owner_of_cell(grid.cell_of[i] as usize)
+                    .expect("a cell with a particle has an owner")
+            })
+            .collect();
+        let (sent, received, traffic) = self.migrate(comm, &dest)?;
+        stats.sent = sent;
+        stats.received = received;
+        stats.migration = traffic;
+        self.sort(&mut grid, rc, &lattice)?;
+        if let Some(i) = (0..self.mine.len())
+            .find(|&i| dec.owner_of_cell(grid.cell_of[i] as usize) != Some(rank))
+        {
+            return Err(format!(
+                "after the migration particle id {} is not in a cell of rank {rank}",
+                self.mine.id[i]
+            ));
+        }
+
+        // 4. The halo: offers of the adjacent cells' particles, then the plan.
+        let mut neighbours: Vec<usize> = dec
+            .ghost_cells(&grid, rank)
+            .iter()
+            .filter_map(|&c| dec.owner_of_cell(c))
+            .collect();
+        neighbours.sort_unstable();
+        neighbours.dedup();
+        let slot_of_rank: HashMap<usize, usize> = neighbours
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| (r, k))
+            .collect();
+        let mut offers: Vec<Vec<u32>> = vec![Vec::new(); neighbours.len()];
+        let mut near: Vec<usize> = Vec::new();
+        for c in 0..grid.cell_count() {
+            let range = grid.cell_start[c]..grid.cell_start[c + 1];
+            if range.is_empty() {
+                continue;
+            }
+            near.clear();
+            grid.for_each_adjacent_cell(&grid.coords(c), |a| {
+                if let Some(o) = dec.owner_of_cell(a).filter(|&o| o != rank) {
+                    near.push(slot_of_rank[&o]);
+                }
+            });
+            near.sort_unstable();
+            near.dedup();
+            for &k in &near {
+                offers[k].extend(range.clone().map(|i| self.mine.id[i]));
+            }
+        }
+        let neighbours: Vec<i32> = neighbours.iter().map(|&r| r as i32).collect();
+        let needed = exchange_ids(comm, &neighbours, &offers, &mut stats.offers);
+        let local_of_id: HashMap<u32, usize> = self
+            .mine
+            .id
+            .iter()
+            .enumerate()
+            .map(|(l, &id)| (id, l))
+            .collect();
+        let plan = HaloPlan::new(comm, self.mine.len(), neighbours, &needed, &local_of_id)?;
+        stats.neighbours = plan.neighbours.len();
+        stats.owned = plan.owned;
+        stats.ghosts = plan.ghosts();
+
+        // 5. The system on the owned and ghost particles, solved with exact sums.
+        let mut set = LocalSet::gather(comm, plan, &self.mine)?;
+        let mut sys = LocalSystem::build(comm, &mut set, model, self.domain.as_ref())?;
+        let mut slot_of_local = vec![0usize; set.local_of_slot.len()];
+        for (s, &l) in set.local_of_slot.iter().enumerate() {
+            slot_of_local[l as usize] = s;
+        }
+        let mut x = vec![0.0; sys.size()];
+        for (k, &r) in sys.owned_rows.iter().enumerate() {
+            let l = sys.fluid.particle[r as usize] as usize;
+            let g = initial_guess(self.guess, &set.particles, l);
+            x[k * D..k * D + D].copy_from_slice(&g);
+        }
+        let inv = inverse_diagonal(&sys.owned_block_diagonal());
+        let b = std::mem::take(&mut sys.rhs);
+        let mut reduction = GlobalReduction::new(comm);
+        let solved = {
+            let sys = &mut sys;
+            exact_jacobi_cg(
+                &mut |v, w| sys.apply(comm, v, w),
+                &inv,
+                &b,
+                &mut x,
+                params,
+                &mut reduction,
+            )
+        }
+        .map_err(|e| format!("step {}: distributed CG: {e}", self.step + 1))?;
+        stats.iterations = solved.iterations;
+        stats.rel_residual = solved.rel_residual;
+
+        // 6. New velocities of the owned fluid particles (slot = index in `mine`).
+        for (k, &r) in sys.owned_rows.iter().enumerate() {
+            let l = sys.fluid.particle[r as usize] as usize;
+            set_velocity(&mut self.mine, slot_of_local[l], &x[k * D..k * D + D]);
+        }
+        self.step += 1;
+        Ok(stats)
+    }
+
+    /// Sorts `mine` canonically on the lattice (its cells in `grid.cell_of`).
+    fn sort(&mut self, grid: &mut Grid<D>, rc: f64, lattice: &Domain<D>) -> Result<(), String> {
+        let order = grid
+            .build_by_id(&self.mine.x, &self.mine.id, rc, Some(lattice))
+            .map_err(|e| e.message)?;
+        self.mine.permute(order);
+        Ok(())
+    }
+
+    /// Sends every particle i with `dest[i]` ≠ this rank to that rank (one all-to-all of the
+    /// counts, one of the records) and appends those received, in rank order. Returns the
+    /// particles sent, received, and the point-to-point traffic (non-empty parts).
+    fn migrate<C: Communicator>(
+        &mut self,
+        comm: &C,
+        dest: &[usize],
+    ) -> Result<(usize, usize, Traffic), String> {
+        let (rank, size) = (comm.rank() as usize, comm.size() as usize);
+        let len = record_len(D);
+        let p = &self.mine;
+        let mut out: Vec<Vec<f64>> = vec![Vec::new(); size];
+        let mut keep = Particles::<D>::default();
+        for i in 0..p.len() {
+            if dest[i] == rank {
+                push_record_into(&mut keep, p, i);
+                continue;
+            }
+            let o = &mut out[dest[i]];
+            for v in [p.x[i], p.u[i], p.u_prev[i], p.u_prev2[i], p.unwrap[i]] {
+                o.extend_from_slice(&v);
+            }
+            o.extend_from_slice(&[
+                kind_code(p.kind[i]),
+                p.material[i] as f64,
+                p.motion[i] as f64,
+                p.id[i] as f64,
+                p.strain[i],
+                p.pressure[i],
+            ]);
+        }
+        let counts: Vec<Count> = out.iter().map(|o| o.len() as Count).collect();
+        let mut their: Vec<Count> = vec![0; size];
+        comm.all_to_all_into(&counts[..], &mut their[..]);
+        let displs = |c: &[Count]| -> Vec<Count> {
+            c.iter()
+                .scan(0, |acc, &n| {
+                    let d = *acc;
+                    *acc += n;
+                    Some(d)
+                })
+                .collect()
+        };
+        let send: Vec<f64> = out.concat();
+        let mut recv = vec![0.0; their.iter().map(|&c| c as usize).sum()];
+        {
+            let send_part = Partition::new(&send[..], &counts[..], displs(&counts));
+            let mut recv_part = PartitionMut::new(&mut recv[..], &their[..], displs(&their));
+            comm.all_to_all_varcount_into(&send_part, &mut recv_part);
+        }
+        let traffic = Traffic {
+            exchanges: 1,
+            messages: counts.iter().filter(|&&c| c > 0).count() as u64,
+            bytes: (send.len() * 8) as u64,
+        };
+        for r in recv.chunks_exact(len) {
+            let vec = |k: usize| -> [f64; D] { std::array::from_fn(|c| r[k * D + c]) };
+            let a = &r[5 * D..];
+            let kind = kind_of_code(a[0])?;
+            keep.push(vec(0), vec(1), kind, a[1] as u16, a[2] as u16);
+            let j = keep.len() - 1;
+            keep.u_prev[j] = vec(2);
+            keep.u_prev2[j] = vec(3);
+            keep.unwrap[j] = vec(4);
+            keep.id[j] = a[3] as u32;
+            keep.strain[j] = a[4];
+            keep.pressure[j] = a[5];
+        }
+        self.mine = keep;
+        Ok((send.len() / len, recv.len() / len, traffic))
+    }
+}
+
+/// The particles of `p` that `keep` selects, every per-particle array (a rank's share of a
+/// one-process state).
+pub fn select<const D: usize>(p: &Particles<D>, keep: impl Fn(usize) -> bool) -> Particles<D> {
+    let mut out = Particles::default();
+    for i in (0..p.len()).filter(|&i| keep(i)) {
+        push_record_into(&mut out, p, i);
+    }
+    out
+}
+
+/// Appends particle i of `p` to `to`, every per-particle array.
+fn push_record_into<const D: usize>(to: &mut Particles<D>, p: &Particles<D>, i: usize) {
+    to.push(p.x[i], p.u[i], p.kind[i], p.material[i], p.motion[i]);
+    let j = to.len() - 1;
+    to.u_prev[j] = p.u_prev[i];
+    to.u_prev2[j] = p.u_prev2[i];
+    to.unwrap[j] = p.unwrap[i];
+    to.id[j] = p.id[i];
+    to.strain[j] = p.strain[i];
+    to.pressure[j] = p.pressure[i];
+}
+
+/// Every rank's `mine`, concatenated in rank order (one all-gather of the counts, one of the
+/// values).
+fn all_gather<C: Communicator>(comm: &C, mine: &[u64]) -> Vec<u64> {
+    let size = comm.size() as usize;
+    let n = mine.len() as Count;
+    let mut counts = vec![0 as Count; size];
+    comm.all_gather_into(&n, &mut counts[..]);
+    let displs: Vec<Count> = counts
+        .iter()
+        .scan(0, |acc, &c| {
+            let d = *acc;
+            *acc += c;
+            Some(d)
+        })
+        .collect();
+    let mut all = vec![0u64; counts.iter().map(|&c| c as usize).sum()];
+    {
+        let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        comm.all_gather_varcount_into(mine, &mut part);
+    }
+    all
+}
+
+/// Sends `lists[k]` to `neighbours[k]` and receives theirs (a count, then the ids; empty
+/// lists too, since every neighbour posts its receive), counting what this rank sent.
+fn exchange_ids<C: Communicator>(
+    comm: &C,
+    neighbours: &[i32],
+    lists: &[Vec<u32>],
+    traffic: &mut Traffic,
+) -> Vec<Vec<u32>> {
+    let n = neighbours.len();
+    let mine: Vec<u64> = lists.iter().map(|l| l.len() as u64).collect();
+    let mut theirs = vec![0u64; n];
+    mpi::request::multiple_scope(2 * n, |scope, reqs| {
+        for (buf, &r) in theirs.chunks_mut(1).zip(neighbours) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_receive_into_with_tag(scope, buf, TAG_OFFER_COUNT));
+        }
+        for (k, &r) in neighbours.iter().enumerate() {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_send_with_tag(scope, &mine[k..k + 1], TAG_OFFER_COUNT));
+        }
+        let mut done = Vec::with_capacity(2 * n);
+        reqs.wait_all(&mut done);
+    });
+    let mut received: Vec<Vec<u32>> = theirs.iter().map(|&c| vec![0u32; c as usize]).collect();
+    mpi::request::multiple_scope(2 * n, |scope, reqs| {
+        for (buf, &r) in received.iter_mut().zip(neighbours) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..], TAG_OFFER_IDS));
+        }
+        for (list, &r) in lists.iter().zip(neighbours) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_send_with_tag(scope, &list[..], TAG_OFFER_IDS));
+        }
+        let mut done = Vec::with_capacity(2 * n);
+        reqs.wait_all(&mut done);
+    });
+    let bytes: usize = lists.iter().map(|l| 8 + 4 * l.len()).sum();
+    traffic.exchanges += 1;
+    traffic.messages += 2 * n as u64;
+    traffic.bytes += bytes as u64;
+    received
+}
