@@ -110,7 +110,12 @@ fn without_timings(csv: &str) -> Vec<Vec<String>> {
 }
 
 /// A checkpoint written by the previous format (version 2, FNV-1a) restarts and gives the
-/// same steps as the restart made with the mph that wrote it.
+/// steps of the restart made with the mph that wrote it. Since the particles are ordered by
+/// id within each neighbour cell (docs/parallel.md, "Particle order") the sums of a row run
+/// in another order than that mph's, so the steps agree to the solver's round-off, not bit
+/// for bit: the same steps, times and flags, iterations within 1, the solver's residual
+/// below its tolerance, and every energy, the speed and the front to 1e-7 relative (a field
+/// of the old format read wrongly moves them by far more).
 #[test]
 fn version_2_checkpoint_restarts_to_the_same_result() {
     let out = temp_dir("run-structure", "v2-restart");
@@ -142,7 +147,38 @@ fn version_2_checkpoint_restarts_to_the_same_result() {
             Some(if k == 0 { "surface_energy" } else { "0e0" })
         );
     }
-    assert_eq!(got, want);
+    assert_eq!(got.len(), want.len(), "the same number of steps");
+    assert_eq!(got[0], want[0], "the same columns");
+    let header = &want[0];
+    let column = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let energy_scale = |row: &[String]| -> f64 { row[column("potential_energy")].parse().unwrap() };
+    let mut worst = 0.0f64;
+    for (g, w) in got[1..].iter().zip(&want[1..]) {
+        for (h, (gf, wf)) in header.iter().zip(g.iter().zip(w)) {
+            let value = |f: &str| -> f64 { f.parse().unwrap_or_else(|_| panic!("{h}: {f}")) };
+            match h.as_str() {
+                "step" | "time" | "solver_fallback" | "converged" => assert_eq!(gf, wf, "{h}"),
+                "iterations" => assert!((value(gf) - value(wf)).abs() <= 1.0, "{h}: {gf} vs {wf}"),
+                "rel_residual" => assert!(value(gf) <= 1e-6 && value(wf) <= 1e-6, "{h}"),
+                _ => {
+                    // The budget residual is a difference of energies: relative to their size.
+                    let scale = if h == "energy_budget_residual" {
+                        energy_scale(w)
+                    } else {
+                        value(wf).abs()
+                    };
+                    let rel = (value(gf) - value(wf)).abs() / scale;
+                    worst = worst.max(rel);
+                    assert!(
+                        rel <= 1e-7,
+                        "{h} at step {}: {gf} vs {wf} ({rel:.1e})",
+                        w[0]
+                    );
+                }
+            }
+        }
+    }
+    println!("largest relative difference {worst:.1e}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
