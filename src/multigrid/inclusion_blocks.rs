@@ -10,7 +10,7 @@
 //! reaches), grown by the rows linked to it from `inclusion_rim_strength` × the median
 //! diagonal block on, is one patch of [`PatchSmoother`], factored once per build, and the level's
 //! smoother is the point smoother followed by these solves (the adjoint order after the
-//! coarse correction, `super::hierarchy::LevelSmoother::Blocks`). The blocks are an
+//! coarse correction, `super::hierarchy::LevelSmoother::Blocks`). The blocks are a
 //! block Jacobi step over disjoint blocks (damped by ω = 1/λ_max(M⁻¹A) as the patches are):
 //! symmetric positive definite, and the cycle stays SPD.
 
