@@ -40,20 +40,23 @@ fn main() -> ExitCode {
     }
     let mut failures = 0u64;
     for path in &cases {
-        let case = match load_case(std::path::Path::new(path), &[]) {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("mph-halo-check: rank {}: {e}", world.rank());
-                return ExitCode::from(2);
-            }
-        };
+        // Bad input on any rank stops every rank, before any exchange.
+        let loaded = load_case(std::path::Path::new(path), &[]);
+        if let Err(e) = &loaded {
+            eprintln!("mph-halo-check: rank {}: {e}", world.rank());
+        }
+        if !agree(&world, loaded.is_err(), &format!("the case {path}")) {
+            return ExitCode::from(2);
+        }
+        let case = loaded.expect("agreed");
         let result = match case.dimension {
             2 => check::<2>(&world, &case, path),
             _ => check::<3>(&world, &case, path),
         };
         match result {
             Ok(f) => failures += f,
-            Err(e) => {
+            Err(Stop::Input) => return ExitCode::from(2),
+            Err(Stop::Failed(e)) => {
                 eprintln!("mph-halo-check: rank {}: {path}: {e}", world.rank());
                 failures += 1;
             }
@@ -73,14 +76,39 @@ fn main() -> ExitCode {
     }
 }
 
+enum Stop {
+    /// Bad input somewhere: every rank has agreed to stop.
+    Input,
+    /// A check could not run on this rank.
+    Failed(String),
+}
+
+impl From<String> for Stop {
+    fn from(e: String) -> Self {
+        Stop::Failed(e)
+    }
+}
+
+/// Every rank learns whether some rank failed before anything else is exchanged.
+fn agree(world: &impl Communicator, failed: bool, what: &str) -> bool {
+    mph::parallel::status::agree(world, failed, "mph-halo-check", what)
+}
+
 /// The checks of one case on this rank; the number of failed checks.
 fn check<const D: usize>(
     world: &impl Communicator,
     case: &mph::case::Case,
     path: &str,
-) -> Result<u64, String> {
+) -> Result<u64, Stop> {
     let (rank, size) = (world.rank() as usize, world.size() as usize);
-    let mut sim = build_simulation::<D>(case, path).map_err(|e| e.to_string())?;
+    let built = build_simulation::<D>(case, path).map_err(|e| e.to_string());
+    if let Err(e) = &built {
+        eprintln!("mph-halo-check: rank {rank}: {path}: {e}");
+    }
+    if !agree(world, built.is_err(), &format!("the case {path}")) {
+        return Err(Stop::Input);
+    }
+    let mut sim = built.expect("agreed");
     // A velocity field that differs from particle to particle and component to component.
     for (u, x) in sim.particles.u.iter_mut().zip(&sim.particles.x) {
         *u = std::array::from_fn(|k| (977.0 * x[k] + 0.3 * k as f64).sin() + 0.25 * x[0]);

@@ -150,20 +150,9 @@ enum Stop {
     Failed(String),
 }
 
-/// Every rank learns whether some rank failed (`failed` on this one) before anything else
-/// is exchanged: true if none did. The others name the lowest failing rank.
+/// Every rank learns whether some rank failed before anything else is exchanged.
 fn agree(world: &impl Communicator, failed: bool, what: &str) -> bool {
-    let size = world.size();
-    let mine = if failed { world.rank() } else { size };
-    let mut first = size;
-    world.all_reduce_into(&mine, &mut first, SystemOperation::min());
-    if first < size && !failed {
-        eprintln!(
-            "mph-io-check: rank {}: stopping: rank {first} could not use {what}",
-            world.rank()
-        );
-    }
-    first == size
+    mph::parallel::status::agree(world, failed, "mph-io-check", what)
 }
 
 /// `value`, once every rank has it; bad input anywhere stops all of them.

@@ -18,5 +18,7 @@ pub mod launch;
 #[cfg(feature = "mpi")]
 pub mod migrate;
 pub mod output;
+#[cfg(feature = "mpi")]
+pub mod status;
 
 pub use decomposition::{Decomposition, WorkWeights, DEFAULT_WALL_WEIGHT};

@@ -156,17 +156,16 @@ mod glue {
         error: Option<std::io::Error>,
         what: &str,
     ) -> Result<(), String> {
-        let size = comm.size();
-        let mine = if error.is_some() { comm.rank() } else { size };
-        let mut first = size;
-        comm.all_reduce_into(&mine, &mut first, SystemOperation::min());
+        let first = super::status::first_failing_rank(comm, error.is_some());
         match error {
             Some(e) => Err(format!("rank {}: cannot write {what}: {e}", comm.rank())),
-            None if first < size => Err(format!(
-                "rank {}: stopping: rank {first} could not write {what}",
-                comm.rank()
-            )),
-            None => Ok(()),
+            None => match first {
+                Some(f) => Err(format!(
+                    "rank {}: stopping: rank {f} could not write {what}",
+                    comm.rank()
+                )),
+                None => Ok(()),
+            },
         }
     }
 }
