@@ -74,7 +74,18 @@ fn a_rank_with_bad_input_stops_every_rank_with_exit_2_and_is_named() {
     let good = shipped_case("dam_break_2d.toml");
     let missing = shipped_case("no_such_case.toml");
     let mut child = std::process::Command::new("mpirun")
-        .args(["--oversubscribe", "-np", "1", bin, &good, ":", "-np", "1", bin, &missing])
+        .args([
+            "--oversubscribe",
+            "-np",
+            "1",
+            bin,
+            &good,
+            ":",
+            "-np",
+            "1",
+            bin,
+            &missing,
+        ])
         .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
         .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
         .stdout(std::process::Stdio::piped())

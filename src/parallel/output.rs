@@ -156,7 +156,7 @@ mod glue {
         error: Option<std::io::Error>,
         what: &str,
     ) -> Result<(), String> {
-        let first = super::status::first_failing_rank(comm, error.is_some());
+        let first = crate::parallel::status::first_failing_rank(comm, error.is_some());
         match error {
             Some(e) => Err(format!("rank {}: cannot write {what}: {e}", comm.rank())),
             None => match first {
