@@ -25,15 +25,6 @@ fn operator(sim: &Simulation<3>, shared: bool) -> PairOperator<3> {
     op
 }
 
-fn bits(v: &[f64]) -> Vec<u64> {
-    v.iter().map(|f| f.to_bits()).collect()
-}
-
-fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let d: Vec<f64> = a.iter().zip(b).map(|(p, q)| p - q).collect();
-    norm(&d) / norm(b)
-}
-
 // The fused Â equals session 7's Â to the f32 rounding of K̂_μ's coefficients (relative
 // 2^-24 on a part of Â x that C Λ Cᵀ outweighs by ~10³, so ≤ 1e-8 of ‖Â x‖, and not zero:
 // the coefficients are rounded), for random and smooth fields, while Â and A differ by

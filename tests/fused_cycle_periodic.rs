@@ -79,15 +79,6 @@ fn operator(sim: &Simulation<3>, shared: bool, wrap: bool) -> PairOperator<3> {
     op
 }
 
-fn bits(v: &[f64]) -> Vec<u64> {
-    v.iter().map(|f| f.to_bits()).collect()
-}
-
-fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let d: Vec<f64> = a.iter().zip(b).map(|(p, q)| p - q).collect();
-    norm(&d) / norm(b)
-}
-
 // Across periodic sides the fused Â equals the two-list Â to the f32 rounding of K̂_μ's
 // coefficients, as it does away from them, and CG's A is the same bits. That the wrapped
 // pairs are really in these rows shows in Â x moving by far more than the rounding when

@@ -13,33 +13,8 @@
 #![cfg(feature = "mpi")]
 
 mod common;
-use common::shipped_case;
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
-/// Runs `mpirun ARGS`, killed (and the test failed) if it takes longer than `limit`: a rank
-/// waiting forever for one that stopped must not hang the suite.
-fn mpirun(args: &[String], limit: Duration) -> Output {
-    let mut child = Command::new("mpirun")
-        .arg("--oversubscribe")
-        .args(args)
-        // Root in CI containers; harmless otherwise.
-        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("mpirun runs (install libopenmpi-dev openmpi-bin)");
-    let start = Instant::now();
-    while child.try_wait().expect("mpirun status").is_none() {
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            panic!("mpirun {args:?} still running after {limit:?}: a rank hangs");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    child.wait_with_output().expect("mpirun output")
-}
+use common::{mpirun, shipped_case};
+use std::time::Duration;
 
 /// The value after `key` in a printed line, up to the next separator.
 fn field<'a>(line: &'a str, key: &str) -> &'a str {

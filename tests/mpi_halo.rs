@@ -7,7 +7,7 @@
 #![cfg(feature = "mpi")]
 
 mod common;
-use common::shipped_case;
+use common::{mpirun, shipped_case};
 
 #[test]
 fn owned_plus_ghost_particles_give_the_one_process_lists_and_dot_on_1_to_4_ranks() {
@@ -73,35 +73,12 @@ fn a_rank_with_bad_input_stops_every_rank_with_exit_2_and_is_named() {
     let bin = env!("CARGO_BIN_EXE_mph-halo-check");
     let good = shipped_case("dam_break_2d.toml");
     let missing = shipped_case("no_such_case.toml");
-    let mut child = std::process::Command::new("mpirun")
-        .args([
-            "--oversubscribe",
-            "-np",
-            "1",
-            bin,
-            &good,
-            ":",
-            "-np",
-            "1",
-            bin,
-            &missing,
-        ])
-        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("mpirun runs (install libopenmpi-dev openmpi-bin)");
-    // A hang is the failure this test exists for: give up after two minutes.
-    let start = std::time::Instant::now();
-    while child.try_wait().expect("mpirun status").is_none() {
-        if start.elapsed() > std::time::Duration::from_secs(120) {
-            let _ = child.kill();
-            panic!("mph-halo-check hung on bad input");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
-    let o = child.wait_with_output().expect("mpirun output");
+    // A hang is the failure this test exists for: `mpirun` gives up after two minutes.
+    let args: Vec<String> = ["-np", "1", bin, &good, ":", "-np", "1", bin, &missing]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let o = mpirun(&args, std::time::Duration::from_secs(120));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -109,7 +86,7 @@ fn a_rank_with_bad_input_stops_every_rank_with_exit_2_and_is_named() {
         "{err}"
     );
     assert!(
-        err.contains("rank 0: stopping: rank 1 could not use the case"),
+        err.contains("rank 0: stopping: rank 1 could not use its case"),
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");

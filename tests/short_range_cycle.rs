@@ -28,10 +28,6 @@ fn operator(sim: &Simulation<3>, ratio: Option<f64>) -> PairOperator<3> {
     op
 }
 
-fn bits(v: &[f64]) -> Vec<u64> {
-    v.iter().map(|f| f.to_bits()).collect()
-}
-
 /// The shipped solver's multigrid (unsmoothed first transfer) with a small coarsest level,
 /// so that the 1,000 particles make a hierarchy of several levels.
 fn precondition(mg: &mut Multigrid<3>, fine: &PairOperator<3>, r: &[f64]) -> Vec<f64> {

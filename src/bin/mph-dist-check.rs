@@ -97,7 +97,7 @@ fn main() -> ExitCode {
         // Reading and building the case: bad input on any rank stops every rank.
         let loaded = load_case(std::path::Path::new(&path), &overrides).map_err(|e| e.to_string());
         if let Err(e) = &loaded {
-            eprintln!("mph-dist-check: rank {rank}: {e}");
+            mph::parallel::status::report_line(&format!("mph-dist-check: rank {rank}: {e}"));
         }
         if !agree(&world, loaded.is_err(), &format!("the case {path}")) {
             return ExitCode::from(BAD_INPUT);

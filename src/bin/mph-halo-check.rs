@@ -21,6 +21,7 @@ use mph::parallel::decomposition::list_cutoff;
 use mph::parallel::exact_sum::exact_dot;
 use mph::parallel::exact_sum::ExactSum;
 use mph::parallel::halo::{global_dot, global_sum, HaloPlan};
+use mph::parallel::status::report_line;
 use mph::parallel::{Decomposition, WorkWeights};
 use mph::setup::build_simulation;
 use mpi::traits::*;
@@ -43,9 +44,9 @@ fn main() -> ExitCode {
         // Bad input on any rank stops every rank, before any exchange.
         let loaded = load_case(std::path::Path::new(path), &[]);
         if let Err(e) = &loaded {
-            eprintln!("mph-halo-check: rank {}: {e}", world.rank());
+            report_line(&format!("mph-halo-check: rank {}: {e}", world.rank()));
         }
-        if !agree(&world, loaded.is_err(), &format!("the case {path}")) {
+        if !agree(&world, loaded.is_err(), "its case") {
             return ExitCode::from(2);
         }
         let case = loaded.expect("agreed");
@@ -103,9 +104,9 @@ fn check<const D: usize>(
     let (rank, size) = (world.rank() as usize, world.size() as usize);
     let built = build_simulation::<D>(case, path).map_err(|e| e.to_string());
     if let Err(e) = &built {
-        eprintln!("mph-halo-check: rank {rank}: {path}: {e}");
+        report_line(&format!("mph-halo-check: rank {rank}: {path}: {e}"));
     }
-    if !agree(world, built.is_err(), &format!("the case {path}")) {
+    if !agree(world, built.is_err(), "its case") {
         return Err(Stop::Input);
     }
     let mut sim = built.expect("agreed");

@@ -158,7 +158,7 @@ fn agree(world: &impl Communicator, failed: bool, what: &str) -> bool {
 /// `value`, once every rank has it; bad input anywhere stops all of them.
 fn input<T>(world: &impl Communicator, value: Result<T, String>, what: &str) -> Result<T, Stop> {
     if let Err(e) = &value {
-        eprintln!("mph-io-check: rank {}: {e}", world.rank());
+        mph::parallel::status::report_line(&format!("mph-io-check: rank {}: {e}", world.rank()));
     }
     if !agree(world, value.is_err(), what) {
         return Err(Stop::Input);

@@ -7,6 +7,16 @@
 
 use mpi::collective::SystemOperation;
 use mpi::traits::*;
+use std::io::Write;
+
+/// Writes `line` and a newline to stderr in one `write`: `eprintln!` writes its pieces one
+/// by one, and the ranks share one stderr, so their messages would interleave mid-line.
+pub fn report_line(line: &str) {
+    let mut bytes = Vec::with_capacity(line.len() + 1);
+    bytes.extend_from_slice(line.as_bytes());
+    bytes.push(b'\n');
+    let _ = std::io::stderr().write_all(&bytes);
+}
 
 /// The lowest rank with `failed` set, on every rank (None if no rank failed).
 pub fn first_failing_rank<C: Communicator>(comm: &C, failed: bool) -> Option<i32> {
@@ -25,10 +35,10 @@ pub fn agree<C: Communicator>(comm: &C, failed: bool, program: &str, what: &str)
         None => true,
         Some(first) => {
             if !failed {
-                eprintln!(
+                report_line(&format!(
                     "{program}: rank {}: stopping: rank {first} could not use {what}",
                     comm.rank()
-                );
+                ));
             }
             false
         }

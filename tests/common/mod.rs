@@ -20,6 +20,30 @@ pub fn mph(args: &[&str]) -> std::process::Output {
         .expect("the mph binary runs")
 }
 
+/// Runs `mpirun ARGS`, killed (and the test failed) if it takes longer than `limit`: a rank
+/// waiting forever for one that stopped must not hang the suite.
+pub fn mpirun(args: &[String], limit: std::time::Duration) -> std::process::Output {
+    let mut child = std::process::Command::new("mpirun")
+        .arg("--oversubscribe")
+        .args(args)
+        // Root in CI containers; harmless otherwise.
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("mpirun runs (install libopenmpi-dev openmpi-bin)");
+    let start = std::time::Instant::now();
+    while child.try_wait().expect("mpirun status").is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("mpirun {args:?} still running after {limit:?}: a rank hangs");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.wait_with_output().expect("mpirun output")
+}
+
 /// A fresh (removed if present) directory under the system temp dir, unique per test binary
 /// (`prefix`), process and test (`name`).
 pub fn temp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
@@ -169,6 +193,17 @@ pub fn dam_break_3d_prepared() -> Simulation<3> {
     run_steps(&mut sim, 2);
     sim.prepare_step().expect("a prepared step");
     sim
+}
+
+/// The bit patterns of a vector, to compare results bit for bit.
+pub fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|f| f.to_bits()).collect()
+}
+
+/// ‖a − b‖ / ‖b‖.
+pub fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let d: Vec<f64> = a.iter().zip(b).map(|(p, q)| p - q).collect();
+    norm(&d) / norm(b)
 }
 
 /// y = A x of an operator (NaN-filled first, so an entry it forgets to write shows).
