@@ -42,7 +42,7 @@ pub fn memory_estimate(n_fluid: f64, n_wall: f64, dim: usize, rc_ratio: f64, hp_
 }
 
 /// Share of the available memory a run may plan to use: the estimate is within about
-/// ±20 % of the measured peak (tests/first_hour_memory.rs), and the machine needs room for
+/// ±20 % of the measured peak (tests/integration/first_hour_memory.rs), and the machine needs room for
 /// the page cache of the files the run writes and for whatever else starts meanwhile.
 pub const MEMORY_SAFETY: f64 = 0.8;
 

@@ -8,8 +8,8 @@ use crate::linalg::{
     cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
 };
 use crate::multigrid::{
-    CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid, MultigridOverrides,
-    MultigridParams,
+    inclusion_blocks, CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid,
+    MultigridOverrides, MultigridParams,
 };
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -142,6 +142,10 @@ pub struct LinearSolver<const D: usize> {
     jacobi: Jacobi,
     /// The hierarchy of the last multigrid build (for inspection and logging).
     pub last_hierarchy: Option<String>,
+    /// Set at the first hierarchy build when `inclusion_blocks` leaves inclusions without a
+    /// block because they exceed [`inclusion_blocks::MAX_BLOCK_ROWS`]: (how many, the largest
+    /// one's rows). The run takes it to warn once.
+    pub oversized_inclusions: Option<(usize, usize)>,
     /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).
     pub fallbacks: usize,
     /// Multigrid hierarchies built (the other multigrid solves reused one).
@@ -342,6 +346,7 @@ impl<const D: usize> LinearSolver<D> {
             workspace: CgWorkspace::default(),
             jacobi: Jacobi::default(),
             last_hierarchy: None,
+            oversized_inclusions: None,
             fallbacks: 0,
             hierarchy_builds: 0,
             upper: SymmetricBlockCsr::default(),
@@ -453,6 +458,14 @@ impl<const D: usize> LinearSolver<D> {
                         if built {
                             self.hierarchy_builds += 1;
                             self.last_hierarchy = Some(mg.to_string());
+                            if self.hierarchy_builds == 1 && params.inclusion_blocks {
+                                if let System::Assembled(a) = &system {
+                                    let sizes = inclusion_blocks::oversized_groups(a, params);
+                                    if let Some(&largest) = sizes.iter().max() {
+                                        self.oversized_inclusions = Some((sizes.len(), largest));
+                                    }
+                                }
+                            }
                         }
                         mg_pre = MgPreconditioner { fine: op, mg };
                         &mut mg_pre

@@ -1,7 +1,7 @@
 //! `mpirun -np N mph-dist-check [--steps K | --advance K] CASE[,KEY=VALUE...]...`: one time
 //! step's system built and solved on N ranks against one process, bit for bit, or K whole
 //! steps advanced on the N ranks with particle migration against K one-process steps
-//! (built with `--features mpi`; run by `tests/mpi_dist.rs`; docs/parallel.md "Distributed
+//! (built with `--features mpi`; run by `tests/mpi/mpi_dist.rs`; docs/parallel.md "Distributed
 //! system", "Many steps: migration").
 //!
 //! With `--advance K` every rank builds the case at t = 0, keeps the particles of its cells

@@ -1,5 +1,5 @@
 //! `mpirun -np N mph-halo-check CASE...`: checks the decomposition and the halo exchange on
-//! real MPI ranks (built with `--features mpi`; run by `tests/mpi_halo.rs`).
+//! real MPI ranks (built with `--features mpi`; run by `tests/mpi/mpi_halo.rs`).
 //!
 //! Every rank builds the case at t = 0 on its own (the one-process state and neighbour
 //! lists, the reference), decomposes it over the N ranks, keeps only its owned particles,

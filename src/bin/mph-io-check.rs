@@ -1,7 +1,7 @@
 //! `mpirun -np N mph-io-check --out DIR [--steps K] [--block-ids B] CASE[,KEY=VALUE...]`
 //! and `mpirun -np N mph-io-check --out DIR [--block-ids B] --rewrite CHECKPOINT`: the
 //! frames and checkpoints of a distributed run written on N ranks (built with `--features
-//! mpi`; run by `tests/mpi_io.rs`; docs/parallel.md "Output and checkpoints").
+//! mpi`; run by `tests/mpi/mpi_io.rs`; docs/parallel.md "Output and checkpoints").
 //!
 //! Write mode: every rank runs the case on its own (the one-process state), for steps 0..=K
 //! keeps the particles it owns under the decomposition of that step and writes them as its

@@ -33,12 +33,7 @@ pub fn build<const D: usize>(
     params: &MultigridParams,
     omega: Option<f64>,
 ) -> Result<Option<PatchSmoother>, NotPositiveDefinite> {
-    let groups = stiff_groups(a, params.rigid_strength);
-    if groups.is_empty() {
-        return Ok(None);
-    }
-    let tau = params.inclusion_rim_strength * median_diagonal(a);
-    let grown = with_rims(a, &groups, tau);
+    let grown = grown_groups(a, params);
     let mut start = vec![0usize];
     let mut rows = Vec::new();
     for g in grown.iter().filter(|g| g.len() <= MAX_BLOCK_ROWS) {
@@ -49,6 +44,28 @@ pub fn build<const D: usize>(
         return Ok(None);
     }
     PatchSmoother::from_patches(a, start, rows, omega, params.spectral_iterations).map(Some)
+}
+
+/// The stiff groups of `a` with their rims: the candidate blocks.
+fn grown_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<Vec<u32>> {
+    let groups = stiff_groups(a, params.rigid_strength);
+    if groups.is_empty() {
+        return Vec::new();
+    }
+    let tau = params.inclusion_rim_strength * median_diagonal(a);
+    with_rims(a, &groups, tau)
+}
+
+/// The row counts of the groups over [`MAX_BLOCK_ROWS`], which [`build`] leaves without a
+/// block (the point smoother and the deflation alone then, with their hundreds of iterations
+/// per step): what the run warns about, so that a refined case does not lose the blocks
+/// silently.
+pub fn oversized_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<usize> {
+    grown_groups(a, params)
+        .iter()
+        .map(Vec::len)
+        .filter(|&n| n > MAX_BLOCK_ROWS)
+        .collect()
 }
 
 /// Each group (rows increasing) with the rows outside every group that are linked to one of
@@ -107,4 +124,67 @@ fn with_rims<const D: usize>(a: &BlockCsr<D>, groups: &[Vec<u32>], tau: f64) -> 
         g.sort_unstable();
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A chain of scalar rows, diagonally dominant (SPD): rows in `stiff` ranges linked to the
+    /// next by −1e6, the others by −1.
+    fn chain(n: usize, stiff: &[std::ops::Range<usize>]) -> BlockCsr<1> {
+        let link = |i: usize| {
+            if stiff.iter().any(|r| r.contains(&i) && r.contains(&(i + 1))) {
+                -1e6
+            } else {
+                -1.0
+            }
+        };
+        let (mut row_ptr, mut col, mut val) = (vec![0], Vec::new(), Vec::new());
+        for i in 0..n {
+            let left = if i > 0 { link(i - 1) } else { 0.0 };
+            let right = if i + 1 < n { link(i) } else { 0.0 };
+            if i > 0 {
+                col.push(i as u32 - 1);
+                val.push([[left]]);
+            }
+            col.push(i as u32);
+            val.push([[1.0 - left - right]]);
+            if i + 1 < n {
+                col.push(i as u32 + 1);
+                val.push([[right]]);
+            }
+            row_ptr.push(col.len());
+        }
+        BlockCsr {
+            n,
+            ncols: n,
+            row_ptr,
+            col,
+            val,
+        }
+    }
+
+    #[test]
+    fn a_group_over_the_limit_is_reported_and_gets_no_block_while_a_small_one_does() {
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        let n = 3 * MAX_BLOCK_ROWS;
+        let big = 0..MAX_BLOCK_ROWS + 10;
+        let small = n - 40..n;
+        let a = chain(n, &[big.clone(), small.clone()]);
+        // Each group with its rim: the one row beyond it linked by −1 (≥ 0.25 × the median
+        // diagonal 3).
+        assert_eq!(oversized_groups(&a, &params), vec![big.len() + 1]);
+        let blocks = build(&a, &params, None)
+            .unwrap()
+            .expect("the small group's block");
+        assert_eq!(blocks.patch_count(), 1);
+        assert_eq!(blocks.row_count(), small.len() + 1);
+        // Under the limit nothing is reported.
+        let a = chain(n, &[0..100]);
+        assert!(oversized_groups(&a, &params).is_empty());
+    }
 }

@@ -24,7 +24,7 @@ impl Energies {
 }
 
 /// The energies at the current positions and velocities (the strain must be current). A new
-/// potential gets its own field here (and a column in steps.csv); tests/physics_terms.rs
+/// potential gets its own field here (and a column in steps.csv); tests/integration/physics_terms.rs
 /// checks that `mechanical()` counts every potential of [`super::terms::potentials`].
 pub fn energies<const D: usize>(s: &State<D>) -> Energies {
     let (model, p) = (s.model, s.particles);

@@ -193,6 +193,19 @@ impl<const D: usize> Loop<'_, D> {
             summary.steps = report.step;
             summary.final_time = report.time;
             summary.total_iterations += report.solve.iterations;
+            if let Some((count, rows)) = sim.solver.oversized_inclusions.take() {
+                bar.suspend(|| {
+                    eprintln!(
+                        "mph: warning: step {}: {count} near-rigid inclusion(s) of up to {rows} \
+                         rows exceed the {} rows of a dense inclusion block and get none \
+                         (multigrid.inclusion_blocks); expect the iteration counts of the rigid \
+                         deflation alone, hundreds per step (docs/solver.md, \"Material \
+                         contrast in 3D\")",
+                        report.step,
+                        crate::multigrid::inclusion_blocks::MAX_BLOCK_ROWS
+                    )
+                });
+            }
             if report.solve.fallback && sim.solver.fallbacks == 1 {
                 bar.suspend(|| {
                     eprintln!(

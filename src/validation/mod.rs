@@ -1,5 +1,5 @@
 //! Verification and validation: analytic references, measurements and the validation cases
-//! of `cases/validation/`, shared by the fast tests (`tests/validation.rs`) and
+//! of `cases/validation/`, shared by the fast tests (`tests/integration/validation.rs`) and
 //! `mph validate`, which also writes the CSV files, plots and table (by default to
 //! `out/validation/`; the committed `docs/validation/` only when asked with `--out`) and
 //! gives each row a PASS/FAIL verdict against its stated tolerance.

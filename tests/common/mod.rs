@@ -229,8 +229,8 @@ pub fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
         .install(f)
 }
 
-/// The multigrid of the short-range cycle tests (tests/short_range_cycle.rs,
-/// tests/fused_cycle_operator.rs): sa-cheb-mgcg with the unsmoothed first transfer the
+/// The multigrid of the short-range cycle tests (tests/integration/short_range_cycle.rs,
+/// tests/integration/fused_cycle_operator.rs): sa-cheb-mgcg with the unsmoothed first transfer the
 /// matrix-free operator requires, and a small coarsest level so the fixture has levels.
 pub fn short_cycle_params() -> mph::multigrid::MultigridParams {
     mph::multigrid::MultigridParams {

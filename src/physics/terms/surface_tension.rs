@@ -16,7 +16,7 @@
 //! is, per unit area of a flat surface, (h_a/l) A (I_N + K² I_X) = σ with the coefficient
 //! A = σ / ((h_a/l)(I_N + K² I_X)) of the material's surface tension σ. Its gradient, written
 //! out in [`SurfaceTension::force_at`], holds for any σ and any (even unsymmetric) ratios;
-//! tests/physics_terms.rs checks it against finite differences.
+//! tests/integration/physics_terms.rs checks it against finite differences.
 //!
 //! Walls take part in n^a and g (a wetting wall attracts the liquid) but their force is not
 //! used: their motion is prescribed. The sums read the neighbour lists, so every particle's
@@ -44,7 +44,7 @@ pub fn reference_constants(dim: usize) -> (f64, f64, f64) {
 /// The contact angle (degrees) of a wetting ratio r between a liquid and a wall of equal σ:
 /// cos θ = 1 − 2(1 − r)² (docs/method.md §4.4). It is the Young–Dupré angle of this energy
 /// for a flat interface on the lattice exactly: the deficits there are (1 − r) times a free
-/// surface's, so σ_SL = 2σ(1 − r)² (tests/surface_tension.rs).
+/// surface's, so σ_SL = 2σ(1 − r)² (tests/integration/surface_tension.rs).
 pub fn law_contact_angle(ratio: f64) -> f64 {
     (1.0 - 2.0 * (1.0 - ratio).powi(2)).acos().to_degrees()
 }

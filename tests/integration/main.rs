@@ -1,0 +1,43 @@
+//! Every integration test of the default build, in one test binary: one link instead of
+//! thirty-odd (each module was a binary of its own, ~50 MB linked against the whole crate,
+//! which made the test build most of CI's time). Each module is one subject; its doc comment
+//! says what it checks. Run one subject with `cargo test --release --test integration NAME::`.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod canonical_order;
+mod case_input;
+mod cli;
+mod cycle_precision;
+mod dist_output;
+mod first_hour_docs;
+mod first_hour_memory;
+mod first_hour_small;
+mod fused_cycle_operator;
+mod fused_cycle_periodic;
+mod import;
+mod io_formats;
+mod kernel;
+mod material_contrast;
+mod matrix_free;
+mod multigrid;
+mod neighbour_lists;
+mod partition;
+mod patch_smoother;
+mod physics;
+mod physics_terms;
+mod render;
+mod rigid_deflation;
+mod robustness;
+mod run_lifecycle;
+mod run_structure;
+mod short_range_cycle;
+mod solver_cli;
+mod solver_fixtures;
+mod streamed_hierarchy;
+mod surface_tension;
+mod typed_config;
+mod validation;
+mod verlet_run;
+mod viscoplastic;

@@ -1,0 +1,12 @@
+//! The tests on real MPI ranks (cargo feature `mpi`; each spawns `mpirun --oversubscribe`),
+//! in one test binary. Without the feature this binary is empty, so the default
+//! `cargo test` needs no MPI. Run them with
+//! `cargo test --release --features mpi --test mpi`.
+
+#[cfg(feature = "mpi")]
+#[path = "../common/mod.rs"]
+mod common;
+
+mod mpi_dist;
+mod mpi_halo;
+mod mpi_io;
