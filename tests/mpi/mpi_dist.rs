@@ -12,7 +12,6 @@
 //! itself, without a hang.
 #![cfg(feature = "mpi")]
 
-use crate::common;
 use crate::common::{mpirun, shipped_case};
 use std::time::Duration;
 

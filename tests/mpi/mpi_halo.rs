@@ -6,7 +6,6 @@
 //! test spawns processes.
 #![cfg(feature = "mpi")]
 
-use crate::common;
 use crate::common::{mpirun, shipped_case};
 
 #[test]
