@@ -5,6 +5,7 @@
 
 use crate::case::{Case, GuardAction, GuardsSpec};
 use crate::error::RunError;
+use crate::particles::Particles;
 use crate::simulation::Simulation;
 use crate::vecd::{self, Vector};
 use rayon::prelude::*;
@@ -89,12 +90,39 @@ impl<const D: usize> Guards<D> {
     /// Checks the state after a step. A violation is an error if `action = "stop"`; with
     /// `"warn"` the first violation of each guard is returned as a message and the run goes on.
     pub fn check(&mut self, sim: &Simulation<D>) -> Result<Vec<String>, RunError> {
+        let found = [
+            self.domain(&sim.particles),
+            self.wall(sim),
+            self.cfl(&sim.particles),
+        ];
+        self.report(found, sim.step, sim.time())
+    }
+
+    /// The domain and CFL guards on some of a run's particles (a distributed run's owned
+    /// ones, after step `step` at `time`). The wall-penetration guard needs the neighbour
+    /// lists of the whole set and is not checked here.
+    pub fn check_particles(
+        &mut self,
+        p: &Particles<D>,
+        step: usize,
+        time: f64,
+    ) -> Result<Vec<String>, RunError> {
+        let found = [self.domain(p), None, self.cfl(p)];
+        self.report(found, step, time)
+    }
+
+    fn report(
+        &mut self,
+        found: [Option<(Guard, String)>; 3],
+        step: usize,
+        time: f64,
+    ) -> Result<Vec<String>, RunError> {
         let mut warnings = Vec::new();
-        for found in [self.domain(sim), self.wall(sim), self.cfl(sim)] {
+        for found in found {
             let Some((guard, message)) = found else {
                 continue;
             };
-            let message = format!("step {} (t = {:.6e} s): {message}", sim.step, sim.time());
+            let message = format!("step {step} (t = {time:.6e} s): {message}");
             if self.stop {
                 return Err(RunError::new(message));
             }
@@ -110,8 +138,7 @@ impl<const D: usize> Guards<D> {
         Ok(warnings)
     }
 
-    fn domain(&self, sim: &Simulation<D>) -> Option<(Guard, String)> {
-        let p = &sim.particles;
+    fn domain(&self, p: &Particles<D>) -> Option<(Guard, String)> {
         let (lo, hi) = &self.bounds;
         // Written so that a NaN coordinate counts as outside.
         let inside = |x: f64, k: usize| x >= lo[k] && x <= hi[k];
@@ -169,8 +196,7 @@ impl<const D: usize> Guards<D> {
         ))
     }
 
-    fn cfl(&mut self, sim: &Simulation<D>) -> Option<(Guard, String)> {
-        let p = &sim.particles;
+    fn cfl(&mut self, p: &Particles<D>) -> Option<(Guard, String)> {
         let worst = (0..p.len())
             .into_par_iter()
             .filter(|&i| p.kind[i].is_unknown())

@@ -139,6 +139,9 @@ fn bad_arguments_exit_2_naming_the_argument() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no/such/case.toml"));
 }
 
+// With the feature `mpi` the same start is a distributed run (tests/mpi_run.rs), and a
+// pretend launcher environment without `mpirun` is not one MPI can start from.
+#[cfg(not(feature = "mpi"))]
 #[test]
 fn run_refuses_to_start_as_one_of_several_ranks() {
     for var in ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"] {
@@ -156,6 +159,7 @@ fn run_refuses_to_start_as_one_of_several_ranks() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{err}");
         assert!(err.contains("4 MPI ranks") && err.contains(var), "{err}");
+        assert!(err.contains("--features mpi"), "{err}");
         assert!(!std::env::temp_dir().join("mph-partition-refused").exists());
     }
 }

@@ -1,7 +1,7 @@
 //! `mph run`: a case to its end time, through the time loop of [`crate::run`].
 
 use super::report;
-use crate::run::{run, RunOptions};
+use crate::run::{run, RunOptions, RunSummary};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,11 +39,6 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    // Several ranks would each run the whole case into the same directory (docs/parallel.md).
-    if let Some((variable, ranks)) = crate::parallel::launch::multi_rank_launch() {
-        eprintln!("mph: {}", crate::parallel::launch::refusal(variable, ranks));
-        return ExitCode::from(crate::error::EXIT_INPUT as u8);
-    }
     let quiet = args.quiet;
     let opts = RunOptions {
         case_path: args.case.unwrap_or_default(),
@@ -56,30 +51,77 @@ pub fn main(args: Args) -> ExitCode {
         handle_signals: true,
         progress_interval: args.progress_interval,
     };
+    // Started by an MPI launcher: the case on the ranks (docs/parallel.md "Launching").
+    #[cfg(feature = "mpi")]
+    if crate::parallel::launch::mpi_launch().is_some() {
+        return main_mpi(&opts);
+    }
+    // Without MPI, several ranks would each run the whole case into the same directory.
+    #[cfg(not(feature = "mpi"))]
+    if let Some((variable, ranks)) = crate::parallel::launch::multi_rank_launch() {
+        eprintln!("mph: {}", crate::parallel::launch::refusal(variable, ranks));
+        return ExitCode::from(crate::error::EXIT_INPUT as u8);
+    }
     match run(&opts) {
         Ok(s) => {
             if !quiet {
-                println!(
-                    "mph: {} steps to t = {:.4} s, {} fluid particles, {} solver iterations \
-                     ({:.1} per step), {:.2} s wall; energy budget residual {:.3e} \
-                     ({:.2e} of dissipated); output in {}",
-                    s.steps,
-                    s.final_time,
-                    s.n_fluid,
-                    s.total_iterations,
-                    s.total_iterations as f64 / s.steps.max(1) as f64,
-                    s.wall_seconds,
-                    s.budget_residual(),
-                    if s.dissipated > 0.0 {
-                        s.budget_residual() / s.dissipated
-                    } else {
-                        0.0
-                    },
-                    s.out_dir.display()
-                );
+                print_done(&s);
             }
             ExitCode::SUCCESS
         }
         Err(e) => report(&e),
     }
+}
+
+/// The line a completed run prints on stdout.
+fn print_done(s: &RunSummary) {
+    println!(
+        "mph: {} steps to t = {:.4} s, {} fluid particles, {} solver iterations \
+         ({:.1} per step), {:.2} s wall; energy budget residual {:.3e} \
+         ({:.2e} of dissipated); output in {}",
+        s.steps,
+        s.final_time,
+        s.n_fluid,
+        s.total_iterations,
+        s.total_iterations as f64 / s.steps.max(1) as f64,
+        s.wall_seconds,
+        s.budget_residual(),
+        if s.dissipated > 0.0 {
+            s.budget_residual() / s.dissipated
+        } else {
+            0.0
+        },
+        s.out_dir.display()
+    );
+}
+
+/// `mph run` as one of the ranks of an MPI launch: every rank exits with the same code,
+/// and only the rank that failed (the lowest, if several did) says why.
+#[cfg(feature = "mpi")]
+fn main_mpi(opts: &RunOptions) -> ExitCode {
+    use mpi::traits::Communicator;
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("mph: cannot initialise MPI (MPI_Init failed or ran already)");
+        return ExitCode::from(crate::error::EXIT_RUN as u8);
+    };
+    let world = universe.world();
+    let rank = world.rank();
+    let code = match crate::run::run_distributed(&world, opts) {
+        Ok(s) => {
+            if rank == 0 && !opts.quiet {
+                print_done(&s);
+            }
+            0
+        }
+        Err(stop) => {
+            if let Some(e) = &stop.error {
+                crate::parallel::status::report_line(&format!("mph: rank {rank}: {e}"));
+            }
+            stop.code
+        }
+    };
+    // MPI_Finalize on every rank before any exits, so that mpirun sees N clean exits with
+    // the same code rather than one rank gone while the others wait.
+    drop(universe);
+    ExitCode::from(code as u8)
 }

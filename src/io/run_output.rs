@@ -21,10 +21,26 @@ pub struct StepsCsv {
     file: BufWriter<File>,
 }
 
+/// The header of `steps.csv` with `extra` columns after the standard ones.
+fn header_with(extra: &[&str]) -> String {
+    let mut h = STEPS_HEADER.to_string();
+    for c in extra {
+        h.push(',');
+        h.push_str(c);
+    }
+    h
+}
+
 impl StepsCsv {
     pub fn create(path: &Path) -> io::Result<Self> {
+        Self::create_with(path, &[])
+    }
+
+    /// `steps.csv` with `extra` columns after the standard ones (a distributed run's
+    /// `ranks`, `imbalance`), whose values each row gives to [`StepsCsv::append_with`].
+    pub fn create_with(path: &Path, extra: &[&str]) -> io::Result<Self> {
         let mut file = BufWriter::new(File::create(path)?);
-        writeln!(file, "{STEPS_HEADER}")?;
+        writeln!(file, "{}", header_with(extra))?;
         file.flush()?;
         Ok(Self { file })
     }
@@ -47,12 +63,25 @@ impl StepsCsv {
         path: &Path,
         step: usize,
     ) -> io::Result<(Self, Option<usize>)> {
+        Self::resume_from_with(source, path, step, &[])
+    }
+
+    /// [`StepsCsv::resume_from`] for a file with `extra` columns: only rows with all of
+    /// them are kept (so a distributed restart drops a one-process run's rows and the other
+    /// way round, rather than mixing two layouts in one file).
+    pub fn resume_from_with(
+        source: &Path,
+        path: &Path,
+        step: usize,
+        extra: &[&str],
+    ) -> io::Result<(Self, Option<usize>)> {
+        let header = header_with(extra);
         let old = match std::fs::read_to_string(source) {
             Ok(s) => s,
             Err(e) if e.kind() == io::ErrorKind::NotFound => String::new(),
             Err(e) => return Err(super::atomic::with_path(source, e)),
         };
-        let columns = STEPS_HEADER.split(',').count();
+        let columns = header.split(',').count();
         let mut rows: Vec<(usize, &str)> = Vec::new();
         for line in old
             .lines()
@@ -70,7 +99,7 @@ impl StepsCsv {
             rows.clear();
         }
         super::atomic::write_atomic(path, |w| {
-            writeln!(w, "{STEPS_HEADER}")?;
+            writeln!(w, "{header}")?;
             for (_, line) in &rows {
                 writeln!(w, "{line}")?;
             }
@@ -96,10 +125,24 @@ impl StepsCsv {
         budget_residual: f64,
         converged: bool,
     ) -> io::Result<()> {
+        self.append_with(r, dissipated_total, budget_residual, converged, "")
+    }
+
+    /// [`StepsCsv::append`] with the values of the extra columns, already formatted and
+    /// joined by commas (`""`: none).
+    pub fn append_with(
+        &mut self,
+        r: &StepReport,
+        dissipated_total: f64,
+        budget_residual: f64,
+        converged: bool,
+        extra: &str,
+    ) -> io::Result<()> {
         let t = &r.times;
+        let sep = if extra.is_empty() { "" } else { "," };
         writeln!(
             self.file,
-            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{:e}",
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{:e}{sep}{extra}",
             r.step,
             r.time,
             r.solve.iterations,

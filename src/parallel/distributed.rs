@@ -227,6 +227,23 @@ impl<const D: usize> LocalSet<D> {
         })
     }
 
+    /// Overwrites the ghosts' velocities (local order) with their owners' current ones (one
+    /// exchange): after the solve, for the diagnostics that read neighbours' new velocities.
+    pub fn refresh_velocities<C: Communicator>(&mut self, comm: &C) {
+        let n = self.local_of_slot.len();
+        let mut slots: Vec<[f64; D]> = self
+            .local_of_slot
+            .iter()
+            .map(|&l| self.particles.u[l as usize])
+            .collect();
+        self.plan.exchange(comm, &mut slots);
+        self.fields
+            .add(self.plan.neighbours.len(), plan_send_bytes(&self.plan, D));
+        for s in self.plan.owned..n {
+            self.particles.u[self.local_of_slot[s] as usize] = slots[s];
+        }
+    }
+
     /// Overwrites the ghosts' entries of a per-particle scalar field (local order) with
     /// their owners' values.
     pub fn refresh_scalar<C: Communicator>(&mut self, comm: &C, field: &mut [f64]) {

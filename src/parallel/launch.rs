@@ -1,8 +1,10 @@
-//! Whether this process was started as one of several MPI ranks, read from the launcher's
-//! environment (docs/parallel.md "Launching"). `mph run` refuses such a start until the
-//! distributed time step exists: N ranks would each run the whole case and write the same
-//! output directory. Read from the environment rather than from MPI, so that the default
-//! build (no MPI library) refuses too, and no MPI is initialised for a one-process run.
+//! Whether this process was started by an MPI launcher, read from the launcher's
+//! environment (docs/parallel.md "Launching `mph run` under MPI"). With the feature `mpi`,
+//! `mph run` started by `mpirun` (any number of ranks, one included) runs the case on the
+//! ranks; without it, a start as several ranks is refused, since N copies would each run the
+//! whole case into the same output directory. Read from the environment rather than from
+//! MPI, so that the default build (no MPI library) can tell too, and no MPI is initialised
+//! for a plain one-process `mph run`.
 
 /// The variables the common launchers set to the number of ranks: Open MPI's `mpirun`, the
 /// PMI launchers (MPICH/Hydra, Intel MPI, Slurm's `srun --mpi=pmi2`) and PMIx ones.
@@ -16,19 +18,32 @@ pub fn multi_rank_launch() -> Option<(&'static str, usize)> {
 
 /// [`multi_rank_launch`] over any environment (for the tests).
 pub fn multi_rank_launch_in(var: impl Fn(&str) -> Option<String>) -> Option<(&'static str, usize)> {
+    launch_in(var).filter(|&(_, n)| n > 1)
+}
+
+/// The number of ranks if a launcher started this process, one rank included:
+/// (variable, value). `mpirun -np 1 mph run` is then a distributed run on one rank (the
+/// exact-sum solver, the pieces and `.pvtu` files), the reference of the same run on N.
+pub fn mpi_launch() -> Option<(&'static str, usize)> {
+    launch_in(|k| std::env::var(k).ok())
+}
+
+fn launch_in(var: impl Fn(&str) -> Option<String>) -> Option<(&'static str, usize)> {
     SIZE_VARIABLES.iter().find_map(|&k| {
         let n: usize = var(k)?.trim().parse().ok()?;
-        (n > 1).then_some((k, n))
+        (n >= 1).then_some((k, n))
     })
 }
 
-/// The message `mph run` gives when started as several ranks.
+/// The message `mph run` of a build without the feature `mpi` gives when started as
+/// several ranks.
 pub fn refusal(variable: &str, ranks: usize) -> String {
     format!(
-        "started as one of {ranks} MPI ranks ({variable} = {ranks}), but the distributed time \
-         step does not exist yet: `mph run` runs on one process (use --threads for the cores \
-         of one machine); `mph partition CASE --ranks {ranks}` shows how the case would be \
-         decomposed (docs/parallel.md)"
+        "started as one of {ranks} MPI ranks ({variable} = {ranks}), but this mph was built \
+         without MPI: build it with `cargo build --release --features mpi` to run a case on \
+         several ranks, or run one process (use --threads for the cores of one machine); \
+         `mph partition CASE --ranks {ranks}` shows how the case would be decomposed \
+         (docs/parallel.md)"
     )
 }
 
@@ -60,6 +75,12 @@ mod tests {
             Some(("PMI_SIZE", 2))
         );
         assert_eq!(multi_rank_launch_in(env(&[("PMIX_SIZE", "junk")])), None);
+        assert_eq!(
+            launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "1")])),
+            Some(("OMPI_COMM_WORLD_SIZE", 1))
+        );
+        assert_eq!(launch_in(env(&[("PMI_SIZE", "0")])), None);
         assert!(refusal("PMI_SIZE", 3).contains("3 MPI ranks"));
+        assert!(refusal("PMI_SIZE", 3).contains("--features mpi"));
     }
 }

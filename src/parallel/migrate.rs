@@ -30,19 +30,24 @@ use super::decomposition::{Decomposition, WorkWeights};
 use super::distributed::{
     global_lattice, kind_code, kind_of_code, GlobalReduction, LocalSet, LocalSystem, Traffic,
 };
+use super::exact_cg::Reduction;
 use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
+use super::exact_sum::ExactSum;
 use super::halo::HaloPlan;
 use crate::linalg::CgParams;
 use crate::neighbor::{Domain, Grid};
 use crate::particles::{Particles, WallMotion};
+use crate::physics::terms::dissipation_share;
 use crate::physics::Model;
+use crate::physics::{operators, State};
 use crate::simulation::{
-    initial_guess, move_particles, set_velocity, set_wall_velocities, InitialGuess,
+    initial_guess, move_particles, set_velocity, set_wall_velocities, InitialGuess, PhaseTimes,
 };
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::traits::*;
 use mpi::Count;
 use std::collections::HashMap;
+use std::time::Instant;
 
 /// Message tags of the ghost offers (the halo plan uses 1–3, the row exchange 4).
 const TAG_OFFER_COUNT: i32 = 5;
@@ -68,6 +73,13 @@ pub struct StepStats {
     pub neighbours: usize,
     pub iterations: usize,
     pub rel_residual: f64,
+    /// Wall time of this rank's phases: `neighbors` the move, cut, migration and halo,
+    /// `assembly` the local set and its system, `solve` the CG, `post` the new velocities,
+    /// strain, pressure and dissipation.
+    pub times: PhaseTimes,
+    /// 2R(u_{n+1}) of the whole run (W or W/m): the owned particles' shares summed exactly
+    /// over the ranks, so the same bits on any number of ranks.
+    pub dissipation_rate: f64,
 }
 
 /// This rank's share of a distributed run: its owned particles and the walls' motion (every
@@ -98,6 +110,7 @@ impl<const D: usize> DistributedRun<D> {
     ) -> Result<StepStats, String> {
         let (rank, size) = (comm.rank() as usize, comm.size() as usize);
         let mut stats = StepStats::default();
+        let t_move = Instant::now();
         // 1. Move, as one process does.
         let dt = model.dt;
         move_particles(&mut self.mine, &self.walls, self.domain.as_ref(), dt);
@@ -202,6 +215,8 @@ impl<const D: usize> DistributedRun<D> {
         stats.ghosts = plan.ghosts();
 
         // 5. The system on the owned and ghost particles, solved with exact sums.
+        stats.times.neighbors = t_move.elapsed().as_secs_f64();
+        let t_build = Instant::now();
         let mut set = LocalSet::gather(comm, plan, &self.mine)?;
         let mut sys = LocalSystem::build(comm, &mut set, model, self.domain.as_ref())?;
         let mut slot_of_local = vec![0usize; set.local_of_slot.len()];
@@ -217,6 +232,8 @@ impl<const D: usize> DistributedRun<D> {
         let inv = inverse_diagonal(&sys.owned_block_diagonal());
         let b = std::mem::take(&mut sys.rhs);
         let mut reduction = GlobalReduction::new(comm);
+        stats.times.assembly = t_build.elapsed().as_secs_f64();
+        let t_solve = Instant::now();
         let solved = {
             let sys = &mut sys;
             exact_jacobi_cg(
@@ -231,12 +248,43 @@ impl<const D: usize> DistributedRun<D> {
         .map_err(|e| format!("step {}: distributed CG: {e}", self.step + 1))?;
         stats.iterations = solved.iterations;
         stats.rel_residual = solved.rel_residual;
+        stats.times.solve = t_solve.elapsed().as_secs_f64();
+        let t_post = Instant::now();
 
-        // 6. New velocities of the owned fluid particles (slot = index in `mine`).
+        // 6. New velocities of the owned fluid particles (slot = index in `mine`), also in
+        // the local set for the diagnostics below.
         for (k, &r) in sys.owned_rows.iter().enumerate() {
             let l = sys.fluid.particle[r as usize] as usize;
             set_velocity(&mut self.mine, slot_of_local[l], &x[k * D..k * D + D]);
+            set.particles.u[l] = self.mine.u[slot_of_local[l]];
         }
+
+        // 7. What `Simulation::finish_step` computes after the velocities, on the owned
+        // particles: the strain of this step's positions (the local set's; `mine` still
+        // held the previous step's) and the pressure and dissipation of the new velocities,
+        // which read the neighbours' new velocities: one exchange of the ghosts' u. An
+        // owned particle's lists are complete, so its values are the one-process ones.
+        set.refresh_velocities(comm);
+        let state = State {
+            model,
+            particles: &set.particles,
+            nbrs: &sys.nbrs,
+            pairs: &sys.pairs,
+        };
+        let pressure = operators::pressure(&state, &set.particles.u);
+        let mut shares = ExactSum::new();
+        for (l, &owned) in set.owned.iter().enumerate() {
+            if owned {
+                let i = slot_of_local[l];
+                self.mine.strain[i] = set.particles.strain[l];
+                self.mine.pressure[i] = pressure[l];
+                shares.add(dissipation_share(&state, &set.particles.u, l));
+            }
+        }
+        let mut total = [0.0];
+        reduction.sums(&[shares], &mut total);
+        stats.dissipation_rate = model.volume * total[0];
+        stats.times.post = t_post.elapsed().as_secs_f64();
         self.step += 1;
         Ok(stats)
     }

@@ -60,6 +60,13 @@ impl PieceFrames {
         })
     }
 
+    /// The same, continuing a restarted run's `frames` (time, path), as
+    /// `io::run_output::Frames::resume` kept them: the `.pvd` goes on listing them.
+    pub fn with_frames(mut self, frames: Vec<(f64, String)>) -> Self {
+        self.frames = frames;
+        self
+    }
+
     /// (time, `.pvtu` relative to the output directory) of every frame completed.
     pub fn list(&self) -> &[(f64, String)] {
         &self.frames

@@ -30,10 +30,7 @@ pub fn energies<const D: usize>(s: &State<D>) -> Energies {
     let (model, p) = (s.model, s.particles);
     let mut kinetic = 0.0;
     for i in 0..p.len() {
-        if p.kind[i].has_inertia() {
-            let u = &p.u[i];
-            kinetic += 0.5 * model.material(p, i).density * model.volume * vecd::dot(u, u);
-        }
+        kinetic += kinetic_at(model, p, i);
     }
     Energies {
         kinetic,
@@ -41,4 +38,18 @@ pub fn energies<const D: usize>(s: &State<D>) -> Energies {
         elastic: Elasticity.energy(s),
         surface: SurfaceTension.energy(s),
     }
+}
+
+/// Particle i's kinetic energy ½ ρ V |u|² (0 without inertia): what [`energies`] sums,
+/// public so that a distributed run sums its owned particles' shares exactly across ranks.
+pub fn kinetic_at<const D: usize>(
+    model: &crate::physics::Model<D>,
+    p: &crate::particles::Particles<D>,
+    i: usize,
+) -> f64 {
+    if !p.kind[i].has_inertia() {
+        return 0.0;
+    }
+    let u = &p.u[i];
+    0.5 * model.material(p, i).density * model.volume * vecd::dot(u, u)
 }

@@ -6,14 +6,19 @@
 //! - `time_loop`: the steps, their outputs and checkpoints, and how a run stops;
 //! - `snapshot`: the state before a step, to fall back to when it fails;
 //! - `progress`: the terminal bar and the lines of a batch run;
-//! - `summary`: `summary.json`, a typed record.
+//! - `summary`: `summary.json`, a typed record;
+//! - `distributed` (feature `mpi`): the same run on N MPI ranks (docs/parallel.md).
 
+#[cfg(feature = "mpi")]
+mod distributed;
 mod progress;
 mod snapshot;
 mod start;
 mod summary;
 mod time_loop;
 
+#[cfg(feature = "mpi")]
+pub use distributed::{run_distributed, Stopped};
 pub use progress::{format_duration, format_rate};
 
 use crate::case::load_case;
@@ -83,6 +88,34 @@ impl RunSummary {
 
 /// Runs `mph run` and returns the summary, or the error to report.
 pub fn run(opts: &RunOptions) -> Result<RunSummary, MphError> {
+    check_options(opts)?;
+    if let Some(path) = &opts.restart {
+        return match checkpoint::read_dimension(path)? {
+            2 => restart_dim::<2>(path, opts),
+            _ => restart_dim::<3>(path, opts),
+        };
+    }
+    let file = opts.case_path.display().to_string();
+    let case = load_case(&opts.case_path, &opts.overrides)?;
+    let out_dir = default_out_dir(opts, &case);
+    match case.dimension {
+        2 => start_dim::<2>(&case, &file, &out_dir, opts),
+        3 => start_dim::<3>(&case, &file, &out_dir, opts),
+        d => {
+            Err(InputError::new(file, Some("dimension"), format!("must be 2 or 3, not {d}")).into())
+        }
+    }
+}
+
+/// `--out`, or `out/<case name>`.
+fn default_out_dir(opts: &RunOptions, case: &crate::case::Case) -> PathBuf {
+    opts.out_dir
+        .clone()
+        .unwrap_or_else(|| Path::new("out").join(case.display_name(&opts.case_path)))
+}
+
+/// The options that need no case: the intervals.
+fn check_options(opts: &RunOptions) -> Result<(), MphError> {
     if let Some(dt) = opts.checkpoint_interval {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(InputError::new(
@@ -103,25 +136,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, MphError> {
             .into());
         }
     }
-    if let Some(path) = &opts.restart {
-        return match checkpoint::read_dimension(path)? {
-            2 => restart_dim::<2>(path, opts),
-            _ => restart_dim::<3>(path, opts),
-        };
-    }
-    let file = opts.case_path.display().to_string();
-    let case = load_case(&opts.case_path, &opts.overrides)?;
-    let out_dir = opts
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| Path::new("out").join(case.display_name(&opts.case_path)));
-    match case.dimension {
-        2 => start_dim::<2>(&case, &file, &out_dir, opts),
-        3 => start_dim::<3>(&case, &file, &out_dir, opts),
-        d => {
-            Err(InputError::new(file, Some("dimension"), format!("must be 2 or 3, not {d}")).into())
-        }
-    }
+    Ok(())
 }
 
 pub(crate) fn io_err(what: &Path, e: std::io::Error) -> MphError {

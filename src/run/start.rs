@@ -28,7 +28,7 @@ const RESTART_KEYS: &[&str] = &[
 
 /// Creates the output directory and writes `case.toml`; failures are input errors (the
 /// directory the user named is not usable), reported before any step runs.
-fn prepare_out_dir(case: &Case, file: &str, out_dir: &Path) -> Result<(), MphError> {
+pub(super) fn prepare_out_dir(case: &Case, file: &str, out_dir: &Path) -> Result<(), MphError> {
     std::fs::create_dir_all(out_dir).map_err(|e| {
         MphError::Input(InputError::new(
             file,
@@ -50,6 +50,32 @@ fn prepare_out_dir(case: &Case, file: &str, out_dir: &Path) -> Result<(), MphErr
             ),
         ))
     })
+}
+
+/// Refuses a `--set` on a restart of a key outside [`RESTART_KEYS`] and `also` (keys a
+/// caller allows besides: the distributed run's `solver.method`).
+pub(super) fn check_restart_overrides(overrides: &[String], also: &[&str]) -> Result<(), MphError> {
+    for o in overrides {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        let allowed = RESTART_KEYS
+            .iter()
+            .chain(also)
+            .any(|k| key == *k || key.strip_prefix(k).is_some_and(|r| r.starts_with('.')));
+        if !allowed {
+            let keys: Vec<&str> = RESTART_KEYS.iter().chain(also).copied().collect();
+            return Err(InputError::new(
+                "--set",
+                Some(key),
+                format!(
+                    "cannot be changed on --restart (the saved state depends on it); \
+                     allowed: {}",
+                    keys.join(", ")
+                ),
+            )
+            .into());
+        }
+    }
+    Ok(())
 }
 
 pub(super) fn start_dim<const D: usize>(
@@ -103,24 +129,7 @@ pub(super) fn restart_dim<const D: usize>(
 ) -> Result<RunSummary, MphError> {
     let wall_start = Instant::now();
     let file = path.display().to_string();
-    for o in &opts.overrides {
-        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
-        let allowed = RESTART_KEYS
-            .iter()
-            .any(|k| key == *k || key.strip_prefix(k).is_some_and(|r| r.starts_with('.')));
-        if !allowed {
-            return Err(InputError::new(
-                "--set",
-                Some(key),
-                format!(
-                    "cannot be changed on --restart (the saved state depends on it); \
-                     allowed: {}",
-                    RESTART_KEYS.join(", ")
-                ),
-            )
-            .into());
-        }
-    }
+    check_restart_overrides(&opts.overrides, &[])?;
     let ckpt = checkpoint::read::<D>(path)?;
     let case = parse_case(&ckpt.case_toml, &file, &opts.overrides)?;
     // Restart semantics. Into the checkpoint's own directory (no --out, or --out naming it),
@@ -216,7 +225,7 @@ pub(super) fn restart_dim<const D: usize>(
 /// Removes the temporary files (`.name.tmp.<pid>.<n>`, see `io::atomic`) that a killed run
 /// left behind in `dir`. They are hidden and never listed as outputs; a restart tidies them.
 /// Best effort: a file that cannot be removed is harmless.
-fn remove_temp_debris(dir: &Path) {
+pub(super) fn remove_temp_debris(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };

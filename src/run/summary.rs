@@ -36,6 +36,9 @@ pub(super) struct Summary<'a> {
     pub operator: crate::solver::OperatorMode,
     pub peak_rss_mb: f64,
     pub phase_seconds: PhaseSeconds,
+    /// MPI ranks of a distributed run (absent from a one-process run's file).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranks: Option<usize>,
     /// Set when this run continues a checkpoint.
     pub restarted_from: Option<&'a RestartedFrom>,
     pub solver: &'a str,
@@ -192,6 +195,7 @@ impl<'a> Summary<'a> {
                 solve: t.solve,
                 strain: t.strain,
             },
+            ranks: None,
             restarted_from,
             solver: case.solver.method.name(),
             solver_fallbacks: sim.solver.fallbacks,

@@ -43,9 +43,7 @@ impl<const D: usize> Potential<D> for Elasticity {
         let p = s.particles;
         let mut e = 0.0;
         for i in 0..p.len() {
-            let kappa = s.model.material(p, i).bulk_modulus;
-            let eps = p.strain[i].max(0.0);
-            e += 0.5 * kappa * s.model.volume * eps * eps;
+            e += elastic_at(s.model, p, i);
         }
         e
     }
@@ -60,4 +58,17 @@ impl<const D: usize> Potential<D> for Elasticity {
             }
         }
     }
+}
+
+/// Particle i's elastic energy (κ/2) V max(ε, 0)² at its current strain: the term
+/// [`Elasticity`]'s energy sums, public so that a distributed run sums its owned particles'
+/// shares exactly across ranks.
+pub fn elastic_at<const D: usize>(
+    model: &crate::physics::Model<D>,
+    p: &crate::particles::Particles<D>,
+    i: usize,
+) -> f64 {
+    let kappa = model.material(p, i).bulk_modulus;
+    let eps = p.strain[i].max(0.0);
+    0.5 * kappa * model.volume * eps * eps
 }

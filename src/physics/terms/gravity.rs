@@ -31,11 +31,9 @@ impl<const D: usize> Potential<D> for Gravity {
         let (p, model) = (s.particles, s.model);
         let mut e = 0.0;
         for i in 0..p.len() {
-            if p.kind[i].has_inertia() {
-                let rho = model.material(p, i).density;
-                let x = vecd::add(&p.x[i], &p.unwrap[i]);
-                e -= rho * model.volume * vecd::dot(&model.gravity, &x);
-            }
+            // e − a and e + (−a) are the same IEEE operation: the sum's bits are those of
+            // the subtraction this loop did before `potential_at` existed.
+            e += potential_at(model, p, i);
         }
         e
     }
@@ -46,4 +44,20 @@ impl<const D: usize> Potential<D> for Gravity {
             vecd::axpy(fi, rho, &self.acceleration(s, i));
         }
     }
+}
+
+/// Particle i's gravitational potential energy (0 for a particle without inertia): the
+/// term [`Gravity`]'s energy sums, public so that a distributed run sums its owned
+/// particles' shares exactly across ranks.
+pub fn potential_at<const D: usize>(
+    model: &crate::physics::Model<D>,
+    p: &crate::particles::Particles<D>,
+    i: usize,
+) -> f64 {
+    if !p.kind[i].has_inertia() {
+        return 0.0;
+    }
+    let rho = model.material(p, i).density;
+    let x = vecd::add(&p.x[i], &p.unwrap[i]);
+    -(rho * model.volume * vecd::dot(&model.gravity, &x))
 }

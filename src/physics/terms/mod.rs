@@ -87,12 +87,18 @@ pub fn dissipations<const D: usize>() -> [&'static dyn Dissipation<D>; 2] {
 
 /// 2R(u) of all terms together, summed per particle then over particles (W or W/m).
 pub fn total_dissipation_rate<const D: usize>(s: &State<D>, u: &[Vector<D>]) -> f64 {
-    let terms = dissipations::<D>();
-    rate_sum(s, u, |i, acc| {
-        for t in &terms {
-            t.add_rate_at(s, u, i, acc);
-        }
-    })
+    rate_sum(s, u, |i, acc| *acc = dissipation_share(s, u, i))
+}
+
+/// Particle i's share of 2R(u) / V over all dissipative terms: what
+/// [`total_dissipation_rate`] sums. Public so that a distributed run sums the shares of its
+/// owned particles (their lists are complete) exactly across ranks.
+pub fn dissipation_share<const D: usize>(s: &State<D>, u: &[Vector<D>], i: usize) -> f64 {
+    let mut acc = 0.0;
+    for t in &dissipations::<D>() {
+        t.add_rate_at(s, u, i, &mut acc);
+    }
+    acc
 }
 
 /// V Σ_i (per-particle shares, each summed by `add_at(i, acc)` from zero), in particle order.

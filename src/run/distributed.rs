@@ -1,0 +1,723 @@
+//! `mph run` on N MPI ranks (feature `mpi`; docs/parallel.md "Launching `mph run` under
+//! MPI"): the one-process run's case, outputs and exit codes, with the time step of
+//! [`crate::parallel::migrate::DistributedRun`] (the exact-sum Jacobi-CG).
+//!
+//! **Start.** Every rank reads the case (or the checkpoint) and builds the whole state at
+//! the start, as one process does, then keeps the particles of its cells
+//! ([`Decomposition::new`]). That makes a restart from a checkpoint of any rank count (or
+//! of a one-process run) the same code as a fresh start; it also means that every rank
+//! holds the whole case once, at the start (a distributed set-up is left for later).
+//!
+//! **Outputs.** Rank 0 writes `case.toml`, `steps.csv`, `summary.json` and the `.pvtu` /
+//! `.pvd` index; every rank its VTU piece of each frame
+//! ([`crate::parallel::output::write_frame`]); checkpoints go through rank 0 in id order
+//! ([`crate::parallel::checkpoint_dist`]), the same bytes on any rank count. The columns of
+//! `steps.csv` are the one-process ones plus `ranks` and `imbalance`; every sum in them
+//! (energies, dissipation) is an exact sum of the owned particles' shares, and every
+//! maximum is exact, so a row is the same bits on any number of ranks.
+//!
+//! **Failures.** After every phase that can fail the ranks agree ([`agree`]: one
+//! all-reduce of the lowest failing rank and its exit code), so a failure on one rank stops
+//! all of them at the same point, with the same code, and only the failing rank says why.
+
+use super::progress::{progress_bar, progress_message, BatchProgress};
+use super::start::{check_restart_overrides, prepare_out_dir, remove_temp_debris};
+use super::summary::{RestartedFrom, Summary};
+use super::{check_options, default_out_dir, io_err, RunOptions, RunSummary};
+use crate::case::{blame_overrides, load_case, parse_case, Case};
+use crate::checkpoint::{self, Checkpoint, RunState};
+use crate::error::{InputError, MphError, RunError};
+use crate::guards::Guards;
+use crate::io::atomic::write_atomic;
+use crate::io::run_output::{same_directory, Frames, StepsCsv};
+use crate::linalg::CgParams;
+use crate::parallel::checkpoint_dist::{write_distributed, DEFAULT_BLOCK_IDS};
+use crate::parallel::distributed::GlobalReduction;
+use crate::parallel::exact_cg::Reduction;
+use crate::parallel::exact_sum::ExactSum;
+use crate::parallel::migrate::{select, DistributedRun, StepStats};
+use crate::parallel::output::{write_frame, PieceFrames};
+use crate::parallel::status::report_line;
+use crate::parallel::{Decomposition, WorkWeights};
+use crate::particles::Particles;
+use crate::physics::energy::{kinetic_at, Energies};
+use crate::physics::rheology::any_viscoplastic;
+use crate::physics::terms::elasticity::elastic_at;
+use crate::physics::terms::gravity::potential_at;
+use crate::setup::build_simulation;
+use crate::simulation::{PhaseTimes, Simulation, StepReport};
+use crate::solver::{Method, OperatorMode, SolveReport};
+use crate::vecd;
+use mpi::collective::SystemOperation;
+use mpi::traits::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The columns a distributed run adds to `steps.csv`: the rank count and the step's
+/// imbalance (largest rank's work over the mean, of the cut after the move).
+pub const EXTRA_COLUMNS: [&str; 2] = ["ranks", "imbalance"];
+
+/// Why the ranks stopped, the same on every rank: the lowest rank that failed and its exit
+/// code; `error` is that failure, held by that rank only (the others print nothing).
+#[derive(Debug)]
+pub struct Stopped {
+    pub rank: i32,
+    pub code: i32,
+    pub error: Option<MphError>,
+}
+
+/// Exit codes are below this; the agreed key is rank · CODES + code.
+const CODES: i64 = 1024;
+
+/// The ranks agree on `r`: Ok on every rank if it is Ok on every rank, otherwise the lowest
+/// failing rank's [`Stopped`] on all of them. Collective (one all-reduce).
+pub fn agree<C: Communicator, T>(comm: &C, r: Result<T, MphError>) -> Result<T, Stopped> {
+    let me = comm.rank();
+    let key = match &r {
+        Ok(_) => i64::MAX,
+        Err(e) => i64::from(me) * CODES + i64::from(e.exit_code()),
+    };
+    let mut first = i64::MAX;
+    comm.all_reduce_into(&key, &mut first, SystemOperation::min());
+    if first == i64::MAX {
+        return Ok(r.unwrap_or_else(|_| unreachable!("no rank failed")));
+    }
+    let rank = (first / CODES) as i32;
+    Err(Stopped {
+        rank,
+        code: (first % CODES) as i32,
+        error: r.err().filter(|_| me == rank),
+    })
+}
+
+/// The outcome of a collective writer that already agreed ([`write_frame`],
+/// [`write_distributed`]): every rank has an `Err`, the ranks that only stopped because
+/// another failed saying `rank r: stopping: …`. Those are not failures of their own here, so
+/// that only the failing rank reports. An output error is a run error (exit 3), as on one
+/// process.
+fn collective<C: Communicator>(comm: &C, r: Result<(), String>) -> Result<(), Stopped> {
+    let echo = format!("rank {}: stopping:", comm.rank());
+    let mine = match r {
+        Err(e) if !e.starts_with(&echo) => Err(MphError::Run(RunError::new(e))),
+        _ => Ok(()),
+    };
+    agree(comm, mine)
+}
+
+/// Runs the case of `opts` on the ranks of `comm` to its end time.
+pub fn run_distributed<C: Communicator>(
+    comm: &C,
+    opts: &RunOptions,
+) -> Result<RunSummary, Stopped> {
+    agree(comm, check_options(opts))?;
+    if !opts.dump_steps.is_empty() {
+        let refused: Result<(), MphError> = Err(InputError::new(
+            "--dump-system",
+            None,
+            "is not available on MPI ranks (each rank holds only its rows of A): dump the \
+             system with a one-process `mph run`",
+        )
+        .into());
+        agree(comm, refused)?;
+    }
+    let dimension = agree(comm, dimension_of(opts))?;
+    match dimension {
+        2 => run_dim::<C, 2>(comm, opts),
+        _ => run_dim::<C, 3>(comm, opts),
+    }
+}
+
+fn dimension_of(opts: &RunOptions) -> Result<usize, MphError> {
+    if let Some(path) = &opts.restart {
+        return Ok(checkpoint::read_dimension(path)?);
+    }
+    let case = load_case(&opts.case_path, &opts.overrides)?;
+    match case.dimension {
+        2 | 3 => Ok(case.dimension),
+        d => Err(InputError::new(
+            opts.case_path.display().to_string(),
+            Some("dimension"),
+            format!("must be 2 or 3, not {d}"),
+        )
+        .into()),
+    }
+}
+
+/// What the ranks run with: the case, the whole state at the start (every rank builds it)
+/// and the run loop's bookkeeping.
+struct Start<const D: usize> {
+    case: Case,
+    file: String,
+    sim: Simulation<D>,
+    out_dir: PathBuf,
+    state: RunState<D>,
+    /// The checkpoint restarted from, and the directory it is in.
+    restart: Option<(PathBuf, PathBuf)>,
+}
+
+/// Refuses what the distributed step cannot do, before any output: another solver (never
+/// switched silently), surface tension, viscoplastic materials.
+fn check_supported<const D: usize>(
+    case: &Case,
+    sim: &Simulation<D>,
+    file: &str,
+) -> Result<(), MphError> {
+    if case.solver.method != Method::JacobiCg {
+        return Err(InputError::new(
+            file,
+            Some("solver.method"),
+            format!(
+                "is \"{}\", but a run on MPI ranks supports only \"jacobi-cg\" for now (the \
+                 distributed multigrid is not there yet): set method = \"jacobi-cg\" under \
+                 [solver] in the case, or add --set solver.method=jacobi-cg",
+                case.solver.method.name()
+            ),
+        )
+        .into());
+    }
+    if sim.model.surface.is_some() {
+        return Err(InputError::new(
+            file,
+            Some("surface_tension"),
+            "surface tension is not distributed yet (its normals need a second ghost \
+             layer): run this case on one process",
+        )
+        .into());
+    }
+    if any_viscoplastic(&sim.model) {
+        return Err(InputError::new(
+            file,
+            Some("material"),
+            "viscoplastic materials are not distributed yet (their lagged viscosity needs \
+             the ghosts' pressures): run this case on one process",
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// Every rank: the case or checkpoint read and the whole state built (no file written).
+fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
+    if let Some(path) = &opts.restart {
+        let file = path.display().to_string();
+        // The solver is not part of the saved state: a checkpoint of a one-process run with
+        // another solver may be continued with jacobi-cg.
+        check_restart_overrides(&opts.overrides, &["solver.method"])?;
+        let ckpt = checkpoint::read::<D>(path)?;
+        let case = parse_case(&ckpt.case_toml, &file, &opts.overrides)?;
+        let state = ckpt.run.clone();
+        let sim = ckpt.restore(&case, &file)?;
+        check_supported(&case, &sim, &file)?;
+        let source_dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let out_dir = opts.out_dir.clone().unwrap_or_else(|| source_dir.clone());
+        return Ok(Start {
+            case,
+            file,
+            sim,
+            out_dir,
+            state,
+            restart: Some((path.clone(), source_dir)),
+        });
+    }
+    let file = opts.case_path.display().to_string();
+    let case = load_case(&opts.case_path, &opts.overrides)?;
+    let sim: Simulation<D> = build_simulation(&case, &file).map_err(|e| match e {
+        MphError::Input(e) => MphError::Input(blame_overrides(e, &opts.overrides)),
+        e => e,
+    })?;
+    check_supported(&case, &sim, &file)?;
+    let out_dir = default_out_dir(opts, &case);
+    let guards = Guards::new(&case, &sim, None);
+    let state = RunState {
+        initial_energy: sim.energies().mechanical(),
+        total_iterations: 0,
+        unconverged_steps: 0,
+        next_frame: 0.0,
+        frames: Vec::new(),
+        guard_box: guards.bounds,
+    };
+    Ok(Start {
+        case,
+        file,
+        sim,
+        out_dir,
+        state,
+        restart: None,
+    })
+}
+
+/// Rank 0's files of the start: the directory, `case.toml`, `steps.csv` (continued on a
+/// restart) and the frames taken over from the checkpoint's directory.
+struct Files {
+    steps: Option<StepsCsv>,
+    frames: Vec<(f64, String)>,
+    restarted_from: Option<RestartedFrom>,
+}
+
+fn open_files<const D: usize>(st: &mut Start<D>, opts: &RunOptions) -> Result<Files, MphError> {
+    prepare_out_dir(&st.case, &st.file, &st.out_dir)?;
+    let out_dir = &st.out_dir;
+    let steps_path = out_dir.join("steps.csv");
+    let Some((path, source_dir)) = &st.restart else {
+        let steps = StepsCsv::create_with(&steps_path, &EXTRA_COLUMNS)
+            .map_err(|e| io_err(&steps_path, e))?;
+        return Ok(Files {
+            steps: Some(steps),
+            frames: Vec::new(),
+            restarted_from: None,
+        });
+    };
+    remove_temp_debris(out_dir);
+    remove_temp_debris(&out_dir.join("frames"));
+    let continues = same_directory(out_dir, source_dir);
+    let step = st.sim.step;
+    let (steps, first_row) = StepsCsv::resume_from_with(
+        &source_dir.join("steps.csv"),
+        &steps_path,
+        step,
+        &EXTRA_COLUMNS,
+    )
+    .map_err(|e| io_err(&steps_path, e))?;
+    let listed = st.state.frames.len();
+    let (frames, missing) =
+        Frames::resume(out_dir, source_dir, std::mem::take(&mut st.state.frames))
+            .map_err(|e| io_err(out_dir, e))?;
+    let earlier_rows = match first_row {
+        Some(1) => "complete",
+        Some(_) => "partial",
+        None if step == 0 => "complete",
+        None => "missing",
+    };
+    if !opts.quiet {
+        eprintln!(
+            "mph: restarting from {} at step {step} (t = {:.6e} s) on the ranks, {}",
+            path.display(),
+            st.sim.time(),
+            if continues {
+                "continuing its directory".to_string()
+            } else {
+                format!(
+                    "into {}: {} earlier frames linked or copied",
+                    out_dir.display(),
+                    listed - missing
+                )
+            }
+        );
+    }
+    Ok(Files {
+        steps: Some(steps),
+        frames: frames.list().to_vec(),
+        restarted_from: Some(RestartedFrom {
+            checkpoint: path.display().to_string(),
+            continued_in_place: continues,
+            earlier_frames: listed - missing,
+            earlier_frames_missing: missing,
+            earlier_rows,
+            first_row,
+            source_dir: source_dir.display().to_string(),
+            step,
+            time: st.sim.time(),
+        }),
+    })
+}
+
+/// The run's global diagnostics after a step, from every rank's owned particles: exact sums
+/// and exact maxima, so the same bits on any number of ranks.
+fn diagnostics<C: Communicator, const D: usize>(
+    comm: &C,
+    sim: &Simulation<D>,
+    mine: &Particles<D>,
+) -> (Energies, f64, f64) {
+    let model = &sim.model;
+    let mut parts = [ExactSum::new(), ExactSum::new(), ExactSum::new()];
+    let (mut max_speed, mut front) = (0.0f64, f64::NEG_INFINITY);
+    for i in 0..mine.len() {
+        parts[0].add(kinetic_at(model, mine, i));
+        parts[1].add(potential_at(model, mine, i));
+        parts[2].add(elastic_at(model, mine, i));
+        // As `Simulation::max_speed` and `Simulation::front_x`.
+        if mine.kind[i].is_unknown() {
+            max_speed = max_speed.max(vecd::norm(&mine.u[i]));
+        }
+        if mine.kind[i].moves_with_solution() {
+            front = front.max(mine.x[i][0]);
+        }
+    }
+    let mut sums = [0.0; 3];
+    GlobalReduction::new(comm).sums(&parts, &mut sums);
+    let local = [max_speed, front];
+    let mut global = [0.0; 2];
+    comm.all_reduce_into(&local[..], &mut global[..], SystemOperation::max());
+    let energies = Energies {
+        kinetic: sums[0],
+        potential: sums[1],
+        elastic: sums[2],
+        // Surface tension is refused at the start.
+        surface: 0.0,
+    };
+    (energies, global[0], global[1])
+}
+
+/// The slowest rank's time of each phase (what the step cost the run).
+fn slowest<C: Communicator>(comm: &C, t: &PhaseTimes) -> PhaseTimes {
+    let local = [t.neighbors, t.strain, t.assembly, t.setup, t.solve, t.post];
+    let mut g = [0.0; 6];
+    comm.all_reduce_into(&local[..], &mut g[..], SystemOperation::max());
+    PhaseTimes {
+        neighbors: g[0],
+        strain: g[1],
+        assembly: g[2],
+        setup: g[3],
+        solve: g[4],
+        post: g[5],
+    }
+}
+
+fn run_dim<C: Communicator, const D: usize>(
+    comm: &C,
+    opts: &RunOptions,
+) -> Result<RunSummary, Stopped> {
+    let wall_start = Instant::now();
+    let (rank, size) = (comm.rank() as usize, comm.size() as usize);
+    let mut st = agree(comm, load::<D>(opts))?;
+    // Rank 0's files first: an unusable output directory stops every rank before a step.
+    let files = if rank == 0 {
+        open_files(&mut st, opts).map(Some)
+    } else {
+        Ok(None)
+    };
+    let files = agree(comm, files)?;
+    let (mut steps, restarted_from, earlier_frames) = match files {
+        Some(f) => (f.steps, f.restarted_from, f.frames),
+        None => (None, None, Vec::new()),
+    };
+    let Start {
+        case,
+        sim,
+        out_dir,
+        mut state,
+        restart,
+        ..
+    } = st;
+    let frames = PieceFrames::new(&out_dir, rank, size)
+        .map_err(|e| io_err(&out_dir, e))
+        .map(|f| f.with_frames(earlier_frames));
+    let mut frames = agree(comm, frames)?;
+
+    // The particles of this rank's cells.
+    let weights = WorkWeights::default();
+    let dec = Decomposition::new(&sim.grid, &sim.particles.kind, weights, size)
+        .map_err(|e| MphError::Run(RunError::new(e)));
+    let dec = agree(comm, dec)?;
+    let mine = select(&sim.particles, |i| {
+        dec.owner_of_particle(&sim.grid, i) == rank
+    });
+    let mut run = DistributedRun {
+        mine,
+        walls: sim.walls.clone(),
+        domain: sim.domain.clone(),
+        weights,
+        guess: sim.initial_guess,
+        step: sim.step,
+    };
+    let params = CgParams {
+        tolerance: sim.solver.params.tolerance,
+        max_iterations: sim.solver.params.max_iterations,
+    };
+    let model = &sim.model;
+    let mut guards = Guards::new(&case, &sim, restart.as_ref().map(|_| state.guard_box));
+    let write_frames = case.output_interval > 0.0;
+    let eps = 1e-9 * case.time_step;
+    let t_out = Instant::now();
+    if restart.is_none() && write_frames {
+        collective(comm, write_frame(comm, &mut frames, 0, 0.0, &run.mine))?;
+        state.next_frame = case.output_interval;
+    }
+    let mut output_seconds = t_out.elapsed().as_secs_f64();
+
+    let n_steps = (case.end_time / case.time_step).round() as usize;
+    let n_fluid = sim.fluid.rows();
+    let mut summary = RunSummary {
+        out_dir: out_dir.clone(),
+        n_fluid,
+        n_wall: sim.particles.len() - n_fluid,
+        steps: sim.step,
+        final_time: sim.time(),
+        total_iterations: state.total_iterations,
+        unconverged_steps: state.unconverged_steps,
+        initial_energy: state.initial_energy,
+        final_energy: sim.energies().mechanical(),
+        dissipated: sim.dissipated_total,
+        ..Default::default()
+    };
+    let mut dissipated_total = sim.dissipated_total;
+    let mut next_checkpoint = opts
+        .checkpoint_interval
+        .map(|dt| dt * ((sim.time() + eps) / dt).floor() + dt);
+    let bar = progress_bar(
+        n_steps.saturating_sub(sim.step) as u64,
+        opts.quiet || rank != 0,
+    );
+    let mut batch = if rank == 0 {
+        BatchProgress::new(opts, &case, n_steps, sim.step)
+    } else {
+        None
+    };
+    if let Some(b) = &batch {
+        let name = case.display_name(&opts.case_path);
+        b.start_line(&case, &name, &summary, D, restart.is_some());
+    }
+    let mut checkpoint_seconds = 0.0;
+    let mut write_checkpoint = |run: &mut DistributedRun<D>,
+                                state: &RunState<D>,
+                                dissipated_total: f64|
+     -> Result<PathBuf, Stopped> {
+        let t = Instant::now();
+        let path = out_dir.join(format!("checkpoint_{:06}.mphckpt", run.step));
+        // The owned particles lent to the checkpoint and taken back: no copy of them.
+        let ckpt = Checkpoint {
+            case_toml: case.to_toml_string(),
+            step: run.step,
+            dissipated_total,
+            solver_fallbacks: sim.solver.fallbacks,
+            walls: run.walls.clone(),
+            particles: std::mem::take(&mut run.mine),
+            run: state.clone(),
+        };
+        let written = write_distributed(comm, &path, &ckpt, DEFAULT_BLOCK_IDS);
+        run.mine = ckpt.particles;
+        checkpoint_seconds += t.elapsed().as_secs_f64();
+        collective(comm, written).map(|()| path)
+    };
+
+    let mut failure: Option<Stopped> = None;
+    while run.step < n_steps {
+        // The state before the step, to keep when it fails (its checkpoint is written).
+        let before = (run.mine.clone(), run.walls.clone(), run.step);
+        let step = run.step + 1;
+        let time = step as f64 * model.dt;
+        let stepped = run.step(comm, model, &params).map_err(|e| {
+            MphError::Run(RunError::new(format!(
+                "step {step} (t = {time:.6e} s) on the ranks: {e}"
+            )))
+        });
+        let stats: StepStats = match agree(comm, stepped) {
+            Ok(s) => s,
+            Err(stop) => {
+                (run.mine, run.walls, run.step) = before;
+                failure = Some(stop);
+                break;
+            }
+        };
+        dissipated_total += model.dt * stats.dissipation_rate;
+        let (energies, max_speed, front_x) = diagnostics(comm, &sim, &run.mine);
+        let times = slowest(comm, &stats.times);
+        let report = StepReport {
+            step,
+            time,
+            solve: SolveReport {
+                iterations: stats.iterations,
+                rel_residual: stats.rel_residual,
+                solve_seconds: times.solve,
+                ..SolveReport::default()
+            },
+            energies,
+            dissipated: model.dt * stats.dissipation_rate,
+            max_speed,
+            front_x,
+            times,
+        };
+        let non_finite = !max_speed.is_finite() || !energies.mechanical().is_finite();
+        summary.steps = step;
+        summary.final_time = time;
+        summary.total_iterations += stats.iterations;
+        summary.times.add(&times);
+        summary.final_energy = energies.mechanical();
+        summary.dissipated = dissipated_total;
+        state.total_iterations = summary.total_iterations;
+        let t_out = Instant::now();
+        if non_finite {
+            // As one process: a step that reached non-finite values failed; keep the state
+            // before it.
+            (run.mine, run.walls, run.step) = before;
+            failure = Some(Stopped {
+                rank: 0,
+                code: crate::error::EXIT_RUN,
+                error: (rank == 0).then(|| {
+                    MphError::Run(RunError::new(format!(
+                        "step {step} (t = {time:.6e} s): non-finite velocities or energies"
+                    )))
+                }),
+            });
+            break;
+        }
+        let row = match steps.as_mut() {
+            Some(csv) => csv
+                .append_with(
+                    &report,
+                    dissipated_total,
+                    summary.budget_residual(),
+                    true,
+                    &format!("{size},{:e}", stats.imbalance),
+                )
+                .map_err(|e| io_err(&out_dir.join("steps.csv"), e)),
+            None => Ok(()),
+        };
+        if let Err(stop) = agree(comm, row) {
+            failure = Some(stop);
+            break;
+        }
+        if write_frames && time >= state.next_frame - eps {
+            if let Err(stop) =
+                collective(comm, write_frame(comm, &mut frames, step, time, &run.mine))
+            {
+                failure = Some(stop);
+                break;
+            }
+            while state.next_frame <= time + eps {
+                state.next_frame += case.output_interval;
+            }
+        }
+        // The domain and CFL guards on every rank's own particles (the wall-penetration
+        // guard needs the whole neighbour lists: not checked on the ranks yet).
+        let checked = guards
+            .check_particles(&run.mine, step, time)
+            .map(|warnings| {
+                for w in warnings {
+                    bar.suspend(|| report_line(&format!("mph: rank {rank}: warning: {w}")));
+                }
+            })
+            .map_err(MphError::Run);
+        if let Err(stop) = agree(comm, checked) {
+            failure = Some(stop);
+            break;
+        }
+        if let (Some(next), Some(dt)) = (next_checkpoint, opts.checkpoint_interval) {
+            if time >= next - eps {
+                state.frames = frames.list().to_vec();
+                match write_checkpoint(&mut run, &state, dissipated_total) {
+                    Ok(p) => summary.checkpoint = Some(p),
+                    Err(stop) => {
+                        failure = Some(stop);
+                        break;
+                    }
+                }
+                next_checkpoint = Some(dt * ((time + eps) / dt).floor() + dt);
+            }
+        }
+        output_seconds += t_out.elapsed().as_secs_f64();
+        bar.set_message(progress_message(&report, &summary));
+        bar.inc(1);
+        if let Some(b) = &mut batch {
+            b.after_step(&report, &summary);
+        }
+    }
+    bar.finish_and_clear();
+
+    // The state to continue from: the final one with checkpoints on, the one before a
+    // failed step, the one a guard stopped at (an output error keeps what is on disk).
+    state.frames = frames.list().to_vec();
+    let wanted = match &failure {
+        None => opts.checkpoint_interval.is_some(),
+        Some(stop) => stop.code != crate::error::EXIT_INPUT,
+    };
+    let name = format!("checkpoint_{:06}.mphckpt", run.step);
+    let have = summary
+        .checkpoint
+        .as_ref()
+        .is_some_and(|p| p.ends_with(&name));
+    if wanted && !have {
+        summary.checkpoint = Some(out_dir.join(&name));
+        state.total_iterations = summary.total_iterations;
+        match write_checkpoint(&mut run, &state, dissipated_total) {
+            Ok(p) => summary.checkpoint = Some(p),
+            Err(stop) => {
+                summary.checkpoint = None;
+                failure.get_or_insert(stop);
+            }
+        }
+    }
+    drop(write_checkpoint);
+
+    // The guards' record over all ranks, for summary.json.
+    let mut max_cfl = 0.0;
+    comm.all_reduce_into(&guards.max_cfl, &mut max_cfl, SystemOperation::max());
+    guards.max_cfl = max_cfl;
+    let mut warnings = 0u64;
+    comm.all_reduce_into(
+        &(guards.warnings as u64),
+        &mut warnings,
+        SystemOperation::sum(),
+    );
+    guards.warnings = warnings as usize;
+    summary.output_seconds = output_seconds;
+    summary.checkpoint_seconds = checkpoint_seconds;
+    summary.frames = frames.list().len();
+    summary.wall_seconds = wall_start.elapsed().as_secs_f64();
+    let status = match &failure {
+        None => "completed".to_string(),
+        Some(stop) => format!(
+            "failed on rank {} (exit {}); the state of step {} is kept{}",
+            stop.rank,
+            stop.code,
+            run.step,
+            summary
+                .checkpoint
+                .as_ref()
+                .map(|p| format!(" in {}", p.display()))
+                .unwrap_or_default()
+        ),
+    };
+    let written = if rank == 0 {
+        let path = out_dir.join("summary.json");
+        write_atomic(&path, |w| {
+            let mut s = Summary::new(
+                &case,
+                &sim,
+                &summary,
+                &guards,
+                &status,
+                restarted_from.as_ref(),
+            );
+            s.ranks = Some(size);
+            // The ranks multiply by A from the pair data (`PairOperator`): no assembled
+            // matrix whatever the case's operator key says.
+            s.operator = OperatorMode::MatrixFree;
+            s.matrix_blocks = None;
+            let json = serde_json::to_string_pretty(&s).map_err(std::io::Error::other)?;
+            w.write_all(json.as_bytes())
+        })
+        .map_err(|e| io_err(&path, e))
+    } else {
+        Ok(())
+    };
+    if let Some(b) = &batch {
+        b.end_line(&status, &summary);
+    }
+    let written = agree(comm, written);
+    if let Some(stop) = failure {
+        return Err(stop);
+    }
+    written?;
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CODES;
+
+    #[test]
+    fn every_exit_code_fits_below_the_key_stride() {
+        for code in [
+            crate::error::EXIT_INPUT,
+            crate::error::EXIT_RUN,
+            crate::error::EXIT_INTERRUPTED,
+        ] {
+            assert!(i64::from(code) < CODES);
+        }
+    }
+}

@@ -1,0 +1,295 @@
+//! `mpirun -np N mph run CASE` (docs/parallel.md "Launching `mph run` under MPI"), on the
+//! 2D dam break at l = 1e-3 with 4× the shipped Δt (so that particles migrate within the
+//! test's 10 steps) and `solver.method = jacobi-cg`:
+//! - on 1, 2 and 3 ranks every column of steps.csv but the timings (iterations, residual,
+//!   energies, dissipation, max speed, front) and the energies of summary.json are the
+//!   same bits, and the checkpoints the same bytes; they agree with a one-process
+//!   `mph run` of the same case to round-off;
+//! - the `.pvd` lists every frame, and every frame's pieces hold every particle once;
+//! - a checkpoint written on 2 ranks, continued on 3, ends in the uninterrupted run's
+//!   final checkpoint, byte for byte, with the same steps.csv rows;
+//! - the case's default solver, a missing case file, and a missing file on one rank of an
+//!   MPMD launch are refused with exit 2 on every rank, one message naming the rank.
+#![cfg(feature = "mpi")]
+
+mod common;
+use common::{mpirun, rel_diff, shipped_case, temp_dir};
+use mph::io::vtk::{read_pvd, read_pvtu, read_vtu};
+use std::collections::HashSet;
+use std::path::Path;
+use std::time::Duration;
+
+const MPH: &str = env!("CARGO_BIN_EXE_mph");
+/// 10 steps of Δt = 4e-3, frames at steps 0, 5, 10, checkpoints at steps 5 and 10.
+const SETS: [&str; 4] = [
+    "time_step=4e-3",
+    "end_time=0.04",
+    "output_interval=0.02",
+    "solver.method=jacobi-cg",
+];
+const FLUID: usize = 400;
+const PARTICLES: usize = 816;
+const LIMIT: Duration = Duration::from_secs(240);
+
+/// `mph run ARGS` on `np` ranks (None: one process, no mpirun).
+fn run(np: Option<usize>, args: &[String]) -> std::process::Output {
+    match np {
+        Some(n) => {
+            let mut all = vec!["-np".to_string(), n.to_string(), MPH.to_string()];
+            all.push("run".into());
+            all.extend(args.iter().cloned());
+            mpirun(&all, LIMIT)
+        }
+        None => std::process::Command::new(MPH)
+            .arg("run")
+            .args(args)
+            .output()
+            .expect("mph runs"),
+    }
+}
+
+fn case_args(out: &Path) -> Vec<String> {
+    let mut a = vec![shipped_case("dam_break_2d.toml"), "--quiet".into()];
+    for s in SETS {
+        a.extend(["--set".to_string(), s.to_string()]);
+    }
+    a.extend([
+        "--checkpoint-interval".to_string(),
+        "0.02".to_string(),
+        "--out".to_string(),
+        out.display().to_string(),
+    ]);
+    a
+}
+
+fn ok(o: &std::process::Output, what: &str) {
+    assert!(
+        o.status.success(),
+        "{what}: {:?}\n{}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// steps.csv as (header, rows of fields).
+fn steps(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The columns that are not wall-clock times.
+fn physics_columns(header: &[String]) -> Vec<usize> {
+    (0..header.len())
+        .filter(|&c| !header[c].ends_with("_seconds"))
+        .collect()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+/// Every frame of the `.pvd` (steps 0, 5, 10, written on `ranks[k]` ranks): its pieces
+/// together hold every particle once.
+fn check_frames(dir: &Path, ranks: [usize; 3]) {
+    let series = read_pvd(&dir.join("particles.pvd")).expect("the .pvd");
+    assert_eq!(series.len(), 3, "frames at steps 0, 5, 10: {series:?}");
+    for ((t, pvtu), np) in series.iter().zip(ranks) {
+        assert!(pvtu.ends_with(".pvtu"), "{pvtu}");
+        let path = dir.join(pvtu);
+        let index = read_pvtu(&path).expect("a well-formed .pvtu");
+        assert_eq!(index.pieces.len(), np, "{pvtu}: one piece per rank");
+        let mut ids = HashSet::new();
+        for piece in &index.pieces {
+            let v = read_vtu(&path.parent().unwrap().join(piece)).expect("a piece");
+            let (id, _) = v.array("id").expect("an id array");
+            for &i in id {
+                assert!(ids.insert(i as i64), "t = {t}: id {i} in two pieces");
+            }
+        }
+        assert_eq!(
+            ids.len(),
+            PARTICLES,
+            "t = {t}: every particle in some piece"
+        );
+    }
+}
+
+#[test]
+fn runs_on_1_2_3_ranks_agree_bit_for_bit_and_with_one_process_and_restart_elsewhere() {
+    let dirs: Vec<_> = (1..=3)
+        .map(|np| temp_dir("mpi-run", &format!("np{np}")))
+        .collect();
+    for (np, dir) in (1..=3).zip(&dirs) {
+        ok(&run(Some(np), &case_args(dir)), &format!("np = {np}"));
+    }
+    let one = temp_dir("mpi-run", "one-process");
+    ok(&run(None, &case_args(&one)), "one process");
+
+    let (header, reference) = steps(&dirs[0]);
+    assert_eq!(reference.len(), 10, "ten steps");
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let physics = physics_columns(&header);
+    for (np, dir) in (1..=3).zip(&dirs) {
+        let (h, rows) = steps(dir);
+        assert_eq!(h, header);
+        assert_eq!(&h[h.len() - 2..], ["ranks", "imbalance"]);
+        for (r, want) in rows.iter().zip(&reference) {
+            for &c in &physics[..physics.len() - 2] {
+                assert_eq!(r[c], want[c], "np = {np}, step {}: {}", r[0], header[c]);
+            }
+            assert_eq!(r[col("ranks")], np.to_string());
+            let imbalance: f64 = r[col("imbalance")].parse().unwrap();
+            assert!((1.0..1.5).contains(&imbalance), "np = {np}: {imbalance}");
+        }
+        let s = summary(dir);
+        assert_eq!(s["ranks"], np);
+        assert_eq!(s["n_fluid"], FLUID);
+        assert_eq!(s["steps"], 10);
+        assert_eq!(s["status"], "completed");
+        assert_eq!(s["energy"], summary(&dirs[0])["energy"], "np = {np}");
+        check_frames(dir, [np; 3]);
+        for step in [5, 10] {
+            let name = format!("checkpoint_{step:06}.mphckpt");
+            assert!(
+                std::fs::read(dir.join(&name)).unwrap()
+                    == std::fs::read(dirs[0].join(&name)).unwrap(),
+                "np = {np}: {name} differs from one rank's"
+            );
+        }
+    }
+
+    // One process (chunked floating-point sums, the assembled A): the same run to
+    // round-off, the iterations within one per step.
+    let (h1, rows1) = steps(&one);
+    assert_eq!(h1[..h1.len()], header[..header.len() - 2]);
+    for (r, d) in rows1.iter().zip(&reference) {
+        let it = |row: &[String]| row[col("iterations")].parse::<i64>().unwrap();
+        assert!(
+            (it(r) - it(d)).abs() <= 1,
+            "step {}: {} iterations on one process, {} on the ranks",
+            r[0],
+            it(r),
+            it(d)
+        );
+        for name in ["kinetic_energy", "potential_energy", "front_x", "max_speed"] {
+            let v = |row: &[String]| row[col(name)].parse::<f64>().unwrap();
+            let diff = rel_diff(&[v(r)], &[v(d)]);
+            assert!(diff < 1e-6, "step {}: {name} {} vs {}", r[0], v(r), v(d));
+        }
+    }
+    let e1 = summary(&one)["energy"]["final_mechanical"]
+        .as_f64()
+        .unwrap();
+    let en = summary(&dirs[0])["energy"]["final_mechanical"]
+        .as_f64()
+        .unwrap();
+    assert!(rel_diff(&[e1], &[en]) < 1e-9, "{e1} vs {en}");
+
+    // Continued on 3 ranks from the 2-rank checkpoint of step 5, into another directory.
+    let cont = temp_dir("mpi-run", "restart-np3");
+    let ckpt = dirs[1].join("checkpoint_000005.mphckpt");
+    let args: Vec<String> = vec![
+        "--restart".into(),
+        ckpt.display().to_string(),
+        "--quiet".into(),
+        "--checkpoint-interval".into(),
+        "0.02".into(),
+        "--out".into(),
+        cont.display().to_string(),
+    ];
+    ok(&run(Some(3), &args), "restart on 3 ranks");
+    assert!(
+        std::fs::read(cont.join("checkpoint_000010.mphckpt")).unwrap()
+            == std::fs::read(dirs[1].join("checkpoint_000010.mphckpt")).unwrap(),
+        "the restarted run's final state differs from the uninterrupted run's"
+    );
+    let (_, rows) = steps(&cont);
+    assert_eq!(rows.len(), 10, "earlier rows copied, later ones appended");
+    for (r, want) in rows.iter().zip(&reference) {
+        for &c in &physics[..physics.len() - 2] {
+            assert_eq!(r[c], want[c], "restart, step {}: {}", r[0], header[c]);
+        }
+    }
+    // Frames 0 and 5 come (linked) from the 2-rank run, frame 10 from the 3 ranks.
+    check_frames(&cont, [2, 2, 3]);
+    assert_eq!(summary(&cont)["energy"], summary(&dirs[1])["energy"]);
+    for d in dirs.iter().chain([&one, &cont]) {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+/// stderr lines of a failed launch that come from `mph` (not from mpirun's own report).
+fn mph_lines(o: &std::process::Output) -> Vec<String> {
+    String::from_utf8_lossy(&o.stderr)
+        .lines()
+        .filter(|l| l.starts_with("mph: "))
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn the_default_solver_is_refused_naming_the_key() {
+    let out = temp_dir("mpi-run", "default-solver");
+    let args = vec![
+        shipped_case("dam_break_2d.toml"),
+        "--quiet".into(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    let o = run(Some(2), &args);
+    let lines = mph_lines(&o);
+    assert_eq!(o.status.code(), Some(2), "{lines:?}");
+    assert_eq!(lines.len(), 1, "one message: {lines:?}");
+    let l = &lines[0];
+    assert!(l.contains("rank 0") && l.contains("solver.method"), "{l}");
+    assert!(l.contains("--set solver.method=jacobi-cg"), "{l}");
+    assert!(!out.exists(), "nothing written before the refusal");
+}
+
+#[test]
+fn a_bad_case_file_stops_every_rank_with_exit_2() {
+    let out = temp_dir("mpi-run", "bad-case");
+    let o = run(
+        Some(2),
+        &[
+            "no/such/case.toml".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ],
+    );
+    let lines = mph_lines(&o);
+    assert_eq!(o.status.code(), Some(2), "{lines:?}");
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(lines[0].contains("no/such/case.toml"), "{lines:?}");
+
+    // MPMD: rank 0 has a good case, rank 1 a missing one; both stop, rank 1 named.
+    let good = case_args(&out);
+    let mut all = vec!["-np".to_string(), "1".into(), MPH.into(), "run".into()];
+    all.extend(good);
+    all.extend([
+        ":".to_string(),
+        "-np".into(),
+        "1".into(),
+        MPH.into(),
+        "run".into(),
+    ]);
+    all.extend(["no/such/case.toml".to_string(), "--quiet".into()]);
+    all.extend(["--out".to_string(), out.display().to_string()]);
+    let o = mpirun(&all, LIMIT);
+    let lines = mph_lines(&o);
+    assert_eq!(o.status.code(), Some(2), "{lines:?}");
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(
+        lines[0].contains("rank 1") && lines[0].contains("no/such/case.toml"),
+        "{lines:?}"
+    );
+    assert!(!out.join("steps.csv").exists(), "no step run");
+    let _ = std::fs::remove_dir_all(&out);
+}
