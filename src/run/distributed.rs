@@ -51,7 +51,7 @@ use crate::vecd;
 use mpi::collective::SystemOperation;
 use mpi::traits::*;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// The columns a distributed run adds to `steps.csv`: the rank count and the step's
