@@ -189,8 +189,13 @@ fn runs_on_1_2_3_ranks_agree_bit_for_bit_and_with_one_process_and_restart_elsewh
             assert!(diff < 1e-6, "step {}: {name} {} vs {}", r[0], v(r), v(d));
         }
     }
-    assert!((total1 - total).abs() <= 0.02 * total, "{total1} vs {total}");
-    let e1 = summary(&one)["energy"]["final_mechanical"].as_f64().unwrap();
+    assert!(
+        (total1 - total).abs() <= 0.02 * total,
+        "{total1} vs {total}"
+    );
+    let e1 = summary(&one)["energy"]["final_mechanical"]
+        .as_f64()
+        .unwrap();
     let en = summary(&dirs[0])["energy"]["final_mechanical"]
         .as_f64()
         .unwrap();

@@ -641,7 +641,6 @@ fn run_dim<C: Communicator, const D: usize>(
             }
         }
     }
-    drop(write_checkpoint);
 
     // The guards' record over all ranks, for summary.json.
     let mut max_cfl = 0.0;
