@@ -6,6 +6,7 @@
 //!   same bits, and the checkpoints the same bytes; they agree with a one-process
 //!   `mph run` of the same case to within the solver's tolerance;
 //! - the `.pvd` lists every frame, and every frame's pieces hold every particle once;
+//! - a coarse 3D dam break is the same bits on 1, 2 and 3 ranks too;
 //! - a checkpoint written on 2 ranks, continued on 3, ends in the uninterrupted run's
 //!   final checkpoint, byte for byte, with the same steps.csv rows;
 //! - the case's default solver, a missing case file, and a missing file on one rank of an
@@ -96,12 +97,16 @@ fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("summary.json is JSON")
 }
 
-/// Every frame of the `.pvd` (steps 0, 5, 10, written on `ranks[k]` ranks): its pieces
-/// together hold every particle once.
+/// Every frame of the `.pvd` (the 2D case's steps 0, 5, 10, written on `ranks[k]` ranks):
+/// its pieces together hold every particle once.
 fn check_frames(dir: &Path, ranks: [usize; 3]) {
+    check_frames_of(dir, &ranks, PARTICLES);
+}
+
+fn check_frames_of(dir: &Path, ranks: &[usize], particles: usize) {
     let series = read_pvd(&dir.join("particles.pvd")).expect("the .pvd");
-    assert_eq!(series.len(), 3, "frames at steps 0, 5, 10: {series:?}");
-    for ((t, pvtu), np) in series.iter().zip(ranks) {
+    assert_eq!(series.len(), ranks.len(), "every frame listed: {series:?}");
+    for ((t, pvtu), np) in series.iter().zip(ranks.iter().copied()) {
         assert!(pvtu.ends_with(".pvtu"), "{pvtu}");
         let path = dir.join(pvtu);
         let index = read_pvtu(&path).expect("a well-formed .pvtu");
@@ -116,7 +121,7 @@ fn check_frames(dir: &Path, ranks: [usize; 3]) {
         }
         assert_eq!(
             ids.len(),
-            PARTICLES,
+            particles,
             "t = {t}: every particle in some piece"
         );
     }
@@ -230,6 +235,50 @@ fn runs_on_1_2_3_ranks_agree_bit_for_bit_and_with_one_process_and_restart_elsewh
     check_frames(&cont, [2, 2, 3]);
     assert_eq!(summary(&cont)["energy"], summary(&dirs[1])["energy"]);
     for d in dirs.iter().chain([&one, &cont]) {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+/// The coarse 3D dam break (l = 2e-3: 1,000 fluid + 3,520 wall particles), 3 steps of twice
+/// the shipped Δt/l, frames at steps 0 and 2: the same bits on 1, 2 and 3 ranks.
+#[test]
+fn a_coarse_3d_run_is_the_same_bits_on_1_2_3_ranks() {
+    let dirs: Vec<_> = (1..=3)
+        .map(|np| temp_dir("mpi-run", &format!("3d-np{np}")))
+        .collect();
+    for (np, dir) in (1..=3).zip(&dirs) {
+        let mut args = vec![shipped_case("dam_break_3d.toml"), "--quiet".into()];
+        for s in [
+            "spacing=2e-3",
+            "time_step=4e-3",
+            "end_time=0.012",
+            "output_interval=0.008",
+            "solver.method=jacobi-cg",
+        ] {
+            args.extend(["--set".to_string(), s.to_string()]);
+        }
+        args.extend(["--out".to_string(), dir.display().to_string()]);
+        ok(&run(Some(np), &args), &format!("3D, np = {np}"));
+    }
+    let (header, reference) = steps(&dirs[0]);
+    assert_eq!(reference.len(), 3);
+    let physics = physics_columns(&header);
+    for (np, dir) in (1..=3).zip(&dirs) {
+        let (_, rows) = steps(dir);
+        for (r, want) in rows.iter().zip(&reference) {
+            for &c in &physics[..physics.len() - 2] {
+                assert_eq!(r[c], want[c], "3D, np = {np}, step {}: {}", r[0], header[c]);
+            }
+        }
+        let s = summary(dir);
+        assert_eq!(
+            (s["ranks"].clone(), s["n_fluid"].clone()),
+            (np.into(), 1000.into())
+        );
+        assert_eq!(s["energy"], summary(&dirs[0])["energy"], "3D, np = {np}");
+        check_frames_of(dir, &[np, np], 4520);
+    }
+    for d in &dirs {
         let _ = std::fs::remove_dir_all(d);
     }
 }
