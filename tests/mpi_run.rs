@@ -10,7 +10,9 @@
 //! - a checkpoint written on 2 ranks, continued on 3, ends in the uninterrupted run's
 //!   final checkpoint, byte for byte, with the same steps.csv rows;
 //! - the case's default solver, a missing case file, and a missing file on one rank of an
-//!   MPMD launch are refused with exit 2 on every rank, one message naming the rank.
+//!   MPMD launch are refused with exit 2 on every rank, one message naming the rank;
+//! - a solve that does not converge stops every rank with exit 3, keeping the state before
+//!   the step as a checkpoint.
 #![cfg(feature = "mpi")]
 
 mod common;
@@ -349,5 +351,33 @@ fn a_bad_case_file_stops_every_rank_with_exit_2() {
         "{lines:?}"
     );
     assert!(!out.join("steps.csv").exists(), "no step run");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_solver_failure_stops_every_rank_with_exit_3_keeping_the_last_good_state() {
+    let out = temp_dir("mpi-run", "solver-failure");
+    let mut args = case_args(&out);
+    args.extend(["--set".to_string(), "solver.max_iterations=10".into()]);
+    let o = run(Some(2), &args);
+    let lines = mph_lines(&o);
+    assert_eq!(o.status.code(), Some(3), "{lines:?}");
+    assert_eq!(lines.len(), 1, "one message: {lines:?}");
+    assert!(
+        lines[0].contains("rank 0") && lines[0].contains("step 1"),
+        "{lines:?}"
+    );
+    // The state before the failed step, as a checkpoint, and the run's record.
+    assert!(out.join("checkpoint_000000.mphckpt").is_file());
+    let s = summary(&out);
+    assert!(
+        s["status"]
+            .as_str()
+            .unwrap()
+            .starts_with("failed on rank 0"),
+        "{}",
+        s["status"]
+    );
+    assert_eq!(s["steps"], 0);
     let _ = std::fs::remove_dir_all(&out);
 }
