@@ -501,8 +501,14 @@ fn run_dim<C: Communicator, const D: usize>(
         let step = run.step + 1;
         let time = step as f64 * model.dt;
         let stepped = run.step(comm, model, &params).map_err(|e| {
+            // The CG's errors name the step already.
+            let what = if e.starts_with("step ") {
+                e
+            } else {
+                format!("step {step}: {e}")
+            };
             MphError::Run(RunError::new(format!(
-                "step {step} (t = {time:.6e} s) on the ranks: {e}"
+                "{what} (t = {time:.6e} s, on the ranks)"
             )))
         });
         let stats: StepStats = match agree(comm, stepped) {
