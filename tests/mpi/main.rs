@@ -10,3 +10,4 @@ mod common;
 mod mpi_dist;
 mod mpi_halo;
 mod mpi_io;
+mod mpi_run;
