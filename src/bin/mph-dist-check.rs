@@ -31,18 +31,23 @@
 
 use mph::case::load_case;
 use mph::linalg::precond::LinearOperator;
+use mph::linalg::sym_csr::SymmetricBlockCsr;
+use mph::linalg::Preconditioner;
 use mph::linalg::{cg, CgParams, CgWorkspace, Jacobi};
+use mph::multigrid::hierarchy::LevelSmoother;
+use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
+use mph::parallel::dist_multigrid::{self, DistMultigrid};
 use mph::parallel::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use mph::parallel::exact_cg::{exact_jacobi_cg, inverse_diagonal, Local};
 use mph::parallel::exact_sum::exact_dot;
 use mph::parallel::halo::{global_dot, HaloPlan};
-use mph::parallel::migrate::{select, DistributedRun};
+use mph::parallel::migrate::{select, DistSolver, DistributedRun};
 use mph::parallel::{Decomposition, WorkWeights};
 use mph::particles::Particles;
 use mph::physics::matrix_free::PairOperator;
 use mph::setup::build_simulation;
 use mph::simulation::Simulation;
-use mph::solver::SolveReport;
+use mph::solver::{Method, SolveReport};
 use mpi::collective::SystemOperation;
 use mpi::traits::*;
 use std::collections::HashMap;
@@ -61,6 +66,7 @@ fn main() -> ExitCode {
     let mut args = std::env::args().skip(1).peekable();
     let mut steps = 2usize;
     let mut advance = None;
+    let mut multigrid = false;
     let mut cases = Vec::new();
     let mut usage = None;
     while let Some(a) = args.next() {
@@ -68,6 +74,17 @@ fn main() -> ExitCode {
             match args.next().and_then(|v| v.parse().ok()) {
                 Some(k) => steps = k,
                 None => usage = Some("--steps needs a number".to_string()),
+            }
+        } else if a == "--solver" {
+            match args.next().as_deref() {
+                Some("mgcg") => multigrid = true,
+                Some("jacobi") => multigrid = false,
+                other => {
+                    usage = Some(format!(
+                        "--solver needs mgcg or jacobi, got {}",
+                        other.unwrap_or("nothing")
+                    ))
+                }
             }
         } else if a == "--advance" {
             match args.next().and_then(|v| v.parse().ok()) {
@@ -83,7 +100,7 @@ fn main() -> ExitCode {
     }
     if let Some(u) = &usage {
         eprintln!(
-            "mph-dist-check: rank {rank}: {u}\nusage: mpirun -np N mph-dist-check [--steps K | --advance K] CASE[,KEY=VALUE...]..."
+            "mph-dist-check: rank {rank}: {u}\nusage: mpirun -np N mph-dist-check [--solver mgcg|jacobi] [--steps K | --advance K] CASE[,KEY=VALUE...]..."
         );
     }
     if !agree(&world, usage.is_some(), "its arguments") {
@@ -103,15 +120,16 @@ fn main() -> ExitCode {
             return ExitCode::from(BAD_INPUT);
         }
         let case = loaded.expect("agreed");
+        let mg = multigrid;
         let result = match (case.dimension, advance) {
             (2, Some(k)) => prepare::<2>(&world, &case, &path, 0)
-                .and_then(|sim| advance_check(&world, sim, spec, k)),
+                .and_then(|sim| advance_check(&world, sim, spec, k, mg)),
             (_, Some(k)) => prepare::<3>(&world, &case, &path, 0)
-                .and_then(|sim| advance_check(&world, sim, spec, k)),
+                .and_then(|sim| advance_check(&world, sim, spec, k, mg)),
             (2, None) => prepare::<2>(&world, &case, &path, steps)
-                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec))),
+                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec, mg))),
             _ => prepare::<3>(&world, &case, &path, steps)
-                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec))),
+                .and_then(|sim| sim_prepared(sim).and_then(|sim| check(&world, sim, spec, mg))),
         };
         match result {
             Ok(f) => failures += f,
@@ -166,6 +184,36 @@ fn prepare<const D: usize>(
     Ok(sim)
 }
 
+/// The case's multigrid parameters for `--solver mgcg` (every rank alike): bad input if
+/// the case's method is not a multigrid method or the distributed multigrid refuses them.
+fn multigrid_params<const D: usize>(
+    world: &impl Communicator,
+    sim: &Simulation<D>,
+    spec: &str,
+) -> Result<MultigridParams, Stop> {
+    let rank = world.rank();
+    let params = match (&sim.solver.multigrid, sim.solver.method) {
+        (_, Method::Cg | Method::JacobiCg) | (None, _) => Err(format!(
+            "--solver mgcg needs a multigrid [solver] method in the case, not {}",
+            sim.solver.method.name()
+        )),
+        (Some(_), _) if D != 2 => Err(
+            "the distributed multigrid is 2D only for now (the 3D one-process solver \
+                 is matrix-free: its first transfer and f32 data are not distributed yet); \
+                 use --solver jacobi"
+                .to_string(),
+        ),
+        (Some(p), _) => dist_multigrid::supported(p).map(|()| p.clone()),
+    };
+    if let Err(e) = &params {
+        eprintln!("mph-dist-check: rank {rank}: {spec}: {e}");
+    }
+    if !agree(world, params.is_err(), &format!("the case {spec}")) {
+        return Err(Stop::Input);
+    }
+    Ok(params.expect("agreed"))
+}
+
 /// `sim` with its next step prepared (moved, sorted, its system built).
 fn sim_prepared<const D: usize>(mut sim: Simulation<D>) -> Result<Simulation<D>, Stop> {
     sim.prepare_step()
@@ -210,8 +258,14 @@ fn advance_check<const D: usize>(
     mut sim: Simulation<D>,
     spec: &str,
     steps: usize,
+    multigrid: bool,
 ) -> Result<u64, Stop> {
     let (rank, size) = (world.rank() as usize, world.size() as usize);
+    let solver = if multigrid {
+        DistSolver::Multigrid(multigrid_params(world, &sim, spec)?)
+    } else {
+        DistSolver::JacobiCg
+    };
     let weights = WorkWeights::default();
     let dec =
         Decomposition::new(&sim.grid, &sim.particles.kind, weights, size).map_err(Stop::Failed)?;
@@ -242,13 +296,30 @@ fn advance_check<const D: usize>(
     let t0 = std::time::Instant::now();
     for step in 1..=steps {
         let stats = run
-            .step(world, &sim.model, &params)
+            .step_with(world, &sim.model, &params, &solver)
             .map_err(|e| Stop::Failed(format!("distributed step {step}: {e}")))?;
-        let reference = reference_step(&mut sim, &params).map_err(Stop::Failed)?;
-        if stats.iterations != reference {
+        let reference = match solver {
+            DistSolver::JacobiCg => reference_step(&mut sim, &params).map_err(Stop::Failed)?,
+            // The shipped one-process solver of the case (`Simulation::step`).
+            DistSolver::Multigrid(_) => {
+                sim.step()
+                    .map_err(|e| Stop::Failed(format!("one-process step: {e:?}")))?
+                    .solve
+                    .iterations
+            }
+        };
+        // Exact sums throughout with Jacobi; with the multigrid the preconditioner is the
+        // one-process one to round-off, so the iterations may differ by one.
+        let allowed = if multigrid { 1 } else { 0 };
+        if stats.iterations.abs_diff(reference) > allowed {
             fail(format!(
                 "step {step}: distributed CG took {} iterations, one process {reference}",
                 stats.iterations
+            ));
+        }
+        if stats.fallback {
+            fail(format!(
+                "step {step}: the distributed multigrid fell back to Jacobi-CG"
             ));
         }
         let p = &sim.particles;
@@ -256,6 +327,8 @@ fn advance_check<const D: usize>(
         let bits = |v: &[f64; D]| v.map(f64::to_bits);
         let mut differing = 0usize;
         let mut unknown = 0usize;
+        // Largest |Δu|, |u|, |Δx| over the owned particles (the multigrid's comparison).
+        let mut dev = [0.0f64; 3];
         let m = &run.mine;
         for i in 0..m.len() {
             match index_of_id.get(&m.id[i]) {
@@ -263,9 +336,29 @@ fn advance_check<const D: usize>(
                     if bits(&m.x[i]) != bits(&p.x[g]) || bits(&m.u[i]) != bits(&p.u[g]) {
                         differing += 1;
                     }
+                    for k in 0..D {
+                        dev[0] = dev[0].max((m.u[i][k] - p.u[g][k]).abs());
+                        dev[1] = dev[1].max(p.u[g][k].abs());
+                        dev[2] = dev[2].max((m.x[i][k] - p.x[g][k]).abs());
+                    }
                 }
                 None => unknown += 1,
             }
+        }
+        let mut all_dev = [0.0f64; 3];
+        world.all_reduce_into(&dev[..], &mut all_dev[..], SystemOperation::max());
+        let u_rel = all_dev[0] / all_dev[1].max(f64::MIN_POSITIVE);
+        if multigrid {
+            // CG stops at a relative residual of 1e-6 on both sides, along iterates that
+            // differ by round-off: the velocities agree far below the tolerance.
+            if u_rel > 1e-6 || all_dev[2] > 1e-9 {
+                fail(format!(
+                    "step {step}: velocities differ from one process by {u_rel:.3e} \
+                     (relative), positions by {:.3e} m",
+                    all_dev[2]
+                ));
+            }
+            differing = 0;
         }
         if differing > 0 || unknown > 0 {
             fail(format!(
@@ -294,7 +387,8 @@ fn advance_check<const D: usize>(
         println!(
             "rank {rank} of {size}: {spec}: step {step}: {} owned, {} ghosts from {} ranks; \
              migration sent {} received {} particles, {} msgs {} B; cell work gather {} B; \
-             ghost offers {} msgs {} B; imbalance {:.4}; CG {} iterations (one process {reference})",
+             ghost offers {} msgs {} B; imbalance {:.4}; CG {} iterations (one process {reference}); \
+             velocity deviation {u_rel:.3e}; coarse values per cycle {} over {} cycles",
             stats.owned,
             stats.ghosts,
             stats.neighbours,
@@ -307,6 +401,8 @@ fn advance_check<const D: usize>(
             stats.offers.bytes,
             stats.imbalance,
             stats.iterations,
+            stats.coarse_values_per_cycle,
+            stats.cycles,
         );
     }
     let seconds = t0.elapsed().as_secs_f64();
@@ -324,8 +420,14 @@ fn check<const D: usize>(
     world: &impl Communicator,
     sim: Simulation<D>,
     spec: &str,
+    multigrid: bool,
 ) -> Result<u64, Stop> {
     let (rank, size) = (world.rank() as usize, world.size() as usize);
+    let mg_params = if multigrid {
+        Some(multigrid_params(world, &sim, spec)?)
+    } else {
+        None
+    };
     let p = &sim.particles;
     let grid = &sim.grid;
     let domain = sim.domain.as_ref();
@@ -562,6 +664,138 @@ fn check<const D: usize>(
         library_seconds,
         distributed_seconds,
     );
+    if let Some(mgp) = &mg_params {
+        let jacobi_iterations = distributed.iterations;
+        let mg_fail = |what: String| {
+            eprintln!("mph-dist-check: rank {rank} of {size}: {spec}: mgcg: {what}");
+            1u64
+        };
+        let mut mg_failures = 0u64;
+        // The one-process hierarchy, as the shipped solver builds it from the assembled A.
+        let a = &sim.assembly.matrix;
+        let upper = SymmetricBlockCsr::new(a);
+        let cells = sim.row_cells();
+        let ids = sim.row_ids();
+        let mut mg1 = Multigrid::build_with_fine_operator(a, &upper, &cells, mgp)
+            .map_err(|e| Stop::Failed(format!("one-process hierarchy: {e:?}")))?;
+        let rho1 = match mg1.levels.first().map(|l| &l.smoother) {
+            Some(LevelSmoother::Point(s)) => s.rho,
+            _ => f64::NAN,
+        };
+        let mut z1 = vec![0.0; total];
+        MgPreconditioner {
+            fine: &upper,
+            mg: &mut mg1,
+        }
+        .apply(&x, &mut z1);
+        let t0 = std::time::Instant::now();
+        let mut dm = DistMultigrid::build(world, &mut sys, &set, model, mgp)
+            .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
+        let build_seconds = t0.elapsed().as_secs_f64();
+        // The one-process numbering of rows and cells.
+        let numbered = dm
+            .global_rows
+            .iter()
+            .zip(&rows)
+            .filter(|(g, r)| **g as usize == **r)
+            .count();
+        let celled = dm
+            .owned_cells
+            .iter()
+            .zip(&rows)
+            .filter(|(c, r)| **c == cells[**r])
+            .count();
+        if numbered != rows.len() || celled != rows.len() {
+            mg_failures += mg_fail(format!(
+                "{} of {} owned rows have their one-process index, {celled} their cell",
+                numbered,
+                rows.len()
+            ));
+        }
+        let mut zd = vec![f64::NAN; sys.size()];
+        dm.apply(world, &mut sys, &restrict(&x), &mut zd);
+        let z1r = restrict(&z1);
+        let mut dev = [0.0f64; 2];
+        for (a, b) in zd.iter().zip(&z1r) {
+            dev[0] = dev[0].max((a - b).abs());
+            dev[1] = dev[1].max(b.abs());
+        }
+        if zd.iter().any(|v| !v.is_finite()) {
+            dev[0] = f64::INFINITY;
+        }
+        let mut all = [0.0f64; 2];
+        world.all_reduce_into(&dev[..], &mut all[..], SystemOperation::max());
+        let pre_rel = all[0] / all[1].max(f64::MIN_POSITIVE);
+        if !(pre_rel <= 1e-10) || all[1] == 0.0 {
+            mg_failures += mg_fail(format!(
+                "the distributed cycle differs from one process by {pre_rel:.3e} (relative)"
+            ));
+        }
+        let rho_rel = (dm.rho - rho1).abs() / rho1;
+        if !(rho_rel <= 1e-12) {
+            mg_failures += mg_fail(format!(
+                "rho(D^-1 A) = {:e} on the ranks, {rho1:e} on one process",
+                dm.rho
+            ));
+        }
+        // The shipped one-process solver against the distributed multigrid CG.
+        let mut solver = sim.solver.clone();
+        let mut xs = sim.last_x0.clone();
+        let t0 = std::time::Instant::now();
+        let shipped = solver
+            .solve_at(a, &cells, None, &ids, &sim.assembly.rhs, &mut xs)
+            .map_err(|e| Stop::Failed(format!("one-process solve: {e}")))?;
+        let shipped_seconds = t0.elapsed().as_secs_f64();
+        let mut xd = restrict(&sim.last_x0);
+        world.barrier();
+        let solved = dist_multigrid::solve(world, &mut sys, &set, model, &params, mgp, &b, &mut xd)
+            .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
+        if solved.iterations.abs_diff(shipped.iterations) > 1 || solved.fallback {
+            mg_failures += mg_fail(format!(
+                "the distributed multigrid CG took {} iterations (fallback {}), one process {}",
+                solved.iterations, solved.fallback, shipped.iterations
+            ));
+        }
+        let xsr = restrict(&xs);
+        let mut dev = [0.0f64; 2];
+        for (a, b) in xd.iter().zip(&xsr) {
+            dev[0] = dev[0].max((a - b).abs());
+            dev[1] = dev[1].max(b.abs());
+        }
+        world.all_reduce_into(&dev[..], &mut all[..], SystemOperation::max());
+        let x_rel = all[0] / all[1].max(f64::MIN_POSITIVE);
+        if !(x_rel <= 1e-6) {
+            mg_failures += mg_fail(format!(
+                "the solution differs from one process by {x_rel:.3e} (relative)"
+            ));
+        }
+        let t = solved.traffic;
+        println!(
+            "rank {rank} of {size}: {spec}: mgcg {} iterations (one process {}, jacobi {}); \
+             preconditioner deviation {pre_rel:.3e}; rho {:.6} (one process {rho1:.6}, \
+             deviation {rho_rel:.3e}); solution deviation {x_rel:.3e}; {} rows, {} cells; \
+             coarse values per cycle {} (rank 0 all ranks: {}), {} cycles; A1 part {} B; \
+             P ghost rows {} B; seconds: build {build_seconds:.3}, setup {:.3}, solve {:.3}, \
+             one process {shipped_seconds:.3}; {mg_failures} failures",
+            solved.iterations,
+            shipped.iterations,
+            jacobi_iterations,
+            dm.rho,
+            dm.global_size.0,
+            dm.global_size.1,
+            t.values_per_cycle,
+            t.root_values_per_cycle,
+            t.cycles,
+            t.a1_bytes,
+            t.p_row_bytes,
+            solved.setup_seconds,
+            solved.solve_seconds,
+        );
+        if rank == 0 {
+            println!("hierarchy below level 1 (rank 0):\n{}", dm.description);
+        }
+        failures += mg_failures;
+    }
     Ok(failures)
 }
 

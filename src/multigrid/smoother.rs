@@ -41,21 +41,48 @@ impl SmootherWork {
 /// power iteration of the same cost; it is still a lower bound, so callers add a margin.
 pub fn spectral_radius(a: &dyn LinearOperator, inv_diag: &[f64], iterations: usize) -> f64 {
     let n = a.size();
+    let start: Vec<f64> = (0..n).map(lanczos_start).collect();
+    lanczos_max(
+        n,
+        &mut |x, y| a.apply(x, y),
+        inv_diag,
+        start,
+        &mut |x, y| ops::dot(x, y),
+        iterations,
+    )
+}
+
+/// Entry `i` (a scalar row of the whole operator) of the Lanczos start vector: a fixed hash
+/// of the row, so a rank holding some rows of a distributed operator builds its part of
+/// the one-process start from the rows' one-process indices.
+pub fn lanczos_start(i: usize) -> f64 {
+    let h = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+}
+
+/// The Lanczos estimate of [`spectral_radius`] with the product and the inner product as
+/// parameters (`n`: scalar rows of the whole operator; `apply`, `inv_diag` and `q` the
+/// caller's rows; `dot` the inner product of the whole vectors): one process passes its
+/// operator and `ops::dot`, the ranks of a distributed operator their product with its
+/// exchange and a global sum. The arithmetic is that of [`spectral_radius`], step for step.
+pub fn lanczos_max(
+    n: usize,
+    apply: &mut dyn FnMut(&[f64], &mut [f64]),
+    inv_diag: &[f64],
+    mut q: Vec<f64>,
+    dot: &mut dyn FnMut(&[f64], &[f64]) -> f64,
+    iterations: usize,
+) -> f64 {
     if n == 0 {
         return 1.0;
     }
+    let m = q.len();
     let sqrt_inv: Vec<f64> = inv_diag.iter().map(|d| d.sqrt()).collect();
-    let mut q: Vec<f64> = (0..n)
-        .map(|i| {
-            let h = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        })
-        .collect();
-    let norm = ops::norm(&q);
+    let norm = dot(&q, &q).sqrt();
     q.iter_mut().for_each(|v| *v /= norm);
-    let mut q_prev = vec![0.0; n];
-    let mut tmp = vec![0.0; n];
-    let mut w = vec![0.0; n];
+    let mut q_prev = vec![0.0; m];
+    let mut tmp = vec![0.0; m];
+    let mut w = vec![0.0; m];
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
     let mut beta_prev = 0.0;
     for _ in 0..iterations.clamp(1, n) {
@@ -63,13 +90,13 @@ pub fn spectral_radius(a: &dyn LinearOperator, inv_diag: &[f64], iterations: usi
         for ((t, qi), si) in tmp.iter_mut().zip(&q).zip(&sqrt_inv) {
             *t = qi * si;
         }
-        a.apply(&tmp, &mut w);
+        apply(&tmp, &mut w);
         for (((wi, si), qp), _) in w.iter_mut().zip(&sqrt_inv).zip(&q_prev).zip(0..) {
             *wi = *wi * si - beta_prev * qp;
         }
-        let alpha = ops::dot(&w, &q);
+        let alpha = dot(&w, &q);
         ops::axpy(-alpha, &q, &mut w);
-        let beta = ops::norm(&w);
+        let beta = dot(&w, &w).sqrt();
         alphas.push(alpha);
         if beta <= 1e-14 * alpha.abs() || !beta.is_finite() {
             break;
@@ -241,22 +268,36 @@ impl Smoother {
         x_is_zero: bool,
         w: &mut SmootherWork,
     ) {
+        self.apply_with(&mut |x, y| a.apply(x, y), b, x, x_is_zero, w)
+    }
+
+    /// [`Self::apply`] with the level's product as a closure (a distributed product
+    /// exchanges its ghost rows first, which a `&self` operator cannot).
+    pub fn apply_with(
+        &self,
+        a: &mut dyn FnMut(&[f64], &mut [f64]),
+        b: &[f64],
+        x: &mut [f64],
+        x_is_zero: bool,
+        w: &mut SmootherWork,
+    ) {
         let n = b.len();
         w.resize(n);
         let SmootherWork { r, d } = w;
-        let residual = |x: &[f64], r: &mut Vec<f64>, zero: bool| {
-            if zero {
-                r.copy_from_slice(b);
-            } else {
-                a.apply(x, r);
-                ops::residual_from_product(b, r);
-            }
-        };
+        let residual =
+            |a: &mut dyn FnMut(&[f64], &mut [f64]), x: &[f64], r: &mut Vec<f64>, zero: bool| {
+                if zero {
+                    r.copy_from_slice(b);
+                } else {
+                    a(x, r);
+                    ops::residual_from_product(b, r);
+                }
+            };
         match self.kind {
             SmootherKind::Jacobi | SmootherKind::L1Jacobi => {
                 let mut zero = x_is_zero;
                 for _ in 0..self.sweeps {
-                    residual(x, r, zero);
+                    residual(a, x, r, zero);
                     zero = false;
                     ops::add_scaled(x, self.omega, r, &self.inv_diag);
                 }
@@ -267,11 +308,11 @@ impl Smoother {
                 let delta = 0.5 * (self.lmax - self.lmin);
                 let sigma = theta / delta;
                 let mut rho_old = 1.0 / sigma;
-                residual(x, r, x_is_zero);
+                residual(a, x, r, x_is_zero);
                 ops::chebyshev_direction(d, 0.0, 1.0 / theta, r, &self.inv_diag);
                 ops::axpy(1.0, d, x);
                 for _ in 1..self.degree {
-                    a.apply(x, r);
+                    a(x, r);
                     let rho = 1.0 / (2.0 * sigma - rho_old);
                     let c1 = rho * rho_old;
                     let c2 = 2.0 * rho / delta;

@@ -419,8 +419,33 @@ impl<const D: usize> LocalSystem<D> {
     /// y = A x on the owned rows: the ghost rows of x from their owners (one exchange), the
     /// local product, the owned rows kept.
     pub fn apply<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
-        assert_eq!(x.len(), self.size());
         assert_eq!(y.len(), self.size());
+        self.exchange_x(comm, x);
+        self.op.apply(&self.xl, &mut self.yl);
+        for (k, &r) in self.owned_rows.iter().enumerate() {
+            let r = r as usize;
+            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
+        }
+    }
+
+    /// x on every local row (owned rows from `x`, ghost rows from their owners: one
+    /// exchange), for a product by another operator over the local rows (the distributed
+    /// multigrid multiplies by the assembled owned rows).
+    pub fn local_x<C: Communicator>(&mut self, comm: &C, x: &[f64]) -> &[f64] {
+        self.exchange_x(comm, x);
+        &self.xl
+    }
+
+    /// The row exchange's lists: the neighbour ranks, and per neighbour the local rows sent
+    /// to it and the local rows its values fill, in message order (what another exchange
+    /// of per-row data, such as the rows of a prolongator, follows).
+    pub fn row_exchange(&self) -> (&[i32], &[Vec<u32>], &[Vec<u32>]) {
+        (&self.neighbours, &self.send_rows, &self.recv_rows)
+    }
+
+    /// Fills `xl` on the owned rows from `x` and on the ghost rows from their owners.
+    fn exchange_x<C: Communicator>(&mut self, comm: &C, x: &[f64]) {
+        assert_eq!(x.len(), self.size());
         for (k, &r) in self.owned_rows.iter().enumerate() {
             let r = r as usize;
             self.xl[r * D..r * D + D].copy_from_slice(&x[k * D..k * D + D]);
@@ -453,11 +478,6 @@ impl<const D: usize> LocalSystem<D> {
                 let r = r as usize;
                 self.xl[r * D..r * D + D].copy_from_slice(&buf[k * D..k * D + D]);
             }
-        }
-        self.op.apply(&self.xl, &mut self.yl);
-        for (k, &r) in self.owned_rows.iter().enumerate() {
-            let r = r as usize;
-            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
         }
     }
 

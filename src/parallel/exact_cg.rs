@@ -50,9 +50,32 @@ pub fn exact_jacobi_cg(
     params: &CgParams,
     reduce: &mut dyn Reduction,
 ) -> Result<CgInfo, CgError> {
+    assert_eq!(inv_diag.len(), b.len());
+    exact_pcg(
+        apply,
+        &mut |r, z| jacobi(inv_diag, r, z),
+        b,
+        x,
+        params,
+        reduce,
+    )
+}
+
+/// The same CG with any symmetric positive definite preconditioner `precondition(r, z)`
+/// (z = M⁻¹ r on this rank's rows, communicating as it must: the distributed multigrid,
+/// `super::dist_multigrid`). z is formed before the convergence test, as with Jacobi, so
+/// that ‖r‖² and rᵀz travel in one reduction; with a multigrid this costs one cycle more
+/// per solve (the z of the last iterate is not used) and saves one reduction per iteration.
+pub fn exact_pcg(
+    apply: &mut dyn FnMut(&[f64], &mut [f64]),
+    precondition: &mut dyn FnMut(&[f64], &mut [f64]),
+    b: &[f64],
+    x: &mut [f64],
+    params: &CgParams,
+    reduce: &mut dyn Reduction,
+) -> Result<CgInfo, CgError> {
     let n = b.len();
     assert_eq!(x.len(), n);
-    assert_eq!(inv_diag.len(), n);
     let (mut r, mut z, mut q) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     apply(x, &mut q);
     for i in 0..n {
@@ -77,7 +100,7 @@ pub fn exact_jacobi_cg(
     let target = params.tolerance * bnorm;
     let mut iterations = 0;
     if rnorm >= target {
-        jacobi(inv_diag, &r, &mut z);
+        precondition(&r, &mut z);
         let mut p = z.clone();
         let mut one = [0.0];
         reduce.sums(&[exact_dot(&r, &z)], &mut one);
@@ -106,7 +129,7 @@ pub fn exact_jacobi_cg(
             iterations += 1;
             // z for the next direction before the convergence test, so that ‖r‖² and rᵀz
             // travel in one reduction (a Jacobi z costs no communication).
-            jacobi(inv_diag, &r, &mut z);
+            precondition(&r, &mut z);
             let mut two = [0.0; 2];
             reduce.sums(&[exact_dot(&r, &r), exact_dot(&r, &z)], &mut two);
             rnorm = two[0].sqrt();

@@ -33,6 +33,7 @@ use super::distributed::{
 use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
 use super::halo::HaloPlan;
 use crate::linalg::CgParams;
+use crate::multigrid::MultigridParams;
 use crate::neighbor::{Domain, Grid};
 use crate::particles::{Particles, WallMotion};
 use crate::physics::Model;
@@ -68,6 +69,22 @@ pub struct StepStats {
     pub neighbours: usize,
     pub iterations: usize,
     pub rel_residual: f64,
+    /// The multigrid solve fell back to the Jacobi-CG (always false with Jacobi).
+    pub fallback: bool,
+    /// With the multigrid: the f64 this rank sends to rank 0 (and receives back) per
+    /// cycle, and cycles applied.
+    pub coarse_values_per_cycle: u64,
+    pub cycles: u64,
+}
+
+/// The preconditioner of a distributed step's CG.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DistSolver {
+    /// Jacobi (the same bits as one process's exact Jacobi-CG).
+    JacobiCg,
+    /// The distributed multigrid ([`super::dist_multigrid`]) with these parameters (the
+    /// case's `[solver] method` preset and `[multigrid]` keys): one process's iterations.
+    Multigrid(MultigridParams),
 }
 
 /// This rank's share of a distributed run: its owned particles and the walls' motion (every
@@ -89,12 +106,24 @@ fn record_len(d: usize) -> usize {
 }
 
 impl<const D: usize> DistributedRun<D> {
-    /// Advances one step Δt; the caller compares or writes the result.
+    /// Advances one step Δt with the exact Jacobi-CG; the caller compares or writes the
+    /// result.
     pub fn step<C: Communicator>(
         &mut self,
         comm: &C,
         model: &Model<D>,
         params: &CgParams,
+    ) -> Result<StepStats, String> {
+        self.step_with(comm, model, params, &DistSolver::JacobiCg)
+    }
+
+    /// [`Self::step`] with the step's CG preconditioned by `solver`.
+    pub fn step_with<C: Communicator>(
+        &mut self,
+        comm: &C,
+        model: &Model<D>,
+        params: &CgParams,
+        solver: &DistSolver,
     ) -> Result<StepStats, String> {
         let (rank, size) = (comm.rank() as usize, comm.size() as usize);
         let mut stats = StepStats::default();
@@ -214,23 +243,38 @@ impl<const D: usize> DistributedRun<D> {
             let g = initial_guess(self.guess, &set.particles, l);
             x[k * D..k * D + D].copy_from_slice(&g);
         }
-        let inv = inverse_diagonal(&sys.owned_block_diagonal());
         let b = std::mem::take(&mut sys.rhs);
-        let mut reduction = GlobalReduction::new(comm);
-        let solved = {
-            let sys = &mut sys;
-            exact_jacobi_cg(
-                &mut |v, w| sys.apply(comm, v, w),
-                &inv,
-                &b,
-                &mut x,
-                params,
-                &mut reduction,
-            )
+        match solver {
+            DistSolver::JacobiCg => {
+                let inv = inverse_diagonal(&sys.owned_block_diagonal());
+                let mut reduction = GlobalReduction::new(comm);
+                let solved = {
+                    let sys = &mut sys;
+                    exact_jacobi_cg(
+                        &mut |v, w| sys.apply(comm, v, w),
+                        &inv,
+                        &b,
+                        &mut x,
+                        params,
+                        &mut reduction,
+                    )
+                }
+                .map_err(|e| format!("step {}: distributed CG: {e}", self.step + 1))?;
+                stats.iterations = solved.iterations;
+                stats.rel_residual = solved.rel_residual;
+            }
+            DistSolver::Multigrid(mg) => {
+                let solved = super::dist_multigrid::solve(
+                    comm, &mut sys, &set, model, params, mg, &b, &mut x,
+                )
+                .map_err(|e| format!("step {}: {e}", self.step + 1))?;
+                stats.iterations = solved.iterations;
+                stats.rel_residual = solved.rel_residual;
+                stats.fallback = solved.fallback;
+                stats.coarse_values_per_cycle = solved.traffic.values_per_cycle;
+                stats.cycles = solved.traffic.cycles;
+            }
         }
-        .map_err(|e| format!("step {}: distributed CG: {e}", self.step + 1))?;
-        stats.iterations = solved.iterations;
-        stats.rel_residual = solved.rel_residual;
 
         // 6. New velocities of the owned fluid particles (slot = index in `mine`).
         for (k, &r) in sys.owned_rows.iter().enumerate() {

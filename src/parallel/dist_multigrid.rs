@@ -1,0 +1,856 @@
+//! The shipped 2D multigrid preconditioner (`sa-cheb-mgcg` on the assembled A) on N ranks
+//! (docs/parallel.md "Hierarchy"): the same operator as the one-process
+//! [`MgPreconditioner`] to round-off, so that CG takes the one-process iterations.
+//!
+//! **Level 0 (the particles) is distributed.** A rank holds the assembled rows of A of its
+//! owned fluid particles (their columns are owned and ghost rows of the local set); the
+//! smoother is the one-process [`Smoother`] (Chebyshev or damped Jacobi) applied with the
+//! distributed product (one exchange of the ghost rows of x, then the owned rows) and the
+//! owned part of D⁻¹. Its spectral bound is the one-process Lanczos estimate
+//! ([`lanczos_max`]) run on the ranks: the same start vector (a hash of each scalar row's
+//! one-process index), the distributed product, and inner products that are exact global
+//! sums; it differs from the one-process estimate by round-off only (one process sums in
+//! chunked floating point and multiplies by A's upper triangle).
+//!
+//! **Level 1 (the cells) is the first coarse level.** Its nodes are the non-empty cells of
+//! the fluid, numbered as one process numbers them (`hierarchy::aggregate` with shift 0:
+//! by cell, highest axis first): every rank gathers the (cell, fluid rows) pairs of all
+//! ranks once per build, which gives every row its one-process index and every local row
+//! (owned or ghost) its aggregate. A cell is owned whole by one rank (the decomposition cuts
+//! between cells), so no aggregate of level 1 is split between ranks: the piecewise-constant
+//! P₀ is local. The smoothed P = (I − ω D⁻¹A) P₀ of an owned row needs only the row's own
+//! blocks of A and its neighbours' aggregates: local. The Galerkin product A₁ = Pᵀ A P
+//! needs (A P)_i = Σ_j A_ij P_j over the row's neighbours j, ghosts included: the ghosts'
+//! rows of P come from their owners through the row exchange (once per build, a variable
+//! length message per neighbour). Each rank forms its part Σ_{i owned} P_iᵀ (A P)_i.
+//!
+//! **Levels 1..L are agglomerated on rank 0.** The ranks send their parts of A₁ as
+//! (row, column, block) triplets to rank 0, which sums them (in rank order: deterministic)
+//! and builds the rest of the hierarchy with the one-process code (`Multigrid::build` of A₁
+//! on the cells shifted once, with the parameters shifted by one level). In a cycle each
+//! rank pre-smooths, restricts its residual onto the aggregates its rows of P touch, and
+//! sends those values to rank 0 (`MPI_Gatherv`); rank 0 sums them into r₁, runs the
+//! one-process cycle from level 1 down, and sends every rank the values of e₁ on its
+//! touched aggregates (`MPI_Scatterv`); each rank prolongs and post-smooths. The bytes per
+//! cycle are the touched aggregates of all ranks (about the cells of the fluid, plus the
+//! neighbours' cells P's smoothing reaches), twice: the scaling limit of this design, which
+//! docs/parallel.md quantifies.
+//!
+//! What it refuses (the one-process options that need more than this): the patch smoother,
+//! affine coarse modes, l1-Jacobi, the W-cycle, the inclusions' blocks and rigid-body
+//! deflation, and a fine level no larger than `coarsest_size` (one dense solve on one
+//! process). The hierarchy is rebuilt at every solve (`rebuild_interval` is not followed:
+//! a kept P would have to migrate with its particles).
+
+use super::distributed::{GlobalReduction, LocalSet, LocalSystem};
+use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
+use super::halo::global_dot;
+use crate::linalg::block_csr::{Block, BlockCsr};
+use crate::linalg::block_ops::{multiply, transpose};
+use crate::linalg::sym_csr::SymmetricBlockCsr;
+use crate::linalg::{ops, CgError, CgParams, Preconditioner};
+use crate::multigrid::hierarchy::smooth_prolongator;
+use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
+use crate::multigrid::SmootherKind;
+use crate::multigrid::{CoarseModes, Cycle, MgPreconditioner, Multigrid, MultigridParams};
+use crate::physics::{assemble, Assembly, Model, State};
+use mpi::datatype::{Partition, PartitionMut};
+use mpi::traits::*;
+use mpi::Count;
+use std::cell::RefCell;
+use std::time::Instant;
+
+/// Message tags of the exchange of P's ghost rows (the halo uses 1–3, rows 4, offers 5–6).
+const TAG_P_COUNT: i32 = 9;
+const TAG_P_ROWS: i32 = 10;
+
+/// A real buffer behind empty sends (an empty Vec's dangling pointer is Open MPI's
+/// `MPI_IN_PLACE`, see `checkpoint_dist`).
+static DUMMY_F64: [f64; 1] = [0.0];
+
+fn sendable<'a>(v: &'a [f64]) -> &'a [f64] {
+    if v.is_empty() {
+        &DUMMY_F64[..0]
+    } else {
+        v
+    }
+}
+
+/// What the coarse gather and scatter cost this rank.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CoarseTraffic {
+    /// Cycles applied.
+    pub cycles: u64,
+    /// f64 this rank sends to rank 0 per cycle (its touched aggregates × D), and receives
+    /// back.
+    pub values_per_cycle: u64,
+    /// On rank 0: the f64 it receives per cycle from all ranks together (and sends back).
+    pub root_values_per_cycle: u64,
+    /// Bytes of this rank's part of A₁ sent to rank 0 at the build, and of P's ghost rows
+    /// it sent to its neighbours.
+    pub a1_bytes: u64,
+    pub p_row_bytes: u64,
+}
+
+/// Why the distributed multigrid cannot run these parameters, if it cannot.
+pub fn supported(params: &MultigridParams) -> Result<(), String> {
+    let refuse = |what: &str| Err(format!("the distributed multigrid does not support {what}"));
+    if params.patch_smoother {
+        return refuse("the patch smoother (multigrid.patch_smoother = true)");
+    }
+    if params.coarse_modes == CoarseModes::Affine {
+        return refuse("affine coarse modes (multigrid.coarse_modes = \"affine\")");
+    }
+    if params.smoother == SmootherKind::L1Jacobi {
+        return refuse("l1-jacobi (multigrid.smoother = \"l1-jacobi\")");
+    }
+    if params.cycle == Cycle::W {
+        return refuse("the W-cycle (multigrid.cycle = \"w\")");
+    }
+    if params.inclusion_blocks || params.rigid_deflation {
+        return refuse("the inclusions' blocks or rigid-body deflation");
+    }
+    if params.max_levels == 0 {
+        return refuse("multigrid.max_levels = 0 (one dense solve)");
+    }
+    Ok(())
+}
+
+/// The parameters of the hierarchy below level 1 built as a hierarchy of its own (its level
+/// 0 is level 1): transfer k of it is transfer k + 1 of the whole.
+fn shifted_params(p: &MultigridParams) -> MultigridParams {
+    MultigridParams {
+        smoothed_levels: if p.smoothed_levels == usize::MAX {
+            usize::MAX
+        } else {
+            p.smoothed_levels.saturating_sub(1)
+        },
+        smooth_fine_transfer: p.smooths_transfer(1),
+        max_levels: p.max_levels - 1,
+        ..p.clone()
+    }
+}
+
+/// Rank 0's part: the one-process hierarchy from level 1 down and where each rank's values
+/// go in r₁.
+struct RootLevels<const D: usize> {
+    mg: Multigrid<D>,
+    a1_upper: SymmetricBlockCsr<D>,
+    /// Every rank's touched aggregates, concatenated in rank order, with counts and
+    /// displacements in f64 (D per aggregate).
+    touched_all: Vec<u32>,
+    counts: Vec<Count>,
+    displs: Vec<Count>,
+    r1: Vec<f64>,
+    x1: Vec<f64>,
+    values: Vec<f64>,
+}
+
+/// The distributed multigrid of one step's system on this rank.
+pub struct DistMultigrid<const D: usize> {
+    /// Owned rows of A, columns the local rows of the `LocalSystem` (owned and ghosts).
+    a_owned: BlockCsr<D>,
+    smoother: Smoother,
+    /// The estimate of ρ(D⁻¹A) of level 0 (the one-process estimate to round-off).
+    pub rho: f64,
+    /// P on the owned rows, its columns the touched aggregates' positions in `touched`, and
+    /// its transpose.
+    p: BlockCsr<D>,
+    pt: BlockCsr<D>,
+    /// The level-1 aggregates this rank's rows of P reach, increasing.
+    touched: Vec<u32>,
+    /// One-process row of each owned row, and the cell of each owned row.
+    pub global_rows: Vec<u32>,
+    pub owned_cells: Vec<[u32; D]>,
+    /// Rows and aggregates of level 0 and 1 over all ranks.
+    pub global_size: (usize, usize),
+    root: Option<RootLevels<D>>,
+    /// The hierarchy from level 1 down as rank 0 prints it (empty on the other ranks).
+    pub description: String,
+    pub traffic: CoarseTraffic,
+    work: SmootherWork,
+    res: Vec<f64>,
+    rc: Vec<f64>,
+    xc: Vec<f64>,
+}
+
+/// Every rank's `mine`, concatenated in rank order.
+fn all_gather_u64<C: Communicator>(comm: &C, mine: &[u64]) -> Vec<u64> {
+    let size = comm.size() as usize;
+    let n = mine.len() as Count;
+    let mut counts = vec![0 as Count; size];
+    comm.all_gather_into(&n, &mut counts[..]);
+    let displs = displacements(&counts);
+    let total: usize = counts.iter().map(|&c| c as usize).sum();
+    // One spare element: never an empty buffer.
+    let mut all = vec![0u64; total + 1];
+    let spare = [0u64; 1];
+    let send: &[u64] = if mine.is_empty() { &spare[..0] } else { mine };
+    {
+        let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        comm.all_gather_varcount_into(send, &mut part);
+    }
+    all.truncate(total);
+    all
+}
+
+fn displacements(counts: &[Count]) -> Vec<Count> {
+    counts
+        .iter()
+        .scan(0, |acc, &n| {
+            let d = *acc;
+            *acc += n;
+            Some(d)
+        })
+        .collect()
+}
+
+/// The order of `hierarchy::aggregate`: highest axis first.
+fn order_key<const D: usize>(c: &[u32; D]) -> [u32; D] {
+    std::array::from_fn(|k| c[D - 1 - k])
+}
+
+/// Sends `sends[k]` to `neighbours[k]` and receives theirs (lengths first), non-blocking.
+fn exchange_variable<C: Communicator>(
+    comm: &C,
+    neighbours: &[i32],
+    sends: &[Vec<f64>],
+) -> Vec<Vec<f64>> {
+    let n = neighbours.len();
+    let mine: Vec<u64> = sends.iter().map(|s| s.len() as u64).collect();
+    let mut theirs = vec![0u64; n];
+    mpi::request::multiple_scope(2 * n, |scope, reqs| {
+        for (buf, &r) in theirs.chunks_mut(1).zip(neighbours) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_receive_into_with_tag(scope, buf, TAG_P_COUNT));
+        }
+        for (k, &r) in neighbours.iter().enumerate() {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_send_with_tag(scope, &mine[k..k + 1], TAG_P_COUNT));
+        }
+        let mut done = Vec::with_capacity(2 * n);
+        reqs.wait_all(&mut done);
+    });
+    // One spare element per buffer: never an empty (dangling) buffer.
+    let mut received: Vec<Vec<f64>> = theirs.iter().map(|&c| vec![0.0; c as usize + 1]).collect();
+    mpi::request::multiple_scope(2 * n, |scope, reqs| {
+        for ((buf, &r), &c) in received.iter_mut().zip(neighbours).zip(&theirs) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..c as usize], TAG_P_ROWS));
+        }
+        for (s, &r) in sends.iter().zip(neighbours) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_send_with_tag(scope, sendable(s), TAG_P_ROWS));
+        }
+        let mut done = Vec::with_capacity(2 * n);
+        reqs.wait_all(&mut done);
+    });
+    for (buf, &c) in received.iter_mut().zip(&theirs) {
+        buf.truncate(c as usize);
+    }
+    received
+}
+
+impl<const D: usize> DistMultigrid<D> {
+    /// Builds the hierarchy of this step's system (`sys` over `set`), collectively. Errors
+    /// are the same on every rank (a coarse factor that is not positive definite is
+    /// decided on rank 0 and broadcast).
+    pub fn build<C: Communicator>(
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        set: &LocalSet<D>,
+        model: &Model<D>,
+        params: &MultigridParams,
+    ) -> Result<Self, String> {
+        supported(params)?;
+        if D != 2 {
+            return Err(
+                "the distributed multigrid is 2D only for now: the 3D one-process \
+                        solver is matrix-free (an unsmoothed first transfer, f32 data in the \
+                        cycle), which this module does not distribute yet"
+                    .into(),
+            );
+        }
+        let rank = comm.rank();
+        // The assembled rows of the local set: the owned rows are the one-process rows
+        // (the same gather, over the same neighbours in the same order).
+        let state = State {
+            model,
+            particles: &set.particles,
+            nbrs: &sys.nbrs,
+            pairs: &sys.pairs,
+        };
+        let mut asm = Assembly::default();
+        assemble(&state, &sys.fluid, &mut asm);
+        let a = &asm.matrix;
+        let n_local = a.n;
+        let n_owned = sys.owned_rows.len();
+        let mut a_owned = BlockCsr::<D> {
+            n: n_owned,
+            ncols: n_local,
+            row_ptr: vec![0],
+            col: Vec::new(),
+            val: Vec::new(),
+        };
+        for &r in &sys.owned_rows {
+            let range = a.row_ptr[r as usize]..a.row_ptr[r as usize + 1];
+            a_owned.col.extend_from_slice(&a.col[range.clone()]);
+            a_owned.val.extend_from_slice(&a.val[range]);
+            a_owned.row_ptr.push(a_owned.col.len());
+        }
+
+        // The cells of the local rows and the one-process numbering of rows and cells.
+        let cell_of_row = |r: usize| -> [u32; D] {
+            let l = sys.fluid.particle[r] as usize;
+            let c = sys.grid.coords(sys.grid.cell_of[l] as usize);
+            std::array::from_fn(|k| c[k] as u32)
+        };
+        let owned_cells: Vec<[u32; D]> = sys
+            .owned_rows
+            .iter()
+            .map(|&r| cell_of_row(r as usize))
+            .collect();
+        // (cell, fluid rows) of this rank's cells: the owned rows of a cell are consecutive
+        // (the local order is by cell).
+        let mut mine: Vec<u64> = Vec::new();
+        let mut k = 0;
+        while k < n_owned {
+            let c = owned_cells[k];
+            let start = k;
+            while k < n_owned && owned_cells[k] == c {
+                k += 1;
+            }
+            mine.extend(c.iter().map(|&v| v as u64));
+            mine.push((k - start) as u64);
+        }
+        let all = all_gather_u64(comm, &mine);
+        let mut table: Vec<([u32; D], u64)> = all
+            .chunks_exact(D + 1)
+            .map(|e| (std::array::from_fn(|k| e[k] as u32), e[D]))
+            .collect();
+        table.sort_by_key(|e| order_key(&e.0));
+        if let Some(w) = table.windows(2).find(|w| w[0].0 == w[1].0) {
+            return Err(format!(
+                "rank {rank}: cell {:?} has fluid rows on two ranks: the distributed \
+                 multigrid needs each cell owned whole",
+                w[0].0
+            ));
+        }
+        let n_agg = table.len();
+        let mut offset = Vec::with_capacity(n_agg);
+        let mut n_global = 0u64;
+        for e in &table {
+            offset.push(n_global);
+            n_global += e.1;
+        }
+        let n_global = n_global as usize;
+        let agg_of = |c: &[u32; D]| -> Option<u32> {
+            table
+                .binary_search_by_key(&order_key(c), |e| order_key(&e.0))
+                .ok()
+                .map(|i| i as u32)
+        };
+        if n_global <= params.coarsest_size || n_agg >= n_global {
+            return Err(format!(
+                "the distributed multigrid needs more fluid rows ({n_global}) than \
+                 multigrid.coarsest_size ({}) and fewer cells ({n_agg}) than rows: \
+                 use the Jacobi-CG on this case",
+                params.coarsest_size
+            ));
+        }
+        let mut global_rows = Vec::with_capacity(n_owned);
+        let mut k = 0;
+        while k < n_owned {
+            let c = owned_cells[k];
+            let g = agg_of(&c).expect("this rank's cells are in the table") as usize;
+            let mut at = offset[g];
+            while k < n_owned && owned_cells[k] == c {
+                global_rows.push(at as u32);
+                at += 1;
+                k += 1;
+            }
+        }
+        let mut agg_local = vec![u32::MAX; n_local];
+        for (r, slot) in agg_local.iter_mut().enumerate() {
+            let c = cell_of_row(r);
+            *slot = agg_of(&c).ok_or_else(|| {
+                format!(
+                    "rank {rank}: local row {r} lies in cell {c:?}, which no rank owns \
+                     fluid rows of"
+                )
+            })?;
+        }
+
+        // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums.
+        let mut diag = Vec::with_capacity(n_owned * D);
+        for (k, &r) in sys.owned_rows.iter().enumerate() {
+            let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
+            let at = a_owned.col[kk.clone()]
+                .iter()
+                .position(|&c| c == r)
+                .ok_or_else(|| format!("rank {rank}: owned row {k} has no diagonal block"))?;
+            let block = a_owned.val[kk.start + at];
+            diag.extend((0..D).map(|c| block[c][c]));
+        }
+        let inv_diag: Vec<f64> = diag
+            .iter()
+            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+            .collect();
+        let start: Vec<f64> = global_rows
+            .iter()
+            .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
+            .collect();
+        let rho = {
+            let a_owned = &a_owned;
+            lanczos_max(
+                n_global * D,
+                &mut |x, y| {
+                    let xl = sys.local_x(comm, x);
+                    a_owned.spmv(xl, y);
+                },
+                &inv_diag,
+                start,
+                &mut |x, y| global_dot(comm, x, y),
+                params.spectral_iterations,
+            )
+        };
+        let spectrum = Spectrum { inv_diag, rho };
+        let smoother = Smoother::from_spectrum(params, &spectrum);
+
+        // P on the owned rows, in a numbering of the local rows with the owned rows first
+        // (so that row k of A's owned rows and of P₀ is the same particle); the entries of
+        // each row keep their order, so the sums of A P₀ run as on one process.
+        let mut owned_index = vec![u32::MAX; n_local];
+        for (k, &r) in sys.owned_rows.iter().enumerate() {
+            owned_index[r as usize] = k as u32;
+        }
+        let mut renumber = owned_index.clone();
+        let mut ghost_rows: Vec<u32> = Vec::new();
+        for r in 0..n_local {
+            if renumber[r] == u32::MAX {
+                renumber[r] = (n_owned + ghost_rows.len()) as u32;
+                ghost_rows.push(r as u32);
+            }
+        }
+        let mut a_ren = a_owned.clone();
+        for c in &mut a_ren.col {
+            *c = renumber[*c as usize];
+        }
+        let eye: Block<D> =
+            std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
+        let mut p0 = BlockCsr::<D> {
+            n: n_local,
+            ncols: n_agg,
+            row_ptr: (0..=n_local).collect(),
+            col: vec![0; n_local],
+            val: vec![eye; n_local],
+        };
+        for (r, &g) in agg_local.iter().enumerate() {
+            p0.col[renumber[r] as usize] = g;
+        }
+        let p_owned = if params.smooths_transfer(0) {
+            smooth_prolongator(&a_ren, &p0, &spectrum)
+        } else {
+            BlockCsr {
+                n: n_owned,
+                ncols: n_agg,
+                row_ptr: (0..=n_owned).collect(),
+                col: p0.col[..n_owned].to_vec(),
+                val: vec![eye; n_owned],
+            }
+        };
+
+        // P's ghost rows from their owners: per row its length, then (column, block) pairs.
+        let (neighbours, send_rows, recv_rows) = sys.row_exchange();
+        let sends: Vec<Vec<f64>> = send_rows
+            .iter()
+            .map(|rows| {
+                let mut out = Vec::new();
+                for &r in rows {
+                    let k = owned_index[r as usize] as usize;
+                    let range = p_owned.row_ptr[k]..p_owned.row_ptr[k + 1];
+                    out.push(range.len() as f64);
+                    for e in range {
+                        out.push(p_owned.col[e] as f64);
+                        out.extend(p_owned.val[e].iter().flatten());
+                    }
+                }
+                out
+            })
+            .collect();
+        let p_row_bytes: usize = sends.iter().map(|s| s.len() * 8).sum();
+        let received = exchange_variable(comm, neighbours, &sends);
+        let mut ghost_p: Vec<Option<Vec<(u32, Block<D>)>>> = vec![None; ghost_rows.len()];
+        for (buf, rows) in received.iter().zip(recv_rows) {
+            let mut at = 0;
+            for &r in rows {
+                let len = *buf.get(at).ok_or("a message of P's rows ended early")? as usize;
+                at += 1;
+                let mut row = Vec::with_capacity(len);
+                for _ in 0..len {
+                    let e = buf
+                        .get(at..at + 1 + D * D)
+                        .ok_or("a message of P's rows ended early")?;
+                    let block: Block<D> =
+                        std::array::from_fn(|i| std::array::from_fn(|j| e[1 + i * D + j]));
+                    row.push((e[0] as u32, block));
+                    at += 1 + D * D;
+                }
+                let g = renumber[r as usize] as usize - n_owned;
+                ghost_p[g] = Some(row);
+            }
+        }
+        let mut p_local = p_owned.clone();
+        p_local.n = n_local;
+        for (g, row) in ghost_p.into_iter().enumerate() {
+            let row = row.ok_or_else(|| {
+                format!(
+                    "rank {rank}: ghost row {} got no row of P from its owner",
+                    ghost_rows[g]
+                )
+            })?;
+            for (c, b) in row {
+                p_local.col.push(c);
+                p_local.val.push(b);
+            }
+            p_local.row_ptr.push(p_local.col.len());
+        }
+
+        // This rank's part of A₁ = Pᵀ A P: Σ over the owned rows of P_iᵀ (A P)_i.
+        let ap = multiply(&a_ren, &p_local);
+        let part = multiply(&transpose(&p_owned), &ap);
+        let mut triplets: Vec<f64> = Vec::new();
+        for c1 in 0..part.n {
+            for e in part.row_ptr[c1]..part.row_ptr[c1 + 1] {
+                triplets.push(c1 as f64);
+                triplets.push(part.col[e] as f64);
+                triplets.extend(part.val[e].iter().flatten());
+            }
+        }
+
+        // The touched aggregates and P in their numbering.
+        let mut touched: Vec<u32> = p_owned.col.clone();
+        touched.sort_unstable();
+        touched.dedup();
+        let mut p = p_owned;
+        for c in &mut p.col {
+            *c = touched.binary_search(c).expect("a column of P is touched") as u32;
+        }
+        p.ncols = touched.len();
+        let pt = transpose(&p);
+
+        // Rank 0: A₁ from the parts, the hierarchy below, every rank's touched aggregates.
+        let root_rank = comm.process_at_rank(0);
+        let touched_f: Vec<f64> = touched.iter().map(|&t| t as f64).collect();
+        let mut traffic = CoarseTraffic {
+            values_per_cycle: (touched.len() * D) as u64,
+            a1_bytes: (triplets.len() * 8) as u64,
+            p_row_bytes: p_row_bytes as u64,
+            ..CoarseTraffic::default()
+        };
+        let mut root = None;
+        let mut description = String::new();
+        let mut status = 0i32;
+        if rank == 0 {
+            let (trip, _) = gather_to_root(comm, &triplets);
+            let (touched_all, counts_agg) = gather_to_root(comm, &touched_f);
+            let touched_all: Vec<u32> = touched_all.iter().map(|&t| t as u32).collect();
+            let mut entries: Vec<(u32, u32, Block<D>)> = trip
+                .chunks_exact(2 + D * D)
+                .map(|e| {
+                    let b: Block<D> =
+                        std::array::from_fn(|i| std::array::from_fn(|j| e[2 + i * D + j]));
+                    (e[0] as u32, e[1] as u32, b)
+                })
+                .collect();
+            // Stable: the parts of one entry are summed in rank order.
+            entries.sort_by_key(|e| (e.0, e.1));
+            let mut a1 = BlockCsr::<D> {
+                n: n_agg,
+                ncols: n_agg,
+                row_ptr: vec![0; n_agg + 1],
+                col: Vec::new(),
+                val: Vec::new(),
+            };
+            let mut last: Option<(u32, u32)> = None;
+            for (r, c, b) in entries {
+                if last == Some((r, c)) {
+                    let v = a1.val.last_mut().expect("an entry");
+                    for i in 0..D {
+                        for j in 0..D {
+                            v[i][j] += b[i][j];
+                        }
+                    }
+                } else {
+                    a1.col.push(c);
+                    a1.val.push(b);
+                    a1.row_ptr[r as usize + 1] += 1;
+                    last = Some((r, c));
+                }
+            }
+            for r in 0..n_agg {
+                a1.row_ptr[r + 1] += a1.row_ptr[r];
+            }
+            let cells: Vec<[u32; D]> = table
+                .iter()
+                .map(|e| std::array::from_fn(|k| e.0[k] >> 1))
+                .collect();
+            match Multigrid::build(&a1, &cells, &shifted_params(params)) {
+                Ok(mg) => {
+                    description = mg.to_string();
+                    let counts: Vec<Count> = counts_agg.iter().map(|&c| c * D as Count).collect();
+                    let displs = displacements(&counts);
+                    let total: usize = counts.iter().map(|&c| c as usize).sum();
+                    traffic.root_values_per_cycle = total as u64;
+                    root = Some(RootLevels {
+                        a1_upper: SymmetricBlockCsr::new(&a1),
+                        mg,
+                        touched_all,
+                        counts,
+                        displs,
+                        r1: vec![0.0; n_agg * D],
+                        x1: vec![0.0; n_agg * D],
+                        values: vec![0.0; total + 1],
+                    });
+                }
+                Err(_) => status = 1,
+            }
+        } else {
+            gather_to_root(comm, &triplets);
+            gather_to_root(comm, &touched_f);
+        }
+        root_rank.broadcast_into(&mut status);
+        if status != 0 {
+            return Err(
+                "the coarse levels' Cholesky factor (rank 0) is not positive \
+                        definite"
+                    .into(),
+            );
+        }
+        Ok(Self {
+            a_owned,
+            smoother,
+            rho,
+            p,
+            pt,
+            touched,
+            global_rows,
+            owned_cells,
+            global_size: (n_global, n_agg),
+            root,
+            description,
+            traffic,
+            work: SmootherWork::default(),
+            res: Vec::new(),
+            rc: Vec::new(),
+            xc: Vec::new(),
+        })
+    }
+
+    /// y = A x on the owned rows (one exchange of x's ghost rows, then the assembled owned
+    /// rows): the product of the cycle and of the CG around it.
+    pub fn product<C: Communicator>(
+        &self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        let xl = sys.local_x(comm, x);
+        self.a_owned.spmv(xl, y);
+    }
+
+    /// z = B r, one V-cycle (collective: every rank calls it together).
+    pub fn apply<C: Communicator>(
+        &mut self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        r: &[f64],
+        z: &mut [f64],
+    ) {
+        let n = r.len();
+        let Self {
+            a_owned,
+            smoother,
+            p,
+            pt,
+            root,
+            work,
+            res,
+            rc,
+            xc,
+            traffic,
+            ..
+        } = self;
+        let mut product = |x: &[f64], y: &mut [f64]| {
+            let xl = sys.local_x(comm, x);
+            a_owned.spmv(xl, y);
+        };
+        z.fill(0.0);
+        smoother.apply_with(&mut product, r, z, true, work);
+        res.resize(n, 0.0);
+        product(&*z, &mut res[..]);
+        ops::residual_from_product(r, &mut res[..]);
+        // One spare element: the buffers handed to MPI are never empty.
+        let m = pt.n * D;
+        rc.resize(m + 1, 0.0);
+        xc.resize(m + 1, 0.0);
+        pt.spmv(&res[..], &mut rc[..m]);
+        let root_rank = comm.process_at_rank(0);
+        match root {
+            Some(root) => {
+                {
+                    let mut part =
+                        PartitionMut::new(&mut root.values[..], &root.counts[..], &root.displs[..]);
+                    root_rank.gather_varcount_into_root(&rc[..m], &mut part);
+                }
+                root.r1.fill(0.0);
+                for (k, &g) in root.touched_all.iter().enumerate() {
+                    let g = g as usize;
+                    for c in 0..D {
+                        root.r1[g * D + c] += root.values[k * D + c];
+                    }
+                }
+                MgPreconditioner {
+                    fine: &root.a1_upper,
+                    mg: &mut root.mg,
+                }
+                .apply(&root.r1, &mut root.x1);
+                for (k, &g) in root.touched_all.iter().enumerate() {
+                    let g = g as usize;
+                    root.values[k * D..k * D + D].copy_from_slice(&root.x1[g * D..g * D + D]);
+                }
+                let part = Partition::new(&root.values[..], &root.counts[..], &root.displs[..]);
+                root_rank.scatter_varcount_into_root(&part, &mut xc[..m]);
+            }
+            None => {
+                root_rank.gather_varcount_into(&rc[..m]);
+                root_rank.scatter_varcount_into(&mut xc[..m]);
+            }
+        }
+        // z += P e₁, then the post-smoothing.
+        p.spmv(&xc[..m], &mut res[..]);
+        ops::axpy(1.0, &res[..], z);
+        smoother.apply_with(&mut product, r, z, false, work);
+        traffic.cycles += 1;
+    }
+
+    /// The level-1 aggregates this rank exchanges with rank 0 per cycle.
+    pub fn touched(&self) -> usize {
+        self.touched.len()
+    }
+}
+
+/// Gathers every rank's `mine` on rank 0 (counts, then values), in rank order; the other
+/// ranks get an empty vector.
+fn gather_to_root<C: Communicator>(comm: &C, mine: &[f64]) -> (Vec<f64>, Vec<Count>) {
+    let root = comm.process_at_rank(0);
+    let n = mine.len() as Count;
+    if comm.rank() == 0 {
+        let mut counts = vec![0 as Count; comm.size() as usize];
+        root.gather_into_root(&n, &mut counts[..]);
+        let displs = displacements(&counts);
+        let total: usize = counts.iter().map(|&c| c as usize).sum();
+        let mut all = vec![0.0; total + 1];
+        {
+            let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+            root.gather_varcount_into_root(sendable(mine), &mut part);
+        }
+        all.truncate(total);
+        (all, counts)
+    } else {
+        root.gather_into(&n);
+        root.gather_varcount_into(sendable(mine));
+        (Vec::new(), Vec::new())
+    }
+}
+
+/// One distributed multigrid solve.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MgSolve {
+    pub iterations: usize,
+    pub rel_residual: f64,
+    /// The multigrid CG lost definiteness (or its coarse factor failed) and the step was
+    /// solved with the exact Jacobi-CG instead, as one process falls back.
+    pub fallback: bool,
+    pub setup_seconds: f64,
+    pub solve_seconds: f64,
+    pub traffic: CoarseTraffic,
+    /// Global rows of level 0 and 1.
+    pub global_size: (usize, usize),
+}
+
+/// Solves this step's system (`sys` over `set`, right-hand side `b` of the owned rows) with
+/// CG preconditioned by the distributed multigrid, every inner product an exact global sum,
+/// from the x given. Falls back to the exact Jacobi-CG where one process would (the cycle
+/// lost definiteness, or its coarse factor failed).
+#[allow(clippy::too_many_arguments)]
+pub fn solve<C: Communicator, const D: usize>(
+    comm: &C,
+    sys: &mut LocalSystem<D>,
+    set: &LocalSet<D>,
+    model: &Model<D>,
+    params: &CgParams,
+    mg_params: &MultigridParams,
+    b: &[f64],
+    x: &mut [f64],
+) -> Result<MgSolve, String> {
+    let t0 = Instant::now();
+    let x0 = x.to_vec();
+    let built = DistMultigrid::build(comm, sys, set, model, mg_params);
+    let setup_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let mut out = MgSolve {
+        setup_seconds,
+        ..MgSolve::default()
+    };
+    let mut reduction = GlobalReduction::new(comm);
+    let result = match built {
+        Ok(mut mg) => {
+            out.global_size = mg.global_size;
+            let cell = RefCell::new((&mut mg, &mut *sys));
+            let r = exact_pcg(
+                &mut |v, w| {
+                    let mut g = cell.borrow_mut();
+                    let (mg, sys) = &mut *g;
+                    mg.product(comm, sys, v, w);
+                },
+                &mut |r, z| {
+                    let mut g = cell.borrow_mut();
+                    let (mg, sys) = &mut *g;
+                    mg.apply(comm, sys, r, z);
+                },
+                b,
+                x,
+                params,
+                &mut reduction,
+            );
+            out.traffic = cell.borrow().0.traffic;
+            r
+        }
+        // Refused parameters are input errors of the run, not a numerical failure.
+        Err(e) if e.starts_with("the distributed multigrid") => return Err(e),
+        Err(_) => Err(CgError::NotPositiveDefinite { iterations: 0 }),
+    };
+    let info = match result {
+        Err(CgError::NotPositiveDefinite { .. }) => {
+            out.fallback = true;
+            x.copy_from_slice(&x0);
+            let inv = inverse_diagonal(&sys.owned_block_diagonal());
+            exact_jacobi_cg(
+                &mut |v, w| sys.apply(comm, v, w),
+                &inv,
+                b,
+                x,
+                params,
+                &mut reduction,
+            )
+        }
+        other => other,
+    }
+    .map_err(|e| format!("distributed multigrid CG: {e}"))?;
+    out.iterations = info.iterations;
+    out.rel_residual = info.rel_residual;
+    out.solve_seconds = t1.elapsed().as_secs_f64();
+    Ok(out)
+}
