@@ -29,6 +29,17 @@ fn number(line: &str, key: &str) -> f64 {
         .unwrap_or_else(|e| panic!("{key} in {line}: {e}"))
 }
 
+/// The per-step iterations of a summary line (`iterations 58,60,53; …`).
+fn iterations_list(line: &str) -> Vec<usize> {
+    line.split("iterations ")
+        .nth(1)
+        .and_then(|r| r.split(';').next())
+        .unwrap_or_else(|| panic!("iterations in {line}"))
+        .split(',')
+        .map(|v| v.parse().expect("a count"))
+        .collect()
+}
+
 fn check(args: &[&str]) -> String {
     let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
     all.insert(2, env!("CARGO_BIN_EXE_mph-dist-check").to_string());
@@ -64,7 +75,7 @@ fn the_distributed_cycle_is_the_one_process_cycle_and_takes_its_iterations() {
             assert!((its - one).abs() <= 1, "np = {np}: {l}");
             // A real hierarchy, and the reason for it.
             assert!(its > 3 && 3 * its < jacobi, "np = {np}: {l}");
-            assert!(number(l, "cells") > 1.0 || l.contains(" cells;"), "{l}");
+            assert!(number(l, "rows, ") > 1.0, "{l}");
             if np > 1 {
                 assert!(number(l, "coarse values per cycle ") > 0.0, "{l}");
             }
@@ -112,19 +123,9 @@ fn many_steps_with_migration_take_the_one_process_multigrid_iterations() {
                 .lines()
                 .find(|l| l.contains(" advanced "))
                 .expect("a summary");
-            jacobi_iterations = field(line, "iterations ")
-                .split(',')
-                .map(|v| v.parse().expect("a count"))
-                .collect();
+            jacobi_iterations = iterations_list(line);
             let line = summaries[0];
-            let mg: Vec<usize> = line
-                .split("iterations ")
-                .nth(1)
-                .and_then(|r| r.split(';').next())
-                .expect("iterations")
-                .split(',')
-                .map(|v| v.parse().expect("a count"))
-                .collect();
+            let mg = iterations_list(line);
             assert_eq!(mg.len(), steps, "{line}");
             for (m, j) in mg.iter().zip(&jacobi_iterations) {
                 assert!(

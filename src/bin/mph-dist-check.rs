@@ -726,13 +726,13 @@ fn check<const D: usize>(
         let mut all = [0.0f64; 2];
         world.all_reduce_into(&dev[..], &mut all[..], SystemOperation::max());
         let pre_rel = all[0] / all[1].max(f64::MIN_POSITIVE);
-        if !(pre_rel <= 1e-10) || all[1] == 0.0 {
+        if pre_rel.is_nan() || pre_rel > 1e-10 || all[1] == 0.0 {
             mg_failures += mg_fail(format!(
                 "the distributed cycle differs from one process by {pre_rel:.3e} (relative)"
             ));
         }
         let rho_rel = (dm.rho - rho1).abs() / rho1;
-        if !(rho_rel <= 1e-12) {
+        if rho_rel.is_nan() || rho_rel > 1e-12 {
             mg_failures += mg_fail(format!(
                 "rho(D^-1 A) = {:e} on the ranks, {rho1:e} on one process",
                 dm.rho
@@ -764,7 +764,7 @@ fn check<const D: usize>(
         }
         world.all_reduce_into(&dev[..], &mut all[..], SystemOperation::max());
         let x_rel = all[0] / all[1].max(f64::MIN_POSITIVE);
-        if !(x_rel <= 1e-6) {
+        if x_rel.is_nan() || x_rel > 1e-6 {
             mg_failures += mg_fail(format!(
                 "the solution differs from one process by {x_rel:.3e} (relative)"
             ));

@@ -68,7 +68,7 @@ const TAG_P_ROWS: i32 = 10;
 /// `MPI_IN_PLACE`, see `checkpoint_dist`).
 static DUMMY_F64: [f64; 1] = [0.0];
 
-fn sendable<'a>(v: &'a [f64]) -> &'a [f64] {
+fn sendable(v: &[f64]) -> &[f64] {
     if v.is_empty() {
         &DUMMY_F64[..0]
     } else {
