@@ -108,7 +108,9 @@ fn many_steps_with_migration_take_the_one_process_multigrid_iterations() {
             assert!((its - one).abs() <= 1, "np = {np}: {l}");
             assert!(number(l, "velocity deviation ") < 1e-6, "{l}");
         }
-        if np > 1 {
+        // 2 ranks migrate nothing in these few steps (their cut lies where the fluid is
+        // slow); 4 do.
+        if np == 4 {
             let migrated: u64 = summaries
                 .iter()
                 .map(|l| field(l, "migrated ").parse::<u64>().expect("a count"))
