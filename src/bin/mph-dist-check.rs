@@ -25,6 +25,15 @@
 //!   process and gives the same solution bits on the owned rows.
 //!
 //! Then prints per rank the traffic of each phase (messages and bytes it sent, all-reduces).
+//!
+//! With `--solver mgcg` (2D cases whose `[solver] method` is a multigrid method;
+//! docs/parallel.md "Hierarchy") it also checks the distributed multigrid
+//! (`parallel::dist_multigrid`): every owned row gets its one-process index and cell, the
+//! distributed V-cycle applied to a vector equals the one-process `MgPreconditioner` to
+//! 1e-10 relative, the spectral bound the one-process one to 1e-12, and the multigrid CG
+//! takes the shipped one-process solver's iterations within 1, to its solution within 1e-6;
+//! with `--advance K` the steps are solved by it and compared with `Simulation::step` (the
+//! iterations within 1, the velocities to 1e-6 relative). A 3D case is refused (exit 2).
 //! Exits 0 if every check passed on every rank, 1 if one failed, 2 on bad input on any rank
 //! (every rank agrees on the status before it communicates, so none waits for a rank that
 //! has stopped, and the message names the rank that failed).
@@ -294,10 +303,17 @@ fn advance_check<const D: usize>(
     let (mut iterations, mut migrated) = (Vec::new(), 0u64);
     let (mut max_imbalance, mut ghosts_max) = (1.0f64, 0usize);
     let t0 = std::time::Instant::now();
+    // The distributed steps alone (after a barrier: the slowest rank's time) and the
+    // one-process reference steps on this rank.
+    let (mut dist_seconds, mut reference_seconds) = (0.0, 0.0);
     for step in 1..=steps {
+        world.barrier();
+        let t_step = std::time::Instant::now();
         let stats = run
             .step_with(world, &sim.model, &params, &solver)
             .map_err(|e| Stop::Failed(format!("distributed step {step}: {e}")))?;
+        dist_seconds += t_step.elapsed().as_secs_f64();
+        let t_step = std::time::Instant::now();
         let reference = match solver {
             DistSolver::JacobiCg => reference_step(&mut sim, &params).map_err(Stop::Failed)?,
             // The shipped one-process solver of the case (`Simulation::step`).
@@ -308,6 +324,7 @@ fn advance_check<const D: usize>(
                     .iterations
             }
         };
+        reference_seconds += t_step.elapsed().as_secs_f64();
         // Exact sums throughout with Jacobi; with the multigrid the preconditioner is the
         // one-process one to round-off, so the iterations may differ by one.
         let allowed = if multigrid { 1 } else { 0 };
@@ -409,7 +426,9 @@ fn advance_check<const D: usize>(
     let its: Vec<String> = iterations.iter().map(usize::to_string).collect();
     println!(
         "rank {rank} of {size}: {spec}: advanced {steps} steps: iterations {}; migrated {migrated}; \
-         max imbalance {max_imbalance:.4}; max ghosts {ghosts_max}; seconds {seconds:.2}; {failures} failures",
+         max imbalance {max_imbalance:.4}; max ghosts {ghosts_max}; seconds {seconds:.2} \
+         (distributed steps {dist_seconds:.3}, one-process steps {reference_seconds:.3}); \
+         {failures} failures",
         its.join(",")
     );
     Ok(failures)

@@ -1,7 +1,8 @@
-//! Jacobi-preconditioned CG whose every inner product is an exact sum (docs/parallel.md
-//! "Distributed CG"), written once for one process and for N ranks: the caller hands it the
-//! product and the reduction, so the same code runs both ways and the iterates are the same
-//! bits for any number of ranks.
+//! Preconditioned CG whose every inner product is an exact sum (docs/parallel.md
+//! "Distributed CG"): Jacobi ([`exact_jacobi_cg`]) or any SPD preconditioner such as the
+//! distributed multigrid ([`exact_pcg`]), written once for one process and for N ranks: the
+//! caller hands it the product and the reduction, so the same code runs both ways and the
+//! iterates are the same bits for any number of ranks.
 //!
 //! Why not `linalg::cg`: its dot products are chunked floating-point sums (`linalg::ops`),
 //! whose bits depend on how the vector is split, and its operator is a `&self` product with
