@@ -8,6 +8,7 @@
 mod common;
 
 mod mpi_dist;
+mod mpi_dist_mg;
 mod mpi_halo;
 mod mpi_io;
 mod mpi_run;
