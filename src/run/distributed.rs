@@ -32,10 +32,11 @@ use crate::io::atomic::write_atomic;
 use crate::io::run_output::{same_directory, Frames, StepsCsv};
 use crate::linalg::CgParams;
 use crate::parallel::checkpoint_dist::{write_distributed, DEFAULT_BLOCK_IDS};
+use crate::parallel::dist_multigrid;
 use crate::parallel::distributed::GlobalReduction;
 use crate::parallel::exact_cg::Reduction;
 use crate::parallel::exact_sum::ExactSum;
-use crate::parallel::migrate::{select, DistributedRun, StepStats};
+use crate::parallel::migrate::{select, DistSolver, DistributedRun, StepStats};
 use crate::parallel::output::{write_frame, PieceFrames};
 use crate::parallel::status::report_line;
 use crate::parallel::{Decomposition, WorkWeights};
@@ -154,28 +155,49 @@ struct Start<const D: usize> {
     state: RunState<D>,
     /// The checkpoint restarted from, and the directory it is in.
     restart: Option<(PathBuf, PathBuf)>,
+    /// The preconditioner of every step's CG ([`check_supported`]).
+    solver: DistSolver,
 }
 
-/// Refuses what the distributed step cannot do, before any output: another solver (never
-/// switched silently), surface tension, viscoplastic materials.
+/// Refuses what the distributed step cannot do, before any output (surface tension,
+/// viscoplastic materials, a solver the ranks do not have: never switched silently) and
+/// returns the step's solver: the case's multigrid on the ranks in 2D
+/// ([`crate::parallel::dist_multigrid`], one process's cycle), or the exact Jacobi-CG.
 fn check_supported<const D: usize>(
     case: &Case,
     sim: &Simulation<D>,
     file: &str,
-) -> Result<(), MphError> {
-    if case.solver.method != Method::JacobiCg {
-        return Err(InputError::new(
+) -> Result<DistSolver, MphError> {
+    let method = case.solver.method;
+    let refuse = |why: String| -> Result<DistSolver, MphError> {
+        Err(InputError::new(
             file,
             Some("solver.method"),
             format!(
-                "is \"{}\", but a run on MPI ranks supports only \"jacobi-cg\" for now (the \
-                 distributed multigrid is not there yet): set method = \"jacobi-cg\" under \
-                 [solver] in the case, or add --set solver.method=jacobi-cg",
-                case.solver.method.name()
+                "is \"{}\", but {why}: set method = \"jacobi-cg\" under [solver] in the case, \
+                 or add --set solver.method=jacobi-cg",
+                method.name()
             ),
         )
-        .into());
-    }
+        .into())
+    };
+    let solver = match (method, &sim.solver.multigrid) {
+        (Method::JacobiCg, _) => DistSolver::JacobiCg,
+        (Method::Cg, _) | (_, None) => {
+            return refuse("a run on MPI ranks has no unpreconditioned CG".to_string())
+        }
+        (_, Some(_)) if D != 2 => {
+            return refuse(
+                "the multigrid on MPI ranks is 2D only for now (the 3D solver is matrix-free; \
+                 its first transfer and f32 data are not distributed yet)"
+                    .to_string(),
+            )
+        }
+        (_, Some(p)) => match dist_multigrid::supported(p) {
+            Ok(()) => DistSolver::Multigrid(p.clone()),
+            Err(e) => return refuse(format!("{e} on MPI ranks")),
+        },
+    };
     if sim.model.surface.is_some() {
         return Err(InputError::new(
             file,
@@ -194,7 +216,7 @@ fn check_supported<const D: usize>(
         )
         .into());
     }
-    Ok(())
+    Ok(solver)
 }
 
 /// Every rank: the case or checkpoint read and the whole state built (no file written).
@@ -208,7 +230,7 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
         let case = parse_case(&ckpt.case_toml, &file, &opts.overrides)?;
         let state = ckpt.run.clone();
         let sim = ckpt.restore(&case, &file)?;
-        check_supported(&case, &sim, &file)?;
+        let solver = check_supported(&case, &sim, &file)?;
         let source_dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
@@ -221,6 +243,7 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
             out_dir,
             state,
             restart: Some((path.clone(), source_dir)),
+            solver,
         });
     }
     let file = opts.case_path.display().to_string();
@@ -229,7 +252,7 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
         MphError::Input(e) => MphError::Input(blame_overrides(e, &opts.overrides)),
         e => e,
     })?;
-    check_supported(&case, &sim, &file)?;
+    let solver = check_supported(&case, &sim, &file)?;
     let out_dir = default_out_dir(opts, &case);
     let guards = Guards::new(&case, &sim, None);
     let state = RunState {
@@ -247,6 +270,7 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
         out_dir,
         state,
         restart: None,
+        solver,
     })
 }
 
@@ -401,6 +425,7 @@ fn run_dim<C: Communicator, const D: usize>(
         out_dir,
         mut state,
         restart,
+        solver,
         ..
     } = st;
     let frames = PieceFrames::new(&out_dir, rank, size)
@@ -495,12 +520,14 @@ fn run_dim<C: Communicator, const D: usize>(
     };
 
     let mut failure: Option<Stopped> = None;
+    // Steps whose multigrid fell back to the Jacobi-CG on every rank (as one process counts).
+    let mut fallbacks = 0usize;
     while run.step < n_steps {
         // The state before the step, to keep when it fails (its checkpoint is written).
         let before = (run.mine.clone(), run.walls.clone(), run.step);
         let step = run.step + 1;
         let time = step as f64 * model.dt;
-        let stepped = run.step(comm, model, &params).map_err(|e| {
+        let stepped = run.step_with(comm, model, &params, &solver).map_err(|e| {
             // The CG's errors name the step already.
             let what = if e.starts_with("step ") {
                 e
@@ -529,6 +556,7 @@ fn run_dim<C: Communicator, const D: usize>(
                 iterations: stats.iterations,
                 rel_residual: stats.rel_residual,
                 solve_seconds: times.solve,
+                fallback: stats.fallback,
                 ..SolveReport::default()
             },
             energies,
@@ -541,6 +569,7 @@ fn run_dim<C: Communicator, const D: usize>(
         summary.steps = step;
         summary.final_time = time;
         summary.total_iterations += stats.iterations;
+        fallbacks += usize::from(stats.fallback);
         summary.times.add(&times);
         summary.final_energy = energies.mechanical();
         summary.dissipated = dissipated_total;
@@ -689,6 +718,7 @@ fn run_dim<C: Communicator, const D: usize>(
                 restarted_from.as_ref(),
             );
             s.ranks = Some(size);
+            s.solver_fallbacks = fallbacks;
             // The ranks multiply by A from the pair data (`PairOperator`): no assembled
             // matrix whatever the case's operator key says.
             s.operator = OperatorMode::MatrixFree;

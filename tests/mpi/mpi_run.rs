@@ -9,8 +9,11 @@
 //! - a coarse 3D dam break is the same bits on 1, 2 and 3 ranks too;
 //! - a checkpoint written on 2 ranks, continued on 3, ends in the uninterrupted run's
 //!   final checkpoint, byte for byte, with the same steps.csv rows;
-//! - the case's default solver, a missing case file, and a missing file on one rank of an
-//!   MPMD launch are refused with exit 2 on every rank, one message naming the rank;
+//! - the 2D case's own multigrid on 1, 2, 3 ranks takes the one-process iterations (±1),
+//!   its values within 1e-8 of one process, and a third of Jacobi-CG's iterations or fewer;
+//! - the 3D case's default solver (the multigrid on the ranks is 2D only), a missing case
+//!   file, and a missing file on one rank of an MPMD launch are refused with exit 2 on every
+//!   rank, one message naming the rank;
 //! - a solve that does not converge stops every rank with exit 3, keeping the state before
 //!   the step as a checkpoint.
 #![cfg(feature = "mpi")]
@@ -294,10 +297,10 @@ fn mph_lines(o: &std::process::Output) -> Vec<String> {
 }
 
 #[test]
-fn the_default_solver_is_refused_naming_the_key() {
-    let out = temp_dir("mpi-run", "default-solver");
+fn the_3d_default_solver_is_refused_naming_the_key() {
+    let out = temp_dir("mpi-run", "default-solver-3d");
     let args = vec![
-        shipped_case("dam_break_2d.toml"),
+        shipped_case("dam_break_3d.toml"),
         "--quiet".into(),
         "--out".into(),
         out.display().to_string(),
@@ -308,8 +311,92 @@ fn the_default_solver_is_refused_naming_the_key() {
     assert_eq!(lines.len(), 1, "one message: {lines:?}");
     let l = &lines[0];
     assert!(l.contains("rank 0") && l.contains("solver.method"), "{l}");
+    assert!(l.contains("2D only"), "{l}");
     assert!(l.contains("--set solver.method=jacobi-cg"), "{l}");
     assert!(!out.exists(), "nothing written before the refusal");
+}
+
+/// The 2D case's own solver (`sa-cheb-mgcg`) on the ranks: the one-process cycle
+/// (docs/parallel.md "Hierarchy"), rebuilt every step, so the reference is one process
+/// with `multigrid.rebuild_interval = 1`.
+#[test]
+fn the_2d_multigrid_on_1_2_3_ranks_takes_the_one_process_iterations() {
+    let sets = [
+        "time_step=4e-3",
+        "end_time=0.04",
+        "output_interval=0",
+        "multigrid.rebuild_interval=1",
+    ];
+    let args = |out: &Path| {
+        let mut a = vec![shipped_case("dam_break_2d.toml"), "--quiet".into()];
+        for s in sets {
+            a.extend(["--set".to_string(), s.to_string()]);
+        }
+        a.extend(["--out".to_string(), out.display().to_string()]);
+        a
+    };
+    let one = temp_dir("mpi-run", "mg-one");
+    let o = std::process::Command::new(MPH)
+        .args(["--threads", "1", "run"])
+        .args(args(&one))
+        .output()
+        .expect("mph runs");
+    ok(&o, "one process, multigrid");
+    let (header, reference) = steps(&one);
+    assert_eq!(reference.len(), 10);
+    let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+    let (it, fb) = (col("iterations"), col("solver_fallback"));
+    let jacobi_dir = temp_dir("mpi-run", "mg-jacobi");
+    let mut jacobi_args = args(&jacobi_dir);
+    jacobi_args.extend(["--set".to_string(), "solver.method=jacobi-cg".to_string()]);
+    ok(&run(Some(2), &jacobi_args), "2 ranks, jacobi-cg");
+    let jacobi_total: usize = steps(&jacobi_dir)
+        .1
+        .iter()
+        .map(|r| r[it].parse::<usize>().unwrap())
+        .sum();
+    for np in 1..=3 {
+        let dir = temp_dir("mpi-run", &format!("mg-np{np}"));
+        ok(
+            &run(Some(np), &args(&dir)),
+            &format!("multigrid, np = {np}"),
+        );
+        let (h, rows) = steps(&dir);
+        assert_eq!(rows.len(), reference.len());
+        let mut total = 0;
+        for (r, want) in rows.iter().zip(&reference) {
+            let (got, exp): (i64, i64) = (r[it].parse().unwrap(), want[it].parse().unwrap());
+            assert!(
+                (got - exp).abs() <= 1,
+                "np = {np}, step {}: {got} vs {exp} iterations",
+                r[0]
+            );
+            assert_eq!(r[fb], "0", "np = {np}, step {}: no fallback", r[0]);
+            total += got as usize;
+            for name in [
+                "kinetic_energy",
+                "dissipated_energy",
+                "max_speed",
+                "front_x",
+            ] {
+                let c = h.iter().position(|x| x == name).unwrap();
+                let (a, b): (f64, f64) = (r[c].parse().unwrap(), want[c].parse().unwrap());
+                assert!(
+                    rel_diff(&[a], &[b]) < 1e-8,
+                    "np = {np}, step {}: {name} {a} vs {b}",
+                    r[0]
+                );
+            }
+        }
+        // The multigrid's reason to exist on the ranks.
+        assert!(
+            3 * total < jacobi_total,
+            "np = {np}: {total} vs Jacobi-CG {jacobi_total}"
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    let _ = std::fs::remove_dir_all(one);
+    let _ = std::fs::remove_dir_all(jacobi_dir);
 }
 
 #[test]
