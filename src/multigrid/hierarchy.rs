@@ -513,13 +513,32 @@ impl<const D: usize> Multigrid<D> {
                 params.patch_damping.or(Some(built.omega)),
                 params.spectral_iterations,
             )?),
+            // The inclusions' blocks keep their factors and ω (the same particles, re-indexed;
+            // `PatchSmoother::reindex` says why the smoother stays SPD and convergent): their
+            // factorisation is most of a refresh. Only the point smoother follows A.
+            LevelSmoother::Blocks(..) if params.keep_inclusion_factors => {
+                let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
+                let LevelSmoother::Blocks(point, blocks) = &mut level.smoother else {
+                    unreachable!("matched above")
+                };
+                *point = Smoother::new(a, params, &spectrum);
+                blocks.reindex(build_row);
+                self.sizes[0] = (a.n, a.block_count());
+                return Ok(());
+            }
             LevelSmoother::Point(_) | LevelSmoother::Blocks(..) => {
                 let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
                 let omega = match &level.smoother {
                     LevelSmoother::Blocks(_, b) => Some(b.omega),
                     _ => None,
                 };
-                point_or_blocks(a, params, &spectrum, omega)?
+                let mut smoother = point_or_blocks(a, params, &spectrum, omega)?;
+                // Blocks first factored now are kept in the build's numbering, which later
+                // refreshes map from.
+                if let LevelSmoother::Blocks(_, b) = &mut smoother {
+                    b.number_as_built(build_row);
+                }
+                smoother
             }
         };
         self.sizes[0] = (a.n, a.block_count());

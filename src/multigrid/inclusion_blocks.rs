@@ -36,9 +36,16 @@ pub fn build<const D: usize>(
     let grown = grown_groups(a, params);
     let mut start = vec![0usize];
     let mut rows = Vec::new();
-    for g in grown.iter().filter(|g| g.len() <= MAX_BLOCK_ROWS) {
-        rows.extend_from_slice(g);
-        start.push(rows.len());
+    for g in &grown {
+        let runs = match params.inclusion_split_rows {
+            0 if g.len() > MAX_BLOCK_ROWS => continue,
+            0 => vec![g.as_slice()],
+            limit => split_group(g, limit),
+        };
+        for run in runs {
+            rows.extend_from_slice(run);
+            start.push(rows.len());
+        }
     }
     if rows.is_empty() {
         return Ok(None);
@@ -61,11 +68,33 @@ fn grown_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Ve
 /// per step): what the run warns about, so that a refined case does not lose the blocks
 /// silently.
 pub fn oversized_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<usize> {
+    if params.inclusion_split_rows > 0 {
+        // Split groups all get blocks.
+        return Vec::new();
+    }
     grown_groups(a, params)
         .iter()
         .map(Vec::len)
         .filter(|&n| n > MAX_BLOCK_ROWS)
         .collect()
+}
+
+/// A group (rows increasing) cut into the fewest contiguous runs of at most `limit` rows,
+/// of sizes differing by at most one. Why contiguous runs: the rows are numbered in the
+/// background cells' order, so a run of a group's sorted rows is a compact slab of the
+/// inclusion, and the cuts between runs are few faces, not a scatter.
+pub fn split_group(group: &[u32], limit: usize) -> Vec<&[u32]> {
+    assert!(limit > 0, "a block holds at least one row");
+    let pieces = group.len().div_ceil(limit).max(1);
+    let (base, extra) = (group.len() / pieces, group.len() % pieces);
+    let mut out = Vec::with_capacity(pieces);
+    let mut at = 0;
+    for k in 0..pieces {
+        let len = base + usize::from(k < extra);
+        out.push(&group[at..at + len]);
+        at += len;
+    }
+    out
 }
 
 /// Each group (rows increasing) with the rows outside every group that are linked to one of
@@ -129,6 +158,7 @@ fn with_rims<const D: usize>(a: &BlockCsr<D>, groups: &[Vec<u32>], tau: f64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::multigrid::patch::PatchWork;
 
     /// A chain of scalar rows, diagonally dominant (SPD): rows in `stiff` ranges linked to the
     /// next by −1e6, the others by −1.
@@ -186,5 +216,116 @@ mod tests {
         // Under the limit nothing is reported.
         let a = chain(n, &[0..100]);
         assert!(oversized_groups(&a, &params).is_empty());
+    }
+
+    #[test]
+    fn a_split_group_is_covered_by_disjoint_runs_within_the_limit() {
+        let group: Vec<u32> = (0..1000u32).map(|i| 3 * i + 1).collect();
+        for limit in [1, 7, 333, 334, 999, 1000, 5000] {
+            let runs = split_group(&group, limit);
+            assert_eq!(runs.len(), group.len().div_ceil(limit), "limit {limit}");
+            assert!(runs.iter().all(|r| !r.is_empty() && r.len() <= limit));
+            let (lo, hi) = runs.iter().fold((usize::MAX, 0), |(lo, hi), r| {
+                (lo.min(r.len()), hi.max(r.len()))
+            });
+            assert!(hi - lo <= 1, "balanced: {lo}..{hi}");
+            // Disjoint and covering, in order: the runs concatenate to the group.
+            let joined: Vec<u32> = runs.concat();
+            assert_eq!(joined, group);
+        }
+    }
+
+    #[test]
+    fn with_splitting_an_oversized_group_gets_blocks_within_the_limit() {
+        let n = 3 * MAX_BLOCK_ROWS;
+        let big = 0..MAX_BLOCK_ROWS + 10;
+        let a = chain(n, &[big.clone()]);
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            inclusion_split_rows: 1000,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        assert!(oversized_groups(&a, &params).is_empty(), "all get blocks");
+        let blocks = build(&a, &params, None).unwrap().expect("blocks");
+        let rows = big.len() + 1; // the group and its one rim row
+        assert_eq!(blocks.patch_count(), rows.div_ceil(1000));
+        assert_eq!(blocks.row_count(), rows);
+        let mut seen = vec![false; n];
+        for p in 0..blocks.patch_count() {
+            let pr = blocks.patch_rows(p);
+            assert!(pr.len() <= 1000);
+            for &i in pr {
+                assert!(!seen[i as usize], "row {i} in two blocks");
+                seen[i as usize] = true;
+            }
+        }
+        assert!(seen[..rows].iter().all(|&s| s) && !seen[rows..].iter().any(|&s| s));
+        // An exact solve of each run, damped: one step still reduces the A-norm of the error.
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let mut x = vec![0.0; n];
+        let mut w = PatchWork::default();
+        blocks.apply::<1>(&a, &b, &mut x, true, &mut w);
+        let energy = |x: &[f64]| {
+            // ½xᵀAx − bᵀx falls when the error's A-norm does.
+            let mut ax = vec![0.0; n];
+            a.spmv(x, &mut ax);
+            0.5 * x.iter().zip(&ax).map(|(p, q)| p * q).sum::<f64>()
+                - x.iter().zip(&b).map(|(p, q)| p * q).sum::<f64>()
+        };
+        assert!(energy(&x) < 0.0);
+    }
+
+    /// A kept block smoother re-indexed to a new row order acts on the same particles: with
+    /// A and the vectors permuted alike, its correction is the permuted one, to the bit.
+    #[test]
+    fn reindexed_blocks_act_on_the_same_particles() {
+        let n = 400;
+        let a = chain(n, &[20..120, 250..330]);
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            inclusion_split_rows: 50,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        let mut blocks = build(&a, &params, None).unwrap().expect("blocks");
+        // Current row i is build row build_row[i]: a fixed scramble.
+        let build_row: Vec<u32> = (0..n as u32).map(|i| (i * 157 + 11) % n as u32).collect();
+        let mut current = vec![0usize; n];
+        for (i, &b) in build_row.iter().enumerate() {
+            current[b as usize] = i;
+        }
+        // A' = Π A Πᵀ in the current numbering.
+        let (mut row_ptr, mut col, mut val) = (vec![0], Vec::new(), Vec::new());
+        for &b in &build_row {
+            let b = b as usize;
+            let mut entries: Vec<(u32, [[f64; 1]; 1])> = (a.row_ptr[b]..a.row_ptr[b + 1])
+                .map(|k| (current[a.col[k] as usize] as u32, a.val[k]))
+                .collect();
+            entries.sort_unstable_by_key(|e| e.0);
+            for (c, v) in entries {
+                col.push(c);
+                val.push(v);
+            }
+            row_ptr.push(col.len());
+        }
+        let a2 = BlockCsr {
+            n,
+            ncols: n,
+            row_ptr,
+            col,
+            val,
+        };
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut x = vec![0.0; n];
+        let mut w = PatchWork::default();
+        blocks.apply::<1>(&a, &rhs, &mut x, true, &mut w);
+        blocks.reindex(&build_row);
+        let rhs2: Vec<f64> = build_row.iter().map(|&b| rhs[b as usize]).collect();
+        let mut x2 = vec![0.0; n];
+        blocks.apply::<1>(&a2, &rhs2, &mut x2, true, &mut w);
+        for (i, &b) in build_row.iter().enumerate() {
+            assert_eq!(x2[i].to_bits(), x[b as usize].to_bits(), "row {i}");
+        }
+        // Without the re-indexing the same factors would act on other rows.
+        assert!(x.iter().zip(&x2).any(|(p, q)| p != q));
     }
 }

@@ -123,6 +123,14 @@ pub struct MultigridParams {
     /// The inclusions' blocks also hold the rows linked to a stiff group by a block from
     /// this many median diagonal blocks on (below `rigid_strength`).
     pub inclusion_rim_strength: f64,
+    /// Keep the inclusions' block factors (and their ω) from the hierarchy's build through
+    /// its reuses (`rebuild_interval`), re-indexed to the current rows, instead of refactoring
+    /// them on every solve ([`super::patch::PatchSmoother::reindex`]).
+    pub keep_inclusion_factors: bool,
+    /// 0: a group over [`super::inclusion_blocks::MAX_BLOCK_ROWS`] rows gets no block; N > 0:
+    /// every group over N rows is split into contiguous runs of its rows of at most N rows
+    /// each, one block per run ([`super::inclusion_blocks::split_group`]).
+    pub inclusion_split_rows: usize,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -327,6 +335,8 @@ impl MultigridParams {
             rigid_strength: 1.0,
             inclusion_blocks: false,
             inclusion_rim_strength: 0.25,
+            keep_inclusion_factors: true,
+            inclusion_split_rows: 0,
         }
     }
 
@@ -448,6 +458,14 @@ pub struct MultigridOverrides {
     /// Rim threshold of the inclusions' blocks, in median diagonal blocks (default 0.25).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_rim_strength: Option<f64>,
+    /// Keep the inclusions' block factors through a kept hierarchy's reuses (default true;
+    /// false refactors them on every solve).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_inclusion_factors: Option<bool>,
+    /// Split the inclusions' groups into blocks of at most this many rows (0, the default:
+    /// no split, a group over 2,500 rows gets no block); at most 2,500.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_split_rows: Option<usize>,
 }
 
 impl MultigridOverrides {
@@ -482,6 +500,8 @@ impl MultigridOverrides {
         set(&mut p.rigid_strength, self.rigid_strength);
         set(&mut p.inclusion_blocks, self.inclusion_blocks);
         set(&mut p.inclusion_rim_strength, self.inclusion_rim_strength);
+        set(&mut p.keep_inclusion_factors, self.keep_inclusion_factors);
+        set(&mut p.inclusion_split_rows, self.inclusion_split_rows);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -559,6 +579,17 @@ impl MultigridOverrides {
                 return Err(fail(
                     "multigrid.inclusion_rim_strength",
                     format!("must be finite and positive, got {r:?}"),
+                ));
+            }
+        }
+        if let Some(r) = m.inclusion_split_rows {
+            let limit = super::inclusion_blocks::MAX_BLOCK_ROWS;
+            if r > limit {
+                return Err(fail(
+                    "multigrid.inclusion_split_rows",
+                    format!(
+                        "must be at most {limit} (the rows of a dense inclusion block), got {r}"
+                    ),
                 ));
             }
         }

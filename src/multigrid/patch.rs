@@ -26,6 +26,9 @@ pub struct PatchSmoother {
     /// Rows (block rows) of each patch, sorted: `rows[start[p]..start[p + 1]]`.
     start: Vec<usize>,
     rows: Vec<u32>,
+    /// The same rows in the numbering of the build they are kept from (the hierarchy's
+    /// build, `rebuild_interval`): what [`Self::reindex`] maps to the current rows.
+    build_rows: Vec<u32>,
     factors: Vec<PatchFactor>,
     kernel: TriangularKernel,
     /// For each block row, the positions in the patch-local vector (`rows` index) where its
@@ -160,24 +163,10 @@ impl PatchSmoother {
             .collect();
         let factors = factors.into_iter().collect::<Result<Vec<_>, _>>()?;
 
-        // Where each row's patch solutions live.
-        let mut counts = vec![0usize; a.n + 1];
-        for &i in &rows {
-            counts[i as usize + 1] += 1;
-        }
-        for i in 0..a.n {
-            counts[i + 1] += counts[i];
-        }
-        let row_start = counts.clone();
-        let mut next = counts;
-        let mut row_slots = vec![0u32; rows.len()];
-        for (slot, &i) in rows.iter().enumerate() {
-            row_slots[next[i as usize]] = slot as u32;
-            next[i as usize] += 1;
-        }
-
+        let (row_start, row_slots) = row_slots(a.n, &rows);
         let mut s = Self {
             start,
+            build_rows: rows.clone(),
             rows,
             factors,
             kernel: TriangularKernel::best(),
@@ -190,6 +179,47 @@ impl PatchSmoother {
             None => 1.0 / s.lambda_max(a, spectral_iterations),
         };
         Ok(s)
+    }
+
+    /// Numbers the rows as in the build of a kept hierarchy (`build_row[i]`: the row that
+    /// current row i had then), for blocks factored after that build: what [`Self::reindex`]
+    /// starts from.
+    pub fn number_as_built(&mut self, build_row: &[u32]) {
+        for (b, &i) in self.build_rows.iter_mut().zip(&self.rows) {
+            *b = build_row[i as usize];
+        }
+    }
+
+    /// Keeps the factors (and ω) for the same particles in a new row order (`build_row[i]`:
+    /// the row that current row i had at the build, a permutation): each patch holds the
+    /// same particles, its factor is that of the build's matrix. Why this is still a sound
+    /// smoother for the current A: M = blockdiag(L̂_p L̂_pᵀ) stays symmetric positive
+    /// definite whatever A now is, so x ← x + ω M⁻¹ (b − A x) is symmetric, and it reduces
+    /// the A-norm of the error as long as ω λ_max(M⁻¹A) < 2; ω = 1/λ_max of the build leaves
+    /// a factor of 2 for A to drift (measured: docs/solver.md, "Material contrast in 3D").
+    /// The patches' rows are no longer increasing (a patch's order is its factor's).
+    pub fn reindex(&mut self, build_row: &[u32]) {
+        let n = build_row.len();
+        let mut current = vec![u32::MAX; n];
+        for (i, &b) in build_row.iter().enumerate() {
+            current[b as usize] = i as u32;
+        }
+        for (r, &b) in self.rows.iter_mut().zip(&self.build_rows) {
+            *r = current[b as usize];
+            assert!(*r != u32::MAX, "build row {b} has no current row");
+        }
+        (self.row_start, self.row_slots) = row_slots(n, &self.rows);
+    }
+
+    /// The rows of patch p (in its factor's order).
+    pub fn patch_rows(&self, p: usize) -> &[u32] {
+        &self.rows[self.start[p]..self.start[p + 1]]
+    }
+
+    /// An estimate of λ_max(M⁻¹A) for the current `a` (power iteration, `iterations` steps):
+    /// ω λ_max < 2 is what keeps a reused smoother convergent ([`Self::reindex`]).
+    pub fn estimate_lambda_max<const D: usize>(&self, a: &BlockCsr<D>, iterations: usize) -> f64 {
+        self.lambda_max(a, iterations)
     }
 
     /// z = M⁻¹ r = Σ_p R_pᵀ A_p⁻¹ R_p r.
@@ -284,6 +314,27 @@ impl PatchSmoother {
     }
 }
 
+/// For each of `n` block rows, the positions in `rows` (the patch-local vector) where its
+/// patch solutions are found: `(row_start, row_slots)`, row i's in
+/// `row_slots[row_start[i]..row_start[i + 1]]`, increasing.
+fn row_slots(n: usize, rows: &[u32]) -> (Vec<usize>, Vec<u32>) {
+    let mut counts = vec![0usize; n + 1];
+    for &i in rows {
+        counts[i as usize + 1] += 1;
+    }
+    for i in 0..n {
+        counts[i + 1] += counts[i];
+    }
+    let row_start = counts.clone();
+    let mut next = counts;
+    let mut row_slots = vec![0u32; rows.len()];
+    for (slot, &i) in rows.iter().enumerate() {
+        row_slots[next[i as usize]] = slot as u32;
+        next[i as usize] += 1;
+    }
+    (row_start, row_slots)
+}
+
 /// Runs `f(p, part)` for patches lo..hi, where `part` is patch p's slice of `local` (which
 /// starts at patch lo's offset; `offset(p)` is patch p's start in the full vector). Halves
 /// the patch range in parallel down to a few patches per task.
@@ -317,6 +368,7 @@ impl PatchSmoother {
         let factors: usize = self.factors.iter().map(PatchFactor::heap_bytes).sum();
         b(&self.start)
             + b(&self.rows)
+            + b(&self.build_rows)
             + b(&self.factors)
             + factors
             + b(&self.row_start)
