@@ -214,7 +214,7 @@ mod tests {
         assert_eq!(blocks.patch_count(), 1);
         assert_eq!(blocks.row_count(), small.len() + 1);
         // Under the limit nothing is reported.
-        let a = chain(n, &[0..100]);
+        let a = chain(n, std::slice::from_ref(&(0..100)));
         assert!(oversized_groups(&a, &params).is_empty());
     }
 
@@ -239,7 +239,7 @@ mod tests {
     fn with_splitting_an_oversized_group_gets_blocks_within_the_limit() {
         let n = 3 * MAX_BLOCK_ROWS;
         let big = 0..MAX_BLOCK_ROWS + 10;
-        let a = chain(n, &[big.clone()]);
+        let a = chain(n, std::slice::from_ref(&big));
         let params = MultigridParams {
             inclusion_blocks: true,
             inclusion_split_rows: 1000,
