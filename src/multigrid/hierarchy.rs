@@ -83,6 +83,12 @@ impl LevelSmoother {
     }
 }
 
+/// The largest ω λ_max(M⁻¹A) at which a kept hierarchy keeps the inclusions' block factors
+/// of its build for the current A (`keep_inclusion_factors`): below 2 the block step still
+/// reduces the A-norm of the error; 1.5 leaves room for the power iteration's estimate being
+/// a lower bound and keeps the step close to the freshly damped one (ω λ_max = 1).
+pub const KEPT_BLOCKS_LIMIT: f64 = 1.5;
+
 /// The fine level's point smoother, with the inclusions' blocks when `inclusion_blocks` is
 /// on and A has any ([`super::inclusion_blocks`]); `omega`: the blocks' damping of an earlier
 /// build (None: estimated).
@@ -513,18 +519,32 @@ impl<const D: usize> Multigrid<D> {
                 params.patch_damping.or(Some(built.omega)),
                 params.spectral_iterations,
             )?),
-            // The inclusions' blocks keep their factors and ω (the same particles, re-indexed;
-            // `PatchSmoother::reindex` says why the smoother stays SPD and convergent): their
-            // factorisation is most of a refresh. Only the point smoother follows A.
+            // The inclusions' blocks keep their factors and ω (the same particles, re-indexed)
+            // while the current A leaves the kept smoother convergent with a margin,
+            // ω λ_max(M⁻¹A) ≤ KEPT_BLOCKS_LIMIT (`PatchSmoother::reindex` says why that is
+            // the condition); past it they are refactored below. Why a check and not trust:
+            // the blocks' near-kernel (the inclusions' divergence-free motions under
+            // λ = 1e9) moves with the particles, and on the small test case ω λ_max reached
+            // 3.3 four steps after the build, a divergent smoother.
             LevelSmoother::Blocks(..) if params.keep_inclusion_factors => {
                 let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
                 let LevelSmoother::Blocks(point, blocks) = &mut level.smoother else {
                     unreachable!("matched above")
                 };
-                *point = Smoother::new(a, params, &spectrum);
+                // In place: the re-indexing always starts from the build's numbering.
                 blocks.reindex(build_row);
-                self.sizes[0] = (a.n, a.block_count());
-                return Ok(());
+                let lambda = blocks.estimate_lambda_max(a, params.spectral_iterations);
+                if blocks.omega * lambda <= KEPT_BLOCKS_LIMIT {
+                    *point = Smoother::new(a, params, &spectrum);
+                    self.sizes[0] = (a.n, a.block_count());
+                    return Ok(());
+                }
+                let omega = Some(blocks.omega);
+                let mut smoother = point_or_blocks(a, params, &spectrum, omega)?;
+                if let LevelSmoother::Blocks(_, b) = &mut smoother {
+                    b.number_as_built(build_row);
+                }
+                smoother
             }
             LevelSmoother::Point(_) | LevelSmoother::Blocks(..) => {
                 let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);

@@ -195,8 +195,9 @@ impl PatchSmoother {
     /// same particles, its factor is that of the build's matrix. Why this is still a sound
     /// smoother for the current A: M = blockdiag(L̂_p L̂_pᵀ) stays symmetric positive
     /// definite whatever A now is, so x ← x + ω M⁻¹ (b − A x) is symmetric, and it reduces
-    /// the A-norm of the error as long as ω λ_max(M⁻¹A) < 2; ω = 1/λ_max of the build leaves
-    /// a factor of 2 for A to drift (measured: docs/solver.md, "Material contrast in 3D").
+    /// the A-norm of the error as long as ω λ_max(M⁻¹A) < 2. That is not automatic: A may
+    /// drift past it (the caller checks with [`Self::estimate_lambda_max`], see
+    /// `super::hierarchy::KEPT_BLOCKS_LIMIT`).
     /// The patches' rows are no longer increasing (a patch's order is its factor's).
     pub fn reindex(&mut self, build_row: &[u32]) {
         let n = build_row.len();

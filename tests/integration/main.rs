@@ -17,6 +17,7 @@ mod first_hour_small;
 mod fused_cycle_operator;
 mod fused_cycle_periodic;
 mod import;
+mod inclusion_factor_reuse;
 mod io_formats;
 mod kernel;
 mod material_contrast;

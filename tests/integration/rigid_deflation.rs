@@ -21,7 +21,7 @@ use mph::solver::{LinearSolver, Method};
 use std::fmt::Write;
 
 /// The small 3D inclusions case (see the module doc).
-fn small_case() -> String {
+pub(crate) fn small_case() -> String {
     let mut s = String::from(
         r#"name = "inclusions_3d_small"
 dimension = 3
