@@ -8,7 +8,9 @@
 //! but hold ~1,000 unknowns each everywhere; here only the inclusions get a block: each stiff
 //! group of [`super::rigid::stiff_groups`] (an inclusion and the rim its bulk viscosity
 //! reaches), grown by the rows linked to it from `inclusion_rim_strength` × the median
-//! diagonal block on, is one patch of [`PatchSmoother`], factored once per build, and the level's
+//! diagonal block on, is one patch of [`PatchSmoother`], factored at the hierarchy's build
+//! and kept through its reuses while it still converges for the current A
+//! (`keep_inclusion_factors`, `super::hierarchy::KEPT_BLOCKS_LIMIT`), and the level's
 //! smoother is the point smoother followed by these solves (the adjoint order after the
 //! coarse correction, `super::hierarchy::LevelSmoother::Blocks`). The blocks are a
 //! block Jacobi step over disjoint blocks (damped by ω = 1/λ_max(M⁻¹A) as the patches are):
@@ -23,7 +25,9 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Beyond this many rows in one group its dense factor (~(3·rows)²/2 single-precision
-/// entries) would cost more than it saves: such a group gets no block.
+/// entries) would cost more than it saves: such a group gets no block, unless
+/// `inclusion_split_rows` cuts it into blocks of at most that many rows ([`split_group`];
+/// measured: cutting an inclusion costs most of what its block gains, docs/solver.md).
 pub const MAX_BLOCK_ROWS: usize = 2500;
 
 /// The block smoother of the stiff groups of `a` (None: A has none). `omega`: a kept
