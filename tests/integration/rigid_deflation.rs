@@ -422,6 +422,9 @@ fn the_shipped_3d_cases_and_bad_values() {
         ("inclusion_blocks=yes", "inclusion_blocks"),
         ("inclusion_rim_strength=0", "inclusion_rim_strength"),
         ("inclusion_rim_strength=inf", "inclusion_rim_strength"),
+        ("inclusion_split_rows=2501", "inclusion_split_rows"),
+        ("inclusion_split_rows=-1", "inclusion_split_rows"),
+        ("keep_inclusion_factors=1", "keep_inclusion_factors"),
     ] {
         let o = common::mph(&[
             "solve-system",
