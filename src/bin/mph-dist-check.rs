@@ -50,7 +50,7 @@ use mph::parallel::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use mph::parallel::exact_cg::{exact_jacobi_cg, inverse_diagonal, Local};
 use mph::parallel::exact_sum::exact_dot;
 use mph::parallel::halo::{global_dot, HaloPlan};
-use mph::parallel::migrate::{select, DistSolver, DistributedRun};
+use mph::parallel::migrate::{DistSolver, DistributedRun};
 use mph::parallel::{Decomposition, WorkWeights};
 use mph::particles::Particles;
 use mph::physics::matrix_free::PairOperator;
@@ -278,17 +278,8 @@ fn advance_check<const D: usize>(
     let weights = WorkWeights::default();
     let dec =
         Decomposition::new(&sim.grid, &sim.particles.kind, weights, size).map_err(Stop::Failed)?;
-    let mine = select(&sim.particles, |i| {
-        dec.owner_of_particle(&sim.grid, i) == rank
-    });
-    let mut run = DistributedRun {
-        mine,
-        walls: sim.walls.clone(),
-        domain: sim.domain.clone(),
-        weights,
-        guess: sim.initial_guess,
-        step: 0,
-    };
+    // A fresh case: sim.step = 0.
+    let mut run = DistributedRun::from_simulation(&sim, &dec, weights, rank);
     let params = CgParams {
         tolerance: sim.solver.params.tolerance,
         max_iterations: sim.solver.params.max_iterations,

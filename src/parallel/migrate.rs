@@ -43,6 +43,7 @@ use crate::physics::Model;
 use crate::physics::{operators, State};
 use crate::simulation::{
     initial_guess, move_particles, set_velocity, set_wall_velocities, InitialGuess, PhaseTimes,
+    Simulation,
 };
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::traits::*;
@@ -118,6 +119,26 @@ fn record_len(d: usize) -> usize {
 }
 
 impl<const D: usize> DistributedRun<D> {
+    /// This rank's share of the whole state `sim` under the cut `dec`: the particles of its
+    /// cells, every wall's motion, and `sim`'s completed steps.
+    pub fn from_simulation(
+        sim: &Simulation<D>,
+        dec: &Decomposition,
+        weights: WorkWeights,
+        rank: usize,
+    ) -> Self {
+        DistributedRun {
+            mine: select(&sim.particles, |i| {
+                dec.owner_of_particle(&sim.grid, i) == rank
+            }),
+            walls: sim.walls.clone(),
+            domain: sim.domain.clone(),
+            weights,
+            guess: sim.initial_guess,
+            step: sim.step,
+        }
+    }
+
     /// Advances one step Δt with the exact Jacobi-CG; the caller compares or writes the
     /// result.
     pub fn step<C: Communicator>(

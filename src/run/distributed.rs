@@ -36,7 +36,7 @@ use crate::parallel::dist_multigrid;
 use crate::parallel::distributed::GlobalReduction;
 use crate::parallel::exact_cg::Reduction;
 use crate::parallel::exact_sum::ExactSum;
-use crate::parallel::migrate::{select, DistSolver, DistributedRun, StepStats};
+use crate::parallel::migrate::{DistSolver, DistributedRun, StepStats};
 use crate::parallel::output::{write_frame, PieceFrames};
 use crate::parallel::status::report_line;
 use crate::parallel::{Decomposition, WorkWeights};
@@ -438,17 +438,7 @@ fn run_dim<C: Communicator, const D: usize>(
     let dec = Decomposition::new(&sim.grid, &sim.particles.kind, weights, size)
         .map_err(|e| MphError::Run(RunError::new(e)));
     let dec = agree(comm, dec)?;
-    let mine = select(&sim.particles, |i| {
-        dec.owner_of_particle(&sim.grid, i) == rank
-    });
-    let mut run = DistributedRun {
-        mine,
-        walls: sim.walls.clone(),
-        domain: sim.domain.clone(),
-        weights,
-        guess: sim.initial_guess,
-        step: sim.step,
-    };
+    let mut run = DistributedRun::from_simulation(&sim, &dec, weights, rank);
     let params = CgParams {
         tolerance: sim.solver.params.tolerance,
         max_iterations: sim.solver.params.max_iterations,
