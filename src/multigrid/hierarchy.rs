@@ -519,41 +519,33 @@ impl<const D: usize> Multigrid<D> {
                 params.patch_damping.or(Some(built.omega)),
                 params.spectral_iterations,
             )?),
-            // The inclusions' blocks keep their factors and ω (the same particles, re-indexed)
-            // while the current A leaves the kept smoother convergent with a margin,
-            // ω λ_max(M⁻¹A) ≤ KEPT_BLOCKS_LIMIT (`PatchSmoother::reindex` says why that is
-            // the condition); past it they are refactored below. Why a check and not trust:
-            // the blocks' near-kernel (the inclusions' divergence-free motions under
-            // λ = 1e9) moves with the particles, and on the small test case ω λ_max reached
-            // 3.3 four steps after the build, a divergent smoother.
-            LevelSmoother::Blocks(..) if params.keep_inclusion_factors => {
-                let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
-                let LevelSmoother::Blocks(point, blocks) = &mut level.smoother else {
-                    unreachable!("matched above")
-                };
-                // In place: the re-indexing always starts from the build's numbering.
-                blocks.reindex(build_row);
-                let lambda = blocks.estimate_lambda_max(a, params.spectral_iterations);
-                if blocks.omega * lambda <= KEPT_BLOCKS_LIMIT {
-                    *point = Smoother::new(a, params, &spectrum);
-                    self.sizes[0] = (a.n, a.block_count());
-                    return Ok(());
-                }
-                let omega = Some(blocks.omega);
-                let mut smoother = point_or_blocks(a, params, &spectrum, omega)?;
-                if let LevelSmoother::Blocks(_, b) = &mut smoother {
-                    b.number_as_built(build_row);
-                }
-                smoother
-            }
             LevelSmoother::Point(_) | LevelSmoother::Blocks(..) => {
                 let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
+                // The inclusions' blocks keep their factors and ω (the same particles,
+                // re-indexed) while the current A leaves the kept smoother convergent with a
+                // margin, ω λ_max(M⁻¹A) ≤ KEPT_BLOCKS_LIMIT (`PatchSmoother::reindex` says why
+                // that is the condition); past it they are refactored below. Why a check and
+                // not trust: the blocks' near-kernel (the inclusions' divergence-free motions
+                // under λ = 1e9) moves with the particles, and on the small test case
+                // ω λ_max reached 3.3 four steps after the build, a divergent smoother.
+                if let LevelSmoother::Blocks(point, blocks) = &mut level.smoother {
+                    if params.keep_inclusion_factors {
+                        // In place: the re-indexing always starts from the build's numbering.
+                        blocks.reindex(build_row);
+                        let lambda = blocks.estimate_lambda_max(a, params.spectral_iterations);
+                        if blocks.omega * lambda <= KEPT_BLOCKS_LIMIT {
+                            *point = Smoother::new(a, params, &spectrum);
+                            self.sizes[0] = (a.n, a.block_count());
+                            return Ok(());
+                        }
+                    }
+                }
                 let omega = match &level.smoother {
                     LevelSmoother::Blocks(_, b) => Some(b.omega),
                     _ => None,
                 };
                 let mut smoother = point_or_blocks(a, params, &spectrum, omega)?;
-                // Blocks first factored now are kept in the build's numbering, which later
+                // Blocks factored now are kept in the build's numbering, which later
                 // refreshes map from.
                 if let LevelSmoother::Blocks(_, b) = &mut smoother {
                     b.number_as_built(build_row);
