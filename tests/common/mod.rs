@@ -44,10 +44,41 @@ pub fn mpirun(args: &[String], limit: std::time::Duration) -> std::process::Outp
     child.wait_with_output().expect("mpirun output")
 }
 
-/// A fresh (removed if present) directory under the system temp dir, unique per test binary
-/// (`prefix`), process and test (`name`).
+/// This test process's scratch root, `<system temp>/mph-tests-<pid>`: every [`temp_dir`] lives
+/// under it. Its first use removes the roots of test processes that have ended (no
+/// `/proc/<pid>`), so a run keeps its own outputs for inspection until the next run, and the
+/// temp dir does not fill up run after run (it had reached ~1 GB). Elsewhere than Linux the
+/// stale roots are left alone.
+pub fn tests_root() -> std::path::PathBuf {
+    static CLEANED: std::sync::Once = std::sync::Once::new();
+    let tmp = std::env::temp_dir();
+    CLEANED.call_once(|| remove_stale_roots(&tmp));
+    tmp.join(format!("mph-tests-{}", std::process::id()))
+}
+
+fn remove_stale_roots(tmp: &std::path::Path) {
+    if !std::path::Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(tmp) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix("mph-tests-")) else {
+            continue;
+        };
+        let alive = pid.parse::<u32>().is_err() || std::path::Path::new("/proc").join(pid).exists();
+        if !alive {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+/// A fresh (removed if present, not created) directory under [`tests_root`], unique per test
+/// binary (`prefix`) and test (`name`).
 pub fn temp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("mph-{prefix}-{}-{name}", std::process::id()));
+    let d = tests_root().join(format!("{prefix}-{name}"));
     let _ = std::fs::remove_dir_all(&d);
     d
 }

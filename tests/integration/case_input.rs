@@ -56,7 +56,7 @@ impl TempCase {
     fn new(text: &str) -> Self {
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("mph-case-input-{}-{n}", std::process::id()));
+        let dir = crate::common::temp_dir("case-input", &n.to_string());
         std::fs::create_dir_all(&dir).expect("create temp dir");
         let path = dir.join("dam.toml");
         std::fs::write(&path, text).expect("write case file");

@@ -22,8 +22,7 @@ const NATIVE_SET: &[&str] = &[
 ];
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mph-import-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = crate::common::temp_dir("import", name);
     std::fs::create_dir_all(&d).expect("temp dir");
     d
 }

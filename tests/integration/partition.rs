@@ -151,7 +151,7 @@ fn run_refuses_to_start_as_one_of_several_ranks() {
                 "--quiet",
                 "--out",
             ])
-            .arg(std::env::temp_dir().join("mph-partition-refused"))
+            .arg(crate::common::temp_dir("partition", "refused"))
             .env(var, "4")
             .output()
             .unwrap();
@@ -159,6 +159,6 @@ fn run_refuses_to_start_as_one_of_several_ranks() {
         assert_eq!(o.status.code(), Some(2), "{err}");
         assert!(err.contains("4 MPI ranks") && err.contains(var), "{err}");
         assert!(err.contains("--features mpi"), "{err}");
-        assert!(!std::env::temp_dir().join("mph-partition-refused").exists());
+        assert!(!crate::common::temp_dir("partition", "refused").exists());
     }
 }

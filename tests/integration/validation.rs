@@ -215,7 +215,7 @@ fn hydrostatic_tank_3d() {
 #[test]
 fn rotating_drum_spins_up_to_solid_body_rotation() {
     use mph::validation::drum::{run_drum, write_drum_case};
-    let dir = std::env::temp_dir().join(format!("mph-drum-{}", std::process::id()));
+    let dir = crate::common::temp_dir("validation", "drum");
     write_drum_case(&dir).expect("write");
     for f in ["case.toml", "fluid.csv", "wall.csv"] {
         let shipped = std::fs::read_to_string(format!("cases/validation/rotating_drum_2d/{f}"))
@@ -313,7 +313,7 @@ fn gravity_current_approaches_huppert() {
 fn validate_rejects_unknown_cases() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_mph"))
         .args(["validate", "--case", "poiseuile", "--out"])
-        .arg(std::env::temp_dir().join(format!("mph-validate-{}", std::process::id())))
+        .arg(crate::common::temp_dir("validation", "unknown-case"))
         .output()
         .expect("run mph");
     assert_eq!(out.status.code(), Some(2));
