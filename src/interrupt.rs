@@ -10,6 +10,15 @@
 //!    temporary file remains), and prints what is on disk: the steps completed and the
 //!    newest checkpoint.
 //!
+//! SIGUSR1 counts as one more signal of the same kind: a batch system's warning before its
+//! time limit (SLURM's `--signal=USR1@120`) stops the run at the next step with its
+//! checkpoint. It is also how a run on MPI ranks is stopped cleanly: `mpirun` forwards
+//! SIGUSR1 to every rank at once, whereas on Ctrl-C Open MPI 4 sends the ranks SIGTERM and
+//! kills them `odls_base_sigkill_timeout` seconds later (1 s by default), too soon for a step
+//! and a checkpoint. On the ranks ([`set_collective`]) the stop is agreed at the step
+//! boundary by all of them (`run::distributed`), a second signal does not abandon the step
+//! (the ranks' solver has no common point to stop at mid-step), and only rank 0 speaks.
+//!
 //! Why not signal-hook's `flag::register_conditional_shutdown`: it calls `_exit` from the
 //! handler on the second signal, wherever the run is — in the middle of a checkpoint write
 //! that leaves a `.checkpoint_*.tmp.*` and no checkpoint, no summary and no message. Here
@@ -17,7 +26,7 @@
 //! only wakes it), which may lock, print and wait like any other code.
 
 use crate::error::EXIT_INTERRUPTED;
-use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
 use signal_hook::iterator::Signals;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -34,6 +43,11 @@ static KEPT: Mutex<Kept> = Mutex::new(Kept {
     checkpoint: None,
     writing: None,
 });
+/// Set on MPI ranks ([`set_collective`]): the stop is agreed at step boundaries, nothing is
+/// abandoned mid-step.
+static COLLECTIVE: AtomicBool = AtomicBool::new(false);
+/// On MPI ranks other than 0: the signals' messages are rank 0's to print.
+static SILENT: AtomicBool = AtomicBool::new(false);
 /// The handler thread is started once per process (handlers are per process).
 static STARTED: OnceLock<bool> = OnceLock::new();
 
@@ -66,7 +80,7 @@ pub fn install(out_dir: &std::path::Path, steps: usize) -> bool {
         writing: None,
     };
     *STARTED.get_or_init(|| {
-        let Ok(mut signals) = Signals::new([SIGINT, SIGTERM]) else {
+        let Ok(mut signals) = Signals::new([SIGINT, SIGTERM, SIGUSR1]) else {
             return false;
         };
         std::thread::Builder::new()
@@ -81,20 +95,41 @@ pub fn install(out_dir: &std::path::Path, steps: usize) -> bool {
 }
 
 fn on_signal(n: usize) {
+    let collective = COLLECTIVE.load(Ordering::SeqCst);
+    let say = |m: &str| {
+        if !SILENT.load(Ordering::SeqCst) {
+            eprintln!("{m}");
+        }
+    };
     match n {
-        1 => eprintln!(
+        1 if collective => say(
+            "mph: interrupt: the ranks finish the current step together, then write a \
+             checkpoint (a third interrupt exits at once)",
+        ),
+        1 => say(
             "mph: interrupt: finishing the current step, then writing a checkpoint \
-             (interrupt again to abandon the step in progress)"
+             (interrupt again to abandon the step in progress)",
+        ),
+        2 if collective => say(
+            "mph: second interrupt: on MPI ranks the step in progress is finished first, then \
+             the checkpoint is written (a third interrupt exits at once)",
         ),
         2 => {
             ABORT.store(true, Ordering::SeqCst);
-            eprintln!(
+            say(
                 "mph: second interrupt: abandoning the step in progress; the checkpoint of the \
-                 last completed step is written (a third interrupt exits at once)"
+                 last completed step is written (a third interrupt exits at once)",
             );
         }
         _ => exit_now(),
     }
+}
+
+/// Marks this process as one of the ranks of a distributed run (before [`install`]): the
+/// second signal does not abandon the step, and only `speaks` (rank 0) prints.
+pub fn set_collective(speaks: bool) {
+    COLLECTIVE.store(true, Ordering::SeqCst);
+    SILENT.store(!speaks, Ordering::SeqCst);
 }
 
 /// The third signal: waits for a file write in progress to finish, blocks all further ones,
@@ -119,11 +154,13 @@ fn exit_now() -> ! {
         ),
         None => "no checkpoint was written in this run; start again from the case".to_string(),
     };
-    eprintln!(
-        "mph: interrupted: third interrupt, exiting at once; {} completed steps are in \
+    if !SILENT.load(Ordering::SeqCst) {
+        eprintln!(
+            "mph: interrupted: third interrupt, exiting at once; {} completed steps are in \
          {dir}/steps.csv (no file is left half-written); {restart}",
-        k.steps
-    );
+            k.steps
+        );
+    }
     std::process::exit(EXIT_INTERRUPTED)
 }
 

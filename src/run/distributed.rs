@@ -432,6 +432,11 @@ fn run_dim<C: Communicator, const D: usize>(
         .map_err(|e| io_err(&out_dir, e))
         .map(|f| f.with_frames(earlier_frames));
     let mut frames = agree(comm, frames)?;
+    // SIGINT/SIGTERM/SIGUSR1 on any rank stop all of them at the next step boundary
+    // (`interrupts`); only rank 0 prints the signals' messages.
+    crate::interrupt::set_collective(rank == 0);
+    let signals = opts.handle_signals && crate::interrupt::install(&out_dir, sim.step);
+    let signals = agree_all(comm, signals);
 
     // The particles of this rank's cells.
     let weights = WorkWeights::default();
@@ -493,7 +498,7 @@ fn run_dim<C: Communicator, const D: usize>(
      -> Result<PathBuf, Stopped> {
         let t = Instant::now();
         let path = out_dir.join(format!("checkpoint_{:06}.mphckpt", run.step));
-        // The owned particles lent to the checkpoint and taken back: no copy of them.
+        crate::interrupt::record_checkpoint_start(run.step, &path);
         let ckpt = Checkpoint {
             case_toml: case.to_toml_string(),
             step: run.step,
@@ -506,10 +511,15 @@ fn run_dim<C: Communicator, const D: usize>(
         let written = write_distributed(comm, &path, &ckpt, DEFAULT_BLOCK_IDS);
         run.mine = ckpt.particles;
         checkpoint_seconds += t.elapsed().as_secs_f64();
-        collective(comm, written).map(|()| path)
+        let written = collective(comm, written).map(|()| path);
+        if written.is_ok() {
+            crate::interrupt::record_checkpoint_done();
+        }
+        written
     };
 
     let mut failure: Option<Stopped> = None;
+    let mut interrupted = false;
     // Steps whose multigrid fell back to the Jacobi-CG on every rank (as one process counts).
     let mut fallbacks = 0usize;
     while run.step < n_steps {
@@ -640,6 +650,12 @@ fn run_dim<C: Communicator, const D: usize>(
         if let Some(b) = &mut batch {
             b.after_step(&report, &summary);
         }
+        crate::interrupt::record_steps(step);
+        // Not after the last step: that run is complete, whatever arrived.
+        if signals && interrupts(comm) > 0 && run.step < n_steps {
+            interrupted = true;
+            break;
+        }
     }
     bar.finish_and_clear();
 
@@ -647,7 +663,7 @@ fn run_dim<C: Communicator, const D: usize>(
     // failed step, the one a guard stopped at (an output error keeps what is on disk).
     state.frames = frames.list().to_vec();
     let wanted = match &failure {
-        None => opts.checkpoint_interval.is_some(),
+        None => interrupted || opts.checkpoint_interval.is_some(),
         Some(stop) => stop.code != crate::error::EXIT_INPUT,
     };
     let name = format!("checkpoint_{:06}.mphckpt", run.step);
@@ -682,8 +698,23 @@ fn run_dim<C: Communicator, const D: usize>(
     summary.checkpoint_seconds = checkpoint_seconds;
     summary.frames = frames.list().len();
     summary.wall_seconds = wall_start.elapsed().as_secs_f64();
+    if interrupted && failure.is_none() {
+        let message = interrupted_message(run.step, &out_dir, summary.checkpoint.as_deref(), size);
+        failure = Some(Stopped {
+            rank: 0,
+            code: crate::error::EXIT_INTERRUPTED,
+            error: (rank == 0).then(|| MphError::Interrupted(message)),
+        });
+    }
     let status = match &failure {
         None => "completed".to_string(),
+        Some(Stopped {
+            code: crate::error::EXIT_INTERRUPTED,
+            ..
+        }) => format!(
+            "interrupted: {}",
+            interrupted_message(run.step, &out_dir, summary.checkpoint.as_deref(), size)
+        ),
         Some(stop) => format!(
             "failed on rank {} (exit {}); the state of step {} is kept{}",
             stop.rank,
@@ -729,6 +760,48 @@ fn run_dim<C: Communicator, const D: usize>(
     }
     written?;
     Ok(summary)
+}
+
+/// Whether the flag is true on every rank (one all-reduce).
+fn agree_all<C: Communicator>(comm: &C, mine: bool) -> bool {
+    let mut all = 0u8;
+    comm.all_reduce_into(&u8::from(mine), &mut all, SystemOperation::min());
+    all == 1
+}
+
+/// The most signals any rank has received (one all-reduce): a signal that reached one rank
+/// only (`kill -INT` of one process) stops all of them at the same step.
+fn interrupts<C: Communicator>(comm: &C) -> u64 {
+    let mine = crate::interrupt::count() as u64;
+    let mut most = 0u64;
+    comm.all_reduce_into(&mine, &mut most, SystemOperation::max());
+    most
+}
+
+/// The line of an interrupted distributed run (exit 130): where it stopped, what was kept,
+/// how to go on (the one-process wording, with the launch).
+fn interrupted_message(
+    step: usize,
+    out_dir: &std::path::Path,
+    checkpoint: Option<&std::path::Path>,
+    ranks: usize,
+) -> String {
+    let rows = format!(
+        "steps.csv holds the rows up to step {step} in {}",
+        out_dir.display()
+    );
+    match checkpoint {
+        Some(p) => format!(
+            "stopped after step {step} on {ranks} ranks; checkpoint {} written, {rows}; restart \
+             with `mpirun -np N mph run --restart {}` (any N, or one process)",
+            p.display(),
+            p.display()
+        ),
+        None => format!(
+            "stopped after step {step} on {ranks} ranks; the checkpoint could not be written, \
+             {rows}"
+        ),
+    }
 }
 
 #[cfg(test)]

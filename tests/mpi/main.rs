@@ -10,5 +10,6 @@ mod common;
 mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_halo;
+mod mpi_interrupt;
 mod mpi_io;
 mod mpi_run;
