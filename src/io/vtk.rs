@@ -366,6 +366,45 @@ pub fn read_pvtu(path: &Path) -> io::Result<PvtuData> {
     Ok(PvtuData { arrays, pieces })
 }
 
+/// A frame as one dataset: a `.vtu`, or a `.pvtu` with its pieces (paths relative to it)
+/// read in order and concatenated, points and every point array.
+pub fn read_frame(path: &Path) -> io::Result<VtuData> {
+    if path.extension().and_then(|e| e.to_str()) != Some("pvtu") {
+        return read_vtu(path);
+    }
+    let index = read_pvtu(path)?;
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let mut all = VtuData {
+        points: Vec::new(),
+        arrays: Vec::new(),
+    };
+    for (k, piece) in index.pieces.iter().enumerate() {
+        let piece_path = base.join(piece);
+        let data = read_vtu(&piece_path)?;
+        if k == 0 {
+            all.arrays = data
+                .arrays
+                .iter()
+                .map(|(n, _, c)| (n.clone(), Vec::new(), *c))
+                .collect();
+        }
+        let names = |a: &[(String, Vec<f64>, usize)]| -> Vec<(String, usize)> {
+            a.iter().map(|(n, _, c)| (n.clone(), *c)).collect()
+        };
+        if names(&data.arrays) != names(&all.arrays) {
+            return Err(invalid_data(
+                &piece_path,
+                "its point arrays are not those of the first piece",
+            ));
+        }
+        all.points.extend_from_slice(&data.points);
+        for (into, (_, v, _)) in all.arrays.iter_mut().zip(data.arrays) {
+            into.1.extend(v);
+        }
+    }
+    Ok(all)
+}
+
 /// Reads back a collection written by [`write_pvd`]: its `(time, file)` entries in order.
 pub fn read_pvd(path: &Path) -> io::Result<Vec<(f64, String)>> {
     let text = fs::read_to_string(path).map_err(|e| with_path(path, e))?;

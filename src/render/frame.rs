@@ -2,7 +2,7 @@
 //! frame file of a run (`frames/particles_<step>.vtu`) or from a simulation in memory.
 
 use super::Field;
-use crate::io::vtk::read_vtu;
+use crate::io::vtk::read_frame;
 use crate::particles::Kind;
 use crate::simulation::Simulation;
 use crate::vecd;
@@ -24,7 +24,7 @@ pub struct Frame {
 impl Frame {
     /// Reads a frame written by `mph run` (the `.vtu` reader of [`crate::io::vtk`]).
     pub fn read(path: &Path, step: usize, time: f64, field: Field) -> Result<Frame, String> {
-        let data = read_vtu(path).map_err(|e| format!("cannot read the frame: {e}"))?;
+        let data = read_frame(path).map_err(|e| format!("cannot read the frame: {e}"))?;
         let n = data.points.len();
         let get = |name: &str, comps: usize| -> Result<&[f64], String> {
             match data.array(name) {

@@ -163,11 +163,20 @@ fn run_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, MphError> {
         )
     })?;
     // A frame on disk that the .pvd does not list is debris of an earlier run (a restart
-    // rewrites later frames): only listed frames are part of this run.
-    let frames: Vec<_> = frame_files(dir)
+    // rewrites later frames): only listed frames are part of this run. A run on MPI ranks
+    // lists `.pvtu` frames (one VTU piece per rank).
+    let listed =
+        |s: usize, ext: &str| pvd.contains(&format!("file=\"frames/particles_{s:06}.{ext}\""));
+    let mut frames: Vec<_> = frame_files(dir)
         .into_iter()
-        .filter(|(s, _)| pvd.contains(&format!("file=\"frames/particles_{s:06}.vtu\"")))
+        .filter(|(s, _)| listed(*s, "vtu"))
         .collect();
+    frames.extend(
+        piece_frame_files(dir)
+            .into_iter()
+            .filter(|(s, _)| listed(*s, "pvtu")),
+    );
+    frames.sort();
     if frames.is_empty() {
         return Err(input_error(
             &name,
@@ -175,6 +184,24 @@ fn run_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, MphError> {
         ));
     }
     Ok(frames)
+}
+
+/// The `.pvtu` frames of a run on MPI ranks, `frames/particles_<step>.pvtu`, by step.
+fn piece_frame_files(dir: &Path) -> Vec<(usize, PathBuf)> {
+    let mut out = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(step) = name
+                .strip_prefix("particles_")
+                .and_then(|s| s.strip_suffix(".pvtu"))
+                .and_then(|s| s.parse::<usize>().ok())
+            {
+                out.push((step, e.path()));
+            }
+        }
+    }
+    out
 }
 
 /// "steps 0 to 200 every 10" or the list, for messages.
@@ -356,20 +383,25 @@ pub fn render_run(opts: &RenderOptions) -> Result<Rendered, MphError> {
 /// (one colour range and one set of axes for all of them). A failure here is a warning, not
 /// a failed run: the simulation's results are what matter.
 pub fn after_run<const D: usize>(sim: &Simulation<D>, case: &Case, out_dir: &Path) {
+    after_run_of(&Frame::of_simulation(sim, Field::Speed), case, out_dir);
+}
+
+/// [`after_run`] of the final state as a [`Frame`] of the speed (a run on MPI ranks gathers
+/// it on rank 0).
+pub fn after_run_of(frame: &Frame, case: &Case, out_dir: &Path) {
     let field = Field::Speed;
     let path = out_dir.join("final.png");
-    let frame = Frame::of_simulation(sim, field);
     let result = scene(
         case,
         field,
         View::Side,
-        &Extent::of(&frame, field.robust_range()),
+        &Extent::of(frame, field.robust_range()),
         DEFAULT_WIDTH,
         None,
     )
     .map_err(|e| e.to_string())
     .and_then(|s| {
-        let rgb = s.render(&frame)?;
+        let rgb = s.render(frame)?;
         encode::write_png(&path, s.width, s.height, &rgb).map_err(|e| e.to_string())
     });
     if let Err(e) = result {

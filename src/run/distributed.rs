@@ -727,6 +727,11 @@ fn run_dim<C: Communicator, const D: usize>(
                 .unwrap_or_default()
         ),
     };
+    // Quick-look pictures, as one process draws them (a failure only warns).
+    let frame = gather_speed_frame(comm, &run.mine, run.step, run.step as f64 * model.dt);
+    if let Some(frame) = frame {
+        crate::render::after_run_of(&frame, &case, &out_dir);
+    }
     let written = if rank == 0 {
         let path = out_dir.join("summary.json");
         write_atomic(&path, |w| {
@@ -760,6 +765,60 @@ fn run_dim<C: Communicator, const D: usize>(
     }
     written?;
     Ok(summary)
+}
+
+/// Every rank's particles as one [`crate::render::Frame`] of the speed, on rank 0 (None on
+/// the others): id, x, y, z, |u| and the wall flag per particle, gathered and put in id
+/// order, so that the discs are drawn in the same order, and the picture is the same, on
+/// any number of ranks.
+fn gather_speed_frame<C: Communicator, const D: usize>(
+    comm: &C,
+    mine: &Particles<D>,
+    step: usize,
+    time: f64,
+) -> Option<crate::render::Frame> {
+    const PER: usize = 6;
+    let mut local = Vec::with_capacity(PER * mine.len());
+    for i in 0..mine.len() {
+        local.push(f64::from(mine.id[i]));
+        local.extend(vecd::to3(&mine.x[i]));
+        local.push(vecd::norm(&mine.u[i]));
+        local.push(f64::from(u8::from(
+            mine.kind[i] != crate::particles::Kind::Fluid,
+        )));
+    }
+    let root = comm.process_at_rank(0);
+    let count = local.len() as mpi::Count;
+    if comm.rank() != 0 {
+        root.gather_into(&count);
+        root.gather_varcount_into(&local[..]);
+        return None;
+    }
+    let mut counts = vec![0 as mpi::Count; comm.size() as usize];
+    root.gather_into_root(&count, &mut counts[..]);
+    let displs: Vec<mpi::Count> = counts
+        .iter()
+        .scan(0, |acc, &c| {
+            let d = *acc;
+            *acc += c;
+            Some(d)
+        })
+        .collect();
+    let mut all = vec![0.0; counts.iter().map(|&c| c as usize).sum()];
+    {
+        let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        root.gather_varcount_into_root(&local[..], &mut part);
+    }
+    let mut records: Vec<&[f64]> = all.chunks_exact(PER).collect();
+    // Ids are exact in f64 (u32).
+    records.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    Some(crate::render::Frame {
+        step,
+        time,
+        x: records.iter().map(|r| [r[1], r[2], r[3]]).collect(),
+        value: records.iter().map(|r| r[4]).collect(),
+        wall: records.iter().map(|r| r[5] != 0.0).collect(),
+    })
 }
 
 /// Whether the flag is true on every rank (one all-reduce).

@@ -12,4 +12,5 @@ mod mpi_dist_mg;
 mod mpi_halo;
 mod mpi_interrupt;
 mod mpi_io;
+mod mpi_pictures;
 mod mpi_run;
