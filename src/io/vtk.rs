@@ -367,7 +367,9 @@ pub fn read_pvtu(path: &Path) -> io::Result<PvtuData> {
 }
 
 /// A frame as one dataset: a `.vtu`, or a `.pvtu` with its pieces (paths relative to it)
-/// read in order and concatenated, points and every point array.
+/// read and concatenated, points and every point array, then put in the order of the `id`
+/// array if there is one — the particles of a distributed run in the same order whatever
+/// the number of ranks (pictures drawn from it are then the same).
 pub fn read_frame(path: &Path) -> io::Result<VtuData> {
     if path.extension().and_then(|e| e.to_str()) != Some("pvtu") {
         return read_vtu(path);
@@ -400,6 +402,17 @@ pub fn read_frame(path: &Path) -> io::Result<VtuData> {
         all.points.extend_from_slice(&data.points);
         for (into, (_, v, _)) in all.arrays.iter_mut().zip(data.arrays) {
             into.1.extend(v);
+        }
+    }
+    if let Some((ids, 1)) = all.array("id") {
+        let mut order: Vec<usize> = (0..ids.len()).collect();
+        order.sort_by(|&a, &b| ids[a].total_cmp(&ids[b]));
+        all.points = order.iter().map(|&i| all.points[i]).collect();
+        for (_, v, c) in &mut all.arrays {
+            *v = order
+                .iter()
+                .flat_map(|&i| v[i * *c..(i + 1) * *c].to_vec())
+                .collect();
         }
     }
     Ok(all)
