@@ -154,6 +154,31 @@ impl<const D: usize> Grid<D> {
         })
     }
 
+    /// Sub-cell coordinates of a particle at `x` in cell `c` (its `cell_of`), the cell split
+    /// into `split[k]` equal slabs along axis k: `c[k] · split[k] + s` with s the slab of x,
+    /// clamped to the cell (a particle outside the grid is in a clamped cell, so it lies in
+    /// that cell's outermost slab). A pure function of the position and the grid, the same
+    /// bits on any thread count. `split` all 1: the cell itself.
+    #[inline]
+    pub fn sub_cell_coords(&self, x: &Vector<D>, c: &[usize; D], split: &[u32; D]) -> [u32; D] {
+        std::array::from_fn(|k| {
+            let s = split[k];
+            if s <= 1 {
+                return c[k] as u32;
+            }
+            // The same expression as `cell_coords`, so the fraction is measured from the
+            // cell the particle was sorted into.
+            let t = (x[k] - self.origin[k]) / self.width[k] - c[k] as f64;
+            let slab = (t * s as f64).floor();
+            let slab = if slab < 0.0 {
+                0
+            } else {
+                (slab as u32).min(s - 1)
+            };
+            c[k] as u32 * s + slab
+        })
+    }
+
     /// Lays out cells of width ≥ `min_width` over the domain (if given) or the bounding box of
     /// `x`, then counting-sorts the particles by cell. Returns the permutation `order`
     /// (new index i holds old particle `order[i]`); the caller permutes its arrays with it.

@@ -321,7 +321,9 @@ impl<const D: usize> Simulation<D> {
         )
     }
 
-    /// Background cell coordinates of every block row (fluid particle).
+    /// The cell of every block row (fluid particle) the solver aggregates by: its background
+    /// cell, or with `multigrid.first_aggregate_split` its sub-cell of that cell
+    /// ([`Grid::sub_cell_coords`]; the coarser levels merge the sub-cells back into cells).
     pub fn row_cells(&self) -> Vec<[u32; D]> {
         let mut out = Vec::new();
         self.fill_row_cells(&mut out);
@@ -330,9 +332,12 @@ impl<const D: usize> Simulation<D> {
 
     fn fill_row_cells(&self, out: &mut Vec<[u32; D]>) {
         out.clear();
+        let split = (self.solver.multigrid.as_ref()).map_or([1; 3], |p| p.first_aggregate_split);
+        let split: [u32; D] = std::array::from_fn(|k| split[k]);
+        let x = &self.particles.x;
         out.extend(self.fluid.particle.iter().map(|&p| {
             let c = self.grid.coords(self.grid.cell_of[p as usize] as usize);
-            std::array::from_fn(|k| c[k] as u32)
+            self.grid.sub_cell_coords(&x[p as usize], &c, &split)
         }));
     }
 

@@ -187,6 +187,21 @@ impl Case {
                 ));
             }
         }
+        if let Some(crate::multigrid::AggregateSplit::Axes(v)) =
+            &self.multigrid.first_aggregate_split
+        {
+            if v.len() != self.dimension {
+                return Err(InputError::new(
+                    file,
+                    Some("multigrid.first_aggregate_split"),
+                    format!(
+                        "has {} values for a {}D case: give one per axis or a single number",
+                        v.len(),
+                        self.dimension
+                    ),
+                ));
+            }
+        }
         // A streamed operator hands the multigrid no fine matrix.
         if !self.solver.operator.is_assembled() {
             let params = crate::solver::multigrid_params(self.solver.method, &self.multigrid);

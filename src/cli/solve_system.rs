@@ -225,6 +225,17 @@ fn solve_system_command(args: &Args) -> Result<(), MphError> {
              dumped system is an assembled A without its pair data",
         )));
     }
+    // The split acts where a run computes the rows' cells from the positions; a dump holds
+    // the cells its run aggregated by (sub-cells if the run split them).
+    if spec.first_aggregate_split.is_some() {
+        return Err(MphError::Input(InputError::new(
+            "--mg",
+            Some("first_aggregate_split"),
+            "is applied by a run when it computes the rows' cells from the positions; a \
+             dump's rows.csv holds the cells its run aggregated by (run the case with the key \
+             and --dump-system to solve a system with sub-cell aggregates)",
+        )));
+    }
     let params = CgParams {
         tolerance: args.tolerance,
         max_iterations: args.max_iterations,

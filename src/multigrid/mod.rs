@@ -21,6 +21,6 @@ pub use cycle::MgPreconditioner;
 pub use fine_level::{CoarseOperatorSource, FineLevel};
 pub use hierarchy::Multigrid;
 pub use params::{
-    material_contrast, CoarseModes, ContrastResponse, ContrastSetting, Cycle, MultigridOverrides,
-    MultigridParams, Precision, SmootherKind,
+    material_contrast, AggregateSplit, CoarseModes, ContrastResponse, ContrastSetting, Cycle,
+    MultigridOverrides, MultigridParams, Precision, SmootherKind,
 };

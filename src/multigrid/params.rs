@@ -131,6 +131,10 @@ pub struct MultigridParams {
     /// every group over N rows is split into contiguous runs of its rows of at most N rows
     /// each, one block per run ([`super::inclusion_blocks::split_group`]).
     pub inclusion_split_rows: usize,
+    /// The level-1 aggregates are the background cells split into `first_aggregate_split[k]`
+    /// equal slabs along axis k (x, y, z; z unused in 2D): sub-cells, merged back into cells
+    /// by the coarser levels (each merges 2 nodes per axis). All 1: the cells themselves.
+    pub first_aggregate_split: [u32; 3],
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -337,6 +341,7 @@ impl MultigridParams {
             inclusion_rim_strength: 0.25,
             keep_inclusion_factors: true,
             inclusion_split_rows: 0,
+            first_aggregate_split: [1; 3],
         }
     }
 
@@ -466,6 +471,39 @@ pub struct MultigridOverrides {
     /// no split, a group over 2,500 rows gets no block); at most 2,500.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_split_rows: Option<usize>,
+    /// Split each level-1 aggregate (a background cell) into sub-cells: one number for every
+    /// axis, or one per axis (`[sx, sy]` in 2D, `[sx, sy, sz]` in 3D); each 1, 2 or 4.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_aggregate_split: Option<AggregateSplit>,
+}
+
+/// `multigrid.first_aggregate_split`: the same split along every axis, or one per axis.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(
+    untagged,
+    expecting = "a split of every axis (1, 2 or 4) or one per axis ([sx, sy] or [sx, sy, sz])"
+)]
+pub enum AggregateSplit {
+    Every(u32),
+    Axes(Vec<u32>),
+}
+
+impl AggregateSplit {
+    /// The slabs along x, y, z (axes not given: 1).
+    pub fn per_axis(&self) -> [u32; 3] {
+        match self {
+            Self::Every(s) => [*s; 3],
+            Self::Axes(v) => std::array::from_fn(|k| v.get(k).copied().unwrap_or(1)),
+        }
+    }
+
+    /// The values as given (one, or one per axis).
+    fn values(&self) -> &[u32] {
+        match self {
+            Self::Every(s) => std::slice::from_ref(s),
+            Self::Axes(v) => v,
+        }
+    }
 }
 
 impl MultigridOverrides {
@@ -511,6 +549,9 @@ impl MultigridOverrides {
         }
         if self.cycle_viscosity_radius_ratio.is_some() {
             p.cycle_viscosity_radius_ratio = self.cycle_viscosity_radius_ratio;
+        }
+        if let Some(split) = &self.first_aggregate_split {
+            p.first_aggregate_split = split.per_axis();
         }
     }
 
@@ -591,6 +632,29 @@ impl MultigridOverrides {
                         "must be at most {limit} (the rows of a dense inclusion block), got {r}"
                     ),
                 ));
+            }
+        }
+        if let Some(split) = &m.first_aggregate_split {
+            let key = "multigrid.first_aggregate_split";
+            // Powers of two: the coarser levels merge 2 nodes per axis, so the sub-cells of a
+            // cell meet again after log2(s) levels and the cells' aggregates follow.
+            if let Some(bad) = split.values().iter().find(|s| ![1, 2, 4].contains(*s)) {
+                return Err(fail(
+                    key,
+                    format!("every split must be 1, 2 or 4, got {bad}"),
+                ));
+            }
+            if let AggregateSplit::Axes(v) = split {
+                if !(2..=3).contains(&v.len()) {
+                    return Err(fail(
+                        key,
+                        format!(
+                            "one split per axis ([sx, sy] or [sx, sy, sz]) or a single number, \
+                             got {} values",
+                            v.len()
+                        ),
+                    ));
+                }
             }
         }
         if let Some(r) = m.chebyshev_ratio {

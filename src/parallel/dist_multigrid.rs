@@ -110,6 +110,10 @@ pub fn supported(params: &MultigridParams) -> Result<(), String> {
     if params.inclusion_blocks || params.rigid_deflation {
         return refuse("the inclusions' blocks or rigid-body deflation");
     }
+    if params.first_aggregate_split != [1; 3] {
+        // Its level 1 is the owned rows of each cell, consecutive in the local order.
+        return refuse("sub-cell aggregates (multigrid.first_aggregate_split)");
+    }
     if params.max_levels == 0 {
         return refuse("multigrid.max_levels = 0 (one dense solve)");
     }

@@ -37,6 +37,7 @@ mod short_range_cycle;
 mod solver_cli;
 mod solver_fixtures;
 mod streamed_hierarchy;
+mod sub_cell_aggregates;
 mod surface_tension;
 mod typed_config;
 mod validation;
