@@ -257,3 +257,34 @@ fn bad_splits_exit_2_naming_the_key() {
         );
     }
 }
+
+// What the option is for: on the same states (the 3D dam break and its thick-walls variant at
+// l = 2 mm, three steps from the same start) the sub-cell hierarchy takes fewer CG iterations
+// than the cells' (measured 68.3 → 54.0 and 65.0 → 53.3 per step; docs/performance.md,
+// session 11, has the cost at the shipped spacings, where it does not pay on the dam break).
+#[test]
+fn sub_cells_take_fewer_iterations_than_cells() {
+    let thick_walls = include_str!("../../cases/dam_break_3d_thick_walls.toml");
+    for (name, text) in [("dam break", DAM_BREAK_3D), ("thick walls", thick_walls)] {
+        let mean_iterations = |split: &str| {
+            let set = format!("multigrid.first_aggregate_split={split}");
+            let mut sim = build::<3>(text, &["spacing=2e-3", "time_step=2e-3", &set]);
+            let total: usize = (0..3)
+                .map(|_| {
+                    let report = sim.step().unwrap_or_else(|e| panic!("step failed: {e:?}"));
+                    assert!(report.solve.rel_residual <= 1e-6, "{name}: converged");
+                    report.solve.iterations
+                })
+                .sum();
+            total as f64 / 3.0
+        };
+        let (cells, sub_cells) = (mean_iterations("1"), mean_iterations("2"));
+        println!(
+            "{name}: {cells:.1} iterations per step with cells, {sub_cells:.1} with sub-cells"
+        );
+        assert!(
+            sub_cells < 0.9 * cells,
+            "{name}: {sub_cells:.1} with sub-cells vs {cells:.1} with cells"
+        );
+    }
+}
