@@ -143,7 +143,7 @@ pub struct LinearSolver<const D: usize> {
     /// The hierarchy of the last multigrid build (for inspection and logging).
     pub last_hierarchy: Option<String>,
     /// Set at the first hierarchy build when `inclusion_blocks` leaves inclusions without a
-    /// block because they exceed [`inclusion_blocks::MAX_BLOCK_ROWS`]: (how many, the largest
+    /// block because they exceed [`inclusion_blocks::MAX_SPARSE_BLOCK_ROWS`]: (how many, the largest
     /// one's rows). The run takes it to warn once.
     pub oversized_inclusions: Option<(usize, usize)>,
     /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).

@@ -8,6 +8,7 @@ pub mod dense;
 pub mod ops;
 pub mod precond;
 pub mod simd;
+pub mod sparse_cholesky;
 pub mod sym_csr;
 
 pub use block_csr::BlockCsr;

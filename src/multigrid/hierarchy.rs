@@ -73,10 +73,11 @@ impl LevelSmoother {
                 format!("{} patches, omega = {:.3}", s.patch_count(), s.omega)
             }
             LevelSmoother::Blocks(s, blocks) => format!(
-                "rho(D^-1 A) = {:.2} + {} inclusion blocks ({} rows), omega = {:.3}",
+                "rho(D^-1 A) = {:.2} + {} inclusion blocks ({} rows, {} sparse), omega = {:.3}",
                 s.rho,
                 blocks.patch_count(),
                 blocks.row_count(),
+                blocks.sparse_count(),
                 blocks.omega
             ),
         }

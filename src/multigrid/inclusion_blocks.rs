@@ -25,10 +25,17 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Beyond this many rows in one group its dense factor (~(3·rows)²/2 single-precision
-/// entries) would cost more than it saves: such a group gets no block, unless
-/// `inclusion_split_rows` cuts it into blocks of at most that many rows ([`split_group`];
-/// measured: cutting an inclusion costs most of what its block gains, docs/solver.md).
+/// entries, ~(3·rows)³/6 flops) would cost more than it saves: the most that
+/// `inclusion_dense_rows` may ask a dense factor for, and the largest run of
+/// `inclusion_split_rows` ([`split_group`]; measured: cutting an inclusion costs most of what
+/// its block gains, docs/solver.md). Larger groups get a sparse factor.
 pub const MAX_BLOCK_ROWS: usize = 2500;
+
+/// Beyond this many rows in one group even its sparse factor is not attempted: such a group
+/// gets no block (and the run warns, [`oversized_groups`]). Why a limit at all: the sparse
+/// factor of a 3D block grows as ~rows^{4/3} in memory and ~rows² in time, so a group of
+/// this size (8× the l = 0.02 inclusions, the l = 0.01 ones) would take minutes per build.
+pub const MAX_SPARSE_BLOCK_ROWS: usize = 30_000;
 
 /// The block smoother of the stiff groups of `a` (None: A has none). `omega`: a kept
 /// damping (None: estimated by power iteration, as the patch smoother's).
@@ -42,7 +49,7 @@ pub fn build<const D: usize>(
     let mut rows = Vec::new();
     for g in &grown {
         let runs = match params.inclusion_split_rows {
-            0 if g.len() > MAX_BLOCK_ROWS => continue,
+            0 if g.len() > MAX_SPARSE_BLOCK_ROWS => continue,
             0 => vec![g.as_slice()],
             limit => split_group(g, limit),
         };
@@ -54,7 +61,15 @@ pub fn build<const D: usize>(
     if rows.is_empty() {
         return Ok(None);
     }
-    PatchSmoother::from_patches(a, start, rows, omega, params.spectral_iterations).map(Some)
+    PatchSmoother::from_patches(
+        a,
+        start,
+        rows,
+        omega,
+        params.spectral_iterations,
+        params.inclusion_dense_rows,
+    )
+    .map(Some)
 }
 
 /// The stiff groups of `a` with their rims: the candidate blocks.
@@ -67,10 +82,10 @@ fn grown_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Ve
     with_rims(a, &groups, tau)
 }
 
-/// The row counts of the groups over [`MAX_BLOCK_ROWS`], which [`build`] leaves without a
-/// block (the point smoother and the deflation alone then, with their hundreds of iterations
-/// per step): what the run warns about, so that a refined case does not lose the blocks
-/// silently.
+/// The row counts of the groups over [`MAX_SPARSE_BLOCK_ROWS`], which [`build`] leaves
+/// without a block (the point smoother and the deflation alone then, at 4× the iterations
+/// per step at l = 0.02): what the run warns about, so that a refined case does not lose
+/// the blocks silently.
 pub fn oversized_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<usize> {
     if params.inclusion_split_rows > 0 {
         // Split groups all get blocks.
@@ -79,7 +94,7 @@ pub fn oversized_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParam
     grown_groups(a, params)
         .iter()
         .map(Vec::len)
-        .filter(|&n| n > MAX_BLOCK_ROWS)
+        .filter(|&n| n > MAX_SPARSE_BLOCK_ROWS)
         .collect()
 }
 
@@ -200,13 +215,13 @@ mod tests {
     }
 
     #[test]
-    fn a_group_over_the_limit_is_reported_and_gets_no_block_while_a_small_one_does() {
+    fn a_group_over_the_sparse_limit_is_reported_and_gets_no_block_while_a_small_one_does() {
         let params = MultigridParams {
             inclusion_blocks: true,
             ..MultigridParams::smoothed_chebyshev()
         };
-        let n = 3 * MAX_BLOCK_ROWS;
-        let big = 0..MAX_BLOCK_ROWS + 10;
+        let n = 3 * MAX_SPARSE_BLOCK_ROWS;
+        let big = 0..MAX_SPARSE_BLOCK_ROWS + 10;
         let small = n - 40..n;
         let a = chain(n, &[big.clone(), small.clone()]);
         // Each group with its rim: the one row beyond it linked by −1 (≥ 0.25 × the median
@@ -220,6 +235,75 @@ mod tests {
         // Under the limit nothing is reported.
         let a = chain(n, std::slice::from_ref(&(0..100)));
         assert!(oversized_groups(&a, &params).is_empty());
+    }
+
+    /// With the shipped limits a group over the dense limit gets a (sparse) block.
+    #[test]
+    fn a_group_over_the_dense_limit_gets_a_sparse_block() {
+        let n = 2 * MAX_BLOCK_ROWS;
+        let big = 0..MAX_BLOCK_ROWS + 10;
+        let small = n - 40..n;
+        let a = chain(n, &[big.clone(), small.clone()]);
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        assert!(oversized_groups(&a, &params).is_empty());
+        let blocks = build(&a, &params, Some(0.5)).unwrap().expect("blocks");
+        assert_eq!(blocks.patch_count(), 2);
+        assert_eq!(blocks.sparse_count(), 1);
+        assert!(blocks.factor(0).is_sparse(), "the big group is block 0");
+        assert!(!blocks.factor(1).is_sparse());
+        assert_eq!(blocks.row_count(), big.len() + 1 + small.len() + 1);
+    }
+
+    /// A sparse block's step is ω A_p⁻¹ r_p on its rows to round-off (checked against an f64
+    /// dense factor of the same block), and zero elsewhere.
+    #[test]
+    fn a_sparse_block_solves_its_block_exactly() {
+        let n = 400;
+        let group = 20..120;
+        let a = chain(n, &[group.clone(), 250..290]);
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            inclusion_dense_rows: 50,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        let omega = 0.7;
+        let blocks = build(&a, &params, Some(omega)).unwrap().expect("blocks");
+        assert_eq!(blocks.patch_count(), 2);
+        assert!(blocks.factor(0).is_sparse() && !blocks.factor(1).is_sparse());
+        let rows = blocks.patch_rows(0).to_vec();
+        // The group and its rim rows on both sides.
+        assert_eq!(rows, (19..=120).collect::<Vec<u32>>());
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let mut x = vec![0.0; n];
+        let mut w = PatchWork::default();
+        blocks.apply::<1>(&a, &b, &mut x, true, &mut w);
+        let m = rows.len();
+        let mut dense = vec![0.0; m * m];
+        for (li, &i) in rows.iter().enumerate() {
+            for k in a.row_ptr[i as usize]..a.row_ptr[i as usize + 1] {
+                if let Ok(lj) = rows.binary_search(&a.col[k]) {
+                    dense[li * m + lj] = a.val[k][0][0];
+                }
+            }
+        }
+        let mut want: Vec<f64> = rows.iter().map(|&i| b[i as usize]).collect();
+        crate::linalg::dense::Cholesky::factor(dense, m)
+            .unwrap()
+            .solve_in_place(&mut want);
+        let scale = want.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        for (li, &i) in rows.iter().enumerate() {
+            let got = x[i as usize];
+            assert!(
+                (got - omega * want[li]).abs() <= 1e-8 * scale,
+                "row {i}: {got} vs {}",
+                omega * want[li]
+            );
+        }
+        // Rows outside both blocks are untouched.
+        assert!(x[130..240].iter().all(|&v| v == 0.0));
     }
 
     #[test]

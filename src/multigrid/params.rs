@@ -131,6 +131,10 @@ pub struct MultigridParams {
     /// every group over N rows is split into contiguous runs of its rows of at most N rows
     /// each, one block per run ([`super::inclusion_blocks::split_group`]).
     pub inclusion_split_rows: usize,
+    /// An inclusion block of more than this many rows gets a sparse Cholesky factor (f64,
+    /// fill-reducing ordering), the others a dense packed one
+    /// ([`super::patch::BlockFactor`]); at most [`super::inclusion_blocks::MAX_BLOCK_ROWS`].
+    pub inclusion_dense_rows: usize,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -337,6 +341,7 @@ impl MultigridParams {
             inclusion_rim_strength: 0.25,
             keep_inclusion_factors: true,
             inclusion_split_rows: 0,
+            inclusion_dense_rows: super::inclusion_blocks::MAX_BLOCK_ROWS,
         }
     }
 
@@ -466,6 +471,10 @@ pub struct MultigridOverrides {
     /// no split, a group over 2,500 rows gets no block); at most 2,500.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_split_rows: Option<usize>,
+    /// Inclusion blocks over this many rows get a sparse factor, the others a dense one
+    /// (default 2,500, at most 2,500; 0: all sparse).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_dense_rows: Option<usize>,
 }
 
 impl MultigridOverrides {
@@ -502,6 +511,7 @@ impl MultigridOverrides {
         set(&mut p.inclusion_rim_strength, self.inclusion_rim_strength);
         set(&mut p.keep_inclusion_factors, self.keep_inclusion_factors);
         set(&mut p.inclusion_split_rows, self.inclusion_split_rows);
+        set(&mut p.inclusion_dense_rows, self.inclusion_dense_rows);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -589,6 +599,18 @@ impl MultigridOverrides {
                     "multigrid.inclusion_split_rows",
                     format!(
                         "must be at most {limit} (the rows of a dense inclusion block), got {r}"
+                    ),
+                ));
+            }
+        }
+        if let Some(r) = m.inclusion_dense_rows {
+            let limit = super::inclusion_blocks::MAX_BLOCK_ROWS;
+            if r > limit {
+                return Err(fail(
+                    "multigrid.inclusion_dense_rows",
+                    format!(
+                        "must be at most {limit} (a dense factor of more rows costs minutes), \
+                         got {r}"
                     ),
                 ));
             }

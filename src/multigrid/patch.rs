@@ -13,13 +13,43 @@ use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::dense::{
     packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
 };
+use crate::linalg::sparse_cholesky::SparseCholesky;
 use crate::linalg::{ops, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
-/// A patch's factor: single-precision entries (the solve streams half the bytes of f64, and
-/// it is most of a cycle's time), f64 arithmetic.
+/// A patch's dense factor: single-precision entries (the solve streams half the bytes of
+/// f64, and it is most of a cycle's time), f64 arithmetic.
 pub type PatchFactor = PackedCholesky<f32>;
+
+/// One patch's exact solve: dense (packed f32) for the small patches, sparse (f64, a
+/// fill-reducing ordering) for the blocks over the dense limit of [`PatchSmoother::from_patches`]
+/// (the inclusions' blocks, whose dense factor would cost O(n³) and n²/2 entries).
+#[derive(Debug, Clone)]
+pub enum BlockFactor {
+    Dense(PatchFactor),
+    Sparse(SparseCholesky),
+}
+
+impl BlockFactor {
+    fn solve_in_place(&self, kernel: TriangularKernel, b: &mut [f64]) {
+        match self {
+            BlockFactor::Dense(f) => f.solve_in_place(kernel, b),
+            BlockFactor::Sparse(f) => f.solve_in_place(b),
+        }
+    }
+
+    pub fn is_sparse(&self) -> bool {
+        matches!(self, BlockFactor::Sparse(_))
+    }
+
+    pub fn heap_bytes(&self) -> usize {
+        match self {
+            BlockFactor::Dense(f) => f.heap_bytes(),
+            BlockFactor::Sparse(f) => f.heap_bytes(),
+        }
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct PatchSmoother {
@@ -29,7 +59,7 @@ pub struct PatchSmoother {
     /// The same rows in the numbering of the build they are kept from (the hierarchy's
     /// build, `rebuild_interval`): what [`Self::reindex`] maps to the current rows.
     build_rows: Vec<u32>,
-    factors: Vec<PatchFactor>,
+    factors: Vec<BlockFactor>,
     kernel: TriangularKernel,
     /// For each block row, the positions in the patch-local vector (`rows` index) where its
     /// patch solutions are found: `row_slots[row_start[i]..row_start[i + 1]]`.
@@ -49,6 +79,16 @@ pub struct PatchWork {
 impl PatchSmoother {
     pub fn patch_count(&self) -> usize {
         self.factors.len()
+    }
+
+    /// Patches with a sparse factor.
+    pub fn sparse_count(&self) -> usize {
+        self.factors.iter().filter(|f| f.is_sparse()).count()
+    }
+
+    /// Patch p's factor.
+    pub fn factor(&self, p: usize) -> &BlockFactor {
+        &self.factors[p]
     }
 
     /// Rows over all patches (a row in several patches counts in each).
@@ -120,25 +160,36 @@ impl PatchSmoother {
             rows[before..].sort_unstable();
             start.push(rows.len());
         }
-        Self::from_patches(a, start, rows, damping, spectral_iterations)
+        Self::from_patches(a, start, rows, damping, spectral_iterations, usize::MAX)
     }
 
     /// The smoother of given patches: patch p holds the block rows
     /// `rows[start[p]..start[p + 1]]`, increasing (any row sets, overlapping or not: the
     /// vertex patches of [`Self::new`], or the inclusions' blocks of
-    /// `multigrid.inclusion_blocks`). `damping` as in [`Self::new`].
+    /// `multigrid.inclusion_blocks`). `damping` as in [`Self::new`]. A patch of more than
+    /// `dense_rows` block rows gets a sparse factor ([`BlockFactor::Sparse`]), the others a
+    /// dense one. Each factor is made by one thread (patches in parallel), so the factors
+    /// are the same bits for any thread count.
     pub fn from_patches<const D: usize>(
         a: &BlockCsr<D>,
         start: Vec<usize>,
         rows: Vec<u32>,
         damping: Option<f64>,
         spectral_iterations: usize,
+        dense_rows: usize,
     ) -> Result<Self, NotPositiveDefinite> {
         let n_patches = start.len() - 1;
-        let factors: Vec<Result<PatchFactor, NotPositiveDefinite>> = (0..n_patches)
+        // The large (sparse) patches first: they take the longest, and rayon's work
+        // stealing then spreads the small ones around them.
+        let mut order: Vec<usize> = (0..n_patches).collect();
+        order.sort_by_key(|&p| std::cmp::Reverse(start[p + 1] - start[p]));
+        let mut factors: Vec<(usize, Result<BlockFactor, NotPositiveDefinite>)> = order
             .into_par_iter()
             .map(|p| {
                 let pr = &rows[start[p]..start[p + 1]];
+                if pr.len() > dense_rows {
+                    return (p, sparse_factor(a, pr).map(BlockFactor::Sparse));
+                }
                 let n = pr.len() * D;
                 // The lower triangle of A_p, packed by rows: block (li, lj) with lj ≤ li.
                 let mut m = vec![0.0; packed_row_start(n)];
@@ -158,10 +209,14 @@ impl PatchSmoother {
                         }
                     }
                 }
-                PatchFactor::factor(&mut m, n)
+                (p, PatchFactor::factor(&mut m, n).map(BlockFactor::Dense))
             })
             .collect();
-        let factors = factors.into_iter().collect::<Result<Vec<_>, _>>()?;
+        factors.sort_unstable_by_key(|f| f.0);
+        let factors = factors
+            .into_iter()
+            .map(|f| f.1)
+            .collect::<Result<Vec<_>, _>>()?;
 
         let (row_start, row_slots) = row_slots(a.n, &rows);
         let mut s = Self {
@@ -315,6 +370,42 @@ impl PatchSmoother {
     }
 }
 
+/// The sparse factor of A's block on the block rows `pr` (increasing): the lower triangle,
+/// block (li, lj) with lj ≤ li expanded to scalars, as the dense patch reads it.
+fn sparse_factor<const D: usize>(
+    a: &BlockCsr<D>,
+    pr: &[u32],
+) -> Result<SparseCholesky, NotPositiveDefinite> {
+    let n = pr.len() * D;
+    let mut row_ptr: Vec<u32> = Vec::with_capacity(n + 1);
+    row_ptr.push(0);
+    let (mut cols, mut values) = (Vec::new(), Vec::new());
+    let mut linked: Vec<(usize, usize)> = Vec::new();
+    for (li, &i) in pr.iter().enumerate() {
+        let i = i as usize;
+        // A's columns are increasing in each row, and so are their patch positions.
+        linked.clear();
+        linked.extend(
+            (a.row_ptr[i]..a.row_ptr[i + 1])
+                .filter_map(|k| pr[..=li].binary_search(&a.col[k]).ok().map(|lj| (k, lj))),
+        );
+        for r in 0..D {
+            let row = li * D + r;
+            for &(k, lj) in &linked {
+                for c in 0..D {
+                    let col = lj * D + c;
+                    if col <= row {
+                        cols.push(col as u32);
+                        values.push(a.val[k][r][c]);
+                    }
+                }
+            }
+            row_ptr.push(u32::try_from(cols.len()).expect("a block's entries fit u32"));
+        }
+    }
+    SparseCholesky::factor(n, &row_ptr, &cols, &values)
+}
+
 /// For each of `n` block rows, the positions in `rows` (the patch-local vector) where its
 /// patch solutions are found: `(row_start, row_slots)`, row i's in
 /// `row_slots[row_start[i]..row_start[i + 1]]`, increasing.
@@ -366,7 +457,7 @@ impl PatchSmoother {
     /// Heap bytes of the patch lists and their dense factors.
     pub fn heap_bytes(&self) -> usize {
         use crate::memory::vec_bytes as b;
-        let factors: usize = self.factors.iter().map(PatchFactor::heap_bytes).sum();
+        let factors: usize = self.factors.iter().map(BlockFactor::heap_bytes).sum();
         b(&self.start)
             + b(&self.rows)
             + b(&self.build_rows)

@@ -197,12 +197,12 @@ impl<const D: usize> Loop<'_, D> {
                 bar.suspend(|| {
                     eprintln!(
                         "mph: warning: step {}: {count} near-rigid inclusion(s) of up to {rows} \
-                         rows exceed the {} rows of a dense inclusion block and get none \
+                         rows exceed the {} rows of a sparse inclusion block and get none \
                          (multigrid.inclusion_blocks): they are left to the point smoother and \
                          the rigid deflation, at more iterations per step (docs/solver.md, \
                          \"Material contrast in 3D\")",
                         report.step,
-                        crate::multigrid::inclusion_blocks::MAX_BLOCK_ROWS
+                        crate::multigrid::inclusion_blocks::MAX_SPARSE_BLOCK_ROWS
                     )
                 });
             }

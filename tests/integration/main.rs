@@ -36,6 +36,7 @@ mod run_structure;
 mod short_range_cycle;
 mod solver_cli;
 mod solver_fixtures;
+mod sparse_inclusion_blocks;
 mod streamed_hierarchy;
 mod surface_tension;
 mod typed_config;

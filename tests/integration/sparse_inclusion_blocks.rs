@@ -1,0 +1,204 @@
+//! Sparse Cholesky factors of the inclusions' blocks (`[multigrid] inclusion_dense_rows`,
+//! `BlockFactor::Sparse`, issue 14), docs/solver.md "Material contrast in 3D": on the small
+//! 3D inclusions case of `rigid_deflation` (8 inclusions of ~200 rows), with the dense limit
+//! lowered so that every block gets a sparse factor (as the groups over 2,500 rows do at
+//! l = 0.02), each sparse block solve is the exact block solve to f64 round-off and the dense
+//! f32 one to its rounding, the blocks cut the iterations as the dense ones do (against the
+//! no-block count those groups had before), and 1 and 2 threads give the same bits.
+
+use super::rigid_deflation::small_case;
+use crate::common;
+
+use mph::linalg::block_csr::BlockCsr;
+use mph::linalg::dense::Cholesky;
+use mph::linalg::CgParams;
+use mph::multigrid::inclusion_blocks;
+use mph::multigrid::patch::{PatchSmoother, PatchWork};
+use mph::multigrid::{ContrastResponse, MultigridParams};
+use mph::solver::{LinearSolver, Method};
+
+struct System3 {
+    a: BlockCsr<3>,
+    b: Vec<f64>,
+    cells: Vec<[u32; 3]>,
+    x: Vec<[f64; 3]>,
+}
+
+fn small_system() -> System3 {
+    let mut sim = common::build::<3>(&small_case(), &[]);
+    sim.prepare_step().expect("a prepared step");
+    sim.ensure_matrix();
+    let (a, b) = sim.system();
+    let x = sim
+        .fluid
+        .particle
+        .iter()
+        .map(|&p| sim.particles.x[p as usize])
+        .collect();
+    System3 {
+        a: a.clone(),
+        b: b.to_vec(),
+        cells: sim.row_cells(),
+        x,
+    }
+}
+
+/// The 3D contrast response (deflation and inclusion blocks), blocks over `dense_rows` rows
+/// sparse.
+fn params(blocks: bool, dense_rows: usize) -> MultigridParams {
+    MultigridParams {
+        material_contrast: ContrastResponse::Off,
+        rigid_deflation: true,
+        inclusion_blocks: blocks,
+        inclusion_dense_rows: dense_rows,
+        ..MultigridParams::smoothed_chebyshev()
+    }
+}
+
+/// CG iterations to 1e-6 and the solution.
+fn solve(sys: &System3, params: MultigridParams) -> (usize, Vec<f64>) {
+    let mut solver = LinearSolver::new(
+        Method::SaChebMgcg,
+        CgParams {
+            tolerance: 1e-6,
+            max_iterations: 5000,
+        },
+        Some(params),
+    );
+    let ids: Vec<u32> = (0..sys.a.n as u32).collect();
+    let mut x = vec![0.0; sys.b.len()];
+    let report = solver
+        .solve_at(&sys.a, &sys.cells, Some(&sys.x), &ids, &sys.b, &mut x)
+        .expect("converges");
+    assert!(!report.fallback);
+    let r = common::matvec(&sys.a, &x);
+    let res: f64 = r
+        .iter()
+        .zip(&sys.b)
+        .map(|(p, q)| (p - q) * (p - q))
+        .sum::<f64>()
+        .sqrt();
+    assert!(res <= 1.01e-6 * common::norm(&sys.b), "{res}");
+    (report.iterations, x)
+}
+
+/// One block step of `blocks` from x = 0 (ω M⁻¹ b).
+fn block_step(blocks: &PatchSmoother, a: &BlockCsr<3>, b: &[f64]) -> Vec<f64> {
+    let mut x = vec![0.0; b.len()];
+    blocks.apply::<3>(a, b, &mut x, true, &mut PatchWork::default());
+    x
+}
+
+/// A's block on the block rows `rows` (increasing), scalar and dense, row-major.
+fn dense_block(a: &BlockCsr<3>, rows: &[u32]) -> Vec<f64> {
+    let m = 3 * rows.len();
+    let mut out = vec![0.0; m * m];
+    for (li, &i) in rows.iter().enumerate() {
+        for k in a.row_ptr[i as usize]..a.row_ptr[i as usize + 1] {
+            if let Ok(lj) = rows.binary_search(&a.col[k]) {
+                for r in 0..3 {
+                    for c in 0..3 {
+                        out[(3 * li + r) * m + 3 * lj + c] = a.val[k][r][c];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
+    let sys = small_system();
+    let omega = Some(0.5);
+    let sparse = inclusion_blocks::build(&sys.a, &params(true, 0), omega)
+        .expect("SPD blocks")
+        .expect("the inclusions' blocks");
+    let dense = inclusion_blocks::build(&sys.a, &params(true, 2500), omega)
+        .expect("SPD blocks")
+        .expect("the inclusions' blocks");
+    assert_eq!(sparse.patch_count(), 8, "one block per inclusion");
+    assert_eq!(sparse.sparse_count(), 8);
+    assert_eq!(dense.sparse_count(), 0);
+    let n = sys.b.len();
+    let mut rng = common::Rng::new(11);
+    let r = rng.vector(n, 1.0);
+    let xs = block_step(&sparse, &sys.a, &r);
+    let xd = block_step(&dense, &sys.a, &r);
+    let mut worst_exact = 0.0f64;
+    let mut worst_f32 = 0.0f64;
+    for p in 0..8 {
+        let rows = sparse.patch_rows(p).to_vec();
+        assert_eq!(rows, dense.patch_rows(p), "the same blocks");
+        let m = 3 * rows.len();
+        let factor = Cholesky::factor(dense_block(&sys.a, &rows), m).expect("SPD block");
+        let mut want: Vec<f64> = rows
+            .iter()
+            .flat_map(|&i| r[3 * i as usize..3 * i as usize + 3].to_vec())
+            .collect();
+        factor.solve_in_place(&mut want);
+        let scale = want.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        for (li, &i) in rows.iter().enumerate() {
+            for c in 0..3 {
+                let (s, d, w) = (
+                    xs[3 * i as usize + c],
+                    xd[3 * i as usize + c],
+                    0.5 * want[3 * li + c],
+                );
+                worst_exact = worst_exact.max((s - w).abs() / (0.5 * scale));
+                worst_f32 = worst_f32.max((d - w).abs() / (0.5 * scale));
+            }
+        }
+    }
+    eprintln!(
+        "block solves against f64 dense Cholesky: sparse {worst_exact:.1e}, dense f32 \
+         {worst_f32:.1e} (relative to the largest entry)"
+    );
+    assert!(worst_exact <= 1e-9, "sparse: {worst_exact:e}");
+    // The dense factor is rounded to f32: the sparse one is at least as close to the exact
+    // solve, and both agree to the f32 factor's rounding.
+    assert!(worst_exact <= worst_f32, "{worst_exact:e} vs {worst_f32:e}");
+    assert!(worst_f32 <= 1e-2, "dense f32: {worst_f32:e}");
+
+    // Iterations: no blocks (what a group over the dense limit had before) against sparse
+    // and dense blocks. Measured: 475, 48, 48.
+    let (none, _) = solve(&sys, params(false, 2500));
+    let (with_sparse, _) = solve(&sys, params(true, 0));
+    let (with_dense, _) = solve(&sys, params(true, 2500));
+    eprintln!(
+        "small 3D inclusions: no blocks {none}, sparse blocks {with_sparse}, dense blocks \
+         {with_dense}"
+    );
+    assert!(none > 400, "{none}");
+    assert!(with_sparse <= 60, "{with_sparse}");
+    assert!(
+        with_sparse.abs_diff(with_dense) <= 2,
+        "{with_sparse} vs {with_dense}"
+    );
+}
+
+#[test]
+fn sparse_blocks_give_the_same_bits_on_one_and_two_threads() {
+    let sys = small_system();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool");
+        pool.install(|| {
+            let blocks = inclusion_blocks::build(&sys.a, &params(true, 0), None)
+                .expect("SPD blocks")
+                .expect("blocks");
+            let r = common::Rng::new(3).vector(sys.b.len(), 1.0);
+            let step = block_step(&blocks, &sys.a, &r);
+            let (iterations, x) = solve(&sys, params(true, 0));
+            (blocks.omega, step, iterations, x)
+        })
+    };
+    let (w1, s1, i1, x1) = run(1);
+    let (w2, s2, i2, x2) = run(2);
+    assert_eq!(w1.to_bits(), w2.to_bits(), "ω");
+    assert_eq!(common::bits(&s1), common::bits(&s2), "block step");
+    assert_eq!(i1, i2);
+    assert_eq!(common::bits(&x1), common::bits(&x2), "solution");
+}
