@@ -237,15 +237,19 @@ mod tests {
         assert!(oversized_groups(&a, &params).is_empty());
     }
 
-    /// With the shipped limits a group over the dense limit gets a (sparse) block.
+    /// At the largest dense limit a group over it gets a (sparse) block, one under it a
+    /// dense block.
     #[test]
     fn a_group_over_the_dense_limit_gets_a_sparse_block() {
-        let n = 2 * MAX_BLOCK_ROWS;
+        // Most rows outside the groups: the median diagonal is the matrix's (3), not a stiff
+        // one, as in an inclusions case.
+        let n = 3 * MAX_BLOCK_ROWS;
         let big = 0..MAX_BLOCK_ROWS + 10;
         let small = n - 40..n;
         let a = chain(n, &[big.clone(), small.clone()]);
         let params = MultigridParams {
             inclusion_blocks: true,
+            inclusion_dense_rows: MAX_BLOCK_ROWS,
             ..MultigridParams::smoothed_chebyshev()
         };
         assert!(oversized_groups(&a, &params).is_empty());

@@ -127,7 +127,8 @@ pub struct MultigridParams {
     /// its reuses (`rebuild_interval`), re-indexed to the current rows, instead of refactoring
     /// them on every solve ([`super::patch::PatchSmoother::reindex`]).
     pub keep_inclusion_factors: bool,
-    /// 0: a group over [`super::inclusion_blocks::MAX_BLOCK_ROWS`] rows gets no block; N > 0:
+    /// 0: each group is one block (none over
+    /// [`super::inclusion_blocks::MAX_SPARSE_BLOCK_ROWS`] rows); N > 0:
     /// every group over N rows is split into contiguous runs of its rows of at most N rows
     /// each, one block per run ([`super::inclusion_blocks::split_group`]).
     pub inclusion_split_rows: usize,
@@ -341,7 +342,10 @@ impl MultigridParams {
             inclusion_rim_strength: 0.25,
             keep_inclusion_factors: true,
             inclusion_split_rows: 0,
-            inclusion_dense_rows: super::inclusion_blocks::MAX_BLOCK_ROWS,
+            // Every block sparse: at l = 0.02 the 8 blocks under 2,500 rows factored densely
+            // cost 279 s of CPU per build against 128 s with all 27 sparse, and at l = 0.04
+            // (318-row blocks) sparse and dense are even (docs/solver.md).
+            inclusion_dense_rows: 0,
         }
     }
 
@@ -468,11 +472,11 @@ pub struct MultigridOverrides {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_inclusion_factors: Option<bool>,
     /// Split the inclusions' groups into blocks of at most this many rows (0, the default:
-    /// no split, a group over 2,500 rows gets no block); at most 2,500.
+    /// no split, a group over 30,000 rows gets no block); at most 2,500.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_split_rows: Option<usize>,
     /// Inclusion blocks over this many rows get a sparse factor, the others a dense one
-    /// (default 2,500, at most 2,500; 0: all sparse).
+    /// (default 0: all sparse; at most 2,500).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_dense_rows: Option<usize>,
 }

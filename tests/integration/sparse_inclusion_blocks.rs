@@ -202,3 +202,24 @@ fn sparse_blocks_give_the_same_bits_on_one_and_two_threads() {
     assert_eq!(i1, i2);
     assert_eq!(common::bits(&x1), common::bits(&x2), "solution");
 }
+
+/// A dense limit over 2,500 rows (minutes per dense factor) or negative exits with code 2
+/// naming the key.
+#[test]
+fn a_bad_dense_limit_is_rejected_naming_the_key() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let fixture = format!("{root}/tests/data/dam_break_3d_l5e-3_step3");
+    for kv in ["inclusion_dense_rows=2501", "inclusion_dense_rows=-1"] {
+        let o = common::mph(&[
+            "solve-system",
+            &fixture,
+            "--solvers",
+            "sa-cheb-mgcg",
+            "--mg",
+            kv,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{kv}: {err}");
+        assert!(err.contains("inclusion_dense_rows"), "{kv}: {err}");
+    }
+}
