@@ -33,8 +33,10 @@ pub const MAX_BLOCK_ROWS: usize = 2500;
 
 /// Beyond this many rows in one group even its sparse factor is not attempted: such a group
 /// gets no block (and the run warns, [`oversized_groups`]). Why a limit at all: the sparse
-/// factor of a 3D block grows as ~rows^{4/3} in memory and ~rows² in time, so a group of
-/// this size (8× the l = 0.02 inclusions, the l = 0.01 ones) would take minutes per build.
+/// factor of a 3D block grows as ~rows^{4/3} in memory and ~rows² in time; extrapolated
+/// from the l = 0.02 inclusions (up to ~3,600 rows, ~120 MB each by the peak RSS, ~2 s of
+/// CPU each by the setup time), a group of this size (the l = 0.01 ones, ~8× those) would
+/// hold ~2 GB and take minutes (not measured).
 pub const MAX_SPARSE_BLOCK_ROWS: usize = 30_000;
 
 /// The block smoother of the stiff groups of `a` (None: A has none). `omega`: a kept
