@@ -158,10 +158,11 @@ fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
     // The dense factor is rounded to f32: the sparse one is at least as close to the exact
     // solve, and both agree to the f32 factor's rounding.
     assert!(worst_exact <= worst_f32, "{worst_exact:e} vs {worst_f32:e}");
-    assert!(worst_f32 <= 1e-2, "dense f32: {worst_f32:e}");
+    // Measured: 4.3e-12 and 1.3e-6.
+    assert!(worst_f32 <= 1e-4, "dense f32: {worst_f32:e}");
 
     // Iterations: no blocks (what a group over the dense limit had before) against sparse
-    // and dense blocks. Measured: 475, 48, 48.
+    // and dense blocks. Measured: 475, 49, 49.
     let (none, _) = solve(&sys, params(false, 2500));
     let (with_sparse, _) = solve(&sys, params(true, 0));
     let (with_dense, _) = solve(&sys, params(true, 2500));
