@@ -127,7 +127,8 @@ pub struct MultigridParams {
     /// its reuses (`rebuild_interval`), re-indexed to the current rows, instead of refactoring
     /// them on every solve ([`super::patch::PatchSmoother::reindex`]).
     pub keep_inclusion_factors: bool,
-    /// 0: a group over [`super::inclusion_blocks::MAX_BLOCK_ROWS`] rows gets no block; N > 0:
+    /// 0: each group is one block (none over
+    /// [`super::inclusion_blocks::MAX_SPARSE_BLOCK_ROWS`] rows); N > 0:
     /// every group over N rows is split into contiguous runs of its rows of at most N rows
     /// each, one block per run ([`super::inclusion_blocks::split_group`]).
     pub inclusion_split_rows: usize,
@@ -135,6 +136,10 @@ pub struct MultigridParams {
     /// equal slabs along axis k (x, y, z; z unused in 2D): sub-cells, merged back into cells
     /// by the coarser levels (each merges 2 nodes per axis). All 1: the cells themselves.
     pub first_aggregate_split: [u32; 3],
+    /// An inclusion block of more than this many rows gets a sparse Cholesky factor (f64,
+    /// fill-reducing ordering), the others a dense packed one
+    /// ([`super::patch::BlockFactor`]); at most [`super::inclusion_blocks::MAX_BLOCK_ROWS`].
+    pub inclusion_dense_rows: usize,
 }
 
 /// The fluid's material contrast: the larger of max μ / min μ and max λ / min λ over the
@@ -342,6 +347,10 @@ impl MultigridParams {
             keep_inclusion_factors: true,
             inclusion_split_rows: 0,
             first_aggregate_split: [1; 3],
+            // Every block sparse: at l = 0.02 the 8 blocks under 2,500 rows factored densely
+            // cost 279 s of CPU per build against 128 s with all 27 sparse, and at l = 0.04
+            // (318-row blocks) sparse and dense are even (docs/solver.md).
+            inclusion_dense_rows: 0,
         }
     }
 
@@ -468,9 +477,13 @@ pub struct MultigridOverrides {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_inclusion_factors: Option<bool>,
     /// Split the inclusions' groups into blocks of at most this many rows (0, the default:
-    /// no split, a group over 2,500 rows gets no block); at most 2,500.
+    /// no split, a group over 30,000 rows gets no block); at most 2,500.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_split_rows: Option<usize>,
+    /// Inclusion blocks over this many rows get a sparse factor, the others a dense one
+    /// (default 0: all sparse; at most 2,500).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inclusion_dense_rows: Option<usize>,
     /// Split each level-1 aggregate (a background cell) into sub-cells: one number for every
     /// axis, or one per axis (`[sx, sy]` in 2D, `[sx, sy, sz]` in 3D); each 1, 2 or 4.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -540,6 +553,7 @@ impl MultigridOverrides {
         set(&mut p.inclusion_rim_strength, self.inclusion_rim_strength);
         set(&mut p.keep_inclusion_factors, self.keep_inclusion_factors);
         set(&mut p.inclusion_split_rows, self.inclusion_split_rows);
+        set(&mut p.inclusion_dense_rows, self.inclusion_dense_rows);
         // The dampings are optional in the preset too (None = derived from a spectrum).
         if self.damping.is_some() {
             p.damping = self.damping;
@@ -630,6 +644,18 @@ impl MultigridOverrides {
                     "multigrid.inclusion_split_rows",
                     format!(
                         "must be at most {limit} (the rows of a dense inclusion block), got {r}"
+                    ),
+                ));
+            }
+        }
+        if let Some(r) = m.inclusion_dense_rows {
+            let limit = super::inclusion_blocks::MAX_BLOCK_ROWS;
+            if r > limit {
+                return Err(fail(
+                    "multigrid.inclusion_dense_rows",
+                    format!(
+                        "must be at most {limit} (a dense factor of more rows costs minutes), \
+                         got {r}"
                     ),
                 ));
             }
