@@ -758,8 +758,12 @@ fn check<const D: usize>(
         let shipped_seconds = t0.elapsed().as_secs_f64();
         let mut xd = restrict(&sim.last_x0);
         world.barrier();
-        let solved = dist_multigrid::solve(world, &mut sys, &set, model, &params, mgp, &b, &mut xd)
-            .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
+        // A fresh hierarchy, as the cloned one-process solver builds one.
+        let mut kept = dist_multigrid::KeptHierarchy::default();
+        let solved = dist_multigrid::solve(
+            world, &mut sys, &set, model, &params, mgp, &b, &mut xd, &mut kept,
+        )
+        .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
         if solved.iterations.abs_diff(shipped.iterations) > 1 || solved.fallback {
             mg_failures += mg_fail(format!(
                 "the distributed multigrid CG took {} iterations (fallback {}), one process {}",

@@ -45,6 +45,7 @@
 use super::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::global_dot;
+use super::kept_rows::KeptRows;
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
@@ -54,6 +55,7 @@ use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherW
 use crate::multigrid::SmootherKind;
 use crate::multigrid::{CoarseModes, Cycle, MgPreconditioner, Multigrid, MultigridParams};
 use crate::physics::{assemble, Assembly, Model, State};
+use mpi::collective::SystemOperation;
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::traits::*;
 use mpi::Count;
@@ -251,11 +253,26 @@ fn exchange_variable<C: Communicator>(
     received
 }
 
-impl<const D: usize> DistMultigrid<D> {
-    /// Builds the hierarchy of this step's system (`sys` over `set`), collectively. Errors
-    /// are the same on every rank (a coarse factor that is not positive definite is
-    /// decided on rank 0 and broadcast).
-    pub fn build<C: Communicator>(
+/// Level 0 of this step's system on this rank: what a build and a reuse of a kept
+/// hierarchy both compute from the current A (its owned rows, the one-process numbering of
+/// the rows, the spectral bound of the smoother).
+struct Level0<const D: usize> {
+    a_owned: BlockCsr<D>,
+    /// The cell of each owned row.
+    owned_cells: Vec<[u32; D]>,
+    /// (cell, fluid rows) of every rank, in the order of `hierarchy::aggregate`: entry k is
+    /// the level-1 aggregate k of a build now.
+    table: Vec<([u32; D], u64)>,
+    /// The first one-process row of each entry of `table`.
+    offset: Vec<u64>,
+    n_global: usize,
+    global_rows: Vec<u32>,
+    spectrum: Spectrum,
+}
+
+impl<const D: usize> Level0<D> {
+    /// Collective: one all-gather of the cells, the Lanczos steps' exchanges and sums.
+    fn new<C: Communicator>(
         comm: &C,
         sys: &mut LocalSystem<D>,
         set: &LocalSet<D>,
@@ -299,16 +316,11 @@ impl<const D: usize> DistMultigrid<D> {
             a_owned.row_ptr.push(a_owned.col.len());
         }
 
-        // The cells of the local rows and the one-process numbering of rows and cells.
-        let cell_of_row = |r: usize| -> [u32; D] {
-            let l = sys.fluid.particle[r] as usize;
-            let c = sys.grid.coords(sys.grid.cell_of[l] as usize);
-            std::array::from_fn(|k| c[k] as u32)
-        };
+        // The cells of the owned rows and the one-process numbering of rows and cells.
         let owned_cells: Vec<[u32; D]> = sys
             .owned_rows
             .iter()
-            .map(|&r| cell_of_row(r as usize))
+            .map(|&r| cell_of_row(sys, r as usize))
             .collect();
         // (cell, fluid rows) of this rank's cells: the owned rows of a cell are consecutive
         // (the local order is by cell).
@@ -344,12 +356,6 @@ impl<const D: usize> DistMultigrid<D> {
             n_global += e.1;
         }
         let n_global = n_global as usize;
-        let agg_of = |c: &[u32; D]| -> Option<u32> {
-            table
-                .binary_search_by_key(&order_key(c), |e| order_key(&e.0))
-                .ok()
-                .map(|i| i as u32)
-        };
         if n_global <= params.coarsest_size || n_agg >= n_global {
             return Err(format!(
                 "the distributed multigrid needs more fluid rows ({n_global}) than \
@@ -358,30 +364,34 @@ impl<const D: usize> DistMultigrid<D> {
                 params.coarsest_size
             ));
         }
-        let mut global_rows = Vec::with_capacity(n_owned);
+        let mut level = Self {
+            a_owned,
+            owned_cells,
+            table,
+            offset,
+            n_global,
+            global_rows: Vec::with_capacity(n_owned),
+            spectrum: Spectrum {
+                inv_diag: Vec::new(),
+                rho: 1.0,
+            },
+        };
         let mut k = 0;
         while k < n_owned {
-            let c = owned_cells[k];
-            let g = agg_of(&c).expect("this rank's cells are in the table") as usize;
-            let mut at = offset[g];
-            while k < n_owned && owned_cells[k] == c {
-                global_rows.push(at as u32);
+            let c = level.owned_cells[k];
+            let g = level
+                .agg_of(&c)
+                .expect("this rank's cells are in the table") as usize;
+            let mut at = level.offset[g];
+            while k < n_owned && level.owned_cells[k] == c {
+                level.global_rows.push(at as u32);
                 at += 1;
                 k += 1;
             }
         }
-        let mut agg_local = vec![u32::MAX; n_local];
-        for (r, slot) in agg_local.iter_mut().enumerate() {
-            let c = cell_of_row(r);
-            *slot = agg_of(&c).ok_or_else(|| {
-                format!(
-                    "rank {rank}: local row {r} lies in cell {c:?}, which no rank owns \
-                     fluid rows of"
-                )
-            })?;
-        }
 
         // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums.
+        let a_owned = &level.a_owned;
         let mut diag = Vec::with_capacity(n_owned * D);
         for (k, &r) in sys.owned_rows.iter().enumerate() {
             let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
@@ -396,26 +406,82 @@ impl<const D: usize> DistMultigrid<D> {
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
             .collect();
-        let start: Vec<f64> = global_rows
+        let start: Vec<f64> = level
+            .global_rows
             .iter()
             .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
             .collect();
-        let rho = {
-            let a_owned = &a_owned;
-            lanczos_max(
-                n_global * D,
-                &mut |x, y| {
-                    let xl = sys.local_x(comm, x);
-                    a_owned.spmv(xl, y);
-                },
-                &inv_diag,
-                start,
-                &mut |x, y| global_dot(comm, x, y),
-                params.spectral_iterations,
-            )
-        };
-        let spectrum = Spectrum { inv_diag, rho };
-        let smoother = Smoother::from_spectrum(params, &spectrum);
+        let rho = lanczos_max(
+            n_global * D,
+            &mut |x, y| {
+                let xl = sys.local_x(comm, x);
+                a_owned.spmv(xl, y);
+            },
+            &inv_diag,
+            start,
+            &mut |x, y| global_dot(comm, x, y),
+            params.spectral_iterations,
+        );
+        level.spectrum = Spectrum { inv_diag, rho };
+        Ok(level)
+    }
+
+    /// The level-1 aggregate of a build now of the cell `c`.
+    fn agg_of(&self, c: &[u32; D]) -> Option<u32> {
+        self.table
+            .binary_search_by_key(&order_key(c), |e| order_key(&e.0))
+            .ok()
+            .map(|i| i as u32)
+    }
+}
+
+/// The cell of local row `r` of `sys`.
+fn cell_of_row<const D: usize>(sys: &LocalSystem<D>, r: usize) -> [u32; D] {
+    let l = sys.fluid.particle[r] as usize;
+    let c = sys.grid.coords(sys.grid.cell_of[l] as usize);
+    std::array::from_fn(|k| c[k] as u32)
+}
+
+impl<const D: usize> DistMultigrid<D> {
+    /// Builds the hierarchy of this step's system (`sys` over `set`), collectively. Errors
+    /// are the same on every rank (a coarse factor that is not positive definite is
+    /// decided on rank 0 and broadcast).
+    pub fn build<C: Communicator>(
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        set: &LocalSet<D>,
+        model: &Model<D>,
+        params: &MultigridParams,
+    ) -> Result<Self, String> {
+        Self::build_with_rows(comm, sys, set, model, params).map(|(mg, _)| mg)
+    }
+
+    /// [`Self::build`], also returning the owned rows of P as built (columns the global
+    /// level-1 aggregates, rows in the owned order): what a kept hierarchy keeps.
+    fn build_with_rows<C: Communicator>(
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        set: &LocalSet<D>,
+        model: &Model<D>,
+        params: &MultigridParams,
+    ) -> Result<(Self, BlockCsr<D>), String> {
+        let level = Level0::new(comm, sys, set, model, params)?;
+        let rank = comm.rank();
+        let n_local = level.a_owned.ncols;
+        let n_owned = sys.owned_rows.len();
+        let n_agg = level.table.len();
+        let mut agg_local = vec![u32::MAX; n_local];
+        for (r, slot) in agg_local.iter_mut().enumerate() {
+            let c = cell_of_row(sys, r);
+            *slot = level.agg_of(&c).ok_or_else(|| {
+                format!(
+                    "rank {rank}: local row {r} lies in cell {c:?}, which no rank owns \
+                     fluid rows of"
+                )
+            })?;
+        }
+        let spectrum = &level.spectrum;
+        let a_owned = &level.a_owned;
 
         // P on the owned rows, in a numbering of the local rows with the owned rows first
         // (so that row k of A's owned rows and of P₀ is the same particle); the entries of
@@ -449,7 +515,7 @@ impl<const D: usize> DistMultigrid<D> {
             p0.col[renumber[r] as usize] = g;
         }
         let p_owned = if params.smooths_transfer(0) {
-            smooth_prolongator(&a_ren, &p0, &spectrum)
+            smooth_prolongator(&a_ren, &p0, spectrum)
         } else {
             BlockCsr {
                 n: n_owned,
@@ -528,33 +594,13 @@ impl<const D: usize> DistMultigrid<D> {
             }
         }
 
-        // The touched aggregates and P in their numbering.
-        let mut touched: Vec<u32> = p_owned.col.clone();
-        touched.sort_unstable();
-        touched.dedup();
-        let mut p = p_owned;
-        for c in &mut p.col {
-            *c = touched.binary_search(c).expect("a column of P is touched") as u32;
-        }
-        p.ncols = touched.len();
-        let pt = transpose(&p);
-
-        // Rank 0: A₁ from the parts, the hierarchy below, every rank's touched aggregates.
+        // Rank 0: A₁ from the parts and the hierarchy below.
         let root_rank = comm.process_at_rank(0);
-        let touched_f: Vec<f64> = touched.iter().map(|&t| t as f64).collect();
-        let mut traffic = CoarseTraffic {
-            values_per_cycle: (touched.len() * D) as u64,
-            a1_bytes: (triplets.len() * 8) as u64,
-            p_row_bytes: p_row_bytes as u64,
-            ..CoarseTraffic::default()
-        };
         let mut root = None;
         let mut description = String::new();
         let mut status = 0i32;
         if rank == 0 {
             let (trip, _) = gather_to_root(comm, &triplets);
-            let (touched_all, counts_agg) = gather_to_root(comm, &touched_f);
-            let touched_all: Vec<u32> = touched_all.iter().map(|&t| t as u32).collect();
             let mut entries: Vec<(u32, u32, Block<D>)> = trip
                 .chunks_exact(2 + D * D)
                 .map(|e| {
@@ -591,33 +637,29 @@ impl<const D: usize> DistMultigrid<D> {
             for r in 0..n_agg {
                 a1.row_ptr[r + 1] += a1.row_ptr[r];
             }
-            let cells: Vec<[u32; D]> = table
+            let cells: Vec<[u32; D]> = level
+                .table
                 .iter()
                 .map(|e| std::array::from_fn(|k| e.0[k] >> 1))
                 .collect();
             match Multigrid::build(&a1, &cells, &shifted_params(params)) {
                 Ok(mg) => {
                     description = mg.to_string();
-                    let counts: Vec<Count> = counts_agg.iter().map(|&c| c * D as Count).collect();
-                    let displs = displacements(&counts);
-                    let total: usize = counts.iter().map(|&c| c as usize).sum();
-                    traffic.root_values_per_cycle = total as u64;
                     root = Some(RootLevels {
                         a1_upper: SymmetricBlockCsr::new(&a1),
                         mg,
-                        touched_all,
-                        counts,
-                        displs,
+                        touched_all: Vec::new(),
+                        counts: Vec::new(),
+                        displs: Vec::new(),
                         r1: vec![0.0; n_agg * D],
                         x1: vec![0.0; n_agg * D],
-                        values: vec![0.0; total + 1],
+                        values: Vec::new(),
                     });
                 }
                 Err(_) => status = 1,
             }
         } else {
             gather_to_root(comm, &triplets);
-            gather_to_root(comm, &touched_f);
         }
         root_rank.broadcast_into(&mut status);
         if status != 0 {
@@ -627,24 +669,111 @@ impl<const D: usize> DistMultigrid<D> {
                     .into(),
             );
         }
-        Ok(Self {
-            a_owned,
+        let smoother = Smoother::from_spectrum(params, spectrum);
+        let mut mg = Self {
+            a_owned: BlockCsr::default(),
             smoother,
-            rho,
-            p,
-            pt,
-            touched,
-            global_rows,
-            owned_cells,
-            global_size: (n_global, n_agg),
+            rho: spectrum.rho,
+            p: BlockCsr::default(),
+            pt: BlockCsr::default(),
+            touched: Vec::new(),
+            global_rows: Vec::new(),
+            owned_cells: Vec::new(),
+            global_size: (level.n_global, n_agg),
             root,
             description,
-            traffic,
+            traffic: CoarseTraffic {
+                a1_bytes: (triplets.len() * 8) as u64,
+                p_row_bytes: p_row_bytes as u64,
+                ..CoarseTraffic::default()
+            },
             work: SmootherWork::default(),
             res: Vec::new(),
             rc: Vec::new(),
             xc: Vec::new(),
-        })
+        };
+        mg.take_level0(level);
+        mg.set_prolongator(comm, p_owned.clone());
+        Ok((mg, p_owned))
+    }
+
+    /// Reuses this hierarchy for the current step's system (`sys` over `set`): level 0
+    /// anew from the current A (its owned rows, the numbering, the smoother's Lanczos bound,
+    /// as a build computes them), P the kept rows of the build (`rows`, found by the owned
+    /// particles' ids), levels 1..L on rank 0 as built. What one process's
+    /// `Multigrid::refresh_fine_level_at` does. Collective.
+    fn refresh<C: Communicator>(
+        &mut self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        set: &LocalSet<D>,
+        model: &Model<D>,
+        params: &MultigridParams,
+        rows: &KeptRows<D>,
+    ) -> Result<(), String> {
+        let level = Level0::new(comm, sys, set, model, params)?;
+        let n_agg = self.global_size.1;
+        let mut p = BlockCsr::<D> {
+            n: sys.owned_rows.len(),
+            ncols: n_agg,
+            row_ptr: vec![0],
+            col: Vec::new(),
+            val: Vec::new(),
+        };
+        for &r in &sys.owned_rows {
+            let id = set.particles.id[sys.fluid.particle[r as usize] as usize];
+            // The caller agreed on a reuse only if every owned row has its kept row.
+            let (col, val) = rows
+                .row(id)
+                .ok_or_else(|| format!("rank {}: no kept row of P for id {id}", comm.rank()))?;
+            p.col.extend_from_slice(col);
+            p.val.extend_from_slice(val);
+            p.row_ptr.push(p.col.len());
+        }
+        self.smoother = Smoother::from_spectrum(params, &level.spectrum);
+        self.rho = level.spectrum.rho;
+        self.global_size = (level.n_global, n_agg);
+        self.traffic = CoarseTraffic::default();
+        self.take_level0(level);
+        self.set_prolongator(comm, p);
+        Ok(())
+    }
+
+    /// Level 0's parts the cycle keeps.
+    fn take_level0(&mut self, level: Level0<D>) {
+        self.a_owned = level.a_owned;
+        self.global_rows = level.global_rows;
+        self.owned_cells = level.owned_cells;
+    }
+
+    /// P of the owned rows (`p`, columns the global level-1 aggregates) in the numbering of
+    /// the aggregates it touches, its transpose, and on rank 0 where each rank's values go
+    /// in r₁: every rank's touched aggregates gathered. Collective; called whenever the
+    /// owned rows change (every step: particles migrate).
+    fn set_prolongator<C: Communicator>(&mut self, comm: &C, mut p: BlockCsr<D>) {
+        let mut touched: Vec<u32> = p.col.clone();
+        touched.sort_unstable();
+        touched.dedup();
+        for c in &mut p.col {
+            *c = touched.binary_search(c).expect("a column of P is touched") as u32;
+        }
+        p.ncols = touched.len();
+        self.pt = transpose(&p);
+        self.p = p;
+        let touched_f: Vec<f64> = touched.iter().map(|&t| t as f64).collect();
+        let (touched_all, counts_agg) = gather_to_root(comm, &touched_f);
+        self.traffic.values_per_cycle = (touched.len() * D) as u64;
+        self.touched = touched;
+        if let Some(root) = &mut self.root {
+            root.touched_all = touched_all.iter().map(|&t| t as u32).collect();
+            root.counts = counts_agg.iter().map(|&c| c * D as Count).collect();
+            root.displs = displacements(&root.counts);
+            let total: usize = root.counts.iter().map(|&c| c as usize).sum();
+            self.traffic.root_values_per_cycle = total as u64;
+            // One spare element: never an empty buffer.
+            root.values.clear();
+            root.values.resize(total + 1, 0.0);
+        }
     }
 
     /// y = A x on the owned rows (one exchange of x's ghost rows, then the assembled owned
@@ -773,6 +902,8 @@ pub struct MgSolve {
     /// The multigrid CG lost definiteness (or its coarse factor failed) and the step was
     /// solved with the exact Jacobi-CG instead, as one process falls back.
     pub fallback: bool,
+    /// The hierarchy was built for this solve (false: a kept one was reused).
+    pub built: bool,
     pub setup_seconds: f64,
     pub solve_seconds: f64,
     pub traffic: CoarseTraffic,
@@ -780,10 +911,118 @@ pub struct MgSolve {
     pub global_size: (usize, usize),
 }
 
+/// A distributed hierarchy kept between steps for `multigrid.rebuild_interval` solves, as
+/// one process keeps its own (`solver::KeptHierarchy`): on every rank the build's rows of P
+/// of its owned particles, by id ([`KeptRows`], moved along with the particles by
+/// [`Self::follow_migration`]), and on rank 0 the coarse levels built from A₁. Every rank
+/// holds the same decision state (`mg` present or not, `uses`), changed only by collective
+/// outcomes, so the ranks always take the same branch.
+#[derive(Default)]
+pub struct KeptHierarchy<const D: usize> {
+    mg: Option<DistMultigrid<D>>,
+    rows: KeptRows<D>,
+    /// Fluid rows over all ranks at the build.
+    built_rows: u64,
+    /// Solves that used it, the building one included.
+    uses: usize,
+}
+
+impl<const D: usize> KeptHierarchy<D> {
+    /// Drops the kept hierarchy: the next solve builds one (after a checkpoint, as one
+    /// process's `LinearSolver::forget_hierarchy`, so that a restart from it and the
+    /// uninterrupted run build at the same step).
+    pub fn forget(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Whether a hierarchy is kept.
+    pub fn is_kept(&self) -> bool {
+        self.mg.is_some()
+    }
+
+    /// Sends the kept rows of the particles that leave this rank (`dest[i]` the new rank
+    /// of the particle `ids[i]`) along with them; nothing when no hierarchy is kept.
+    /// Collective (every rank holds the same state, so all call the all-to-alls or none).
+    /// Returns the bytes sent.
+    pub fn follow_migration<C: Communicator>(
+        &mut self,
+        comm: &C,
+        ids: &[u32],
+        dest: &[usize],
+    ) -> u64 {
+        if self.mg.is_some() {
+            self.rows.migrate(comm, ids, dest)
+        } else {
+            0
+        }
+    }
+
+    /// Whether this solve may reuse the kept hierarchy, the same answer on every rank: one
+    /// was kept, it has served fewer than `rebuild_interval` solves, and the fluid rows are
+    /// the same particles as at the build (`map_rows` on one process): every owned row's id
+    /// has its kept row here, and the rows over all ranks are as many as at the build (the
+    /// kept rows are the build's, one per id, so the sets are then equal). One all-reduce.
+    fn reusable<C: Communicator>(
+        &self,
+        comm: &C,
+        sys: &LocalSystem<D>,
+        set: &LocalSet<D>,
+        params: &MultigridParams,
+    ) -> bool {
+        if self.mg.is_none() || self.uses >= params.rebuild_interval {
+            return false;
+        }
+        let missing = sys
+            .owned_rows
+            .iter()
+            .filter(|&&r| {
+                let id = set.particles.id[sys.fluid.particle[r as usize] as usize];
+                self.rows.row(id).is_none()
+            })
+            .count();
+        let mine = [missing as u64, sys.owned_rows.len() as u64];
+        let mut all = [0u64; 2];
+        comm.all_reduce_into(&mine[..], &mut all[..], SystemOperation::sum());
+        all[0] == 0 && all[1] == self.built_rows
+    }
+
+    /// Builds a hierarchy for this step and keeps it if `rebuild_interval` > 1.
+    fn build<C: Communicator>(
+        &mut self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        set: &LocalSet<D>,
+        model: &Model<D>,
+        params: &MultigridParams,
+    ) -> Result<(), String> {
+        self.forget();
+        let (mg, p) = DistMultigrid::build_with_rows(comm, sys, set, model, params)?;
+        if params.rebuild_interval > 1 {
+            let ids: Vec<u32> = sys
+                .owned_rows
+                .iter()
+                .map(|&r| set.particles.id[sys.fluid.particle[r as usize] as usize])
+                .collect();
+            self.rows = KeptRows::new(&ids, &p);
+        }
+        self.built_rows = mg.global_size.0 as u64;
+        self.mg = Some(mg);
+        self.uses = 1;
+        Ok(())
+    }
+
+    /// Bytes of the kept rows of P on this rank.
+    pub fn row_bytes(&self) -> usize {
+        self.rows.heap_bytes()
+    }
+}
+
 /// Solves this step's system (`sys` over `set`, right-hand side `b` of the owned rows) with
 /// CG preconditioned by the distributed multigrid, every inner product an exact global sum,
-/// from the x given. Falls back to the exact Jacobi-CG where one process would (the cycle
-/// lost definiteness, or its coarse factor failed).
+/// from the x given. The hierarchy is `kept`'s when one process would reuse it (see
+/// [`KeptHierarchy`]) and built otherwise. As one process: a kept hierarchy that loses
+/// definiteness is built afresh and the solve retried, and a build that fails or loses
+/// definiteness falls back to the exact Jacobi-CG and leaves nothing kept.
 #[allow(clippy::too_many_arguments)]
 pub fn solve<C: Communicator, const D: usize>(
     comm: &C,
@@ -794,47 +1033,49 @@ pub fn solve<C: Communicator, const D: usize>(
     mg_params: &MultigridParams,
     b: &[f64],
     x: &mut [f64],
+    kept: &mut KeptHierarchy<D>,
 ) -> Result<MgSolve, String> {
     let t0 = Instant::now();
     let x0 = x.to_vec();
-    let built = DistMultigrid::build(comm, sys, set, model, mg_params);
-    let setup_seconds = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
-    let mut out = MgSolve {
-        setup_seconds,
-        ..MgSolve::default()
+    let mut out = MgSolve::default();
+    let prepared = if kept.reusable(comm, sys, set, mg_params) {
+        let KeptHierarchy { mg, rows, uses, .. } = &mut *kept;
+        let mg = mg.as_mut().expect("reusable: kept");
+        *uses += 1;
+        mg.refresh(comm, sys, set, model, mg_params, rows)
+    } else {
+        out.built = true;
+        kept.build(comm, sys, set, model, mg_params)
     };
+    out.setup_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
     let mut reduction = GlobalReduction::new(comm);
-    let result = match built {
-        Ok(mut mg) => {
-            out.global_size = mg.global_size;
-            let cell = RefCell::new((&mut mg, &mut *sys));
-            let r = exact_pcg(
-                &mut |v, w| {
-                    let mut g = cell.borrow_mut();
-                    let (mg, sys) = &mut *g;
-                    mg.product(comm, sys, v, w);
-                },
-                &mut |r, z| {
-                    let mut g = cell.borrow_mut();
-                    let (mg, sys) = &mut *g;
-                    mg.apply(comm, sys, r, z);
-                },
-                b,
-                x,
-                params,
-                &mut reduction,
-            );
-            out.traffic = cell.borrow().0.traffic;
-            r
-        }
+    let mut result = match prepared {
+        Ok(()) => pcg(comm, sys, kept, b, x, params, &mut reduction, &mut out),
         // Refused parameters are input errors of the run, not a numerical failure.
         Err(e) if e.starts_with("the distributed multigrid") => return Err(e),
-        Err(_) => Err(CgError::NotPositiveDefinite { iterations: 0 }),
+        Err(_) => {
+            kept.forget();
+            Err(CgError::NotPositiveDefinite { iterations: 0 })
+        }
     };
+    if matches!(result, Err(CgError::NotPositiveDefinite { .. })) && !out.built {
+        // A kept hierarchy may have aged past use: retry with a fresh one first.
+        x.copy_from_slice(&x0);
+        out.built = true;
+        let t = Instant::now();
+        let built = kept.build(comm, sys, set, model, mg_params);
+        out.setup_seconds += t.elapsed().as_secs_f64();
+        result = match built {
+            Ok(()) => pcg(comm, sys, kept, b, x, params, &mut reduction, &mut out),
+            Err(e) if e.starts_with("the distributed multigrid") => return Err(e),
+            Err(_) => Err(CgError::NotPositiveDefinite { iterations: 0 }),
+        };
+    }
     let info = match result {
         Err(CgError::NotPositiveDefinite { .. }) => {
             out.fallback = true;
+            kept.forget();
             x.copy_from_slice(&x0);
             let inv = inverse_diagonal(&sys.owned_block_diagonal());
             exact_jacobi_cg(
@@ -849,8 +1090,48 @@ pub fn solve<C: Communicator, const D: usize>(
         other => other,
     }
     .map_err(|e| format!("distributed multigrid CG: {e}"))?;
+    if mg_params.rebuild_interval <= 1 {
+        // Nothing is reused: do not hold the hierarchy (nor move rows) between steps.
+        kept.forget();
+    }
     out.iterations = info.iterations;
     out.rel_residual = info.rel_residual;
     out.solve_seconds = t1.elapsed().as_secs_f64();
     Ok(out)
+}
+
+/// CG preconditioned by `kept`'s hierarchy (prepared for this system), its traffic in `out`.
+#[allow(clippy::too_many_arguments)]
+fn pcg<C: Communicator, const D: usize>(
+    comm: &C,
+    sys: &mut LocalSystem<D>,
+    kept: &mut KeptHierarchy<D>,
+    b: &[f64],
+    x: &mut [f64],
+    params: &CgParams,
+    reduction: &mut GlobalReduction<'_, C>,
+    out: &mut MgSolve,
+) -> Result<crate::linalg::CgInfo, CgError> {
+    let mg = kept.mg.as_mut().expect("a prepared hierarchy");
+    mg.traffic.cycles = 0;
+    out.global_size = mg.global_size;
+    let cell = RefCell::new((&mut *mg, &mut *sys));
+    let r = exact_pcg(
+        &mut |v, w| {
+            let mut g = cell.borrow_mut();
+            let (mg, sys) = &mut *g;
+            mg.product(comm, sys, v, w);
+        },
+        &mut |r, z| {
+            let mut g = cell.borrow_mut();
+            let (mg, sys) = &mut *g;
+            mg.apply(comm, sys, r, z);
+        },
+        b,
+        x,
+        params,
+        reduction,
+    );
+    out.traffic = cell.borrow().0.traffic;
+    r
 }

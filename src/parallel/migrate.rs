@@ -27,6 +27,7 @@
 //! owned rows' lists are complete either way (the cells are at least one list radius wide).
 
 use super::decomposition::{Decomposition, WorkWeights};
+use super::dist_multigrid::KeptHierarchy;
 use super::distributed::{
     global_lattice, kind_code, kind_of_code, GlobalReduction, LocalSet, LocalSystem, Traffic,
 };
@@ -88,6 +89,10 @@ pub struct StepStats {
     /// cycle, and cycles applied.
     pub coarse_values_per_cycle: u64,
     pub cycles: u64,
+    /// With the multigrid: the hierarchy was built this step (false: the kept one reused).
+    pub hierarchy_built: bool,
+    /// Bytes of kept rows of P this rank sent along with its migrating particles.
+    pub kept_row_bytes: u64,
 }
 
 /// The preconditioner of a distributed step's CG.
@@ -110,6 +115,9 @@ pub struct DistributedRun<const D: usize> {
     pub guess: InitialGuess,
     /// Completed steps.
     pub step: usize,
+    /// The multigrid hierarchy kept between steps (`multigrid.rebuild_interval`); empty
+    /// with the Jacobi-CG.
+    pub hierarchy: KeptHierarchy<D>,
 }
 
 /// f64 per migrating particle: x, u, u_prev, u_prev2, unwrap (D each), kind, material,
@@ -136,6 +144,8 @@ impl<const D: usize> DistributedRun<D> {
             weights,
             guess: sim.initial_guess,
             step: sim.step,
+            // A start, also from a checkpoint, builds its first hierarchy, as one process.
+            hierarchy: KeptHierarchy::default(),
         }
     }
 
@@ -204,6 +214,8 @@ impl<const D: usize> DistributedRun<D> {
                     .expect("a cell with a particle has an owner")
             })
             .collect();
+        // A kept hierarchy's rows of P go where their particles go (`kept_rows`).
+        stats.kept_row_bytes = self.hierarchy.follow_migration(comm, &self.mine.id, &dest);
         let (sent, received, traffic) = self.migrate(comm, &dest)?;
         stats.sent = sent;
         stats.received = received;
@@ -303,9 +315,19 @@ impl<const D: usize> DistributedRun<D> {
             }
             DistSolver::Multigrid(mg) => {
                 let solved = super::dist_multigrid::solve(
-                    comm, &mut sys, &set, model, params, mg, &b, &mut x,
+                    comm,
+                    &mut sys,
+                    &set,
+                    model,
+                    params,
+                    mg,
+                    &b,
+                    &mut x,
+                    &mut self.hierarchy,
                 )
                 .map_err(|e| format!("step {}: {e}", self.step + 1))?;
+                stats.hierarchy_built = solved.built;
+                stats.times.setup = solved.setup_seconds;
                 stats.iterations = solved.iterations;
                 stats.rel_residual = solved.rel_residual;
                 stats.fallback = solved.fallback;
@@ -313,7 +335,8 @@ impl<const D: usize> DistributedRun<D> {
                 stats.cycles = solved.traffic.cycles;
             }
         }
-        stats.times.solve = t_solve.elapsed().as_secs_f64();
+        // The multigrid's set-up is its own phase, as on one process.
+        stats.times.solve = t_solve.elapsed().as_secs_f64() - stats.times.setup;
         let t_post = Instant::now();
 
         // 6. New velocities of the owned fluid particles (slot = index in `mine`), also in

@@ -17,6 +17,8 @@ pub mod exact_sum;
 #[cfg(feature = "mpi")]
 pub mod halo;
 pub mod hilbert;
+#[cfg(feature = "mpi")]
+pub mod kept_rows;
 pub mod launch;
 #[cfg(feature = "mpi")]
 pub mod migrate;

@@ -512,6 +512,8 @@ fn run_dim<C: Communicator, const D: usize>(
     let mut failure: Option<Stopped> = None;
     // Steps whose multigrid fell back to the Jacobi-CG on every rank (as one process counts).
     let mut fallbacks = 0usize;
+    // Multigrid hierarchies built (the other multigrid steps reused a kept one).
+    let mut hierarchy_builds = 0usize;
     while run.step < n_steps {
         // The state before the step, to keep when it fails (its checkpoint is written).
         let before = (run.mine.clone(), run.walls.clone(), run.step);
@@ -545,8 +547,10 @@ fn run_dim<C: Communicator, const D: usize>(
             solve: SolveReport {
                 iterations: stats.iterations,
                 rel_residual: stats.rel_residual,
+                setup_seconds: times.setup,
                 solve_seconds: times.solve,
                 fallback: stats.fallback,
+                rebuilt: stats.hierarchy_built,
                 ..SolveReport::default()
             },
             energies,
@@ -560,6 +564,7 @@ fn run_dim<C: Communicator, const D: usize>(
         summary.final_time = time;
         summary.total_iterations += stats.iterations;
         fallbacks += usize::from(stats.fallback);
+        hierarchy_builds += usize::from(stats.hierarchy_built);
         summary.times.add(&times);
         summary.final_energy = energies.mechanical();
         summary.dissipated = dissipated_total;
@@ -625,7 +630,12 @@ fn run_dim<C: Communicator, const D: usize>(
             if time >= next - eps {
                 state.frames = frames.list().to_vec();
                 match write_checkpoint(&mut run, &state, dissipated_total) {
-                    Ok(p) => summary.checkpoint = Some(p),
+                    Ok(p) => {
+                        summary.checkpoint = Some(p);
+                        // A restart from here has no hierarchy yet: build the next one
+                        // here too, as one process does after its checkpoints.
+                        run.hierarchy.forget();
+                    }
                     Err(stop) => {
                         failure = Some(stop);
                         break;
@@ -709,6 +719,7 @@ fn run_dim<C: Communicator, const D: usize>(
             );
             s.ranks = Some(size);
             s.solver_fallbacks = fallbacks;
+            s.hierarchy_builds = hierarchy_builds;
             // The ranks multiply by A from the pair data (`PairOperator`): no assembled
             // matrix whatever the case's operator key says.
             s.operator = OperatorMode::MatrixFree;
