@@ -11,4 +11,5 @@ mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_halo;
 mod mpi_io;
+mod mpi_mg_keep;
 mod mpi_run;
