@@ -39,8 +39,18 @@
 //! What it refuses (the one-process options that need more than this): the patch smoother,
 //! affine coarse modes, l1-Jacobi, the W-cycle, the inclusions' blocks and rigid-body
 //! deflation, and a fine level no larger than `coarsest_size` (one dense solve on one
-//! process). The hierarchy is rebuilt at every solve (`rebuild_interval` is not followed:
-//! a kept P would have to migrate with its particles).
+//! process).
+//!
+//! **Kept for `rebuild_interval` solves** ([`KeptHierarchy`]), as one process keeps its
+//! own: rank 0's levels 1..L and, on every rank, the build's rows of P of its owned
+//! particles by id ([`super::kept_rows`], sent along with their particles at the migration:
+//! the sender knows the destination, so no directory and no request round are needed). A
+//! reuse, decided alike on every rank (one all-reduce: every owned row has its kept row,
+//! and as many rows as at the build), refreshes level 0 from the current A — the owned rows,
+//! the one-process numbering, the distributed Lanczos bound and the smoother, as a build —
+//! and recomputes the coarse gather/scatter pattern (the touched aggregates change with the
+//! owned particles); it skips P's smoothing, the ghost rows' exchange, the Galerkin product
+//! and the coarse build.
 
 use super::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};

@@ -13,7 +13,7 @@
 //!
 //! Measured by hand: with the kept rows of P not sent along with their migrating particles
 //! (`follow_migration` given no destinations), 3 ranks build 12 hierarchies in 20 steps
-//! and differ from one process by up to 4 iterations per step: the test fails.
+//! and differ from one process by up to 5 iterations per step: the test fails.
 #![cfg(feature = "mpi")]
 
 use crate::common::{mpirun, rel_diff, shipped_case, temp_dir};

@@ -317,8 +317,8 @@ fn the_3d_default_solver_is_refused_naming_the_key() {
 }
 
 /// The 2D case's own solver (`sa-cheb-mgcg`) on the ranks: the one-process cycle
-/// (docs/parallel.md "Hierarchy"), rebuilt every step, so the reference is one process
-/// with `multigrid.rebuild_interval = 1`.
+/// (docs/parallel.md "Hierarchy") built at every step, with one process doing the same
+/// (`multigrid.rebuild_interval = 1`; the shipped interval is `mpi_mg_keep.rs`'s).
 #[test]
 fn the_2d_multigrid_on_1_2_3_ranks_takes_the_one_process_iterations() {
     let sets = [
