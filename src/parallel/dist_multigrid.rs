@@ -945,11 +945,6 @@ impl<const D: usize> KeptHierarchy<D> {
         *self = Self::default();
     }
 
-    /// Whether a hierarchy is kept.
-    pub fn is_kept(&self) -> bool {
-        self.mg.is_some()
-    }
-
     /// Sends the kept rows of the particles that leave this rank (`dest[i]` the new rank
     /// of the particle `ids[i]`) along with them; nothing when no hierarchy is kept.
     /// Collective (every rank holds the same state, so all call the all-to-alls or none).
@@ -1019,11 +1014,6 @@ impl<const D: usize> KeptHierarchy<D> {
         self.mg = Some(mg);
         self.uses = 1;
         Ok(())
-    }
-
-    /// Bytes of the kept rows of P on this rank.
-    pub fn row_bytes(&self) -> usize {
-        self.rows.heap_bytes()
     }
 }
 

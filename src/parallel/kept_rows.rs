@@ -52,28 +52,11 @@ impl<const D: usize> KeptRows<D> {
         out
     }
 
-    /// Rows held.
-    pub fn len(&self) -> usize {
-        self.id.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.id.is_empty()
-    }
-
     /// The row of particle `id`, if this rank holds it: its columns and blocks.
     pub fn row(&self, id: u32) -> Option<(&[u32], &[Block<D>])> {
         let k = self.id.binary_search(&id).ok()?;
         let range = self.row_ptr[k]..self.row_ptr[k + 1];
         Some((&self.col[range.clone()], &self.val[range]))
-    }
-
-    /// Bytes of the rows held (for the memory report).
-    pub fn heap_bytes(&self) -> usize {
-        self.id.capacity() * 4
-            + self.row_ptr.capacity() * std::mem::size_of::<usize>()
-            + self.col.capacity() * 4
-            + self.val.capacity() * std::mem::size_of::<Block<D>>()
     }
 
     /// Sends the row of every particle i with `dest[i]` ≠ this rank (`ids[i]` its id; a
