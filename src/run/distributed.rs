@@ -432,6 +432,11 @@ fn run_dim<C: Communicator, const D: usize>(
         .map_err(|e| io_err(&out_dir, e))
         .map(|f| f.with_frames(earlier_frames));
     let mut frames = agree(comm, frames)?;
+    // SIGINT/SIGTERM/SIGUSR1 on any rank stop all of them at the next step boundary
+    // (`interrupts`); only rank 0 prints the signals' messages.
+    crate::interrupt::set_collective(rank == 0);
+    let signals = opts.handle_signals && crate::interrupt::install(&out_dir, sim.step);
+    let signals = agree_all(comm, signals);
 
     // The particles of this rank's cells.
     let weights = WorkWeights::default();
@@ -493,7 +498,7 @@ fn run_dim<C: Communicator, const D: usize>(
      -> Result<PathBuf, Stopped> {
         let t = Instant::now();
         let path = out_dir.join(format!("checkpoint_{:06}.mphckpt", run.step));
-        // The owned particles lent to the checkpoint and taken back: no copy of them.
+        crate::interrupt::record_checkpoint_start(run.step, &path);
         let ckpt = Checkpoint {
             case_toml: case.to_toml_string(),
             step: run.step,
@@ -506,10 +511,15 @@ fn run_dim<C: Communicator, const D: usize>(
         let written = write_distributed(comm, &path, &ckpt, DEFAULT_BLOCK_IDS);
         run.mine = ckpt.particles;
         checkpoint_seconds += t.elapsed().as_secs_f64();
-        collective(comm, written).map(|()| path)
+        let written = collective(comm, written).map(|()| path);
+        if written.is_ok() {
+            crate::interrupt::record_checkpoint_done();
+        }
+        written
     };
 
     let mut failure: Option<Stopped> = None;
+    let mut interrupted = false;
     // Steps whose multigrid fell back to the Jacobi-CG on every rank (as one process counts).
     let mut fallbacks = 0usize;
     // Multigrid hierarchies built (the other multigrid steps reused a kept one).
@@ -650,6 +660,12 @@ fn run_dim<C: Communicator, const D: usize>(
         if let Some(b) = &mut batch {
             b.after_step(&report, &summary);
         }
+        crate::interrupt::record_steps(step);
+        // Not after the last step: that run is complete, whatever arrived.
+        if signals && interrupts(comm) > 0 && run.step < n_steps {
+            interrupted = true;
+            break;
+        }
     }
     bar.finish_and_clear();
 
@@ -657,7 +673,7 @@ fn run_dim<C: Communicator, const D: usize>(
     // failed step, the one a guard stopped at (an output error keeps what is on disk).
     state.frames = frames.list().to_vec();
     let wanted = match &failure {
-        None => opts.checkpoint_interval.is_some(),
+        None => interrupted || opts.checkpoint_interval.is_some(),
         Some(stop) => stop.code != crate::error::EXIT_INPUT,
     };
     let name = format!("checkpoint_{:06}.mphckpt", run.step);
@@ -692,8 +708,23 @@ fn run_dim<C: Communicator, const D: usize>(
     summary.checkpoint_seconds = checkpoint_seconds;
     summary.frames = frames.list().len();
     summary.wall_seconds = wall_start.elapsed().as_secs_f64();
+    if interrupted && failure.is_none() {
+        let message = interrupted_message(run.step, &out_dir, summary.checkpoint.as_deref(), size);
+        failure = Some(Stopped {
+            rank: 0,
+            code: crate::error::EXIT_INTERRUPTED,
+            error: (rank == 0).then(|| MphError::Interrupted(message)),
+        });
+    }
     let status = match &failure {
         None => "completed".to_string(),
+        Some(Stopped {
+            code: crate::error::EXIT_INTERRUPTED,
+            ..
+        }) => format!(
+            "interrupted: {}",
+            interrupted_message(run.step, &out_dir, summary.checkpoint.as_deref(), size)
+        ),
         Some(stop) => format!(
             "failed on rank {} (exit {}); the state of step {} is kept{}",
             stop.rank,
@@ -706,6 +737,11 @@ fn run_dim<C: Communicator, const D: usize>(
                 .unwrap_or_default()
         ),
     };
+    // Quick-look pictures, as one process draws them (a failure only warns).
+    let frame = gather_speed_frame(comm, &run.mine, run.step, run.step as f64 * model.dt);
+    if let Some(frame) = frame {
+        crate::render::after_run_of(&frame, &case, &out_dir);
+    }
     let written = if rank == 0 {
         let path = out_dir.join("summary.json");
         write_atomic(&path, |w| {
@@ -740,6 +776,102 @@ fn run_dim<C: Communicator, const D: usize>(
     }
     written?;
     Ok(summary)
+}
+
+/// Every rank's particles as one [`crate::render::Frame`] of the speed, on rank 0 (None on
+/// the others): id, x, y, z, |u| and the wall flag per particle, gathered and put in id
+/// order, so that the discs are drawn in the same order, and the picture is the same, on
+/// any number of ranks.
+fn gather_speed_frame<C: Communicator, const D: usize>(
+    comm: &C,
+    mine: &Particles<D>,
+    step: usize,
+    time: f64,
+) -> Option<crate::render::Frame> {
+    const PER: usize = 6;
+    let mut local = Vec::with_capacity(PER * mine.len());
+    for i in 0..mine.len() {
+        local.push(f64::from(mine.id[i]));
+        local.extend(vecd::to3(&mine.x[i]));
+        local.push(vecd::norm(&mine.u[i]));
+        local.push(f64::from(u8::from(
+            mine.kind[i] != crate::particles::Kind::Fluid,
+        )));
+    }
+    let root = comm.process_at_rank(0);
+    let count = local.len() as mpi::Count;
+    if comm.rank() != 0 {
+        root.gather_into(&count);
+        root.gather_varcount_into(&local[..]);
+        return None;
+    }
+    let mut counts = vec![0 as mpi::Count; comm.size() as usize];
+    root.gather_into_root(&count, &mut counts[..]);
+    let displs: Vec<mpi::Count> = counts
+        .iter()
+        .scan(0, |acc, &c| {
+            let d = *acc;
+            *acc += c;
+            Some(d)
+        })
+        .collect();
+    let mut all = vec![0.0; counts.iter().map(|&c| c as usize).sum()];
+    {
+        let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        root.gather_varcount_into_root(&local[..], &mut part);
+    }
+    let mut records: Vec<&[f64]> = all.chunks_exact(PER).collect();
+    // Ids are exact in f64 (u32).
+    records.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    Some(crate::render::Frame {
+        step,
+        time,
+        x: records.iter().map(|r| [r[1], r[2], r[3]]).collect(),
+        value: records.iter().map(|r| r[4]).collect(),
+        wall: records.iter().map(|r| r[5] != 0.0).collect(),
+    })
+}
+
+/// Whether the flag is true on every rank (one all-reduce).
+fn agree_all<C: Communicator>(comm: &C, mine: bool) -> bool {
+    let mut all = 0u8;
+    comm.all_reduce_into(&u8::from(mine), &mut all, SystemOperation::min());
+    all == 1
+}
+
+/// The most signals any rank has received (one all-reduce): a signal that reached one rank
+/// only (`kill -INT` of one process) stops all of them at the same step.
+fn interrupts<C: Communicator>(comm: &C) -> u64 {
+    let mine = crate::interrupt::count() as u64;
+    let mut most = 0u64;
+    comm.all_reduce_into(&mine, &mut most, SystemOperation::max());
+    most
+}
+
+/// The line of an interrupted distributed run (exit 130): where it stopped, what was kept,
+/// how to go on (the one-process wording, with the launch).
+fn interrupted_message(
+    step: usize,
+    out_dir: &std::path::Path,
+    checkpoint: Option<&std::path::Path>,
+    ranks: usize,
+) -> String {
+    let rows = format!(
+        "steps.csv holds the rows up to step {step} in {}",
+        out_dir.display()
+    );
+    match checkpoint {
+        Some(p) => format!(
+            "stopped after step {step} on {ranks} ranks; checkpoint {} written, {rows}; restart \
+             with `mpirun -np N mph run --restart {}` (any N, or one process)",
+            p.display(),
+            p.display()
+        ),
+        None => format!(
+            "stopped after step {step} on {ranks} ranks; the checkpoint could not be written, \
+             {rows}"
+        ),
+    }
 }
 
 #[cfg(test)]

@@ -10,6 +10,8 @@ mod common;
 mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_halo;
+mod mpi_interrupt;
 mod mpi_io;
 mod mpi_mg_keep;
+mod mpi_pictures;
 mod mpi_run;
