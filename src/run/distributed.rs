@@ -713,7 +713,7 @@ fn run_dim<C: Communicator, const D: usize>(
         failure = Some(Stopped {
             rank: 0,
             code: crate::error::EXIT_INTERRUPTED,
-            error: (rank == 0).then(|| MphError::Interrupted(message)),
+            error: (rank == 0).then_some(MphError::Interrupted(message)),
         });
     }
     let status = match &failure {
