@@ -522,6 +522,8 @@ fn run_dim<C: Communicator, const D: usize>(
     let mut interrupted = false;
     // Steps whose multigrid fell back to the Jacobi-CG on every rank (as one process counts).
     let mut fallbacks = 0usize;
+    // Multigrid hierarchies built (the other multigrid steps reused a kept one).
+    let mut hierarchy_builds = 0usize;
     while run.step < n_steps {
         // The state before the step, to keep when it fails (its checkpoint is written).
         let before = (run.mine.clone(), run.walls.clone(), run.step);
@@ -555,8 +557,10 @@ fn run_dim<C: Communicator, const D: usize>(
             solve: SolveReport {
                 iterations: stats.iterations,
                 rel_residual: stats.rel_residual,
+                setup_seconds: times.setup,
                 solve_seconds: times.solve,
                 fallback: stats.fallback,
+                rebuilt: stats.hierarchy_built,
                 ..SolveReport::default()
             },
             energies,
@@ -570,6 +574,7 @@ fn run_dim<C: Communicator, const D: usize>(
         summary.final_time = time;
         summary.total_iterations += stats.iterations;
         fallbacks += usize::from(stats.fallback);
+        hierarchy_builds += usize::from(stats.hierarchy_built);
         summary.times.add(&times);
         summary.final_energy = energies.mechanical();
         summary.dissipated = dissipated_total;
@@ -635,7 +640,12 @@ fn run_dim<C: Communicator, const D: usize>(
             if time >= next - eps {
                 state.frames = frames.list().to_vec();
                 match write_checkpoint(&mut run, &state, dissipated_total) {
-                    Ok(p) => summary.checkpoint = Some(p),
+                    Ok(p) => {
+                        summary.checkpoint = Some(p);
+                        // A restart from here has no hierarchy yet: build the next one
+                        // here too, as one process does after its checkpoints.
+                        run.hierarchy.forget();
+                    }
                     Err(stop) => {
                         failure = Some(stop);
                         break;
@@ -703,7 +713,7 @@ fn run_dim<C: Communicator, const D: usize>(
         failure = Some(Stopped {
             rank: 0,
             code: crate::error::EXIT_INTERRUPTED,
-            error: (rank == 0).then(|| MphError::Interrupted(message)),
+            error: (rank == 0).then_some(MphError::Interrupted(message)),
         });
     }
     let status = match &failure {
@@ -745,6 +755,7 @@ fn run_dim<C: Communicator, const D: usize>(
             );
             s.ranks = Some(size);
             s.solver_fallbacks = fallbacks;
+            s.hierarchy_builds = hierarchy_builds;
             // The ranks multiply by A from the pair data (`PairOperator`): no assembled
             // matrix whatever the case's operator key says.
             s.operator = OperatorMode::MatrixFree;
