@@ -434,13 +434,20 @@ pub fn dump_system_to<const D: usize>(
 
 /// The frame files (`mph export-grid`, `mph render`) `frames/particles_<step>.vtu` of a run directory, by step.
 pub fn frame_files(dir: &Path) -> Vec<(usize, PathBuf)> {
+    frame_files_ending(dir, "vtu")
+}
+
+/// The files `frames/particles_<step>.<ext>` of a run directory, by step (`pvtu`: the
+/// frames of a run on MPI ranks).
+pub fn frame_files_ending(dir: &Path, ext: &str) -> Vec<(usize, PathBuf)> {
+    let suffix = format!(".{ext}");
     let mut out = Vec::new();
     if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
             if let Some(step) = name
                 .strip_prefix("particles_")
-                .and_then(|s| s.strip_suffix(".vtu"))
+                .and_then(|s| s.strip_suffix(suffix.as_str()))
                 .and_then(|s| s.parse::<usize>().ok())
             {
                 out.push((step, e.path()));

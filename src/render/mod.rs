@@ -15,7 +15,7 @@ pub use frame::{Extent, Frame};
 
 use crate::case::{load_case, Case};
 use crate::error::{InputError, MphError, RunError};
-use crate::io::run_output::frame_files;
+use crate::io::run_output::{frame_files, frame_files_ending};
 use crate::simulation::Simulation;
 use draw::Scene;
 use rayon::prelude::*;
@@ -172,7 +172,7 @@ fn run_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, MphError> {
         .filter(|(s, _)| listed(*s, "vtu"))
         .collect();
     frames.extend(
-        piece_frame_files(dir)
+        frame_files_ending(dir, "pvtu")
             .into_iter()
             .filter(|(s, _)| listed(*s, "pvtu")),
     );
@@ -184,24 +184,6 @@ fn run_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, MphError> {
         ));
     }
     Ok(frames)
-}
-
-/// The `.pvtu` frames of a run on MPI ranks, `frames/particles_<step>.pvtu`, by step.
-fn piece_frame_files(dir: &Path) -> Vec<(usize, PathBuf)> {
-    let mut out = Vec::new();
-    if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if let Some(step) = name
-                .strip_prefix("particles_")
-                .and_then(|s| s.strip_suffix(".pvtu"))
-                .and_then(|s| s.parse::<usize>().ok())
-            {
-                out.push((step, e.path()));
-            }
-        }
-    }
-    out
 }
 
 /// "steps 0 to 200 every 10" or the list, for messages.
