@@ -223,9 +223,9 @@ fn the_inclusion_blocks_meet_the_issue_target() {
     let deflated = iterations(&sys, preset(true));
     let blocks = iterations(&sys, with_blocks());
     eprintln!("small 3D inclusions: deflation {deflated}, deflation + inclusion blocks {blocks}");
-    // Measured: 475 and 48 with dense f32 block factors, 49 with the sparse f64 ones of
-    // session 11 (211 with the stiff groups alone, inclusion_rim_strength = 1: the rim rows
-    // below a stiff link must be in the blocks).
+    // Measured: 475 and 48 (session 9), 49 in session 11 with dense and with sparse block
+    // factors alike (211 with the stiff groups alone, inclusion_rim_strength = 1: the rim
+    // rows below a stiff link must be in the blocks).
     assert!(
         deflated > 400,
         "the deflation alone leaves the rims: {deflated}"
