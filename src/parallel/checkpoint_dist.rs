@@ -187,14 +187,7 @@ mod glue {
                     let count = mine.len() as Count;
                     let mut counts: Vec<Count> = vec![0; size];
                     root.gather_into_root(&count, &mut counts[..]);
-                    let displs: Vec<Count> = counts
-                        .iter()
-                        .scan(0, |at: &mut Count, &n| {
-                            let d = *at;
-                            *at += n;
-                            Some(d)
-                        })
-                        .collect();
+                    let displs = crate::parallel::halo::displacements(&counts);
                     let sum: usize = counts.iter().map(|&n| n as usize).sum();
                     // One spare byte: never an empty buffer (see `sendable`).
                     let mut all = vec![0u8; sum + 1];

@@ -54,7 +54,7 @@
 
 use super::distributed::{GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
-use super::halo::global_dot;
+use super::halo::{displacements, global_dot};
 use super::kept_rows::KeptRows;
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
@@ -208,17 +208,6 @@ fn all_gather_u64<C: Communicator>(comm: &C, mine: &[u64]) -> Vec<u64> {
     }
     all.truncate(total);
     all
-}
-
-fn displacements(counts: &[Count]) -> Vec<Count> {
-    counts
-        .iter()
-        .scan(0, |acc, &n| {
-            let d = *acc;
-            *acc += n;
-            Some(d)
-        })
-        .collect()
 }
 
 /// The order of `hierarchy::aggregate`: highest axis first.

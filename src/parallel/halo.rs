@@ -176,3 +176,16 @@ pub fn global_sum<C: Communicator>(comm: &C, local: &ExactSum) -> f64 {
 pub fn global_dot<C: Communicator>(comm: &C, a: &[f64], b: &[f64]) -> f64 {
     global_sum(comm, &exact_dot(a, b))
 }
+
+/// Each rank's offset in a varcount buffer of these per-rank counts (exclusive prefix sums):
+/// the displacements of `MPI_Gatherv` / `MPI_Alltoallv`.
+pub fn displacements(counts: &[mpi::Count]) -> Vec<mpi::Count> {
+    counts
+        .iter()
+        .scan(0, |acc, &n| {
+            let d = *acc;
+            *acc += n;
+            Some(d)
+        })
+        .collect()
+}

@@ -16,6 +16,7 @@
 //! at the build) and their D×D blocks, in the build's entry order, so that a reuse applies
 //! exactly the build's P.
 
+use super::halo::displacements;
 use crate::linalg::block_csr::Block;
 use crate::linalg::BlockCsr;
 use mpi::datatype::{Partition, PartitionMut};
@@ -141,15 +142,4 @@ impl<const D: usize> KeptRows<D> {
         }
         (sent * 8) as u64
     }
-}
-
-fn displacements(counts: &[Count]) -> Vec<Count> {
-    counts
-        .iter()
-        .scan(0, |acc, &n| {
-            let d = *acc;
-            *acc += n;
-            Some(d)
-        })
-        .collect()
 }

@@ -420,15 +420,7 @@ impl<const D: usize> DistributedRun<D> {
         let counts: Vec<Count> = out.iter().map(|o| o.len() as Count).collect();
         let mut their: Vec<Count> = vec![0; size];
         comm.all_to_all_into(&counts[..], &mut their[..]);
-        let displs = |c: &[Count]| -> Vec<Count> {
-            c.iter()
-                .scan(0, |acc, &n| {
-                    let d = *acc;
-                    *acc += n;
-                    Some(d)
-                })
-                .collect()
-        };
+        let displs = super::halo::displacements;
         let send: Vec<f64> = out.concat();
         let mut recv = vec![0.0; their.iter().map(|&c| c as usize).sum()];
         {
@@ -488,14 +480,7 @@ fn all_gather<C: Communicator>(comm: &C, mine: &[u64]) -> Vec<u64> {
     let n = mine.len() as Count;
     let mut counts = vec![0 as Count; size];
     comm.all_gather_into(&n, &mut counts[..]);
-    let displs: Vec<Count> = counts
-        .iter()
-        .scan(0, |acc, &c| {
-            let d = *acc;
-            *acc += c;
-            Some(d)
-        })
-        .collect();
+    let displs = super::halo::displacements(&counts);
     let mut all = vec![0u64; counts.iter().map(|&c| c as usize).sum()];
     {
         let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);

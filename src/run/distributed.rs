@@ -807,14 +807,7 @@ fn gather_speed_frame<C: Communicator, const D: usize>(
     }
     let mut counts = vec![0 as mpi::Count; comm.size() as usize];
     root.gather_into_root(&count, &mut counts[..]);
-    let displs: Vec<mpi::Count> = counts
-        .iter()
-        .scan(0, |acc, &c| {
-            let d = *acc;
-            *acc += c;
-            Some(d)
-        })
-        .collect();
+    let displs = crate::parallel::halo::displacements(&counts);
     let mut all = vec![0.0; counts.iter().map(|&c| c as usize).sum()];
     {
         let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);

@@ -91,14 +91,14 @@ max = [1.0, 1.0, 0.0]
 }
 
 /// The first step's A, the cell and position of each row.
-struct System3 {
-    a: BlockCsr<3>,
-    b: Vec<f64>,
-    cells: Vec<[u32; 3]>,
-    x: Vec<[f64; 3]>,
+pub struct System3 {
+    pub a: BlockCsr<3>,
+    pub b: Vec<f64>,
+    pub cells: Vec<[u32; 3]>,
+    pub x: Vec<[f64; 3]>,
 }
 
-fn small_system() -> System3 {
+pub fn small_system() -> System3 {
     let mut sim = common::build::<3>(&small_case(), &[]);
     sim.prepare_step().expect("a prepared step");
     sim.ensure_matrix();

@@ -6,7 +6,7 @@
 //! f32 one to its rounding, the blocks cut the iterations as the dense ones do (against the
 //! no-block count those groups had before), and 1 and 2 threads give the same bits.
 
-use super::rigid_deflation::small_case;
+use super::rigid_deflation::{small_system, System3};
 use crate::common;
 
 use mph::linalg::block_csr::BlockCsr;
@@ -17,34 +17,6 @@ use mph::multigrid::patch::{PatchSmoother, PatchWork};
 use mph::multigrid::{ContrastResponse, MultigridParams};
 use mph::solver::{LinearSolver, Method};
 
-struct System3 {
-    a: BlockCsr<3>,
-    b: Vec<f64>,
-    cells: Vec<[u32; 3]>,
-    x: Vec<[f64; 3]>,
-}
-
-fn small_system() -> System3 {
-    let mut sim = common::build::<3>(&small_case(), &[]);
-    sim.prepare_step().expect("a prepared step");
-    sim.ensure_matrix();
-    let (a, b) = sim.system();
-    let x = sim
-        .fluid
-        .particle
-        .iter()
-        .map(|&p| sim.particles.x[p as usize])
-        .collect();
-    System3 {
-        a: a.clone(),
-        b: b.to_vec(),
-        cells: sim.row_cells(),
-        x,
-    }
-}
-
-/// The 3D contrast response (deflation and inclusion blocks), blocks over `dense_rows` rows
-/// sparse.
 fn params(blocks: bool, dense_rows: usize) -> MultigridParams {
     MultigridParams {
         material_contrast: ContrastResponse::Off,
