@@ -142,6 +142,10 @@ pub mod per {
     /// |w'(r, h_p)|, 8 (D + 2) B (32 in 2D, 40 in 3D); the entries beyond h_p keep no
     /// geometry (it is formed from the positions where it is read).
     pub const PRESSURE_ENTRY: [f64; 2] = [32.0 * NOMINAL_FILL[0], 40.0 * NOMINAL_FILL[1]];
+    /// The same with the matrix-free operator, whose lists keep no unit vectors (formed
+    /// from the positions, `Neighbors::set_keep_unit_vectors`): r and |w'(r, h_p)|, 16 B.
+    pub const PRESSURE_ENTRY_MATRIX_FREE: [f64; 2] =
+        [16.0 * NOMINAL_FILL[0], 16.0 * NOMINAL_FILL[1]];
     /// Measured neighbour bytes over the nominal 4 B per lattice entry + 8 (D + 2) B per
     /// lattice entry within h_p, above 1 where the per-particle arrays (two list starts, C's
     /// diagonal) outweigh the entries missing at free surfaces: 2D 1.056 at l = 2.5e-4,
@@ -210,7 +214,11 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
         particles: n * (per::PARTICLE[d] + snapshot),
         neighbours: per::NEIGHBOUR_ENTRY[d]
             * (input.n_fluid * fluid_entries + input.n_wall * wall_entries)
-            + per::PRESSURE_ENTRY[d] * n * pressure_entries
+            + match input.operator {
+                OperatorMode::MatrixFree => per::PRESSURE_ENTRY_MATRIX_FREE[d],
+                _ => per::PRESSURE_ENTRY[d],
+            } * n
+                * pressure_entries
             + per::CANDIDATE_ENTRY[d] * candidates,
         operator: match input.operator {
             OperatorMode::Assembled => per::OPERATOR_BLOCK[d],

@@ -486,8 +486,16 @@ pub struct Neighbors<const D: usize> {
     pub j: Vec<u32>,
     /// Distance r_ij (m) of the near entries.
     pub r: Vec<f64>,
-    /// Unit vector e_ij from i towards j of the near entries.
-    pub e: Vec<Vector<D>>,
+    /// Unit vector e_ij from i towards j of the near entries, when kept
+    /// ([`Neighbors::set_keep_unit_vectors`]); empty otherwise, and [`Neighbors::geometry`]
+    /// forms them from the positions with the search's own operations (the same bits).
+    e: Vec<Vector<D>>,
+    /// Whether the builds store `e`: 24 bytes per entry within h_p, the largest array of a
+    /// 3D run (18 % of the peak of the 3D dam break at l = 1e-3), worth keeping only where
+    /// the unit vectors are read many times per step (the assembled and streamed operators
+    /// form C of every pair of a row's neighbours); the matrix-free operator reads each a
+    /// handful of times per step.
+    keep_e: bool,
     /// The domain the lists were built with if it has a periodic axis (minimum image), so
     /// that [`Neighbors::geometry`] separates the pairs the way the search did.
     periodic: Option<Domain<D>>,
@@ -520,6 +528,15 @@ fn fit_length<T: Copy>(v: &mut Vec<T>, len: usize, fill: T) {
         v.reserve_exact(len + spare);
     }
     v.resize(len, fill);
+}
+
+/// Sizes the unit vectors `e` for `n_near` entries if they are kept, else frees them.
+fn fit_unit_vectors<const D: usize>(e: &mut Vec<Vector<D>>, keep: bool, n_near: usize) {
+    if keep {
+        fit_length(e, n_near, [0.0; D]);
+    } else {
+        *e = Vec::new();
+    }
 }
 
 /// x_j − x_i (minimum image under `periodic`) and its squared length: the one place the
@@ -598,7 +615,8 @@ impl<const D: usize> Search<'_, D> {
     }
 
     /// Writes particle i's entries into its slices (of the lengths counted): those within
-    /// h_p with their geometry, the others' j only, each in the increasing j of the search.
+    /// h_p with their geometry (`e_near` empty: r only), the others' j only, each in the
+    /// increasing j of the search.
     fn fill(
         &self,
         i: usize,
@@ -613,7 +631,9 @@ impl<const D: usize> Search<'_, D> {
             if is_near {
                 j_near[near] = j as u32;
                 r_near[near] = r;
-                e_near[near] = unit(d, r);
+                if let Some(e) = e_near.get_mut(near) {
+                    *e = unit(d, r);
+                }
                 near += 1;
             } else {
                 j_far[far] = j as u32;
@@ -674,12 +694,35 @@ impl<const D: usize> Neighbors<D> {
     #[inline]
     pub fn geometry(&self, i: usize, e: usize, x: &[Vector<D>]) -> (f64, Vector<D>) {
         if self.is_near(e) {
-            (self.r[e], self.e[e])
+            let r = self.r[e];
+            if self.e.is_empty() {
+                let d = separation(self.periodic.as_ref(), &x[i], &x[self.j[e] as usize]).0;
+                (r, unit(&d, r))
+            } else {
+                (r, self.e[e])
+            }
         } else {
             let (d, r2) = separation(self.periodic.as_ref(), &x[i], &x[self.j[e] as usize]);
             let r = r2.sqrt();
             (r, unit(&d, r))
         }
+    }
+
+    /// e_ij of entry `e` of particle i (see [`Neighbors::geometry`]).
+    #[inline]
+    pub fn unit_vector(&self, i: usize, e: usize, x: &[Vector<D>]) -> Vector<D> {
+        self.geometry(i, e, x).1
+    }
+
+    /// The stored unit vectors of the entries within h_p (empty unless kept).
+    pub fn stored_unit_vectors(&self) -> &[Vector<D>] {
+        &self.e
+    }
+
+    /// Whether the next builds store the unit vectors of the entries within h_p (see the
+    /// field `keep_e`); either way [`Neighbors::geometry`] returns the same bits.
+    pub fn set_keep_unit_vectors(&mut self, keep: bool) {
+        self.keep_e = keep;
     }
 
     /// r_ij of entry `e` of particle i (see [`Neighbors::geometry`]).
@@ -742,7 +785,8 @@ impl<const D: usize> Neighbors<D> {
         // arrays (disjoint slices, cut in order).
         fit_length(&mut self.j, entries, 0);
         fit_length(&mut self.r, n_near, 0.0);
-        fit_length(&mut self.e, n_near, [0.0; D]);
+        let keep_e = self.keep_e;
+        fit_unit_vectors(&mut self.e, keep_e, n_near);
         let (near_start, far_start) = (&self.near_start, &self.far_start);
         let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
         let (j_near, j_far) = self.j.split_at_mut(n_near);
@@ -754,7 +798,7 @@ impl<const D: usize> Neighbors<D> {
             let far = far_start[hi] - far_start[lo];
             let (jn, jnt) = std::mem::take(&mut jn_rest).split_at_mut(near);
             let (r, rt) = std::mem::take(&mut r_rest).split_at_mut(near);
-            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(near);
+            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(if keep_e { near } else { 0 });
             let (jf, jft) = std::mem::take(&mut jf_rest).split_at_mut(far);
             (jn_rest, r_rest, e_rest, jf_rest) = (jnt, rt, et, jft);
             parts.push((lo..hi, jn, r, e, jf));
@@ -764,12 +808,17 @@ impl<const D: usize> Neighbors<D> {
             for i in particles {
                 let near = near_start[i] - near_base..near_start[i + 1] - near_base;
                 let far = far_start[i] - far_base..far_start[i + 1] - far_base;
+                let e = if keep_e {
+                    &mut e[near.clone()]
+                } else {
+                    &mut []
+                };
                 search.fill(
                     i,
                     cutoff(i),
                     &mut jn[near.clone()],
-                    &mut r[near.clone()],
-                    &mut e[near],
+                    &mut r[near],
+                    e,
                     &mut jf[far],
                 );
             }

@@ -379,6 +379,10 @@ impl<const D: usize> Simulation<D> {
         // tension their attraction radius); fluid particles need every particle they couple
         // to through A. Filtered from Verlet candidates: the same lists as a fresh search.
         let skin = self.verlet_skin;
+        // The assembled and streamed operators read each pair's unit vector once per pair of
+        // a row's neighbours: stored for them; the matrix-free one forms them (same bits).
+        self.nbrs
+            .set_keep_unit_vectors(self.solver.operator != OperatorMode::MatrixFree);
         self.nbrs.update(
             &self.grid,
             order,
@@ -394,7 +398,7 @@ impl<const D: usize> Simulation<D> {
             hp,
             skin,
         );
-        self.pairs.build(&self.model, &self.nbrs);
+        self.pairs.build(&self.model, &self.nbrs, &self.particles.x);
         Ok(())
     }
 

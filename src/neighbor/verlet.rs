@@ -317,7 +317,8 @@ impl<const D: usize> Neighbors<D> {
         let entries = self.far_start[n];
         super::fit_length(&mut self.j, entries, 0);
         super::fit_length(&mut self.r, n_near, 0.0);
-        super::fit_length(&mut self.e, n_near, [0.0; D]);
+        let keep_e = self.keep_e;
+        super::fit_unit_vectors(&mut self.e, keep_e, n_near);
         let class = &verlet.class;
         let (near_start, far_start) = (&self.near_start, &self.far_start);
         let mut parts = Vec::with_capacity(n.div_ceil(CHUNK));
@@ -330,7 +331,7 @@ impl<const D: usize> Neighbors<D> {
             let far = far_start[hi] - far_start[lo];
             let (jn, jnt) = std::mem::take(&mut jn_rest).split_at_mut(near);
             let (r, rt) = std::mem::take(&mut r_rest).split_at_mut(near);
-            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(near);
+            let (e, et) = std::mem::take(&mut e_rest).split_at_mut(if keep_e { near } else { 0 });
             let (jf, jft) = std::mem::take(&mut jf_rest).split_at_mut(far);
             (jn_rest, r_rest, e_rest, jf_rest) = (jnt, rt, et, jft);
             parts.push((lo..hi, jn, r, e, jf));
@@ -347,7 +348,9 @@ impl<const D: usize> Neighbors<D> {
                         let rr = r2.sqrt();
                         jn[a] = j;
                         r[a] = rr;
-                        e[a] = unit(&d, rr);
+                        if keep_e {
+                            e[a] = unit(&d, rr);
+                        }
                         a += 1;
                     } else if c == FAR {
                         jf[b] = j;

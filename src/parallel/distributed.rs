@@ -340,10 +340,12 @@ impl<const D: usize> LocalSystem<D> {
         }
         let p = &mut set.particles;
         let mut nbrs = Neighbors::default();
+        // The local systems assemble rows (2D), which read the unit vectors many times.
+        nbrs.set_keep_unit_vectors(true);
         let cutoff = super::decomposition::list_cutoff(model, &p.kind);
         nbrs.build(&grid, &p.x, domain, cutoff, model.kp.radius);
         let mut pairs = PairKernels::default();
-        pairs.build(model, &nbrs);
+        pairs.build(model, &nbrs, &p.x);
         // Strain: the owners' (from complete lists), exchanged onto the ghosts.
         crate::physics::operators::strain(model, &nbrs, &mut p.strain);
         let mut strain = std::mem::take(&mut p.strain);

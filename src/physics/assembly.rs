@@ -138,7 +138,7 @@ fn subtract_known_pressure_at<const D: usize>(
     vecd::axpy(rhs, -p[pi], &s.pairs.c_self[pi]);
     for e in s.nbrs.pressure_range(pi) {
         let m = s.nbrs.j[e] as usize;
-        vecd::axpy(rhs, -p[m], &s.pairs.c(s.nbrs, e));
+        vecd::axpy(rhs, -p[m], &s.pairs.c(s.nbrs, &s.particles.x, pi, e));
     }
 }
 

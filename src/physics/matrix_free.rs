@@ -684,7 +684,7 @@ impl<const D: usize> PairOperator<D> {
                     let k = nbrs.j[e] as usize;
                     if m < rows || fluid.row_of[k] != NOT_FLUID {
                         node[slot] = node_of[k];
-                        c[slot] = pairs.c(nbrs, e);
+                        c[slot] = pairs.c(nbrs, &particles.x, p, e);
                         slot += 1;
                     }
                 }

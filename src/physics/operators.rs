@@ -33,7 +33,7 @@ pub fn pressure<const D: usize>(s: &State<D>, u: &[Vector<D>]) -> Vec<f64> {
 /// f^p_i = −(C Ψ)_i = Σ_j (Ψ_i + Ψ_j) w'(r_ij, h_p) e_ij (force per volume) for every
 /// particle.
 pub fn pressure_force<const D: usize>(s: &State<D>, psi: &[f64]) -> Vec<Vector<D>> {
-    let (nbrs, pairs) = (s.nbrs, s.pairs);
+    let (nbrs, pairs, x) = (s.nbrs, s.pairs, &s.particles.x);
     (0..psi.len())
         .into_par_iter()
         .map(|i| {
@@ -41,7 +41,8 @@ pub fn pressure_force<const D: usize>(s: &State<D>, psi: &[f64]) -> Vec<Vector<D
             for e in nbrs.pressure_range(i) {
                 let j = nbrs.j[e] as usize;
                 // w' = −|w'|
-                vecd::axpy(&mut f, (psi[i] + psi[j]) * -pairs.dwp[e], &nbrs.e[e]);
+                let ev = nbrs.unit_vector(i, e, x);
+                vecd::axpy(&mut f, (psi[i] + psi[j]) * -pairs.dwp[e], &ev);
             }
             f
         })

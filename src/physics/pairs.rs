@@ -27,8 +27,9 @@ pub struct PairKernels<const D: usize> {
 }
 
 impl<const D: usize> PairKernels<D> {
-    /// Evaluates the kernels for the lists in `nbrs` (reusing the storage).
-    pub fn build(&mut self, model: &Model<D>, nbrs: &Neighbors<D>) {
+    /// Evaluates the kernels for the lists in `nbrs`, built from the positions `x` (reusing
+    /// the storage).
+    pub fn build(&mut self, model: &Model<D>, nbrs: &Neighbors<D>, x: &[Vector<D>]) {
         let kp = &model.kp;
         self.dwp.clear();
         self.dwp.resize(nbrs.r.len(), 0.0);
@@ -42,15 +43,16 @@ impl<const D: usize> PairKernels<D> {
         let dwp = &self.dwp;
         self.c_self.par_iter_mut().enumerate().for_each(|(m, g)| {
             for e in nbrs.pressure_range(m) {
-                vecd::axpy(g, 1.0, &vecd::scale(&nbrs.e[e], dwp[e]));
+                vecd::axpy(g, 1.0, &vecd::scale(&nbrs.unit_vector(m, e, x), dwp[e]));
             }
         });
     }
 
-    /// C's vector of entry e (i → j within h_p): C[i,j] = e_ij |w'(r_ij, h_p)|.
+    /// C's vector of entry e of particle i (i → j within h_p): C[i,j] = e_ij |w'(r_ij, h_p)|,
+    /// `x` the positions of the lists.
     #[inline]
-    pub fn c(&self, nbrs: &Neighbors<D>, e: usize) -> Vector<D> {
-        vecd::scale(&nbrs.e[e], self.dwp[e])
+    pub fn c(&self, nbrs: &Neighbors<D>, x: &[Vector<D>], i: usize, e: usize) -> Vector<D> {
+        vecd::scale(&nbrs.unit_vector(i, e, x), self.dwp[e])
     }
 }
 

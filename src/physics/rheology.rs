@@ -70,6 +70,7 @@ impl Rheology {
 pub fn strain_rate_tensor<const D: usize>(
     nbrs: &Neighbors<D>,
     pairs: &PairKernels<D>,
+    x: &[Vector<D>],
     u: &[Vector<D>],
     i: usize,
 ) -> [[f64; D]; D] {
@@ -77,7 +78,7 @@ pub fn strain_rate_tensor<const D: usize>(
     for e in nbrs.pressure_range(i) {
         let j = nbrs.j[e] as usize;
         let du = vecd::sub(&u[j], &u[i]);
-        let (ev, w) = (&nbrs.e[e], pairs.dwp[e]);
+        let (ev, w) = (&nbrs.unit_vector(i, e, x), pairs.dwp[e]);
         for a in 0..D {
             for b in 0..D {
                 g[a][b] += du[a] * ev[b] * w;
@@ -166,7 +167,7 @@ pub fn update<const D: usize>(
         .zip(viscosity.par_iter_mut())
         .enumerate()
         .for_each(|(i, ((gamma_i, tau_i), mu_i))| {
-            let gamma = strain_rate_magnitude(&strain_rate_tensor(nbrs, pairs, &p.u, i));
+            let gamma = strain_rate_magnitude(&strain_rate_tensor(nbrs, pairs, &p.x, &p.u, i));
             let m = model.material(p, i);
             let (tau, mu) = match &m.rheology {
                 None => (0.0, m.shear_viscosity),

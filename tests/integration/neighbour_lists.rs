@@ -135,9 +135,14 @@ fn assert_same_lists(
         assert_eq!(b(&got_far), b(far), "{what}: pairs of {i} beyond h_p");
         assert_eq!(got.len(i), near.len() + far.len());
     }
-    // Only the entries within h_p keep their geometry.
+    // Only the entries within h_p keep their distance, and their unit vector if asked to.
     let n_near: usize = want.iter().map(|w| w.0.len()).sum();
-    assert_eq!((got.r.len(), got.e.len()), (n_near, n_near), "{what}");
+    assert_eq!(got.r.len(), n_near, "{what}");
+    let stored = got.stored_unit_vectors().len();
+    assert!(
+        stored == 0 || stored == n_near,
+        "{what}: {stored} unit vectors"
+    );
 }
 
 /// The same arrays, bit for bit.
@@ -146,9 +151,65 @@ fn assert_same_arrays(a: &Neighbors<3>, b: &Neighbors<3>, what: &str) {
     assert_eq!(a.far_start, b.far_start, "{what}: far_start");
     assert_eq!(a.j, b.j, "{what}: j");
     let r = |n: &Neighbors<3>| n.r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-    let e = |n: &Neighbors<3>| n.e.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+    let e = |n: &Neighbors<3>| {
+        let e = n.stored_unit_vectors().iter();
+        e.map(|v| v.map(f64::to_bits)).collect::<Vec<_>>()
+    };
     assert_eq!(r(a), r(b), "{what}: r");
     assert_eq!(e(a), e(b), "{what}: e");
+}
+
+/// The same entries with the same geometry bits, one list storing its unit vectors (all of
+/// those within h_p) and the other forming them from the positions.
+fn assert_same_geometry(formed: &Neighbors<3>, kept: &Neighbors<3>, x: &[Vector<3>], what: &str) {
+    assert!(formed.stored_unit_vectors().is_empty(), "{what}");
+    assert_eq!(kept.stored_unit_vectors().len(), kept.r.len(), "{what}");
+    assert_eq!(formed.j, kept.j, "{what}: j");
+    let bits = |n: &Neighbors<3>, i: usize, e: usize| {
+        let (r, ev) = n.geometry(i, e, x);
+        (
+            r.to_bits(),
+            ev.map(f64::to_bits),
+            n.unit_vector(i, e, x).map(f64::to_bits),
+        )
+    };
+    for i in 0..x.len() {
+        for e in formed.pressure_range(i).chain(formed.far_range(i)) {
+            assert_eq!(
+                bits(formed, i, e),
+                bits(kept, i, e),
+                "{what}: entry {e} of {i}"
+            );
+        }
+    }
+    // The kept vectors cost 24 bytes per entry within h_p (plus the lists' 1/64 growth
+    // room once they have grown), and nothing else differs.
+    let (extra, needed) = (kept.heap_bytes() - formed.heap_bytes(), 24 * kept.r.len());
+    assert!(
+        extra >= needed && extra as f64 <= 1.02 * needed as f64,
+        "{what}: {extra} heap bytes more for {needed} of unit vectors"
+    );
+}
+
+#[test]
+fn stored_and_formed_unit_vectors_are_the_same_bits() {
+    for periodic in [true, false] {
+        let (mut x, mut wall, domain) = dam_in_a_periodic_slab(1.0);
+        let domain = periodic.then_some(domain);
+        let mut formed = Neighbors::default();
+        build(&mut x, &mut wall, domain.as_ref(), &mut formed);
+        let (mut x2, mut wall2) = (x.clone(), wall.clone());
+        let mut kept = Neighbors::default();
+        kept.set_keep_unit_vectors(true);
+        build(&mut x2, &mut wall2, domain.as_ref(), &mut kept);
+        assert_eq!(x, x2);
+        assert!(kept.r.len() > 1000);
+        assert_same_geometry(&formed, &kept, &x, &format!("periodic {periodic}"));
+        // A list that stops keeping them frees them at its next build.
+        kept.set_keep_unit_vectors(false);
+        build(&mut x2, &mut wall2, domain.as_ref(), &mut kept);
+        assert!(kept.stored_unit_vectors().is_empty() && kept.heap_bytes() == formed.heap_bytes());
+    }
 }
 
 #[test]
@@ -223,7 +284,6 @@ fn a_rebuild_overwrites_the_old_lists_and_keeps_only_what_the_largest_needs() {
         for (name, capacity, most) in [
             ("j", nbrs.j.capacity(), most_entries),
             ("r", nbrs.r.capacity(), most_near),
-            ("e", nbrs.e.capacity(), most_near),
         ] {
             assert!(
                 capacity as f64 <= 1.02 * most as f64,
@@ -231,8 +291,10 @@ fn a_rebuild_overwrites_the_old_lists_and_keeps_only_what_the_largest_needs() {
             );
         }
         let n = x.len();
-        // Two start arrays, j of every entry, r and e of those within h_p.
-        let needed = 2 * 8 * (n + 1) + 4 * most_entries + (8 + 24) * most_near;
+        // Two start arrays, j of every entry, r of those within h_p (no unit vectors
+        // unless asked for).
+        assert!(nbrs.stored_unit_vectors().is_empty());
+        let needed = 2 * 8 * (n + 1) + 4 * most_entries + 8 * most_near;
         assert!(
             nbrs.heap_bytes() as f64 <= 1.02 * needed as f64,
             "step {step}: {} heap bytes for {needed} of lists",
@@ -325,6 +387,7 @@ fn update(
     domain: Option<&Domain<3>>,
     nbrs: &mut Neighbors<3>,
     skin: f64,
+    kept: Option<&mut Neighbors<3>>,
 ) -> (bool, Neighbors<3>) {
     let mut grid = Grid::default();
     let order = grid.build(x, RC, domain).expect("grid").to_vec();
@@ -333,6 +396,12 @@ fn update(
     let kinds = wall.clone();
     let cutoff = |i: usize| if kinds[i] { HP } else { RC };
     let searched = nbrs.update(&grid, &order, x, domain, cutoff, HP, skin);
+    if let Some(kept) = kept {
+        assert_eq!(
+            kept.update(&grid, &order, x, domain, cutoff, HP, skin),
+            searched
+        );
+    }
     let mut fresh = Neighbors::default();
     fresh.build(&grid, x, domain, cutoff, HP);
     (searched, fresh)
@@ -344,13 +413,16 @@ fn update(
 fn verlet_over_moving_steps(domain: Option<&Domain<3>>) {
     let (mut x, mut wall, _) = dam_in_a_periodic_slab(1.0);
     let mut nbrs = Neighbors::default();
+    let mut kept = Neighbors::default();
+    kept.set_keep_unit_vectors(true);
     let mut s = 7u64;
     let mut searches = Vec::new();
     for step in 0..16 {
         if step > 0 {
             move_fluid(&mut x, &wall, domain, 0.05 * L, &mut s);
         }
-        let (searched, fresh) = update(&mut x, &mut wall, domain, &mut nbrs, SKIN);
+        let (searched, fresh) = update(&mut x, &mut wall, domain, &mut nbrs, SKIN, Some(&mut kept));
+        assert_same_geometry(&nbrs, &kept, &x, &format!("step {step}: kept unit vectors"));
         if searched {
             searches.push(step);
         }
@@ -393,11 +465,11 @@ fn the_search_runs_again_once_a_particle_has_moved_half_the_skin() {
     let d = Some(&domain);
     let mut nbrs = Neighbors::default();
     assert!(
-        update(&mut x, &mut wall, d, &mut nbrs, SKIN).0,
+        update(&mut x, &mut wall, d, &mut nbrs, SKIN, None).0,
         "first search"
     );
     assert!(
-        !update(&mut x, &mut wall, d, &mut nbrs, SKIN).0,
+        !update(&mut x, &mut wall, d, &mut nbrs, SKIN, None).0,
         "nothing moved"
     );
     // One fluid particle in the middle of the block moves just under s/2, then past it
@@ -411,19 +483,19 @@ fn the_search_runs_again_once_a_particle_has_moved_half_the_skin() {
     let find = |x: &[Vector<3>], at: Vector<3>| x.iter().position(|p| *p == at).expect("there");
     x[i][0] += 0.49 * SKIN;
     let at = x[i];
-    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN, None);
     assert!(!searched, "0.49 s: the candidates still hold every pair");
     assert_same_arrays(&nbrs, &fresh, "0.49 s");
     let i = find(&x, at);
     x[i][0] += 0.02 * SKIN;
     let at = x[i];
-    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN, None);
     assert!(searched, "0.51 s: the search must run again");
     assert_same_arrays(&nbrs, &fresh, "0.51 s");
     // A particle moving a whole skin in one step (here past the pairs it had) is caught too.
     let i = find(&x, at);
     x[i][0] += 1.5 * SKIN;
-    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN);
+    let (searched, fresh) = update(&mut x, &mut wall, d, &mut nbrs, SKIN, None);
     assert!(searched, "1.5 s in one step");
     assert_same_arrays(&nbrs, &fresh, "1.5 s");
     assert_same_lists(&nbrs, &x, &brute_force(&x, &wall, d), "1.5 s");
@@ -442,7 +514,7 @@ fn verlet_lists_are_the_same_on_one_and_two_threads() {
             let mut s = 11u64;
             for _ in 0..4 {
                 move_fluid(&mut x, &wall, Some(&domain), 0.05 * L, &mut s);
-                update(&mut x, &mut wall, Some(&domain), &mut nbrs, SKIN);
+                update(&mut x, &mut wall, Some(&domain), &mut nbrs, SKIN, None);
             }
             nbrs
         })

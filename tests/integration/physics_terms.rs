@@ -127,7 +127,7 @@ impl<const D: usize> Derived<D> {
             hp,
         );
         let mut pairs = PairKernels::default();
-        pairs.build(model, &nbrs);
+        pairs.build(model, &nbrs, &particles.x);
         strain(model, &nbrs, &mut particles.strain);
         // The lagged viscoplastic μ of these velocities and pressures (nothing if Newtonian).
         rheology::update(model, &mut particles, &nbrs, &pairs);
@@ -439,7 +439,7 @@ fn pair_kernels_are_the_kernel_values() {
         let mut g = [0.0; 3];
         for e in d.nbrs.pressure_range(m) {
             for k in 0..3 {
-                g[k] += d.pairs.c(&d.nbrs, e)[k];
+                g[k] += d.pairs.c(&d.nbrs, &d.particles.x, m, e)[k];
             }
         }
         assert_eq!(g, d.pairs.c_self[m]);

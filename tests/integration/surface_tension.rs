@@ -45,7 +45,7 @@ impl<const D: usize> Derived<D> {
             hp,
         );
         let mut pairs = PairKernels::default();
-        pairs.build(model, &nbrs);
+        pairs.build(model, &nbrs, &particles.x);
         strain(model, &nbrs, &mut particles.strain);
         let mut fluid = FluidIndex::default();
         fluid.build(&particles);

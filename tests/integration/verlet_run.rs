@@ -47,7 +47,8 @@ fn run(skin_ratio: f64, steps: usize) -> (Vec<Vec<u64>>, usize) {
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&n.r), bits(&fresh.r), "step {step}: r");
         let e = |n: &Neighbors<3>| {
-            n.e.iter()
+            n.stored_unit_vectors()
+                .iter()
                 .flatten()
                 .map(|x| x.to_bits())
                 .collect::<Vec<_>>()

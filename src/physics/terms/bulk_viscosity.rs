@@ -21,7 +21,7 @@ impl BulkViscosity {
         for e in nbrs.pressure_range(i) {
             let j = nbrs.j[e] as usize;
             let du = vecd::sub(&u[j], &u[i]);
-            d += vecd::dot(&du, &nbrs.e[e]) * pairs.dwp[e];
+            d += vecd::dot(&du, &nbrs.unit_vector(i, e, &s.particles.x)) * pairs.dwp[e];
         }
         d
     }
@@ -55,13 +55,18 @@ impl<const D: usize> Dissipation<D> for BulkViscosity {
                 let k = nbrs.j[e] as usize;
                 if let Some(sl) = row.slot(k) {
                     // C[k,m] = e_km |w'| = −e_mk |w'|
-                    add_outer(&mut row.vals[sl], -1.0, &a, &pairs.c(nbrs, e));
+                    add_outer(
+                        &mut row.vals[sl],
+                        -1.0,
+                        &a,
+                        &pairs.c(nbrs, &particles.x, m, e),
+                    );
                 }
             }
         };
         visit_m(pi, pairs.c_self[pi]);
         for e in nbrs.pressure_range(pi) {
-            visit_m(nbrs.j[e] as usize, pairs.c(nbrs, e));
+            visit_m(nbrs.j[e] as usize, pairs.c(nbrs, &particles.x, pi, e));
         }
     }
 
@@ -79,7 +84,10 @@ impl<const D: usize> Dissipation<D> for BulkViscosity {
         let mut div_known = 0.0;
         for e in nbrs.pressure_range(m) {
             let j = nbrs.j[e] as usize;
-            div_known += vecd::dot(&vecd::sub(&known_u(j), &um), &pairs.c(nbrs, e));
+            div_known += vecd::dot(
+                &vecd::sub(&known_u(j), &um),
+                &pairs.c(nbrs, &particles.x, m, e),
+            );
         }
         self.pressure(s, m, div_known)
     }
