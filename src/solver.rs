@@ -146,6 +146,10 @@ pub struct LinearSolver<const D: usize> {
     /// block because they exceed [`inclusion_blocks::MAX_SPARSE_BLOCK_ROWS`]: (how many, the largest
     /// one's rows). The run takes it to warn once.
     pub oversized_inclusions: Option<(usize, usize)>,
+    /// Set at the first build or refresh that leaves inclusions' blocks without a factor
+    /// for lack of resources (`PatchSmoother::from_patches`): the run takes it to warn once.
+    pub unfactored_inclusions: Option<Vec<crate::multigrid::patch::UnfactoredPatch>>,
+    unfactored_reported: bool,
     /// Solves that fell back to Jacobi-CG (see [`SolveReport::fallback`]).
     pub fallbacks: usize,
     /// Multigrid hierarchies built (the other multigrid solves reused one).
@@ -347,6 +351,8 @@ impl<const D: usize> LinearSolver<D> {
             jacobi: Jacobi::default(),
             last_hierarchy: None,
             oversized_inclusions: None,
+            unfactored_inclusions: None,
+            unfactored_reported: false,
             fallbacks: 0,
             hierarchy_builds: 0,
             upper: SymmetricBlockCsr::default(),
@@ -455,6 +461,10 @@ impl<const D: usize> LinearSolver<D> {
                         rebuilt = built;
                         let mg = kept.mg.as_mut().expect("prepared");
                         levels = mg.levels.len() + 1;
+                        if !self.unfactored_reported && !mg.unfactored_blocks().is_empty() {
+                            self.unfactored_reported = true;
+                            self.unfactored_inclusions = Some(mg.unfactored_blocks().to_vec());
+                        }
                         if built {
                             self.hierarchy_builds += 1;
                             self.last_hierarchy = Some(mg.to_string());

@@ -1,40 +1,136 @@
-//! Sparse Cholesky factorisation (faer's supernodal LLᵀ with an approximate-minimum-degree
-//! ordering) for blocks too large for a dense factor: the near-rigid inclusions' blocks of
+//! Sparse Cholesky factorisation (faer's LLᵀ with an approximate-minimum-degree ordering)
+//! for blocks too large for a dense factor: the near-rigid inclusions' blocks of
 //! `multigrid.inclusion_blocks` past `multigrid.inclusion_dense_rows` rows (issue 14).
 //!
 //! Why sparse: a 3D inclusion block of n unknowns has a bounded number of entries per row,
 //! and with a fill-reducing ordering its factor holds ~n^{4/3} entries and costs ~n² flops,
 //! where the dense packed factor holds n²/2 and costs n³/6 (10,800 unknowns: 679 s of dense
-//! factorisation for the 27 blocks at l = 0.02, docs/solver.md). Why f64: the factor is exact
-//! to round-off, so the block step is the same SPD block Jacobi step as the dense one.
+//! factorisation for the 27 blocks at l = 0.02, docs/solver.md).
+//!
+//! Why the factor is computed in f64 and kept in f32 (the default, [`SparseCholesky`]): the
+//! factors of the 27 inclusions at l = 0.02 are most of the run's memory (8.8 GB peak with
+//! f64 values against 6.4 GB before the sparse blocks), and the solves stream them. faer
+//! factors in f64 (exact to round-off); its values are then rounded to f32 into a copy of
+//! faer's structure (supernodes or columns, u32 indices) and faer's numeric and symbolic
+//! objects are dropped. The triangular solves are ours, reading the f32 entries and
+//! accumulating in f64: the step is then the exact solve with L̂ L̂ᵀ, L̂ the rounded factor
+//! (symmetric positive definite as long as L̂'s diagonal is positive), so the block Jacobi
+//! step stays SPD, as with the packed f32 dense factors of the small patches.
+//!
 //! Why sequential: faer runs without its rayon feature here, so each factor and solve is
 //! one thread's fixed sequence of operations (the same bits for any thread count); the
 //! blocks are factored and solved in parallel over blocks by the caller.
+//!
+//! Why a failure is an error value, not a panic: the symbolic analysis can overflow u32
+//! indices or run out of memory, the numeric factor can meet a non-positive pivot or not
+//! fit the memory; the caller ([`crate::multigrid::patch`]) then leaves that one block
+//! without a factor and reports it ([`SparseFactorError`]).
 
-use crate::linalg::dense::NotPositiveDefinite;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw,
     SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, MatMut, Par, Side};
+use faer::{Par, Side};
 use std::sync::Arc;
 
-/// A symmetric positive definite matrix's LLᵀ factor, P A Pᵀ = L Lᵀ with P the AMD ordering.
-/// Shared (`Arc`): a factor is immutable once made, and a cloned smoother reuses it.
+/// Why a sparse factor was not made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SparseFactorError {
+    /// A pivot was not positive: the matrix is not (numerically) positive definite. `index`
+    /// is the pivot's row in the caller's numbering.
+    NotPositiveDefinite { index: usize },
+    /// The factor could not be made with the resources at hand: faer's symbolic analysis
+    /// failed (index overflow, out of memory), the values or the workspace could not be
+    /// allocated, they exceed the caller's byte limit, or a rounded value does not fit f32.
+    Resources { reason: String },
+}
+
+impl std::fmt::Display for SparseFactorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SparseFactorError::NotPositiveDefinite { index } => {
+                write!(f, "not positive definite (pivot of row {index})")
+            }
+            SparseFactorError::Resources { reason } => write!(f, "{reason}"),
+        }
+    }
+}
+
+/// The value type a factor is stored in: f32 (the default, half the bytes) or f64 (the
+/// factor as faer computed it; for checks).
+pub trait StoredValue: Copy + Send + Sync + std::fmt::Debug + 'static {
+    /// The stored value of an f64 entry, None if it does not fit (not finite, or a
+    /// diagonal entry that rounds to zero or subnormal).
+    fn store(v: f64, diagonal: bool) -> Option<Self>;
+    fn load(self) -> f64;
+}
+
+impl StoredValue for f32 {
+    fn store(v: f64, diagonal: bool) -> Option<Self> {
+        let s = v as f32;
+        let fits = s.is_finite() && (!diagonal || s >= f32::MIN_POSITIVE);
+        fits.then_some(s)
+    }
+    #[inline(always)]
+    fn load(self) -> f64 {
+        self as f64
+    }
+}
+
+impl StoredValue for f64 {
+    fn store(v: f64, diagonal: bool) -> Option<Self> {
+        let fits = v.is_finite() && (!diagonal || v >= f64::MIN_POSITIVE);
+        fits.then_some(v)
+    }
+    #[inline(always)]
+    fn load(self) -> f64 {
+        self
+    }
+}
+
+/// A symmetric positive definite matrix's LLᵀ factor, P A Pᵀ = L Lᵀ with P the AMD ordering,
+/// L's values stored as `T`. Shared (`Arc`): a factor is immutable once made, and a cloned
+/// smoother reuses it.
 #[derive(Clone)]
-pub struct SparseCholesky {
-    inner: Arc<Factor>,
+pub struct SparseCholesky<T: StoredValue = f32> {
+    inner: Arc<Factor<T>>,
 }
 
-struct Factor {
-    symbolic: SymbolicCholesky<u32>,
-    values: Vec<f64>,
+/// faer's two layouts of L, copied with u32 indices.
+#[derive(Debug)]
+enum Layout {
+    /// Compressed columns, each column's diagonal entry first (checked at the copy).
+    Columns { col_ptr: Vec<u32>, row: Vec<u32> },
+    /// Supernodes: supernode s is columns `begin[s]..begin[s + 1]`, its rows below the
+    /// diagonal block `pattern[pattern_ptr[s]..pattern_ptr[s + 1]]`; its values a dense
+    /// column-major block of (columns + pattern) rows from `value_ptr[s]`, the diagonal
+    /// block's lower triangle being L's (its upper triangle unused).
+    Supernodes {
+        begin: Vec<u32>,
+        pattern_ptr: Vec<u32>,
+        pattern: Vec<u32>,
+        value_ptr: Vec<usize>,
+    },
 }
 
-impl std::fmt::Debug for SparseCholesky {
+#[derive(Debug)]
+struct Factor<T> {
+    n: usize,
+    /// `order[k]`: the caller's row at position k of the factor (P's forward array); None:
+    /// the identity.
+    order: Option<Vec<u32>>,
+    layout: Layout,
+    values: Vec<T>,
+    /// The longest supernode column (rows of the diagonal block and below): the solves'
+    /// local vector.
+    longest_column: usize,
+}
+
+impl<T: StoredValue> std::fmt::Debug for SparseCholesky<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
@@ -45,7 +141,16 @@ impl std::fmt::Debug for SparseCholesky {
     }
 }
 
-impl SparseCholesky {
+/// How faer chooses between its layouts (tests force each one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LayoutChoice {
+    /// faer's flop-ratio heuristic (what the smoother uses).
+    Auto,
+    Columns,
+    Supernodes,
+}
+
+impl<T: StoredValue> SparseCholesky<T> {
     /// Factors the n×n symmetric matrix given by its lower triangle with the diagonal in
     /// compressed rows: row i's columns (all ≤ i, increasing) are
     /// `cols[row_ptr[i]..row_ptr[i + 1]]`, their values in `values` alike. Only these
@@ -57,7 +162,22 @@ impl SparseCholesky {
         row_ptr: &[u32],
         cols: &[u32],
         values: &[f64],
-    ) -> Result<Self, NotPositiveDefinite> {
+    ) -> Result<Self, SparseFactorError> {
+        Self::factor_within(n, row_ptr, cols, values, usize::MAX, LayoutChoice::Auto)
+    }
+
+    /// [`Self::factor`], refused with [`SparseFactorError::Resources`] before the numeric
+    /// factorisation when its f64 values and faer's workspace would take more than
+    /// `max_bytes` (the numeric factorisation's transient: what a block's factor costs at
+    /// its peak), and with faer's layout as `layout` says.
+    pub fn factor_within(
+        n: usize,
+        row_ptr: &[u32],
+        cols: &[u32],
+        values: &[f64],
+        max_bytes: usize,
+        layout: LayoutChoice,
+    ) -> Result<Self, SparseFactorError> {
         assert_eq!(row_ptr.len(), n + 1, "one row start per row and the end");
         assert_eq!(cols.len(), values.len(), "one value per entry");
         assert!(
@@ -66,19 +186,55 @@ impl SparseCholesky {
                 .all(|&j| j as usize <= i)),
             "only the lower triangle"
         );
+        let resources = |reason: String| SparseFactorError::Resources { reason };
         // Checked: the columns of each row increasing, within 0..n.
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, row_ptr, None, cols);
+        let symbolic_params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: match layout {
+                LayoutChoice::Auto => SupernodalThreshold::AUTO,
+                LayoutChoice::Columns => SupernodalThreshold::FORCE_SIMPLICIAL,
+                LayoutChoice::Supernodes => SupernodalThreshold::FORCE_SUPERNODAL,
+            },
+            ..Default::default()
+        };
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Upper,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            symbolic_params,
         )
-        .unwrap_or_else(|e| panic!("symbolic Cholesky of a {n}×{n} block: {e:?}"));
-        let mut l = vec![0.0; symbolic.len_val()];
-        let mut scratch = MemBuffer::new(
-            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-        );
+        .map_err(|e| {
+            resources(format!(
+                "symbolic analysis of a {n}×{n} block failed: {e:?}"
+            ))
+        })?;
+        let entries = symbolic.len_val();
+        let scratch_req =
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
+        let transient = entries
+            .saturating_mul(std::mem::size_of::<f64>())
+            .saturating_add(scratch_req.size_bytes());
+        if transient > max_bytes {
+            return Err(resources(format!(
+                "a {n}×{n} block's factor needs {:.1} MB ({entries} entries in f64 and faer's \
+                 workspace), over the limit of {:.1} MB",
+                transient as f64 / 1e6,
+                max_bytes as f64 / 1e6
+            )));
+        }
+        let mut l: Vec<f64> = Vec::new();
+        l.try_reserve_exact(entries).map_err(|_| {
+            resources(format!(
+                "out of memory for a {n}×{n} block's {entries} factor entries"
+            ))
+        })?;
+        l.resize(entries, 0.0);
+        let mut scratch = MemBuffer::try_new(scratch_req).map_err(|_| {
+            resources(format!(
+                "out of memory for a {n}×{n} block's factorisation workspace ({:.1} MB)",
+                scratch_req.size_bytes() as f64 / 1e6
+            ))
+        })?;
         let a = SparseColMatRef::new(pattern, values);
         let result = symbolic.factorize_numeric_llt(
             &mut l,
@@ -89,26 +245,106 @@ impl SparseCholesky {
             MemStack::new(&mut scratch),
             Default::default(),
         );
+        drop(scratch);
         if let Err(LltError::NonPositivePivot { index }) = result {
-            // The pivot's index in the caller's numbering; its value faer does not report.
+            // The pivot's index in the caller's numbering.
             let index = symbolic
                 .perm()
                 .map_or(index, |p| p.arrays().0[index] as usize);
-            return Err(NotPositiveDefinite {
-                index,
-                pivot: f64::NAN,
-            });
+            return Err(SparseFactorError::NotPositiveDefinite { index });
         }
+        Self::stored(&symbolic, &l)
+    }
+
+    /// L (faer's f64 values `l` on `symbolic`) copied into our layout as `T`.
+    fn stored(symbolic: &SymbolicCholesky<u32>, l: &[f64]) -> Result<Self, SparseFactorError> {
+        let n = symbolic.nrows();
+        let order = symbolic.perm().map(|p| p.arrays().0.to_vec());
+        let unfit = |k: usize| SparseFactorError::Resources {
+            reason: format!(
+                "a {n}×{n} block's factor entry {:e} does not fit the stored precision",
+                l[k]
+            ),
+        };
+        let mut values: Vec<T> = Vec::new();
+        values
+            .try_reserve_exact(l.len())
+            .map_err(|_| SparseFactorError::Resources {
+                reason: format!("out of memory for a {n}×{n} block's stored factor"),
+            })?;
+        let (layout, longest_column) = match symbolic.raw() {
+            SymbolicCholeskyRaw::Simplicial(s) => {
+                let col_ptr = s.col_ptr().to_vec();
+                let row = s.row_idx().to_vec();
+                for j in 0..n {
+                    let (p0, p1) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
+                    // The solves rely on it: faer stores each column's diagonal first.
+                    assert!(
+                        p1 > p0 && row[p0] as usize == j,
+                        "column {j}: diagonal first"
+                    );
+                    for k in p0..p1 {
+                        values.push(T::store(l[k], k == p0).ok_or_else(|| unfit(k))?);
+                    }
+                }
+                (Layout::Columns { col_ptr, row }, 0)
+            }
+            SymbolicCholeskyRaw::Supernodal(s) => {
+                let ns = s.n_supernodes();
+                let mut begin = Vec::with_capacity(ns + 1);
+                let mut pattern_ptr = Vec::with_capacity(ns + 1);
+                let mut pattern = Vec::new();
+                let mut value_ptr = Vec::with_capacity(ns + 1);
+                pattern_ptr.push(0u32);
+                value_ptr.push(0usize);
+                let mut longest = 0;
+                for k in 0..ns {
+                    let node = s.supernode(k);
+                    let start = node.start();
+                    let end = s.supernode_end()[k] as usize;
+                    let cols = end - start;
+                    let rows = cols + node.pattern().len();
+                    begin.push(start as u32);
+                    pattern.extend_from_slice(node.pattern());
+                    pattern_ptr.push(pattern.len() as u32);
+                    let v0 = s.col_ptr_for_val()[k] as usize;
+                    assert_eq!(s.col_ptr_for_val()[k + 1] as usize - v0, rows * cols);
+                    for c in 0..cols {
+                        for r in 0..rows {
+                            let at = v0 + c * rows + r;
+                            // The diagonal block's upper triangle is not L's: stored as 0.
+                            let v = if r < c { 0.0 } else { l[at] };
+                            values.push(T::store(v, r == c).ok_or_else(|| unfit(at))?);
+                        }
+                    }
+                    value_ptr.push(values.len());
+                    longest = longest.max(rows);
+                }
+                begin.push(n as u32);
+                (
+                    Layout::Supernodes {
+                        begin,
+                        pattern_ptr,
+                        pattern,
+                        value_ptr,
+                    },
+                    longest,
+                )
+            }
+        };
         Ok(Self {
             inner: Arc::new(Factor {
-                symbolic,
-                values: l,
+                n,
+                order,
+                layout,
+                values,
+                longest_column,
             }),
         })
     }
 
     pub fn size(&self) -> usize {
-        self.inner.symbolic.nrows()
+        self.inner.n
     }
 
     /// Entries of L (what the solves stream).
@@ -116,25 +352,179 @@ impl SparseCholesky {
         self.inner.values.len()
     }
 
-    /// Solves A x = b in place (b: n values).
-    pub fn solve_in_place(&self, b: &mut [f64]) {
-        let n = self.size();
-        assert_eq!(b.len(), n);
-        let Factor { symbolic, values } = &*self.inner;
-        let mut scratch = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        LltRef::new(symbolic, values).solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(b, n, 1),
-            Par::Seq,
-            MemStack::new(&mut scratch),
-        );
+    /// Whether faer chose supernodes (else compressed columns).
+    pub fn is_supernodal(&self) -> bool {
+        matches!(self.inner.layout, Layout::Supernodes { .. })
     }
 
-    /// Heap bytes of the factor's values (its index arrays are ~1/4 of that again at most,
-    /// and shared by clones).
-    pub fn heap_bytes(&self) -> usize {
-        crate::memory::vec_bytes(&self.inner.values)
+    /// Solves A x = b in place (b: n values), with the stored factor: (L̂ L̂ᵀ) y = P b,
+    /// x = Pᵀ y, every product accumulated in f64.
+    pub fn solve_in_place(&self, b: &mut [f64]) {
+        let f = &*self.inner;
+        assert_eq!(b.len(), f.n);
+        let mut y: Vec<f64> = match &f.order {
+            Some(order) => order.iter().map(|&i| b[i as usize]).collect(),
+            None => b.to_vec(),
+        };
+        match &f.layout {
+            Layout::Columns { col_ptr, row } => {
+                columns_forward(col_ptr, row, &f.values, &mut y);
+                columns_backward(col_ptr, row, &f.values, &mut y);
+            }
+            Layout::Supernodes {
+                begin,
+                pattern_ptr,
+                pattern,
+                value_ptr,
+            } => {
+                let mut local = vec![0.0; f.longest_column];
+                let nodes = begin.len() - 1;
+                for s in 0..nodes {
+                    let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
+                    node.forward(&f.values, &mut y, &mut local);
+                }
+                for s in (0..nodes).rev() {
+                    let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
+                    node.backward(&f.values, &mut y, &mut local);
+                }
+            }
+        }
+        match &f.order {
+            Some(order) => {
+                for (k, &i) in order.iter().enumerate() {
+                    b[i as usize] = y[k];
+                }
+            }
+            None => b.copy_from_slice(&y),
+        }
     }
+
+    /// Heap bytes of the factor: its values and index arrays (shared by clones).
+    pub fn heap_bytes(&self) -> usize {
+        use crate::memory::vec_bytes as b;
+        let f = &*self.inner;
+        let layout = match &f.layout {
+            Layout::Columns { col_ptr, row } => b(col_ptr) + b(row),
+            Layout::Supernodes {
+                begin,
+                pattern_ptr,
+                pattern,
+                value_ptr,
+            } => b(begin) + b(pattern_ptr) + b(pattern) + b(value_ptr),
+        };
+        b(&f.values) + f.order.as_ref().map_or(0, b) + layout
+    }
+}
+
+/// L y = b by columns (diagonal first in each column), in place.
+fn columns_forward<T: StoredValue>(col_ptr: &[u32], row: &[u32], l: &[T], y: &mut [f64]) {
+    for j in 0..y.len() {
+        let (p0, p1) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
+        let v = y[j] / l[p0].load();
+        y[j] = v;
+        for k in p0 + 1..p1 {
+            y[row[k] as usize] -= l[k].load() * v;
+        }
+    }
+}
+
+/// Lᵀ x = y by columns, in place.
+fn columns_backward<T: StoredValue>(col_ptr: &[u32], row: &[u32], l: &[T], y: &mut [f64]) {
+    for j in (0..y.len()).rev() {
+        let (p0, p1) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
+        let mut s = 0.0;
+        for k in p0 + 1..p1 {
+            s += l[k].load() * y[row[k] as usize];
+        }
+        y[j] = (y[j] - s) / l[p0].load();
+    }
+}
+
+/// One supernode of [`Layout::Supernodes`]: columns `start..start + cols`, the rows below
+/// its diagonal block `pattern`, its values `values[value_start..]`, column-major, `rows`
+/// per column.
+struct Supernode<'a> {
+    start: usize,
+    cols: usize,
+    rows: usize,
+    pattern: &'a [u32],
+    value_start: usize,
+}
+
+impl<'a> Supernode<'a> {
+    fn new(
+        s: usize,
+        begin: &[u32],
+        pattern_ptr: &[u32],
+        pattern: &'a [u32],
+        value_ptr: &[usize],
+    ) -> Self {
+        let (start, end) = (begin[s] as usize, begin[s + 1] as usize);
+        let pattern = &pattern[pattern_ptr[s] as usize..pattern_ptr[s + 1] as usize];
+        Self {
+            start,
+            cols: end - start,
+            rows: end - start + pattern.len(),
+            pattern,
+            value_start: value_ptr[s],
+        }
+    }
+
+    /// Its part of L y = b: the diagonal block's forward substitution, then the rows below
+    /// updated (gathered into `local`, column axpys over contiguous values, scattered once).
+    fn forward<T: StoredValue>(&self, l: &[T], y: &mut [f64], local: &mut [f64]) {
+        let (c, r) = (self.cols, self.rows);
+        let local = &mut local[..r];
+        local[..c].copy_from_slice(&y[self.start..self.start + c]);
+        local[c..].fill(0.0);
+        for j in 0..c {
+            let col = &l[self.value_start + j * r..self.value_start + (j + 1) * r];
+            let v = local[j] / col[j].load();
+            local[j] = v;
+            for (x, e) in local[j + 1..].iter_mut().zip(&col[j + 1..]) {
+                *x -= e.load() * v;
+            }
+        }
+        y[self.start..self.start + c].copy_from_slice(&local[..c]);
+        for (&i, &d) in self.pattern.iter().zip(&local[c..]) {
+            y[i as usize] += d;
+        }
+    }
+
+    /// Its part of Lᵀ x = y, columns in reverse: each a dot product of the column below the
+    /// diagonal with the solution there (gathered into `local`).
+    fn backward<T: StoredValue>(&self, l: &[T], y: &mut [f64], local: &mut [f64]) {
+        let (c, r) = (self.cols, self.rows);
+        let local = &mut local[..r];
+        local[..c].copy_from_slice(&y[self.start..self.start + c]);
+        for (x, &i) in local[c..].iter_mut().zip(self.pattern) {
+            *x = y[i as usize];
+        }
+        for j in (0..c).rev() {
+            let col = &l[self.value_start + j * r..self.value_start + (j + 1) * r];
+            let s = dot(&col[j + 1..], &local[j + 1..]);
+            local[j] = (local[j] - s) / col[j].load();
+        }
+        y[self.start..self.start + c].copy_from_slice(&local[..c]);
+    }
+}
+
+/// Σ a_k b_k in f64 with four partial sums (a fixed order: the same bits every time; four
+/// so that the loop vectorises, which one running sum would forbid).
+#[inline]
+fn dot<T: StoredValue>(a: &[T], b: &[f64]) -> f64 {
+    let mut s = [0.0f64; 4];
+    let chunks = a.len() / 4;
+    for k in 0..chunks {
+        for m in 0..4 {
+            s[m] += a[4 * k + m].load() * b[4 * k + m];
+        }
+    }
+    let mut tail = 0.0;
+    for k in 4 * chunks..a.len() {
+        tail += a[k].load() * b[k];
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
 #[cfg(test)]
@@ -143,7 +533,8 @@ mod tests {
     use crate::linalg::dense::Cholesky;
 
     /// The lower triangle of a 3D 7-point Laplacian on an m³ grid plus `shift` on the
-    /// diagonal, in compressed rows, and the same matrix dense (row-major).
+    /// diagonal, in compressed rows, and the same matrix dense (row-major). `skew` varies
+    /// the off-diagonal entries (so that rounding them is not exact).
     fn laplacian(m: usize, shift: f64) -> (usize, Vec<u32>, Vec<u32>, Vec<f64>, Vec<f64>) {
         let n = m * m * m;
         let id = |x: usize, y: usize, z: usize| x + m * (y + m * z);
@@ -153,15 +544,18 @@ mod tests {
             for y in 0..m {
                 for x in 0..m {
                     let j = id(x, y, z);
-                    let mut entries = vec![(j, 6.0 + shift)];
+                    // Off-diagonals −(1 + j/(3n)): not representable in f32, so the f32
+                    // factor differs from the f64 one (and the test sees the rounding).
+                    let off = -(1.0 + j as f64 / (3.0 * n as f64));
+                    let mut entries = vec![(j, 6.0 * 4.0 / 3.0 + shift)];
                     if x > 0 {
-                        entries.push((id(x - 1, y, z), -1.0));
+                        entries.push((id(x - 1, y, z), off));
                     }
                     if y > 0 {
-                        entries.push((id(x, y - 1, z), -1.0));
+                        entries.push((id(x, y - 1, z), off));
                     }
                     if z > 0 {
-                        entries.push((id(x, y, z - 1), -1.0));
+                        entries.push((id(x, y, z - 1), off));
                     }
                     entries.sort_unstable_by_key(|e| e.0);
                     for (i, v) in entries {
@@ -177,33 +571,161 @@ mod tests {
         (n, row_ptr, cols, values, dense)
     }
 
+    fn rhs(n: usize) -> Vec<f64> {
+        (0..n).map(|i| ((i * 37) % 11) as f64 - 5.0).collect()
+    }
+
+    fn max_abs(v: &[f64]) -> f64 {
+        v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    }
+
+    const LAYOUTS: [LayoutChoice; 2] = [LayoutChoice::Columns, LayoutChoice::Supernodes];
+
     #[test]
-    fn the_sparse_solve_equals_the_dense_one_to_round_off() {
-        let (n, row_ptr, cols, values, dense) = laplacian(6, 0.01);
-        let sparse = SparseCholesky::factor(n, &row_ptr, &cols, &values).unwrap();
-        // The ordering reduces fill: far below the dense n(n + 1)/2.
-        assert!(
-            sparse.factor_entries() < n * (n + 1) / 4,
-            "{}",
-            sparse.factor_entries()
-        );
-        let dense = Cholesky::factor(dense, n).unwrap();
-        let b: Vec<f64> = (0..n).map(|i| ((i * 37) % 11) as f64 - 5.0).collect();
-        let mut xs = b.clone();
-        sparse.solve_in_place(&mut xs);
-        let mut xd = b.clone();
-        dense.solve_in_place(&mut xd);
-        let scale = xd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for (s, d) in xs.iter().zip(&xd) {
-            assert!((s - d).abs() <= 1e-11 * scale, "{s} vs {d}");
+    fn the_f64_sparse_solve_equals_the_dense_one_to_round_off_in_both_layouts() {
+        let (n, row_ptr, cols, values, dense) = laplacian(7, 0.01);
+        let mut xd = rhs(n);
+        Cholesky::factor(dense, n).unwrap().solve_in_place(&mut xd);
+        let scale = max_abs(&xd);
+        for layout in LAYOUTS {
+            let sparse = SparseCholesky::<f64>::factor_within(
+                n,
+                &row_ptr,
+                &cols,
+                &values,
+                usize::MAX,
+                layout,
+            )
+            .unwrap();
+            assert_eq!(sparse.is_supernodal(), layout == LayoutChoice::Supernodes);
+            // The ordering reduces fill: far below the dense n(n + 1)/2.
+            assert!(
+                sparse.factor_entries() < n * (n + 1) / 4,
+                "{layout:?}: {}",
+                sparse.factor_entries()
+            );
+            let mut xs = rhs(n);
+            sparse.solve_in_place(&mut xs);
+            for (s, d) in xs.iter().zip(&xd) {
+                assert!((s - d).abs() <= 1e-11 * scale, "{layout:?}: {s} vs {d}");
+            }
+        }
+    }
+
+    /// The stored f32 factor solves to f32 round-off of the f64 one (relative ~1e-6: the
+    /// rounding of L's entries, times a modest condition number), and it does round: the
+    /// two are not the same bits.
+    #[test]
+    fn the_f32_solve_equals_the_f64_one_to_f32_round_off_in_both_layouts() {
+        let (n, row_ptr, cols, values, _) = laplacian(7, 0.01);
+        for layout in LAYOUTS {
+            let exact = SparseCholesky::<f64>::factor_within(
+                n,
+                &row_ptr,
+                &cols,
+                &values,
+                usize::MAX,
+                layout,
+            )
+            .unwrap();
+            let rounded = SparseCholesky::<f32>::factor_within(
+                n,
+                &row_ptr,
+                &cols,
+                &values,
+                usize::MAX,
+                layout,
+            )
+            .unwrap();
+            assert_eq!(exact.factor_entries(), rounded.factor_entries());
+            let (mut x64, mut x32) = (rhs(n), rhs(n));
+            exact.solve_in_place(&mut x64);
+            rounded.solve_in_place(&mut x32);
+            let scale = max_abs(&x64);
+            let worst = x64
+                .iter()
+                .zip(&x32)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+                / scale;
+            assert!(worst <= 2e-6, "{layout:?}: {worst:e}");
+            assert!(
+                worst > 1e-12,
+                "{layout:?}: the f32 factor was not rounded ({worst:e})"
+            );
+            // Half the value bytes (the index arrays are shared in size).
+            assert!(
+                (rounded.heap_bytes() as f64) < 0.75 * exact.heap_bytes() as f64,
+                "{layout:?}: {} vs {}",
+                rounded.heap_bytes(),
+                exact.heap_bytes()
+            );
         }
     }
 
     #[test]
     fn an_indefinite_matrix_is_reported_not_factored() {
-        // Shift −6 leaves the Laplacian's negative eigenvalues: not positive definite.
-        let (n, row_ptr, cols, values, _) = laplacian(4, -6.0);
-        let e = SparseCholesky::factor(n, &row_ptr, &cols, &values).unwrap_err();
-        assert!(e.index < n);
+        // Shift −8 leaves the Laplacian's negative eigenvalues: not positive definite.
+        let (n, row_ptr, cols, values, _) = laplacian(4, -8.0);
+        for layout in LAYOUTS {
+            let e = SparseCholesky::<f32>::factor_within(
+                n,
+                &row_ptr,
+                &cols,
+                &values,
+                usize::MAX,
+                layout,
+            )
+            .unwrap_err();
+            match e {
+                SparseFactorError::NotPositiveDefinite { index } => assert!(index < n),
+                other => panic!("{layout:?}: {other:?}"),
+            }
+        }
+    }
+
+    /// A factor over the byte limit is refused with a reason naming the block's size and
+    /// the limit, not attempted (and not a panic); at a limit it fits, it is made.
+    #[test]
+    fn a_factor_over_the_byte_limit_is_refused_with_its_size() {
+        let (n, row_ptr, cols, values, _) = laplacian(5, 0.01);
+        let e = SparseCholesky::<f32>::factor_within(
+            n,
+            &row_ptr,
+            &cols,
+            &values,
+            1000,
+            LayoutChoice::Auto,
+        )
+        .unwrap_err();
+        match &e {
+            SparseFactorError::Resources { reason } => {
+                assert!(reason.contains(&format!("{n}×{n}")), "{reason}");
+                assert!(reason.contains("over the limit of 0.0 MB"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(SparseCholesky::<f32>::factor_within(
+            n,
+            &row_ptr,
+            &cols,
+            &values,
+            1 << 30,
+            LayoutChoice::Auto
+        )
+        .is_ok());
+    }
+
+    /// A factor entry beyond f32's range is refused (it would be an infinite or zero
+    /// pivot in the solves), not stored.
+    #[test]
+    fn a_factor_beyond_f32_range_is_refused() {
+        let (n, row_ptr, cols, values, _) = laplacian(3, 0.01);
+        let huge: Vec<f64> = values.iter().map(|v| v * 1e80).collect();
+        let e = SparseCholesky::<f32>::factor(n, &row_ptr, &cols, &huge).unwrap_err();
+        assert!(
+            matches!(&e, SparseFactorError::Resources { reason } if reason.contains("does not fit")),
+            "{e:?}"
+        );
+        assert!(SparseCholesky::<f64>::factor(n, &row_ptr, &cols, &huge).is_ok());
     }
 }

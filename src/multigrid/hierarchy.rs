@@ -73,11 +73,15 @@ impl LevelSmoother {
                 format!("{} patches, omega = {:.3}", s.patch_count(), s.omega)
             }
             LevelSmoother::Blocks(s, blocks) => format!(
-                "rho(D^-1 A) = {:.2} + {} inclusion blocks ({} rows, {} sparse), omega = {:.3}",
+                "rho(D^-1 A) = {:.2} + {} inclusion blocks ({} rows, {} sparse{}), omega = {:.3}",
                 s.rho,
                 blocks.patch_count(),
                 blocks.row_count(),
                 blocks.sparse_count(),
+                match blocks.unfactored.len() {
+                    0 => String::new(),
+                    k => format!(", {k} left unfactored"),
+                },
                 blocks.omega
             ),
         }
@@ -640,6 +644,15 @@ impl<const D: usize> fmt::Display for Multigrid<D> {
 }
 
 impl<const D: usize> Multigrid<D> {
+    /// The inclusions' blocks of the fine level left without a factor for lack of
+    /// resources ([`PatchSmoother::from_patches`]): what the run warns about.
+    pub fn unfactored_blocks(&self) -> &[super::patch::UnfactoredPatch] {
+        match self.levels.first().map(|l| &l.smoother) {
+            Some(LevelSmoother::Blocks(_, blocks)) => &blocks.unfactored,
+            _ => &[],
+        }
+    }
+
     /// Heap bytes of the whole hierarchy: transfers, smoothers, coarse operators (both
     /// storages), the coarsest factor and the cycle's work vectors.
     pub fn heap_bytes(&self) -> usize {

@@ -14,7 +14,9 @@
 //! smoother is the point smoother followed by these solves (the adjoint order after the
 //! coarse correction, `super::hierarchy::LevelSmoother::Blocks`). The blocks are a
 //! block Jacobi step over disjoint blocks (damped by ω = 1/λ_max(M⁻¹A) as the patches are):
-//! symmetric positive definite, and the cycle stays SPD.
+//! symmetric positive definite, and the cycle stays SPD. A block whose sparse factor cannot
+//! be made for lack of resources (faer out of memory, index overflow) is left out and the
+//! run warns once ([`PatchSmoother::from_patches`] says why that and not exit 3).
 
 use super::params::MultigridParams;
 use super::patch::PatchSmoother;
@@ -263,8 +265,8 @@ mod tests {
         assert_eq!(blocks.row_count(), big.len() + 1 + small.len() + 1);
     }
 
-    /// A sparse block's step is ω A_p⁻¹ r_p on its rows to round-off (checked against an f64
-    /// dense factor of the same block), and zero elsewhere.
+    /// A sparse block's step is ω A_p⁻¹ r_p on its rows to the rounding of its f32-stored
+    /// factor (checked against an f64 dense factor of the same block), and zero elsewhere.
     #[test]
     fn a_sparse_block_solves_its_block_exactly() {
         let n = 400;
@@ -303,13 +305,55 @@ mod tests {
         for (li, &i) in rows.iter().enumerate() {
             let got = x[i as usize];
             assert!(
-                (got - omega * want[li]).abs() <= 1e-8 * scale,
+                (got - omega * want[li]).abs() <= 1e-5 * scale,
                 "row {i}: {got} vs {}",
                 omega * want[li]
             );
         }
         // Rows outside both blocks are untouched.
         assert!(x[130..240].iter().all(|&v| v == 0.0));
+    }
+
+    /// A sparse factor that cannot be made (forced here by a byte limit of 0, as faer's out
+    /// of memory or index overflow would) leaves its block out, listed with its rows and
+    /// the reason, instead of a panic; the dense block beside it keeps its exact step, and
+    /// the unfactored block's rows get no correction.
+    #[test]
+    fn a_block_whose_sparse_factor_fails_is_left_out_and_listed() {
+        let n = 400;
+        let a = chain(n, &[20..120, 250..290]);
+        let params = MultigridParams {
+            inclusion_blocks: true,
+            inclusion_dense_rows: 50,
+            ..MultigridParams::smoothed_chebyshev()
+        };
+        let grown = grown_groups(&a, &params);
+        let mut start = vec![0];
+        let mut rows = Vec::new();
+        for g in &grown {
+            rows.extend_from_slice(g);
+            start.push(rows.len());
+        }
+        let omega = 0.7;
+        let blocks =
+            PatchSmoother::from_patches_within(&a, start, rows, Some(omega), 10, 50, 0).unwrap();
+        assert_eq!(blocks.patch_count(), 1, "the dense block only");
+        assert_eq!(blocks.sparse_count(), 0);
+        assert_eq!(blocks.patch_rows(0), (249..=290).collect::<Vec<u32>>());
+        assert_eq!(blocks.unfactored.len(), 1);
+        let left = &blocks.unfactored[0];
+        assert_eq!((left.rows, left.first_row, left.last_row), (102, 19, 120));
+        assert!(left.reason.contains("102×102"), "{}", left.reason);
+        assert!(left.reason.contains("over the limit"), "{}", left.reason);
+        // The same step as with both blocks on the dense block's rows, none on the other's.
+        let both = build(&a, &params, Some(omega)).unwrap().expect("blocks");
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let (mut x, mut x_both) = (vec![0.0; n], vec![0.0; n]);
+        blocks.apply::<1>(&a, &b, &mut x, true, &mut PatchWork::default());
+        both.apply::<1>(&a, &b, &mut x_both, true, &mut PatchWork::default());
+        assert!(x[19..=120].iter().all(|&v| v == 0.0));
+        assert_eq!(x[249..=290], x_both[249..=290]);
+        assert!(x[249..=290].iter().any(|&v| v != 0.0));
     }
 
     #[test]

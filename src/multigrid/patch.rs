@@ -13,7 +13,7 @@ use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::dense::{
     packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
 };
-use crate::linalg::sparse_cholesky::SparseCholesky;
+use crate::linalg::sparse_cholesky::{LayoutChoice, SparseCholesky, SparseFactorError};
 use crate::linalg::{ops, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -22,9 +22,10 @@ use std::collections::HashMap;
 /// f64, and it is most of a cycle's time), f64 arithmetic.
 pub type PatchFactor = PackedCholesky<f32>;
 
-/// One patch's exact solve: dense (packed f32) for the small patches, sparse (f64, a
-/// fill-reducing ordering) for the blocks over the dense limit of [`PatchSmoother::from_patches`]
-/// (the inclusions' blocks, whose dense factor would cost O(n³) and n²/2 entries).
+/// One patch's exact solve: dense (packed f32) for the small patches, sparse (factored in
+/// f64 with a fill-reducing ordering, stored in f32) for the blocks over the dense limit of
+/// [`PatchSmoother::from_patches`] (the inclusions' blocks, whose dense factor would cost
+/// O(n³) and n²/2 entries).
 #[derive(Debug, Clone)]
 pub enum BlockFactor {
     Dense(PatchFactor),
@@ -66,6 +67,20 @@ pub struct PatchSmoother {
     row_start: Vec<usize>,
     row_slots: Vec<u32>,
     pub omega: f64,
+    /// The patches given to [`Self::from_patches`] whose sparse factor could not be made
+    /// for lack of resources: left out of the smoother (see there).
+    pub unfactored: Vec<UnfactoredPatch>,
+}
+
+/// A patch left without a factor, and why (what the run's warning names).
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnfactoredPatch {
+    /// Its block rows: how many, and the first and last (the numbering of the build).
+    pub rows: usize,
+    pub first_row: u32,
+    pub last_row: u32,
+    /// faer's or the allocator's reason ([`SparseFactorError::Resources`]).
+    pub reason: String,
 }
 
 /// Scratch of one patch-smoother application: patch-local solutions, residual, correction.
@@ -170,6 +185,18 @@ impl PatchSmoother {
     /// `dense_rows` block rows gets a sparse factor ([`BlockFactor::Sparse`]), the others a
     /// dense one. Each factor is made by one thread (patches in parallel), so the factors
     /// are the same bits for any thread count.
+    ///
+    /// A sparse factor that cannot be made for lack of resources (faer's symbolic analysis
+    /// overflowing or out of memory, the values not allocatable, or over
+    /// `max_sparse_bytes` at the numeric factorisation's peak) leaves its patch out: the
+    /// smoother is the block Jacobi step over the other patches (still SPD: its rows are
+    /// then the point smoother's alone), and the patch is listed in
+    /// [`Self::unfactored`] for the run to warn about. Why not fail the solve: the other
+    /// blocks still do their work (a group without a block costs iterations, not
+    /// correctness: 96 instead of 23 at l = 0.02 with 19 of 27 inclusions unblocked,
+    /// docs/solver.md), and the alternatives (Jacobi-CG for the step, or exit 3) lose far
+    /// more. A non-positive pivot stays an error (`NotPositiveDefinite`, the caller's
+    /// fallback), as for the dense factors.
     pub fn from_patches<const D: usize>(
         a: &BlockCsr<D>,
         start: Vec<usize>,
@@ -178,17 +205,51 @@ impl PatchSmoother {
         spectral_iterations: usize,
         dense_rows: usize,
     ) -> Result<Self, NotPositiveDefinite> {
+        Self::from_patches_within(
+            a,
+            start,
+            rows,
+            damping,
+            spectral_iterations,
+            dense_rows,
+            usize::MAX,
+        )
+    }
+
+    /// [`Self::from_patches`] with a byte limit per sparse factor (its f64 values and
+    /// faer's workspace at the numeric factorisation): how a test forces the
+    /// lack-of-resources path.
+    pub fn from_patches_within<const D: usize>(
+        a: &BlockCsr<D>,
+        start: Vec<usize>,
+        rows: Vec<u32>,
+        damping: Option<f64>,
+        spectral_iterations: usize,
+        dense_rows: usize,
+        max_sparse_bytes: usize,
+    ) -> Result<Self, NotPositiveDefinite> {
         let n_patches = start.len() - 1;
         // The large (sparse) patches first: they take the longest, and rayon's work
         // stealing then spreads the small ones around them.
         let mut order: Vec<usize> = (0..n_patches).collect();
         order.sort_by_key(|&p| std::cmp::Reverse(start[p + 1] - start[p]));
-        let mut factors: Vec<(usize, Result<BlockFactor, NotPositiveDefinite>)> = order
+        type Made = Result<Result<BlockFactor, String>, NotPositiveDefinite>;
+        let mut factors: Vec<(usize, Made)> = order
             .into_par_iter()
             .map(|p| {
                 let pr = &rows[start[p]..start[p + 1]];
                 if pr.len() > dense_rows {
-                    return (p, sparse_factor(a, pr).map(BlockFactor::Sparse));
+                    let made = match sparse_factor(a, pr, max_sparse_bytes) {
+                        Ok(f) => Ok(Ok(BlockFactor::Sparse(f))),
+                        Err(SparseFactorError::Resources { reason }) => Ok(Err(reason)),
+                        Err(SparseFactorError::NotPositiveDefinite { index }) => {
+                            Err(NotPositiveDefinite {
+                                index,
+                                pivot: f64::NAN,
+                            })
+                        }
+                    };
+                    return (p, made);
                 }
                 let n = pr.len() * D;
                 // The lower triangle of A_p, packed by rows: block (li, lj) with lj ≤ li.
@@ -209,14 +270,34 @@ impl PatchSmoother {
                         }
                     }
                 }
-                (p, PatchFactor::factor(&mut m, n).map(BlockFactor::Dense))
+                (
+                    p,
+                    PatchFactor::factor(&mut m, n).map(|f| Ok(BlockFactor::Dense(f))),
+                )
             })
             .collect();
         factors.sort_unstable_by_key(|f| f.0);
-        let factors = factors
-            .into_iter()
-            .map(|f| f.1)
-            .collect::<Result<Vec<_>, _>>()?;
+        // The patches with a factor, in order; the others listed.
+        let (mut kept_start, mut kept_rows) = (vec![0usize], Vec::with_capacity(rows.len()));
+        let mut kept_factors = Vec::with_capacity(n_patches);
+        let mut unfactored = Vec::new();
+        for (p, made) in factors {
+            let pr = &rows[start[p]..start[p + 1]];
+            match made? {
+                Ok(f) => {
+                    kept_factors.push(f);
+                    kept_rows.extend_from_slice(pr);
+                    kept_start.push(kept_rows.len());
+                }
+                Err(reason) => unfactored.push(UnfactoredPatch {
+                    rows: pr.len(),
+                    first_row: pr[0],
+                    last_row: pr[pr.len() - 1],
+                    reason,
+                }),
+            }
+        }
+        let (start, rows, factors) = (kept_start, kept_rows, kept_factors);
 
         let (row_start, row_slots) = row_slots(a.n, &rows);
         let mut s = Self {
@@ -228,9 +309,11 @@ impl PatchSmoother {
             row_start,
             row_slots,
             omega: 1.0,
+            unfactored,
         };
         s.omega = match damping {
             Some(w) => w,
+            None if s.factors.is_empty() => 1.0,
             None => 1.0 / s.lambda_max(a, spectral_iterations),
         };
         Ok(s)
@@ -371,11 +454,13 @@ impl PatchSmoother {
 }
 
 /// The sparse factor of A's block on the block rows `pr` (increasing): the lower triangle,
-/// block (li, lj) with lj ≤ li expanded to scalars, as the dense patch reads it.
+/// block (li, lj) with lj ≤ li expanded to scalars, as the dense patch reads it; refused
+/// over `max_bytes` ([`SparseCholesky::factor_within`]).
 fn sparse_factor<const D: usize>(
     a: &BlockCsr<D>,
     pr: &[u32],
-) -> Result<SparseCholesky, NotPositiveDefinite> {
+    max_bytes: usize,
+) -> Result<SparseCholesky, SparseFactorError> {
     let n = pr.len() * D;
     let mut row_ptr: Vec<u32> = Vec::with_capacity(n + 1);
     row_ptr.push(0);
@@ -400,10 +485,16 @@ fn sparse_factor<const D: usize>(
                     }
                 }
             }
-            row_ptr.push(u32::try_from(cols.len()).expect("a block's entries fit u32"));
+            let entries = u32::try_from(cols.len()).map_err(|_| SparseFactorError::Resources {
+                reason: format!(
+                    "a block of {} rows has over 2³² entries in its lower triangle",
+                    pr.len()
+                ),
+            })?;
+            row_ptr.push(entries);
         }
     }
-    SparseCholesky::factor(n, &row_ptr, &cols, &values)
+    SparseCholesky::factor_within(n, &row_ptr, &cols, &values, max_bytes, LayoutChoice::Auto)
 }
 
 /// For each of `n` block rows, the positions in `rows` (the patch-local vector) where its

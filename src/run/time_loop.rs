@@ -206,6 +206,24 @@ impl<const D: usize> Loop<'_, D> {
                     )
                 });
             }
+            if let Some(blocks) = sim.solver.unfactored_inclusions.take() {
+                let largest = blocks.iter().max_by_key(|b| b.rows).expect("at least one");
+                bar.suspend(|| {
+                    eprintln!(
+                        "mph: warning: step {}: {} near-rigid inclusion block(s) got no sparse \
+                         factor (the largest: {} rows, block rows {}..={}: {}); they are left to \
+                         the point smoother and the rigid deflation, at more iterations per \
+                         step (multigrid.inclusion_blocks, docs/solver.md \"Material contrast \
+                         in 3D\")",
+                        report.step,
+                        blocks.len(),
+                        largest.rows,
+                        largest.first_row,
+                        largest.last_row,
+                        largest.reason
+                    )
+                });
+            }
             if report.solve.fallback && sim.solver.fallbacks == 1 {
                 bar.suspend(|| {
                     eprintln!(

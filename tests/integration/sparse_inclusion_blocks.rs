@@ -2,8 +2,8 @@
 //! `BlockFactor::Sparse`, issue 14), docs/solver.md "Material contrast in 3D": on the small
 //! 3D inclusions case of `rigid_deflation` (8 inclusions of ~200 rows), with the dense limit
 //! lowered so that every block gets a sparse factor (as the groups over 2,500 rows do at
-//! l = 0.02), each sparse block solve is the exact block solve to f64 round-off and the dense
-//! f32 one to its rounding, the blocks cut the iterations as the dense ones do (against the
+//! l = 0.02), each sparse block solve (its factor stored in f32) is the exact block solve
+//! to f32 rounding, as the dense f32 one is, the blocks cut the iterations as the dense ones do (against the
 //! no-block count those groups had before), and 1 and 2 threads give the same bits.
 
 use super::rigid_deflation::{small_system, System3};
@@ -11,6 +11,7 @@ use crate::common;
 
 use mph::linalg::block_csr::BlockCsr;
 use mph::linalg::dense::Cholesky;
+use mph::linalg::sparse_cholesky::SparseCholesky;
 use mph::linalg::CgParams;
 use mph::multigrid::inclusion_blocks;
 use mph::multigrid::patch::{PatchSmoother, PatchWork};
@@ -79,6 +80,23 @@ fn dense_block(a: &BlockCsr<3>, rows: &[u32]) -> Vec<f64> {
     out
 }
 
+/// The f64-stored sparse factor of a dense symmetric m×m block (row-major): its nonzero
+/// lower triangle in compressed rows.
+fn f64_sparse_factor(dense: &[f64], m: usize) -> SparseCholesky<f64> {
+    let (mut row_ptr, mut cols, mut values) = (vec![0u32], Vec::new(), Vec::new());
+    for i in 0..m {
+        for j in 0..=i {
+            let v = dense[i * m + j];
+            if v != 0.0 || i == j {
+                cols.push(j as u32);
+                values.push(v);
+            }
+        }
+        row_ptr.push(cols.len() as u32);
+    }
+    SparseCholesky::<f64>::factor(m, &row_ptr, &cols, &values).expect("SPD block")
+}
+
 #[test]
 fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
     let sys = small_system();
@@ -97,8 +115,9 @@ fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
     let r = rng.vector(n, 1.0);
     let xs = block_step(&sparse, &sys.a, &r);
     let xd = block_step(&dense, &sys.a, &r);
-    let mut worst_exact = 0.0f64;
+    let mut worst_sparse = 0.0f64;
     let mut worst_f32 = 0.0f64;
+    let mut worst_f64_sparse = 0.0f64;
     for p in 0..8 {
         let rows = sparse.patch_rows(p).to_vec();
         assert_eq!(rows, dense.patch_rows(p), "the same blocks");
@@ -108,8 +127,14 @@ fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
             .iter()
             .flat_map(|&i| r[3 * i as usize..3 * i as usize + 3].to_vec())
             .collect();
+        // The same block's sparse factor kept in f64 (what the smoother stored before).
+        let mut exact_sparse = want.clone();
+        f64_sparse_factor(&dense_block(&sys.a, &rows), m).solve_in_place(&mut exact_sparse);
         factor.solve_in_place(&mut want);
         let scale = want.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        for (e, w) in exact_sparse.iter().zip(&want) {
+            worst_f64_sparse = worst_f64_sparse.max((e - w).abs() / scale);
+        }
         for (li, &i) in rows.iter().enumerate() {
             for c in 0..3 {
                 let (s, d, w) = (
@@ -117,20 +142,23 @@ fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
                     xd[3 * i as usize + c],
                     0.5 * want[3 * li + c],
                 );
-                worst_exact = worst_exact.max((s - w).abs() / (0.5 * scale));
+                worst_sparse = worst_sparse.max((s - w).abs() / (0.5 * scale));
                 worst_f32 = worst_f32.max((d - w).abs() / (0.5 * scale));
             }
         }
     }
     eprintln!(
-        "block solves against f64 dense Cholesky: sparse {worst_exact:.1e}, dense f32 \
-         {worst_f32:.1e} (relative to the largest entry)"
+        "block solves against f64 dense Cholesky: sparse (f32-stored factor) \
+         {worst_sparse:.1e}, dense f32 {worst_f32:.1e} (relative to the largest entry)"
     );
-    assert!(worst_exact <= 1e-9, "sparse: {worst_exact:e}");
-    // The dense factor is rounded to f32: the sparse one is at least as close to the exact
-    // solve, and both agree to the f32 factor's rounding.
-    assert!(worst_exact <= worst_f32, "{worst_exact:e} vs {worst_f32:e}");
-    // Measured: 4.3e-12 and 1.3e-6.
+    // Both factors are stored in f32 (the sparse one since issue 14's memory fix): both
+    // agree with the exact solve to their rounding. Measured: 1.3e-6 both (the f64-stored
+    // sparse factor was at 4.3e-12).
+    assert!(worst_sparse <= 1e-4, "sparse: {worst_sparse:e}");
+    // The f64-stored sparse factor is the exact solve to round-off (measured 4.3e-12): the
+    // f32-stored one differs from it by the f32 rounding alone.
+    eprintln!("f64-stored sparse factor against dense f64 Cholesky: {worst_f64_sparse:.1e}");
+    assert!(worst_f64_sparse <= 1e-9, "{worst_f64_sparse:e}");
     assert!(worst_f32 <= 1e-4, "dense f32: {worst_f32:e}");
 
     // Iterations: no blocks (what a group over the dense limit had before) against sparse
@@ -144,6 +172,9 @@ fn sparse_blocks_solve_exactly_and_cut_the_iterations_as_dense_ones_do() {
     );
     assert!(none > 400, "{none}");
     assert!(with_sparse <= 60, "{with_sparse}");
+    // With the f64-stored sparse factors (session 11) this count was 49: the f32 storage
+    // changes it by at most 2.
+    assert!(with_sparse.abs_diff(49) <= 2, "{with_sparse}");
     assert!(
         with_sparse.abs_diff(with_dense) <= 2,
         "{with_sparse} vs {with_dense}"
