@@ -224,7 +224,8 @@ fn the_inclusion_blocks_meet_the_issue_target() {
     let blocks = iterations(&sys, with_blocks());
     eprintln!("small 3D inclusions: deflation {deflated}, deflation + inclusion blocks {blocks}");
     // Measured: 475 and 48 (session 9), 49 in session 11 with dense and with sparse block
-    // factors alike (211 with the stiff groups alone, inclusion_rim_strength = 1: the rim
+    // factors alike; since session 12 the sparse factors are stored in f32, and the same
+    // system's sparse-block count is 51 (`sparse_inclusion_blocks`) (211 with the stiff groups alone, inclusion_rim_strength = 1: the rim
     // rows below a stiff link must be in the blocks).
     assert!(
         deflated > 400,
