@@ -52,7 +52,7 @@
 //! owned particles); it skips P's smoothing, the ghost rows' exchange, the Galerkin product
 //! and the coarse build.
 
-use super::distributed::{GlobalReduction, LocalSet, LocalSystem};
+use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, global_dot};
 use super::kept_rows::KeptRows;
@@ -64,6 +64,7 @@ use crate::multigrid::hierarchy::smooth_prolongator;
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
 use crate::multigrid::SmootherKind;
 use crate::multigrid::{CoarseModes, Cycle, MgPreconditioner, Multigrid, MultigridParams};
+use crate::physics::assembly::stream_system;
 use crate::physics::{assemble, Assembly, Model, State};
 use mpi::collective::SystemOperation;
 use mpi::datatype::{Partition, PartitionMut};
@@ -132,6 +133,30 @@ pub fn supported(params: &MultigridParams) -> Result<(), String> {
     Ok(())
 }
 
+/// Whether the ranks' fine level is matrix-free: in 3D, where the shipped one-process solver
+/// is (`solver.operator = "matrix-free"`: the unsmoothed first transfer, A₁ streamed from the
+/// rows of A, the cycle smoothing with the operator's copy Â), and not in 2D, whose shipped
+/// solver smooths the first transfer of the assembled A.
+pub fn matrix_free_fine<const D: usize>() -> bool {
+    D == 3
+}
+
+/// The copy Â of the fine operator the ranks' cycle smooths with: what one process's
+/// matrix-free fine operator keeps for these parameters (h_c = h_v is A itself: none).
+pub fn cycle_operator<const D: usize>(params: &MultigridParams, model: &Model<D>) -> CycleOperator {
+    if !matrix_free_fine::<D>() {
+        return CycleOperator::default();
+    }
+    let (spacing, hv) = (model.spacing, model.kv.radius);
+    CycleOperator {
+        viscosity_radius: params
+            .cycle_viscosity_radius_ratio
+            .map(|r| r * spacing)
+            .filter(|&hc| hc != hv),
+        precision: params.precision,
+    }
+}
+
 /// The parameters of the hierarchy below level 1 built as a hierarchy of its own (its level
 /// 0 is level 1): transfer k of it is transfer k + 1 of the whole.
 fn shifted_params(p: &MultigridParams) -> MultigridParams {
@@ -164,8 +189,9 @@ struct RootLevels<const D: usize> {
 
 /// The distributed multigrid of one step's system on this rank.
 pub struct DistMultigrid<const D: usize> {
-    /// Owned rows of A, columns the local rows of the `LocalSystem` (owned and ghosts).
-    a_owned: BlockCsr<D>,
+    /// Level 0's operator on the owned rows: assembled (2D; columns the local rows of the
+    /// `LocalSystem`, owned and ghosts) or the system's matrix-free one (3D).
+    fine: FineRows<D>,
     smoother: Smoother,
     /// The estimate of ρ(D⁻¹A) of level 0 (the one-process estimate to round-off).
     pub rho: f64,
@@ -256,11 +282,56 @@ fn exchange_variable<C: Communicator>(
     received
 }
 
+/// Level 0's operator on this rank's owned rows.
+enum FineRows<const D: usize> {
+    /// The assembled rows (columns the local rows of the `LocalSystem`): 2D.
+    Assembled(BlockCsr<D>),
+    /// The `LocalSystem`'s matrix-free operator: CG multiplies by A, the cycle by its copy
+    /// Â ([`LocalSystem::apply_for_preconditioner`]): 3D.
+    MatrixFree,
+}
+
+impl<const D: usize> Default for FineRows<D> {
+    fn default() -> Self {
+        FineRows::Assembled(BlockCsr::default())
+    }
+}
+
+impl<const D: usize> FineRows<D> {
+    /// y = A x (the CG's product) on the owned rows.
+    fn product<C: Communicator>(
+        &self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        match self {
+            FineRows::Assembled(a) => a.spmv(sys.local_x(comm, x), y),
+            FineRows::MatrixFree => sys.apply(comm, x, y),
+        }
+    }
+
+    /// The cycle's product on the owned rows: A, or Â where the operator keeps one.
+    fn cycle_product<C: Communicator>(
+        &self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        match self {
+            FineRows::Assembled(a) => a.spmv(sys.local_x(comm, x), y),
+            FineRows::MatrixFree => sys.apply_for_preconditioner(comm, x, y),
+        }
+    }
+}
+
 /// Level 0 of this step's system on this rank: what a build and a reuse of a kept
 /// hierarchy both compute from the current A (its owned rows, the one-process numbering of
 /// the rows, the spectral bound of the smoother).
 struct Level0<const D: usize> {
-    a_owned: BlockCsr<D>,
+    fine: FineRows<D>,
     /// The cell of each owned row.
     owned_cells: Vec<[u32; D]>,
     /// (cell, fluid rows) of every rank, in the order of `hierarchy::aggregate`: entry k is
@@ -283,41 +354,18 @@ impl<const D: usize> Level0<D> {
         params: &MultigridParams,
     ) -> Result<Self, String> {
         supported(params)?;
-        if D != 2 {
-            return Err(
-                "the distributed multigrid is 2D only for now: the 3D one-process \
-                        solver is matrix-free (an unsmoothed first transfer, f32 data in the \
-                        cycle), which this module does not distribute yet"
-                    .into(),
-            );
-        }
+        let fine = if matrix_free_fine::<D>() {
+            if let Err(why) = params.fine_matrix_free() {
+                return Err(format!(
+                    "the distributed multigrid's 3D fine level is matrix-free: {why}"
+                ));
+            }
+            FineRows::MatrixFree
+        } else {
+            FineRows::Assembled(assembled_owned_rows(sys, set, model))
+        };
         let rank = comm.rank();
-        // The assembled rows of the local set: the owned rows are the one-process rows
-        // (the same gather, over the same neighbours in the same order).
-        let state = State {
-            model,
-            particles: &set.particles,
-            nbrs: &sys.nbrs,
-            pairs: &sys.pairs,
-        };
-        let mut asm = Assembly::default();
-        assemble(&state, &sys.fluid, &mut asm);
-        let a = &asm.matrix;
-        let n_local = a.n;
         let n_owned = sys.owned_rows.len();
-        let mut a_owned = BlockCsr::<D> {
-            n: n_owned,
-            ncols: n_local,
-            row_ptr: vec![0],
-            col: Vec::new(),
-            val: Vec::new(),
-        };
-        for &r in &sys.owned_rows {
-            let range = a.row_ptr[r as usize]..a.row_ptr[r as usize + 1];
-            a_owned.col.extend_from_slice(&a.col[range.clone()]);
-            a_owned.val.extend_from_slice(&a.val[range]);
-            a_owned.row_ptr.push(a_owned.col.len());
-        }
 
         // The cells of the owned rows and the one-process numbering of rows and cells.
         let owned_cells: Vec<[u32; D]> = sys
@@ -368,7 +416,7 @@ impl<const D: usize> Level0<D> {
             ));
         }
         let mut level = Self {
-            a_owned,
+            fine,
             owned_cells,
             table,
             offset,
@@ -393,18 +441,26 @@ impl<const D: usize> Level0<D> {
             }
         }
 
-        // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums.
-        let a_owned = &level.a_owned;
-        let mut diag = Vec::with_capacity(n_owned * D);
-        for (k, &r) in sys.owned_rows.iter().enumerate() {
-            let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
-            let at = a_owned.col[kk.clone()]
-                .iter()
-                .position(|&c| c == r)
-                .ok_or_else(|| format!("rank {rank}: owned row {k} has no diagonal block"))?;
-            let block = a_owned.val[kk.start + at];
-            diag.extend((0..D).map(|c| block[c][c]));
-        }
+        // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums, the
+        // diagonal and the product of the operator the cycle smooths with.
+        let diag = match &level.fine {
+            FineRows::Assembled(a_owned) => {
+                let mut diag = Vec::with_capacity(n_owned * D);
+                for (k, &r) in sys.owned_rows.iter().enumerate() {
+                    let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
+                    let at = a_owned.col[kk.clone()]
+                        .iter()
+                        .position(|&c| c == r)
+                        .ok_or_else(|| {
+                            format!("rank {rank}: owned row {k} has no diagonal block")
+                        })?;
+                    let block = a_owned.val[kk.start + at];
+                    diag.extend((0..D).map(|c| block[c][c]));
+                }
+                diag
+            }
+            FineRows::MatrixFree => sys.owned_cycle_diagonal(),
+        };
         let inv_diag: Vec<f64> = diag
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
@@ -414,12 +470,10 @@ impl<const D: usize> Level0<D> {
             .iter()
             .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
             .collect();
+        let fine = &level.fine;
         let rho = lanczos_max(
             n_global * D,
-            &mut |x, y| {
-                let xl = sys.local_x(comm, x);
-                a_owned.spmv(xl, y);
-            },
+            &mut |x, y| fine.cycle_product(comm, sys, x, y),
             &inv_diag,
             start,
             &mut |x, y| global_dot(comm, x, y),
@@ -428,7 +482,6 @@ impl<const D: usize> Level0<D> {
         level.spectrum = Spectrum { inv_diag, rho };
         Ok(level)
     }
-
     /// The level-1 aggregate of a build now of the cell `c`.
     fn agg_of(&self, c: &[u32; D]) -> Option<u32> {
         self.table
@@ -436,6 +489,38 @@ impl<const D: usize> Level0<D> {
             .ok()
             .map(|i| i as u32)
     }
+}
+
+/// The assembled rows of A of the owned rows (columns the local rows): the one-process
+/// rows (the same gather, over the same neighbours in the same order).
+fn assembled_owned_rows<const D: usize>(
+    sys: &LocalSystem<D>,
+    set: &LocalSet<D>,
+    model: &Model<D>,
+) -> BlockCsr<D> {
+    let state = State {
+        model,
+        particles: &set.particles,
+        nbrs: &sys.nbrs,
+        pairs: &sys.pairs,
+    };
+    let mut asm = Assembly::default();
+    assemble(&state, &sys.fluid, &mut asm);
+    let a = &asm.matrix;
+    let mut a_owned = BlockCsr::<D> {
+        n: sys.owned_rows.len(),
+        ncols: a.n,
+        row_ptr: vec![0],
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    for &r in &sys.owned_rows {
+        let range = a.row_ptr[r as usize]..a.row_ptr[r as usize + 1];
+        a_owned.col.extend_from_slice(&a.col[range.clone()]);
+        a_owned.val.extend_from_slice(&a.val[range]);
+        a_owned.row_ptr.push(a_owned.col.len());
+    }
+    a_owned
 }
 
 /// The cell of local row `r` of `sys`.
@@ -470,8 +555,7 @@ impl<const D: usize> DistMultigrid<D> {
     ) -> Result<(Self, BlockCsr<D>), String> {
         let level = Level0::new(comm, sys, set, model, params)?;
         let rank = comm.rank();
-        let n_local = level.a_owned.ncols;
-        let n_owned = sys.owned_rows.len();
+        let n_local = sys.fluid.rows();
         let n_agg = level.table.len();
         let mut agg_local = vec![u32::MAX; n_local];
         for (r, slot) in agg_local.iter_mut().enumerate() {
@@ -483,119 +567,19 @@ impl<const D: usize> DistMultigrid<D> {
                 )
             })?;
         }
+        let (p_owned, triplets, p_row_bytes) = match &level.fine {
+            FineRows::Assembled(a_owned) => assembled_coarse_part(
+                comm,
+                sys,
+                a_owned,
+                &agg_local,
+                n_agg,
+                &level.spectrum,
+                params,
+            )?,
+            FineRows::MatrixFree => streamed_coarse_part(sys, set, model, &agg_local, n_agg),
+        };
         let spectrum = &level.spectrum;
-        let a_owned = &level.a_owned;
-
-        // P on the owned rows, in a numbering of the local rows with the owned rows first
-        // (so that row k of A's owned rows and of P₀ is the same particle); the entries of
-        // each row keep their order, so the sums of A P₀ run as on one process.
-        let mut owned_index = vec![u32::MAX; n_local];
-        for (k, &r) in sys.owned_rows.iter().enumerate() {
-            owned_index[r as usize] = k as u32;
-        }
-        let mut renumber = owned_index.clone();
-        let mut ghost_rows: Vec<u32> = Vec::new();
-        for r in 0..n_local {
-            if renumber[r] == u32::MAX {
-                renumber[r] = (n_owned + ghost_rows.len()) as u32;
-                ghost_rows.push(r as u32);
-            }
-        }
-        let mut a_ren = a_owned.clone();
-        for c in &mut a_ren.col {
-            *c = renumber[*c as usize];
-        }
-        let eye: Block<D> =
-            std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
-        let mut p0 = BlockCsr::<D> {
-            n: n_local,
-            ncols: n_agg,
-            row_ptr: (0..=n_local).collect(),
-            col: vec![0; n_local],
-            val: vec![eye; n_local],
-        };
-        for (r, &g) in agg_local.iter().enumerate() {
-            p0.col[renumber[r] as usize] = g;
-        }
-        let p_owned = if params.smooths_transfer(0) {
-            smooth_prolongator(&a_ren, &p0, spectrum)
-        } else {
-            BlockCsr {
-                n: n_owned,
-                ncols: n_agg,
-                row_ptr: (0..=n_owned).collect(),
-                col: p0.col[..n_owned].to_vec(),
-                val: vec![eye; n_owned],
-            }
-        };
-
-        // P's ghost rows from their owners: per row its length, then (column, block) pairs.
-        let (neighbours, send_rows, recv_rows) = sys.row_exchange();
-        let sends: Vec<Vec<f64>> = send_rows
-            .iter()
-            .map(|rows| {
-                let mut out = Vec::new();
-                for &r in rows {
-                    let k = owned_index[r as usize] as usize;
-                    let range = p_owned.row_ptr[k]..p_owned.row_ptr[k + 1];
-                    out.push(range.len() as f64);
-                    for e in range {
-                        out.push(p_owned.col[e] as f64);
-                        out.extend(p_owned.val[e].iter().flatten());
-                    }
-                }
-                out
-            })
-            .collect();
-        let p_row_bytes: usize = sends.iter().map(|s| s.len() * 8).sum();
-        let received = exchange_variable(comm, neighbours, &sends);
-        let mut ghost_p: Vec<Option<Vec<(u32, Block<D>)>>> = vec![None; ghost_rows.len()];
-        for (buf, rows) in received.iter().zip(recv_rows) {
-            let mut at = 0;
-            for &r in rows {
-                let len = *buf.get(at).ok_or("a message of P's rows ended early")? as usize;
-                at += 1;
-                let mut row = Vec::with_capacity(len);
-                for _ in 0..len {
-                    let e = buf
-                        .get(at..at + 1 + D * D)
-                        .ok_or("a message of P's rows ended early")?;
-                    let block: Block<D> =
-                        std::array::from_fn(|i| std::array::from_fn(|j| e[1 + i * D + j]));
-                    row.push((e[0] as u32, block));
-                    at += 1 + D * D;
-                }
-                let g = renumber[r as usize] as usize - n_owned;
-                ghost_p[g] = Some(row);
-            }
-        }
-        let mut p_local = p_owned.clone();
-        p_local.n = n_local;
-        for (g, row) in ghost_p.into_iter().enumerate() {
-            let row = row.ok_or_else(|| {
-                format!(
-                    "rank {rank}: ghost row {} got no row of P from its owner",
-                    ghost_rows[g]
-                )
-            })?;
-            for (c, b) in row {
-                p_local.col.push(c);
-                p_local.val.push(b);
-            }
-            p_local.row_ptr.push(p_local.col.len());
-        }
-
-        // This rank's part of A₁ = Pᵀ A P: Σ over the owned rows of P_iᵀ (A P)_i.
-        let ap = multiply(&a_ren, &p_local);
-        let part = multiply(&transpose(&p_owned), &ap);
-        let mut triplets: Vec<f64> = Vec::new();
-        for c1 in 0..part.n {
-            for e in part.row_ptr[c1]..part.row_ptr[c1 + 1] {
-                triplets.push(c1 as f64);
-                triplets.push(part.col[e] as f64);
-                triplets.extend(part.val[e].iter().flatten());
-            }
-        }
 
         // Rank 0: A₁ from the parts and the hierarchy below.
         let root_rank = comm.process_at_rank(0);
@@ -674,7 +658,7 @@ impl<const D: usize> DistMultigrid<D> {
         }
         let smoother = Smoother::from_spectrum(params, spectrum);
         let mut mg = Self {
-            a_owned: BlockCsr::default(),
+            fine: FineRows::default(),
             smoother,
             rho: spectrum.rho,
             p: BlockCsr::default(),
@@ -744,7 +728,7 @@ impl<const D: usize> DistMultigrid<D> {
 
     /// Level 0's parts the cycle keeps.
     fn take_level0(&mut self, level: Level0<D>) {
-        self.a_owned = level.a_owned;
+        self.fine = level.fine;
         self.global_rows = level.global_rows;
         self.owned_cells = level.owned_cells;
     }
@@ -779,8 +763,9 @@ impl<const D: usize> DistMultigrid<D> {
         }
     }
 
-    /// y = A x on the owned rows (one exchange of x's ghost rows, then the assembled owned
-    /// rows): the product of the cycle and of the CG around it.
+    /// y = A x on the owned rows (one exchange of x's ghost rows, then the owned rows): the
+    /// product of the CG around the cycle (the cycle's own is Â's where the fine operator
+    /// keeps one).
     pub fn product<C: Communicator>(
         &self,
         comm: &C,
@@ -788,8 +773,7 @@ impl<const D: usize> DistMultigrid<D> {
         x: &[f64],
         y: &mut [f64],
     ) {
-        let xl = sys.local_x(comm, x);
-        self.a_owned.spmv(xl, y);
+        self.fine.product(comm, sys, x, y);
     }
 
     /// z = B r, one V-cycle (collective: every rank calls it together).
@@ -802,7 +786,7 @@ impl<const D: usize> DistMultigrid<D> {
     ) {
         let n = r.len();
         let Self {
-            a_owned,
+            fine,
             smoother,
             p,
             pt,
@@ -814,10 +798,7 @@ impl<const D: usize> DistMultigrid<D> {
             traffic,
             ..
         } = self;
-        let mut product = |x: &[f64], y: &mut [f64]| {
-            let xl = sys.local_x(comm, x);
-            a_owned.spmv(xl, y);
-        };
+        let mut product = |x: &[f64], y: &mut [f64]| fine.cycle_product(comm, sys, x, y);
         z.fill(0.0);
         smoother.apply_with(&mut product, r, z, true, work);
         res.resize(n, 0.0);
@@ -871,6 +852,213 @@ impl<const D: usize> DistMultigrid<D> {
     pub fn touched(&self) -> usize {
         self.touched.len()
     }
+}
+
+/// The assembled (2D) level 0's prolongator and part of A₁: P = (I − ω D⁻¹A) P₀ on the owned
+/// rows (or P₀ if the first transfer is unsmoothed), the ghosts' rows of P from their owners
+/// (one exchange), and this rank's part Σ_{i owned} P_iᵀ (A P)_i of A₁ = Pᵀ A P as
+/// (row, column, block) triplets of the global aggregates. Returns P, the triplets and the
+/// bytes of P's rows this rank sent.
+#[allow(clippy::too_many_arguments)]
+fn assembled_coarse_part<C: Communicator, const D: usize>(
+    comm: &C,
+    sys: &LocalSystem<D>,
+    a_owned: &BlockCsr<D>,
+    agg_local: &[u32],
+    n_agg: usize,
+    spectrum: &Spectrum,
+    params: &MultigridParams,
+) -> Result<(BlockCsr<D>, Vec<f64>, usize), String> {
+    let rank = comm.rank();
+    let n_local = agg_local.len();
+    let n_owned = sys.owned_rows.len();
+    // P on the owned rows, in a numbering of the local rows with the owned rows first
+    // (so that row k of A's owned rows and of P₀ is the same particle); the entries of
+    // each row keep their order, so the sums of A P₀ run as on one process.
+    let mut owned_index = vec![u32::MAX; n_local];
+    for (k, &r) in sys.owned_rows.iter().enumerate() {
+        owned_index[r as usize] = k as u32;
+    }
+    let mut renumber = owned_index.clone();
+    let mut ghost_rows: Vec<u32> = Vec::new();
+    for r in 0..n_local {
+        if renumber[r] == u32::MAX {
+            renumber[r] = (n_owned + ghost_rows.len()) as u32;
+            ghost_rows.push(r as u32);
+        }
+    }
+    let mut a_ren = a_owned.clone();
+    for c in &mut a_ren.col {
+        *c = renumber[*c as usize];
+    }
+    let eye: Block<D> =
+        std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
+    let mut p0 = BlockCsr::<D> {
+        n: n_local,
+        ncols: n_agg,
+        row_ptr: (0..=n_local).collect(),
+        col: vec![0; n_local],
+        val: vec![eye; n_local],
+    };
+    for (r, &g) in agg_local.iter().enumerate() {
+        p0.col[renumber[r] as usize] = g;
+    }
+    let p_owned = if params.smooths_transfer(0) {
+        smooth_prolongator(&a_ren, &p0, spectrum)
+    } else {
+        BlockCsr {
+            n: n_owned,
+            ncols: n_agg,
+            row_ptr: (0..=n_owned).collect(),
+            col: p0.col[..n_owned].to_vec(),
+            val: vec![eye; n_owned],
+        }
+    };
+
+    // P's ghost rows from their owners: per row its length, then (column, block) pairs.
+    let (neighbours, send_rows, recv_rows) = sys.row_exchange();
+    let sends: Vec<Vec<f64>> = send_rows
+        .iter()
+        .map(|rows| {
+            let mut out = Vec::new();
+            for &r in rows {
+                let k = owned_index[r as usize] as usize;
+                let range = p_owned.row_ptr[k]..p_owned.row_ptr[k + 1];
+                out.push(range.len() as f64);
+                for e in range {
+                    out.push(p_owned.col[e] as f64);
+                    out.extend(p_owned.val[e].iter().flatten());
+                }
+            }
+            out
+        })
+        .collect();
+    let p_row_bytes: usize = sends.iter().map(|s| s.len() * 8).sum();
+    let received = exchange_variable(comm, neighbours, &sends);
+    let mut ghost_p: Vec<Option<Vec<(u32, Block<D>)>>> = vec![None; ghost_rows.len()];
+    for (buf, rows) in received.iter().zip(recv_rows) {
+        let mut at = 0;
+        for &r in rows {
+            let len = *buf.get(at).ok_or("a message of P's rows ended early")? as usize;
+            at += 1;
+            let mut row = Vec::with_capacity(len);
+            for _ in 0..len {
+                let e = buf
+                    .get(at..at + 1 + D * D)
+                    .ok_or("a message of P's rows ended early")?;
+                let block: Block<D> =
+                    std::array::from_fn(|i| std::array::from_fn(|j| e[1 + i * D + j]));
+                row.push((e[0] as u32, block));
+                at += 1 + D * D;
+            }
+            let g = renumber[r as usize] as usize - n_owned;
+            ghost_p[g] = Some(row);
+        }
+    }
+    let mut p_local = p_owned.clone();
+    p_local.n = n_local;
+    for (g, row) in ghost_p.into_iter().enumerate() {
+        let row = row.ok_or_else(|| {
+            format!(
+                "rank {rank}: ghost row {} got no row of P from its owner",
+                ghost_rows[g]
+            )
+        })?;
+        for (c, b) in row {
+            p_local.col.push(c);
+            p_local.val.push(b);
+        }
+        p_local.row_ptr.push(p_local.col.len());
+    }
+
+    // This rank's part of A₁ = Pᵀ A P: Σ over the owned rows of P_iᵀ (A P)_i.
+    let ap = multiply(&a_ren, &p_local);
+    let part = multiply(&transpose(&p_owned), &ap);
+    let mut triplets: Vec<f64> = Vec::new();
+    for c1 in 0..part.n {
+        for e in part.row_ptr[c1]..part.row_ptr[c1 + 1] {
+            triplets.push(c1 as f64);
+            triplets.push(part.col[e] as f64);
+            triplets.extend(part.val[e].iter().flatten());
+        }
+    }
+    Ok((p_owned, triplets, p_row_bytes))
+}
+
+/// The matrix-free (3D) level 0's prolongator and part of A₁, as one process's
+/// `Multigrid::build_matrix_free` forms them: P₀ piecewise constant over the cells
+/// (unsmoothed), and A₁ = P₀ᵀ A P₀ streamed from the rows of A (`stream_system`), each
+/// rank the coarse rows of its own cells. A cell is owned whole by one rank, so coarse row
+/// I is summed by its owner alone, from the same fine rows in the same (one-process) order,
+/// each row's blocks in the same column order: the one-process bits, with no sum across
+/// ranks. The rows are streamed in a local numbering of the aggregates the local rows
+/// touch (the ghost rows' coarse rows are incomplete and dropped) and sent as triplets of
+/// the global aggregates. Returns P, the triplets and 0 (no rows of P are exchanged).
+fn streamed_coarse_part<const D: usize>(
+    sys: &LocalSystem<D>,
+    set: &LocalSet<D>,
+    model: &Model<D>,
+    agg_local: &[u32],
+    n_agg: usize,
+) -> (BlockCsr<D>, Vec<f64>, usize) {
+    let n_owned = sys.owned_rows.len();
+    // The local numbering: the touched global aggregates, increasing.
+    let mut global_of: Vec<u32> = agg_local.to_vec();
+    global_of.sort_unstable();
+    global_of.dedup();
+    let local_agg: Vec<u32> = agg_local
+        .iter()
+        .map(|g| global_of.binary_search(g).expect("a touched aggregate") as u32)
+        .collect();
+    let state = State {
+        model,
+        particles: &set.particles,
+        nbrs: &sys.nbrs,
+        pairs: &sys.pairs,
+    };
+    let a1_local = stream_system(
+        &state,
+        &sys.fluid,
+        Some((&local_agg, global_of.len())),
+        &mut Assembly::default(),
+    );
+    // The owned rows' aggregates (consecutive: the local order is by cell).
+    let mut owned_agg: Vec<u32> = sys
+        .owned_rows
+        .iter()
+        .map(|&r| local_agg[r as usize])
+        .collect();
+    owned_agg.dedup();
+    let mut triplets: Vec<f64> = Vec::new();
+    let mut row: Vec<(u32, Block<D>)> = Vec::new();
+    for &la in &owned_agg {
+        let la = la as usize;
+        row.clear();
+        for e in a1_local.row_ptr[la]..a1_local.row_ptr[la + 1] {
+            row.push((global_of[a1_local.col[e] as usize], a1_local.val[e]));
+        }
+        // The one-process row's column order (global aggregates increasing).
+        row.sort_unstable_by_key(|e| e.0);
+        for (c, b) in &row {
+            triplets.push(global_of[la] as f64);
+            triplets.push(*c as f64);
+            triplets.extend(b.iter().flatten());
+        }
+    }
+    let eye: Block<D> =
+        std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
+    let p_owned = BlockCsr {
+        n: n_owned,
+        ncols: n_agg,
+        row_ptr: (0..=n_owned).collect(),
+        col: sys
+            .owned_rows
+            .iter()
+            .map(|&r| agg_local[r as usize])
+            .collect(),
+        val: vec![eye; n_owned],
+    };
+    (p_owned, triplets, 0)
 }
 
 /// Gathers every rank's `mine` on rank 0 (counts, then values), in rank order; the other

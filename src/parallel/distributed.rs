@@ -24,7 +24,7 @@
 use super::exact_cg::Reduction;
 use super::exact_sum::{ExactSum, WORDS};
 use super::halo::HaloPlan;
-use crate::linalg::precond::LinearOperator;
+use crate::linalg::precond::{LinearOperator, Precision};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Kind, Particles};
 use crate::physics::matrix_free::PairOperator;
@@ -266,6 +266,16 @@ fn plan_send_bytes(plan: &HaloPlan, components: usize) -> usize {
     plan.send.iter().map(|s| s.len() * components * 8).sum()
 }
 
+/// The preconditioner's copy Â of the fine operator the local `PairOperator` keeps, as one
+/// process's matrix-free fine operator keeps it (`[multigrid] cycle_viscosity_radius_ratio`
+/// and `precision`): the default is none (Â = A, in f64).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CycleOperator {
+    /// h_c of Â's viscous operator, if it is not A's h_v.
+    pub viscosity_radius: Option<f64>,
+    pub precision: Precision,
+}
+
 /// The step's system on a rank: A over the local set (owned and ghost rows), b of the owned
 /// rows, and the exchange of the ghost rows of x.
 pub struct LocalSystem<const D: usize> {
@@ -300,6 +310,18 @@ impl<const D: usize> LocalSystem<D> {
         set: &mut LocalSet<D>,
         model: &Model<D>,
         domain: Option<&Domain<D>>,
+    ) -> Result<Self, String> {
+        Self::build_with_cycle(comm, set, model, domain, CycleOperator::default())
+    }
+
+    /// [`Self::build`] with the operator also keeping the preconditioner's copy `cycle`
+    /// (what [`Self::apply_for_preconditioner`] multiplies by).
+    pub fn build_with_cycle<C: Communicator>(
+        comm: &C,
+        set: &mut LocalSet<D>,
+        model: &Model<D>,
+        domain: Option<&Domain<D>>,
+        cycle: CycleOperator,
     ) -> Result<Self, String> {
         if model.surface.is_some() {
             return Err(
@@ -361,7 +383,11 @@ impl<const D: usize> LocalSystem<D> {
         };
         let mut assembly = Assembly::default();
         assemble_rhs(&state, &fluid, &mut assembly);
-        let op = PairOperator::new(&state, &fluid, domain);
+        // Configured before the build, in the order one process's fine operator is.
+        let mut op = PairOperator::default();
+        op.set_cycle_precision(cycle.precision);
+        op.set_cycle_viscosity_radius(cycle.viscosity_radius);
+        op.rebuild(&state, &fluid, domain);
         let owned_rows: Vec<u32> = (0..fluid.rows() as u32)
             .filter(|&r| set.owned[fluid.particle[r as usize] as usize])
             .collect();
@@ -442,6 +468,42 @@ impl<const D: usize> LocalSystem<D> {
         for (k, &r) in self.owned_rows.iter().enumerate() {
             let r = r as usize;
             y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
+        }
+    }
+
+    /// y = Â x on the owned rows (Â the preconditioner's copy of A, see [`CycleOperator`]):
+    /// one exchange of x's ghost rows, as [`Self::apply`]. Â reaches no further than A.
+    pub fn apply_for_preconditioner<C: Communicator>(
+        &mut self,
+        comm: &C,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        assert_eq!(y.len(), self.size());
+        self.exchange_x(comm, x);
+        self.op.apply_for_preconditioner(&self.xl, &mut self.yl);
+        for (k, &r) in self.owned_rows.iter().enumerate() {
+            let r = r as usize;
+            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
+        }
+    }
+
+    /// The scalar diagonal of Â on the owned rows (D per row): what one process's
+    /// `FineLevel::diagonal` gives the cycle's smoother.
+    pub fn owned_cycle_diagonal(&self) -> Vec<f64> {
+        let rows = |d: Vec<f64>| -> Vec<f64> {
+            self.owned_rows
+                .iter()
+                .flat_map(|&r| d[r as usize * D..r as usize * D + D].to_vec())
+                .collect()
+        };
+        match self.op.diagonal_for_preconditioner() {
+            Some(d) => rows(d),
+            None => self
+                .owned_block_diagonal()
+                .iter()
+                .flat_map(|b| (0..D).map(move |c| b[c][c]))
+                .collect(),
         }
     }
 

@@ -29,7 +29,8 @@
 use super::decomposition::{Decomposition, WorkWeights};
 use super::dist_multigrid::KeptHierarchy;
 use super::distributed::{
-    global_lattice, kind_code, kind_of_code, GlobalReduction, LocalSet, LocalSystem, Traffic,
+    global_lattice, kind_code, kind_of_code, CycleOperator, GlobalReduction, LocalSet, LocalSystem,
+    Traffic,
 };
 use super::exact_cg::Reduction;
 use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
@@ -280,7 +281,12 @@ impl<const D: usize> DistributedRun<D> {
         stats.times.neighbors = t_move.elapsed().as_secs_f64();
         let t_build = Instant::now();
         let mut set = LocalSet::gather(comm, plan, &self.mine)?;
-        let mut sys = LocalSystem::build(comm, &mut set, model, self.domain.as_ref())?;
+        let cycle = match solver {
+            DistSolver::Multigrid(mg) => super::dist_multigrid::cycle_operator(mg, model),
+            DistSolver::JacobiCg => CycleOperator::default(),
+        };
+        let mut sys =
+            LocalSystem::build_with_cycle(comm, &mut set, model, self.domain.as_ref(), cycle)?;
         let mut slot_of_local = vec![0usize; set.local_of_slot.len()];
         for (s, &l) in set.local_of_slot.iter().enumerate() {
             slot_of_local[l as usize] = s;

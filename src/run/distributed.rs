@@ -186,12 +186,22 @@ fn check_supported<const D: usize>(
         (Method::Cg, _) | (_, None) => {
             return refuse("a run on MPI ranks has no unpreconditioned CG".to_string())
         }
-        (_, Some(_)) if D != 2 => {
-            return refuse(
-                "the multigrid on MPI ranks is 2D only for now (the 3D solver is matrix-free; \
-                 its first transfer and f32 data are not distributed yet)"
-                    .to_string(),
+        // The ranks' 3D multigrid is the shipped matrix-free one (`dist_multigrid`).
+        (_, Some(_))
+            if dist_multigrid::matrix_free_fine::<D>()
+                && sim.solver.operator != OperatorMode::MatrixFree =>
+        {
+            return Err(InputError::new(
+                file,
+                Some("solver.operator"),
+                format!(
+                    "is \"{}\", but the 3D multigrid on MPI ranks is the matrix-free one: set \
+                     operator = \"matrix-free\" under [solver] (with \
+                     multigrid.smooth_fine_transfer = false), or solver.method = \"jacobi-cg\"",
+                    crate::case::variant_names::<OperatorMode>()[sim.solver.operator as usize]
+                ),
             )
+            .into())
         }
         (_, Some(p)) => match dist_multigrid::supported(p) {
             Ok(()) => DistSolver::Multigrid(p.clone()),

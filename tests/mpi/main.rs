@@ -12,6 +12,7 @@ mod mpi_dist_mg;
 mod mpi_halo;
 mod mpi_interrupt;
 mod mpi_io;
+mod mpi_mg_3d;
 mod mpi_mg_keep;
 mod mpi_pictures;
 mod mpi_run;

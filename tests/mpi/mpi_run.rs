@@ -296,26 +296,6 @@ fn mph_lines(o: &std::process::Output) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn the_3d_default_solver_is_refused_naming_the_key() {
-    let out = temp_dir("mpi-run", "default-solver-3d");
-    let args = vec![
-        shipped_case("dam_break_3d.toml"),
-        "--quiet".into(),
-        "--out".into(),
-        out.display().to_string(),
-    ];
-    let o = run(Some(2), &args);
-    let lines = mph_lines(&o);
-    assert_eq!(o.status.code(), Some(2), "{lines:?}");
-    assert_eq!(lines.len(), 1, "one message: {lines:?}");
-    let l = &lines[0];
-    assert!(l.contains("rank 0") && l.contains("solver.method"), "{l}");
-    assert!(l.contains("2D only"), "{l}");
-    assert!(l.contains("--set solver.method=jacobi-cg"), "{l}");
-    assert!(!out.exists(), "nothing written before the refusal");
-}
-
 /// The 2D case's own solver (`sa-cheb-mgcg`) on the ranks: the one-process cycle
 /// (docs/parallel.md "Hierarchy") built at every step, with one process doing the same
 /// (`multigrid.rebuild_interval = 1`; the shipped interval is `mpi_mg_keep.rs`'s).
