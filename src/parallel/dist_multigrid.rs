@@ -1,5 +1,5 @@
-//! The shipped 2D multigrid preconditioner (`sa-cheb-mgcg` on the assembled A) on N ranks
-//! (docs/parallel.md "Hierarchy"): the same operator as the one-process
+//! The shipped multigrid preconditioner (`sa-cheb-mgcg`: on the assembled A in 2D, matrix-free
+//! in 3D) on N ranks (docs/parallel.md "Hierarchy"): the same operator as the one-process
 //! [`MgPreconditioner`] to round-off, so that CG takes the one-process iterations.
 //!
 //! **Level 0 (the particles) is distributed.** A rank holds the assembled rows of A of its
@@ -35,6 +35,15 @@
 //! cycle are the touched aggregates of all ranks (about the cells of the fluid, plus the
 //! neighbours' cells P's smoothing reaches), twice: the scaling limit of this design, which
 //! docs/parallel.md quantifies.
+//!
+//! **In 3D the fine level is matrix-free** ([`matrix_free_fine`]), as the shipped one-process
+//! 3D solver's (`solver.operator = "matrix-free"`): no rows of A are assembled; CG multiplies
+//! by the `LocalSystem`'s matrix-free A, the smoother, the cycle's residual and the Lanczos
+//! bound by its copy Â (the short-range viscous operator of `cycle_viscosity_radius_ratio`,
+//! f32 values with `precision = "f32"`: [`cycle_operator`]); P₀ is piecewise constant (the
+//! first transfer unsmoothed), so no rows of P travel, and A₁ = P₀ᵀ A P₀ is streamed from the
+//! rows of A, each rank the coarse rows of its own cells: the one-process A₁ bit for bit
+//! (`streamed_coarse_part`). Levels 1..L, the cycle and the kept hierarchy are the 2D ones.
 //!
 //! What it refuses (the one-process options that need more than this): the patch smoother,
 //! affine coarse modes, l1-Jacobi, the W-cycle, the inclusions' blocks and rigid-body
@@ -125,7 +134,10 @@ pub fn supported(params: &MultigridParams) -> Result<(), String> {
     }
     if params.first_aggregate_split != [1; 3] {
         // Its level 1 is the owned rows of each cell, consecutive in the local order.
-        return refuse("sub-cell aggregates (multigrid.first_aggregate_split)");
+        return refuse(
+            "sub-cell aggregates (multigrid.first_aggregate_split; \
+             --set multigrid.first_aggregate_split=1 runs the cell aggregates)",
+        );
     }
     if params.max_levels == 0 {
         return refuse("multigrid.max_levels = 0 (one dense solve)");

@@ -161,8 +161,9 @@ struct Start<const D: usize> {
 
 /// Refuses what the distributed step cannot do, before any output (surface tension,
 /// viscoplastic materials, a solver the ranks do not have: never switched silently) and
-/// returns the step's solver: the case's multigrid on the ranks in 2D
-/// ([`crate::parallel::dist_multigrid`], one process's cycle), or the exact Jacobi-CG.
+/// returns the step's solver: the case's multigrid on the ranks
+/// ([`crate::parallel::dist_multigrid`], one process's cycle; in 3D the matrix-free one), or
+/// the exact Jacobi-CG.
 fn check_supported<const D: usize>(
     case: &Case,
     sim: &Simulation<D>,
