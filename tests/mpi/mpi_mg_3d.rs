@@ -1,12 +1,13 @@
 //! The shipped 3D solver on MPI ranks (docs/parallel.md "Hierarchy", "The 3D multigrid"):
 //! `mph run` of the 3D dam break with its own solver settings (`sa-cheb-mgcg`, matrix-free A,
 //! an unsmoothed first transfer with A₁ streamed from the rows of A, the cycle smoothing with
-//! the short-range Â of `cycle_viscosity_radius_ratio = 1.75`, `rebuild_interval = 10`) at
-//! l = 2e-3 (1,000 fluid particles) and twice the shipped Δt/l, 12 steps, on 1, 2 and 3 ranks
-//! against one process:
+//! the short-range Â of `cycle_viscosity_radius_ratio = 1.75`), with `rebuild_interval = 4`
+//! instead of the shipped 10 (a kept hierarchy and a rebuild in few steps), at l = 2e-3
+//! (1,000 fluid particles) and twice the shipped Δt/l, 6 steps, on 1, 2 and 3 ranks against
+//! one process:
 //! - the iterations of every step are one process's (±1), the energies, dissipation, speed
 //!   and front within 1e-8, no fallback, and the hierarchy is built at the steps one
-//!   process builds it (1 and 11: `hierarchy_builds` = 2);
+//!   process builds it (1 and 5: `hierarchy_builds` = 2);
 //! - the multigrid does its work: every step takes fewer than half Jacobi-CG's iterations
 //!   of the same step (one process, the first step);
 //! - what the ranks' 3D multigrid does not do is refused before any output, exit 2, naming
@@ -21,13 +22,14 @@ use std::time::Duration;
 
 const MPH: &str = env!("CARGO_BIN_EXE_mph");
 const LIMIT: Duration = Duration::from_secs(240);
-const SETS: [&str; 4] = [
+const SETS: [&str; 5] = [
     "spacing=2e-3",
     "time_step=2e-3",
-    "end_time=0.024",
+    "end_time=0.012",
     "output_interval=0",
+    "multigrid.rebuild_interval=4",
 ];
-const STEPS: usize = 12;
+const STEPS: usize = 6;
 
 /// `mph --threads 1 run CASE ARGS` on `np` ranks (None: one process, no mpirun).
 fn run(np: Option<usize>, case: &str, extra: &[&str], out: &Path) -> std::process::Output {
@@ -45,7 +47,11 @@ fn run(np: Option<usize>, case: &str, extra: &[&str], out: &Path) -> std::proces
     args.extend(["--out".to_string(), out.display().to_string()]);
     match np {
         Some(n) => {
-            let mut all = vec!["-np".to_string(), n.to_string(), MPH.to_string()];
+            // Oversubscribed ranks that busy-wait take each other's core: yield instead.
+            let mut all: Vec<String> = ["--mca", "mpi_yield_when_idle", "1", "-np"]
+                .map(String::from)
+                .to_vec();
+            all.extend([n.to_string(), MPH.to_string()]);
             all.extend(args);
             mpirun(&all, LIMIT)
         }
@@ -103,7 +109,7 @@ fn the_shipped_3d_multigrid_on_1_2_3_ranks_takes_the_one_process_iterations() {
     ok(&run(None, case, &[], &one), "one process");
     let want = iterations(&one);
     assert_eq!(want.len(), STEPS);
-    assert_eq!(builds(&one), 2, "one process builds at steps 1 and 11");
+    assert_eq!(builds(&one), 2, "one process builds at steps 1 and 5");
 
     // The yardstick: Jacobi-CG's iterations on the first step.
     let jacobi = temp_dir("mpi-mg-3d", "jacobi");
@@ -155,7 +161,7 @@ fn the_shipped_3d_multigrid_on_1_2_3_ranks_takes_the_one_process_iterations() {
                 );
             }
         }
-        assert_eq!(builds(&dir), 2, "np = {np}: builds at steps 1 and 11");
+        assert_eq!(builds(&dir), 2, "np = {np}: builds at steps 1 and 5");
         let _ = std::fs::remove_dir_all(dir);
     }
     for d in [one, jacobi] {
