@@ -5,6 +5,7 @@
 
 use crate::case::{Case, GuardAction, GuardsSpec};
 use crate::error::RunError;
+use crate::neighbor::Neighbors;
 use crate::particles::Particles;
 use crate::simulation::Simulation;
 use crate::vecd::{self, Vector};
@@ -43,6 +44,47 @@ pub struct Guards<const D: usize> {
     pub min_wall_distance: f64,
     /// Violations reported as warnings (`action = "warn"`).
     pub warnings: usize,
+}
+
+/// The closest pair of a fluid particle and a wall particle: what the wall-penetration
+/// guard judges. A distributed run finds it on each rank's owned particles
+/// ([`closest_wall_contact`]) and the ranks agree on the closest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallContact<const D: usize> {
+    pub distance: f64,
+    pub fluid_id: u32,
+    pub fluid_x: Vector<D>,
+    pub wall_id: u32,
+    pub wall_x: Vector<D>,
+}
+
+/// The closest fluid–wall pair in `nbrs` over the fluid particles `i` of `p` that
+/// `include(i)` admits (a rank's owned ones; the lists of those must be complete). Ties go
+/// to the lower ids, so the pair does not depend on threads nor on the particles' order.
+pub fn closest_wall_contact<const D: usize>(
+    p: &Particles<D>,
+    nbrs: &Neighbors<D>,
+    include: impl Fn(usize) -> bool + Sync,
+) -> Option<WallContact<D>> {
+    let (i, j, distance) = (0..p.len())
+        .into_par_iter()
+        .filter(|&i| p.kind[i].moves_with_solution() && include(i))
+        .filter_map(|i| {
+            let (r, j) = nbrs
+                .range(i)
+                .filter(|&e| p.kind[nbrs.j[e] as usize].is_boundary())
+                .map(|e| (nbrs.distance(i, e, &p.x), nbrs.j[e] as usize))
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(p.id[a.1].cmp(&p.id[b.1])))?;
+            Some((i, j, r))
+        })
+        .min_by(|a, b| a.2.total_cmp(&b.2).then(p.id[a.0].cmp(&p.id[b.0])))?;
+    Some(WallContact {
+        distance,
+        fluid_id: p.id[i],
+        fluid_x: p.x[i],
+        wall_id: p.id[j],
+        wall_x: p.x[j],
+    })
 }
 
 impl<const D: usize> Guards<D> {
@@ -108,6 +150,26 @@ impl<const D: usize> Guards<D> {
         time: f64,
     ) -> Result<Vec<String>, RunError> {
         let found = [self.domain(p), None, self.cfl(p)];
+        self.report(found, step, time)
+    }
+
+    /// The three guards of a distributed run after step `step` at `time`: the domain and
+    /// CFL guards on this rank's owned particles `p`, the wall-penetration guard on
+    /// `contact` (the closest fluid–wall pair of all ranks if this rank holds it, None
+    /// otherwise) with `closest` the distance of that pair, which every rank records.
+    pub fn check_on_rank(
+        &mut self,
+        p: &Particles<D>,
+        contact: Option<&WallContact<D>>,
+        closest: f64,
+        step: usize,
+        time: f64,
+    ) -> Result<Vec<String>, RunError> {
+        if closest.is_finite() {
+            self.min_wall_distance = self.min_wall_distance.min(closest / self.spacing);
+        }
+        let wall = contact.and_then(|c| self.wall_violation(c));
+        let found = [self.domain(p), wall, self.cfl(p)];
         self.report(found, step, time)
     }
 
@@ -177,7 +239,18 @@ impl<const D: usize> Guards<D> {
             .min_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
         let (i, j, r) = worst?;
         self.min_wall_distance = self.min_wall_distance.min(r / self.spacing);
-        if r >= self.wall_distance {
+        self.wall_violation(&WallContact {
+            distance: r,
+            fluid_id: p.id[i],
+            fluid_x: p.x[i],
+            wall_id: p.id[j],
+            wall_x: p.x[j],
+        })
+    }
+
+    /// The wall-penetration guard's verdict on the closest fluid–wall pair.
+    fn wall_violation(&self, c: &WallContact<D>) -> Option<(Guard, String)> {
+        if c.distance >= self.wall_distance {
             return None;
         }
         Some((
@@ -186,11 +259,11 @@ impl<const D: usize> Guards<D> {
                 "fluid particle {} at {:?} is {:.3} spacings from wall particle {} at {:?}, \
                  closer than guards.wall_distance = {}: the fluid has penetrated the wall \
                  (reduce time_step, or thicken the wall)",
-                p.id[i],
-                p.x[i],
-                r / self.spacing,
-                p.id[j],
-                p.x[j],
+                c.fluid_id,
+                c.fluid_x,
+                c.distance / self.spacing,
+                c.wall_id,
+                c.wall_x,
                 self.wall_distance / self.spacing
             ),
         ))

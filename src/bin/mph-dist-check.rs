@@ -764,6 +764,12 @@ fn check<const D: usize>(
             world, &mut sys, &set, model, &params, mgp, &b, &mut xd, &mut kept,
         )
         .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
+        if solved.not_converged {
+            return Err(Stop::Failed(format!(
+                "distributed multigrid: no convergence in {} iterations",
+                solved.iterations
+            )));
+        }
         if solved.iterations.abs_diff(shipped.iterations) > 1 || solved.fallback {
             mg_failures += mg_fail(format!(
                 "the distributed multigrid CG took {} iterations (fallback {}), one process {}",

@@ -106,6 +106,8 @@ fn main_mpi(opts: &RunOptions) -> ExitCode {
     };
     let world = universe.world();
     let rank = world.rank();
+    // A panic on one rank must not leave the others waiting: abort the job (exit 3).
+    crate::parallel::status::abort_on_panic("mph", rank);
     let code = match crate::run::run_distributed(&world, opts) {
         Ok(s) => {
             if rank == 0 && !opts.quiet {

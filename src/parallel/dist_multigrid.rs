@@ -912,6 +912,9 @@ pub struct MgSolve {
     pub traffic: CoarseTraffic,
     /// Global rows of level 0 and 1.
     pub global_size: (usize, usize),
+    /// The CG stopped at `max_iterations` (x holds its last iterate, `rel_residual` the
+    /// recursive residual): an error unless the caller accepts it.
+    pub not_converged: bool,
 }
 
 /// A distributed hierarchy kept between steps for `multigrid.rebuild_interval` solves, as
@@ -1079,6 +1082,18 @@ pub fn solve<C: Communicator, const D: usize>(
                 params,
                 &mut reduction,
             )
+        }
+        // The last iterate is in x: the caller decides whether to go on with it
+        // (`on_solver_failure`), so a solve out of iterations is reported, not an error.
+        Err(CgError::NotConverged {
+            iterations,
+            rel_residual,
+        }) => {
+            out.not_converged = true;
+            Ok(crate::linalg::CgInfo {
+                iterations,
+                rel_residual,
+            })
         }
         other => other,
     }

@@ -35,7 +35,9 @@ use super::exact_cg::Reduction;
 use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
 use super::exact_sum::ExactSum;
 use super::halo::HaloPlan;
-use crate::linalg::CgParams;
+use super::status::{agree_in_step, test_failure};
+use crate::guards::{closest_wall_contact, WallContact};
+use crate::linalg::{CgError, CgParams};
 use crate::multigrid::MultigridParams;
 use crate::neighbor::{Domain, Grid};
 use crate::particles::{Particles, WallMotion};
@@ -93,6 +95,9 @@ pub struct StepStats {
     pub hierarchy_built: bool,
     /// Bytes of kept rows of P this rank sent along with its migrating particles.
     pub kept_row_bytes: u64,
+    /// The CG stopped at `max_iterations` and the step went on with its last iterate
+    /// ([`DistributedRun::accept_unconverged`]); `rel_residual` is then its true residual.
+    pub unconverged: bool,
 }
 
 /// The preconditioner of a distributed step's CG.
@@ -118,6 +123,13 @@ pub struct DistributedRun<const D: usize> {
     /// The multigrid hierarchy kept between steps (`multigrid.rebuild_interval`); empty
     /// with the Jacobi-CG.
     pub hierarchy: KeptHierarchy<D>,
+    /// `solver.on_solver_failure = "continue"`: a CG that runs out of iterations completes
+    /// the step with its last iterate (if finite), as one process does; otherwise such a
+    /// step fails.
+    pub accept_unconverged: bool,
+    /// The closest fluid–wall pair among this rank's owned fluid particles after the last
+    /// step (the wall-penetration guard's input; the ranks agree on the closest).
+    pub closest_wall: Option<WallContact<D>>,
 }
 
 /// f64 per migrating particle: x, u, u_prev, u_prev2, unwrap (D each), kind, material,
@@ -146,6 +158,8 @@ impl<const D: usize> DistributedRun<D> {
             step: sim.step,
             // A start, also from a checkpoint, builds its first hierarchy, as one process.
             hierarchy: KeptHierarchy::default(),
+            accept_unconverged: false,
+            closest_wall: None,
         }
     }
 
@@ -161,6 +175,13 @@ impl<const D: usize> DistributedRun<D> {
     }
 
     /// [`Self::step`] with the step's CG preconditioned by `solver`.
+    ///
+    /// **Failures.** An error that only this rank can detect (its particles' sort, the
+    /// migration's records, the halo's requests, its local system) is agreed on
+    /// ([`agree_in_step`]) before the step's next collective, so every rank returns an
+    /// error from the same point: the failing rank its own, the others an echo
+    /// (`super::status::is_echo`). The solvers' errors come from global sums and are the
+    /// same on every rank.
     pub fn step_with<C: Communicator>(
         &mut self,
         comm: &C,
@@ -183,7 +204,8 @@ impl<const D: usize> DistributedRun<D> {
         let lattice = global_lattice(comm, &self.mine.x, self.domain.as_ref());
         let rc = model.coupling_radius();
         let mut grid = Grid::default();
-        self.sort(&mut grid, rc, &lattice)?;
+        let sorted = self.sort(&mut grid, rc, &lattice);
+        agree_in_step(comm, sorted, "the sort of the moved particles")?;
         let mut mine_cells: Vec<u64> = Vec::new();
         for c in 0..grid.cell_count() {
             let range = grid.cell_start[c]..grid.cell_start[c + 1];
@@ -216,19 +238,23 @@ impl<const D: usize> DistributedRun<D> {
             .collect();
         // A kept hierarchy's rows of P go where their particles go (`kept_rows`).
         stats.kept_row_bytes = self.hierarchy.follow_migration(comm, &self.mine.id, &dest);
-        let (sent, received, traffic) = self.migrate(comm, &dest)?;
+        let migrated = self.migrate(comm, &dest).and_then(|moved| {
+            self.sort(&mut grid, rc, &lattice)?;
+            if let Some(i) = (0..self.mine.len())
+                .find(|&i| dec.owner_of_cell(grid.cell_of[i] as usize) != Some(rank))
+            {
+                return Err(format!(
+                    "after the migration particle id {} is not in a cell of rank {rank}",
+                    self.mine.id[i]
+                ));
+            }
+            test_failure(rank, self.step + 1)?;
+            Ok(moved)
+        });
+        let (sent, received, traffic) = agree_in_step(comm, migrated, "the migration")?;
         stats.sent = sent;
         stats.received = received;
         stats.migration = traffic;
-        self.sort(&mut grid, rc, &lattice)?;
-        if let Some(i) = (0..self.mine.len())
-            .find(|&i| dec.owner_of_cell(grid.cell_of[i] as usize) != Some(rank))
-        {
-            return Err(format!(
-                "after the migration particle id {} is not in a cell of rank {rank}",
-                self.mine.id[i]
-            ));
-        }
 
         // 4. The halo: offers of the adjacent cells' particles, then the plan.
         let mut neighbours: Vec<usize> = dec
@@ -271,7 +297,8 @@ impl<const D: usize> DistributedRun<D> {
             .enumerate()
             .map(|(l, &id)| (id, l))
             .collect();
-        let plan = HaloPlan::new(comm, self.mine.len(), neighbours, &needed, &local_of_id)?;
+        let plan = HaloPlan::new(comm, self.mine.len(), neighbours, &needed, &local_of_id);
+        let plan = agree_in_step(comm, plan, "the halo plan")?;
         stats.neighbours = plan.neighbours.len();
         stats.owned = plan.owned;
         stats.ghosts = plan.ghosts();
@@ -279,8 +306,10 @@ impl<const D: usize> DistributedRun<D> {
         // 5. The system on the owned and ghost particles, solved with exact sums.
         stats.times.neighbors = t_move.elapsed().as_secs_f64();
         let t_build = Instant::now();
-        let mut set = LocalSet::gather(comm, plan, &self.mine)?;
-        let mut sys = LocalSystem::build(comm, &mut set, model, self.domain.as_ref())?;
+        let set = LocalSet::gather(comm, plan, &self.mine);
+        let mut set = agree_in_step(comm, set, "the gather of the ghosts")?;
+        let sys = LocalSystem::build(comm, &mut set, model, self.domain.as_ref());
+        let mut sys = agree_in_step(comm, sys, "the local system")?;
         let mut slot_of_local = vec![0usize; set.local_of_slot.len()];
         for (s, &l) in set.local_of_slot.iter().enumerate() {
             slot_of_local[l as usize] = s;
@@ -308,10 +337,15 @@ impl<const D: usize> DistributedRun<D> {
                         params,
                         &mut reduction,
                     )
+                };
+                let solved = match solved {
+                    Err(CgError::NotConverged { iterations, .. }) if self.accept_unconverged => {
+                        self.unconverged(comm, &mut sys, &b, &x, iterations, &mut stats)
+                    }
+                    other => other.map(|s| (s.iterations, s.rel_residual)),
                 }
                 .map_err(|e| format!("step {}: distributed CG: {e}", self.step + 1))?;
-                stats.iterations = solved.iterations;
-                stats.rel_residual = solved.rel_residual;
+                (stats.iterations, stats.rel_residual) = solved;
             }
             DistSolver::Multigrid(mg) => {
                 let solved = super::dist_multigrid::solve(
@@ -330,6 +364,20 @@ impl<const D: usize> DistributedRun<D> {
                 stats.times.setup = solved.setup_seconds;
                 stats.iterations = solved.iterations;
                 stats.rel_residual = solved.rel_residual;
+                if solved.not_converged {
+                    let out_of_iterations = CgError::NotConverged {
+                        iterations: solved.iterations,
+                        rel_residual: solved.rel_residual,
+                    };
+                    let accepted = if self.accept_unconverged {
+                        self.unconverged(comm, &mut sys, &b, &x, solved.iterations, &mut stats)
+                    } else {
+                        Err(out_of_iterations)
+                    };
+                    (stats.iterations, stats.rel_residual) = accepted.map_err(|e| {
+                        format!("step {}: distributed multigrid CG: {e}", self.step + 1)
+                    })?;
+                }
                 stats.fallback = solved.fallback;
                 stats.coarse_values_per_cycle = solved.traffic.values_per_cycle;
                 stats.cycles = solved.traffic.cycles;
@@ -372,9 +420,48 @@ impl<const D: usize> DistributedRun<D> {
         let mut total = [0.0];
         reduction.sums(&[shares], &mut total);
         stats.dissipation_rate = model.volume * total[0];
+        // An owned particle's lists are complete: its closest wall is the one-process one.
+        self.closest_wall = closest_wall_contact(&set.particles, &sys.nbrs, |l| set.owned[l]);
         stats.times.post = t_post.elapsed().as_secs_f64();
         self.step += 1;
         Ok(stats)
+    }
+
+    /// The last iterate `x` of a CG that stopped after `iterations` without converging,
+    /// accepted (`on_solver_failure = "continue"`) if its true residual ‖b − A x‖ / ‖b‖
+    /// (exact sums over the ranks, the same on every rank) is finite, as one process
+    /// accepts it: (iterations, that residual). Collective.
+    fn unconverged<C: Communicator>(
+        &self,
+        comm: &C,
+        sys: &mut LocalSystem<D>,
+        b: &[f64],
+        x: &[f64],
+        iterations: usize,
+        stats: &mut StepStats,
+    ) -> Result<(usize, f64), CgError> {
+        let mut ax = vec![0.0; x.len()];
+        sys.apply(comm, x, &mut ax);
+        let (mut r2, mut b2) = (ExactSum::new(), ExactSum::new());
+        for (q, v) in ax.iter().zip(b) {
+            r2.add((v - q) * (v - q));
+            b2.add(v * v);
+        }
+        let mut sums = [0.0; 2];
+        GlobalReduction::new(comm).sums(&[r2, b2], &mut sums);
+        let rel_residual = if sums[1] > 0.0 {
+            (sums[0] / sums[1]).sqrt()
+        } else {
+            sums[0].sqrt()
+        };
+        if !rel_residual.is_finite() {
+            return Err(CgError::NotConverged {
+                iterations,
+                rel_residual,
+            });
+        }
+        stats.unconverged = true;
+        Ok((iterations, rel_residual))
     }
 
     /// Sorts `mine` canonically on the lattice (its cells in `grid.cell_of`).

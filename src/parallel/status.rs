@@ -44,3 +44,83 @@ pub fn agree<C: Communicator>(comm: &C, failed: bool, program: &str, what: &str)
         }
     }
 }
+
+/// The start of the error a rank returns from a phase that another rank failed
+/// ([`agree_in_step`]): `rank r: stopping:`, the convention of every collective writer, so
+/// that the caller can tell a failure of its own from one it only takes part in.
+pub fn echo_prefix(rank: i32) -> String {
+    format!("rank {rank}: stopping:")
+}
+
+/// True if `error` (returned on rank `rank`) only echoes another rank's failure.
+pub fn is_echo(rank: i32, error: &str) -> bool {
+    error.starts_with(&echo_prefix(rank))
+}
+
+/// The ranks agree on a phase of a time step before its next collective: Ok on every rank
+/// if no rank failed; otherwise the failing ranks return their own error and the others an
+/// echo (`rank r: stopping: rank f failed in PHASE`, see [`is_echo`]). Collective (one
+/// all-reduce). Why: an error that only one rank detects (its particles, its local lists)
+/// would otherwise leave the other ranks waiting for it in the step's next exchange.
+pub fn agree_in_step<C: Communicator, T>(
+    comm: &C,
+    r: Result<T, String>,
+    phase: &str,
+) -> Result<T, String> {
+    match (first_failing_rank(comm, r.is_err()), r) {
+        (None, r) => r,
+        (Some(_), Err(e)) => Err(e),
+        (Some(first), Ok(_)) => Err(format!(
+            "{} rank {first} failed in {phase}",
+            echo_prefix(comm.rank())
+        )),
+    }
+}
+
+/// The test hook `MPH_TEST_FAIL_RANK_STEP=RANK:STEP[:panic]` (docs/parallel.md
+/// "Failures"): rank RANK fails step STEP on its own, after the migration (where a particle
+/// in no cell of its rank would be found), with an error, or with a panic if `:panic` is
+/// given. For the tests of a failure that one rank alone detects; unset, it costs one
+/// look-up of the environment per step. A malformed value is an error on every rank.
+pub fn test_failure(rank: usize, step: usize) -> Result<(), String> {
+    const VAR: &str = "MPH_TEST_FAIL_RANK_STEP";
+    let Ok(value) = std::env::var(VAR) else {
+        return Ok(());
+    };
+    let parts: Vec<&str> = value.split(':').collect();
+    let parsed = match parts[..] {
+        [r, s] | [r, s, "panic"] => r.parse::<usize>().ok().zip(s.parse::<usize>().ok()),
+        _ => None,
+    };
+    let Some((r, s)) = parsed else {
+        return Err(format!(
+            "{VAR} = {value:?}: expected RANK:STEP or RANK:STEP:panic (a test hook)"
+        ));
+    };
+    if (r, s) != (rank, step) {
+        return Ok(());
+    }
+    if parts.len() == 3 {
+        panic!("{VAR}: a panic on rank {rank} in step {step}, as asked (a test hook)");
+    }
+    Err(format!(
+        "step {step}: {VAR} asked rank {rank} to fail here (a test hook)"
+    ))
+}
+
+/// Makes a panic on any rank abort the whole job (`MPI_Abort`, exit 3) after printing
+/// `PROGRAM: rank r: internal error: …` in one line: unwinding would reach
+/// `MPI_Finalize` or leave the other ranks waiting in a collective for this one, and the
+/// job would hang. The state kept is what is on disk (the last checkpoint written).
+pub fn abort_on_panic(program: &'static str, rank: i32) {
+    std::panic::set_hook(Box::new(move |info| {
+        // One line: the ranks share stderr, and the tests read the `mph: ` lines.
+        let what = info.to_string().replace('\n', " ");
+        report_line(&format!(
+            "{program}: rank {rank}: internal error (a bug: please report it): {what}; \
+             aborting all ranks (exit {})",
+            crate::error::EXIT_RUN
+        ));
+        mpi::topology::SimpleCommunicator::world().abort(crate::error::EXIT_RUN)
+    }));
+}

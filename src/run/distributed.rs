@@ -24,7 +24,7 @@ use super::progress::{progress_bar, progress_message, BatchProgress};
 use super::start::{check_restart_overrides, prepare_out_dir, remove_temp_debris};
 use super::summary::{RestartedFrom, Summary};
 use super::{check_options, default_out_dir, io_err, RunOptions, RunSummary};
-use crate::case::{blame_overrides, load_case, parse_case, Case};
+use crate::case::{blame_overrides, load_case, parse_case, Case, OnSolverFailure};
 use crate::checkpoint::{self, Checkpoint, RunState};
 use crate::error::{InputError, MphError, RunError};
 use crate::guards::Guards;
@@ -38,7 +38,7 @@ use crate::parallel::exact_cg::Reduction;
 use crate::parallel::exact_sum::ExactSum;
 use crate::parallel::migrate::{DistSolver, DistributedRun, StepStats};
 use crate::parallel::output::{write_frame, PieceFrames};
-use crate::parallel::status::report_line;
+use crate::parallel::status::{is_echo, report_line};
 use crate::parallel::{Decomposition, WorkWeights};
 use crate::particles::Particles;
 use crate::physics::energy::{kinetic_at, Energies};
@@ -444,6 +444,8 @@ fn run_dim<C: Communicator, const D: usize>(
         .map_err(|e| MphError::Run(RunError::new(e)));
     let dec = agree(comm, dec)?;
     let mut run = DistributedRun::from_simulation(&sim, &dec, weights, rank);
+    // As one process: a solve out of iterations goes on with its last iterate.
+    run.accept_unconverged = case.solver.on_solver_failure == OnSolverFailure::Continue;
     let params = CgParams {
         tolerance: sim.solver.params.tolerance,
         max_iterations: sim.solver.params.max_iterations,
@@ -529,25 +531,46 @@ fn run_dim<C: Communicator, const D: usize>(
         let before = (run.mine.clone(), run.walls.clone(), run.step);
         let step = run.step + 1;
         let time = step as f64 * model.dt;
-        let stepped = run.step_with(comm, model, &params, &solver).map_err(|e| {
-            // The CG's errors name the step already.
-            let what = if e.starts_with("step ") {
-                e
-            } else {
-                format!("step {step}: {e}")
-            };
-            MphError::Run(RunError::new(format!(
-                "{what} (t = {time:.6e} s, on the ranks)"
-            )))
-        });
-        let stats: StepStats = match agree(comm, stepped) {
-            Ok(s) => s,
+        let stepped = run.step_with(comm, model, &params, &solver);
+        // A rank that stopped only because another failed inside the step (an echo) has
+        // nothing to report: the failing rank's error is the one agreed on.
+        let (own, stats) = match stepped {
+            Ok(s) => (Ok(()), Some(s)),
+            Err(e) if is_echo(comm.rank(), &e) => (Ok(()), None),
+            Err(e) => {
+                // The CG's errors name the step already.
+                let what = if e.starts_with("step ") {
+                    e
+                } else {
+                    format!("step {step}: {e}")
+                };
+                let e = RunError::new(format!("{what} (t = {time:.6e} s, on the ranks)"));
+                (Err(MphError::Run(e)), None)
+            }
+        };
+        let stats: StepStats = match agree(comm, own) {
+            Ok(()) => stats.expect("an echo of a failure in the step: some rank failed"),
             Err(stop) => {
                 (run.mine, run.walls, run.step) = before;
                 failure = Some(stop);
                 break;
             }
         };
+        if stats.unconverged {
+            summary.unconverged_steps += 1;
+            state.unconverged_steps = summary.unconverged_steps;
+            if summary.unconverged_steps == 1 && rank == 0 {
+                bar.suspend(|| {
+                    report_line(&format!(
+                        "mph: warning: step {step}: the solver did not converge in {} \
+                         iterations (relative residual {:.3e}); going on with its last \
+                         iterate (solver.on_solver_failure = \"continue\"; such steps have \
+                         converged = 0 in steps.csv)",
+                        stats.iterations, stats.rel_residual
+                    ))
+                });
+            }
+        }
         dissipated_total += model.dt * stats.dissipation_rate;
         let (energies, max_speed, front_x) = diagnostics(comm, &sim, &run.mine);
         let times = slowest(comm, &stats.times);
@@ -601,7 +624,7 @@ fn run_dim<C: Communicator, const D: usize>(
                     &report,
                     dissipated_total,
                     summary.budget_residual(),
-                    true,
+                    !stats.unconverged,
                     &format!("{size},{:e}", stats.imbalance),
                 )
                 .map_err(|e| io_err(&out_dir.join("steps.csv"), e)),
@@ -622,10 +645,12 @@ fn run_dim<C: Communicator, const D: usize>(
                 state.next_frame += case.output_interval;
             }
         }
-        // The domain and CFL guards on every rank's own particles (the wall-penetration
-        // guard needs the whole neighbour lists: not checked on the ranks yet).
+        // The guards on every rank's own particles; the wall-penetration guard judges the
+        // closest fluid–wall pair of all ranks, held by the rank(s) at the least distance.
+        let closest = closest_wall_distance(comm, run.closest_wall.as_ref());
+        let contact = run.closest_wall.as_ref().filter(|c| c.distance == closest);
         let checked = guards
-            .check_particles(&run.mine, step, time)
+            .check_on_rank(&run.mine, contact, closest, step, time)
             .map(|warnings| {
                 for w in warnings {
                     bar.suspend(|| report_line(&format!("mph: rank {rank}: warning: {w}")));
@@ -823,6 +848,18 @@ fn gather_speed_frame<C: Communicator, const D: usize>(
         value: records.iter().map(|r| r[4]).collect(),
         wall: records.iter().map(|r| r[5] != 0.0).collect(),
     })
+}
+
+/// The least fluid–wall distance over the ranks' closest pairs (∞ if no rank has one); one
+/// all-reduce.
+fn closest_wall_distance<C: Communicator, const D: usize>(
+    comm: &C,
+    mine: Option<&crate::guards::WallContact<D>>,
+) -> f64 {
+    let local = mine.map_or(f64::INFINITY, |c| c.distance);
+    let mut least = f64::INFINITY;
+    comm.all_reduce_into(&local, &mut least, SystemOperation::min());
+    least
 }
 
 /// Whether the flag is true on every rank (one all-reduce).

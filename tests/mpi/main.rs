@@ -9,6 +9,7 @@ mod common;
 
 mod mpi_dist;
 mod mpi_dist_mg;
+mod mpi_failures;
 mod mpi_halo;
 mod mpi_interrupt;
 mod mpi_io;
