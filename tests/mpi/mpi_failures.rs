@@ -10,7 +10,8 @@
 //!   process stops at (same message on 1, 2 and 3 ranks), and records the closest
 //!   fluid–wall distance of one process in summary.json;
 //! - `solver.on_solver_failure = "continue"` goes on with the last iterate on the ranks as
-//!   one process does (steps with converged = 0, the same rows on 1 and 2 ranks);
+//!   one process does (steps with converged = 0, the same rows on 1 and 2 ranks), with the
+//!   Jacobi-CG and with the distributed multigrid;
 //! - `multigrid.first_aggregate_split = 2` is refused with exit 2, one message naming it.
 //!
 //! A 2D dam break at l = 2e-3 (100 fluid particles) keeps each launch to about a second.
@@ -325,6 +326,50 @@ fn continue_goes_on_with_the_last_iterate_on_the_ranks() {
         }
     }
     let _ = std::fs::remove_dir_all(&one);
+
+    // The case's own solver (the distributed multigrid) out of iterations too, at the
+    // shipped l (at 2e-3 the case has fewer fluid rows than multigrid.coarsest_size).
+    let sets = [
+        "spacing=1e-3",
+        "solver.method=sa-cheb-mgcg",
+        "solver.max_iterations=4",
+        "solver.on_solver_failure=continue",
+    ];
+    let one = temp_dir("mpi-failures", "continue-mg-one");
+    let o = std::process::Command::new(MPH)
+        .args(["--threads", "1", "run"])
+        .args(case_args(&one, &sets))
+        .output()
+        .expect("mph runs");
+    ok(&o, "one process, multigrid, continue");
+    let (header, reference) = steps(&one);
+    let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+    let dir = temp_dir("mpi-failures", "continue-mg-np2");
+    ok(
+        &run_on(2, &[], &case_args(&dir, &sets)),
+        "2 ranks, multigrid, continue",
+    );
+    assert_eq!(summary(&dir)["unconverged_steps"], 5);
+    let (_, rows) = steps(&dir);
+    assert_eq!(rows.len(), 5);
+    for (r, want) in rows.iter().zip(&reference) {
+        assert_eq!(r[col("converged")], "0", "step {}", r[0]);
+        assert_eq!(r[col("iterations")], "4", "step {}", r[0]);
+        for name in ["rel_residual", "kinetic_energy"] {
+            let (a, b): (f64, f64) = (
+                r[col(name)].parse().unwrap(),
+                want[col(name)].parse().unwrap(),
+            );
+            assert!(
+                rel_diff(&[a], &[b]) < 1e-6,
+                "multigrid, step {}: {name} {a} vs one process {b}",
+                r[0]
+            );
+        }
+    }
+    for d in [one, dir] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
 
 /// The multigrid keys the distributed hierarchy does not have are refused before anything
