@@ -140,19 +140,6 @@ impl<const D: usize> Guards<D> {
         self.report(found, sim.step, sim.time())
     }
 
-    /// The domain and CFL guards on some of a run's particles (a distributed run's owned
-    /// ones, after step `step` at `time`). The wall-penetration guard needs the neighbour
-    /// lists of the whole set and is not checked here.
-    pub fn check_particles(
-        &mut self,
-        p: &Particles<D>,
-        step: usize,
-        time: f64,
-    ) -> Result<Vec<String>, RunError> {
-        let found = [self.domain(p), None, self.cfl(p)];
-        self.report(found, step, time)
-    }
-
     /// The three guards of a distributed run after step `step` at `time`: the domain and
     /// CFL guards on this rank's owned particles `p`, the wall-penetration guard on
     /// `contact` (the closest fluid–wall pair of all ranks if this rank holds it, None
