@@ -324,7 +324,10 @@ impl<const D: usize> LocalSystem<D> {
         // one-process order of these particles.
         let order = grid
             .build_by_id(&set.particles.x, &set.particles.id, rc, Some(&lattice))
-            .map_err(|e| e.message)?;
+            .map_err(|e| e.message);
+        // A failure of this rank's sort is agreed on before the strain's exchange below,
+        // which the other ranks would otherwise wait in.
+        let order = super::status::agree_in_step(comm, order, "the sort of the local set")?;
         if order.iter().enumerate().any(|(i, &o)| o as usize != i) {
             set.particles.permute(order);
             let was_owned = std::mem::take(&mut set.owned);
