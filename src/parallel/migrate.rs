@@ -313,8 +313,7 @@ impl<const D: usize> DistributedRun<D> {
             DistSolver::Multigrid(mg) => super::dist_multigrid::cycle_operator(mg, model),
             DistSolver::JacobiCg => CycleOperator::default(),
         };
-        let sys =
-            LocalSystem::build_with_cycle(comm, &mut set, model, self.domain.as_ref(), cycle);
+        let sys = LocalSystem::build_with_cycle(comm, &mut set, model, self.domain.as_ref(), cycle);
         let mut sys = agree_in_step(comm, sys, "the local system")?;
         let mut slot_of_local = vec![0usize; set.local_of_slot.len()];
         for (s, &l) in set.local_of_slot.iter().enumerate() {
