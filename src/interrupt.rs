@@ -132,6 +132,14 @@ pub fn set_collective(speaks: bool) {
     SILENT.store(!speaks, Ordering::SeqCst);
 }
 
+/// From now on a signal is counted but not reported: the run's outcome is decided and
+/// reported. For a distributed run's teardown, where `mpirun` sends SIGTERM to the ranks
+/// still finalising once one rank has exited with a failure code, and a line saying that
+/// the ranks will finish the current step would contradict the failure just reported.
+pub fn silence() {
+    SILENT.store(true, Ordering::SeqCst);
+}
+
 /// The third signal: waits for a file write in progress to finish, blocks all further ones,
 /// says what is on disk, exits 130.
 fn exit_now() -> ! {

@@ -122,6 +122,11 @@ fn main_mpi(opts: &RunOptions) -> ExitCode {
             stop.code
         }
     };
+    // Every rank has written and said what it had to: only then may one exit (with a failure
+    // code mpirun signals the ranks still running, which would otherwise print an interrupt
+    // notice after the failure, or lose rank 0's last writes). Signals after this are silent.
+    mpi::collective::CommunicatorCollectives::barrier(&world);
+    crate::interrupt::silence();
     // MPI_Finalize on every rank before any exits, so that mpirun sees N clean exits with
     // the same code rather than one rank gone while the others wait.
     drop(universe);

@@ -12,6 +12,28 @@ use mph::setup::build_simulation;
 use mph::simulation::Simulation;
 use mph::vecd::Vector;
 
+/// Asserts that a spawned run succeeded, printing its status and output if not.
+pub fn ok(o: &std::process::Output, what: &str) {
+    assert!(
+        o.status.success(),
+        "{what}: {:?}\n{}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A run's steps.csv as (header, rows of fields).
+pub fn steps(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
 /// Runs this build's `mph` binary.
 pub fn mph(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_mph"))

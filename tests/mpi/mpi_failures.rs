@@ -17,7 +17,7 @@
 //! A 2D dam break at l = 2e-3 (100 fluid particles) keeps each launch to about a second.
 #![cfg(feature = "mpi")]
 
-use crate::common::{mpirun, rel_diff, shipped_case, temp_dir};
+use crate::common::{mpirun, ok, rel_diff, shipped_case, steps, temp_dir};
 use std::path::Path;
 use std::time::Duration;
 
@@ -72,27 +72,6 @@ fn mph_lines(o: &std::process::Output) -> Vec<String> {
 fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
     serde_json::from_str(&text).expect("summary.json is JSON")
-}
-
-/// steps.csv as (header, rows of fields).
-fn steps(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
-}
-
-fn ok(o: &std::process::Output, what: &str) {
-    assert!(
-        o.status.success(),
-        "{what}: {:?}\n{}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 /// Rank 1 of 3 fails step 3 on its own, after the migration: the others would wait for it

@@ -16,7 +16,7 @@
 //!   (`solver.operator`).
 #![cfg(feature = "mpi")]
 
-use crate::common::{mpirun, rel_diff, shipped_case, temp_dir};
+use crate::common::{mpirun, ok, rel_diff, shipped_case, steps, temp_dir};
 use std::path::Path;
 use std::time::Duration;
 
@@ -60,27 +60,6 @@ fn run(np: Option<usize>, case: &str, extra: &[&str], out: &Path) -> std::proces
             .output()
             .expect("mph runs"),
     }
-}
-
-fn ok(o: &std::process::Output, what: &str) {
-    assert!(
-        o.status.success(),
-        "{what}: {:?}\n{}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// steps.csv as (header, rows of fields).
-fn steps(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
 }
 
 fn column(dir: &Path, name: &str) -> Vec<String> {

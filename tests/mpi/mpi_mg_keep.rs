@@ -16,7 +16,7 @@
 //! and differ from one process by up to 5 iterations per step: the test fails.
 #![cfg(feature = "mpi")]
 
-use crate::common::{mpirun, rel_diff, shipped_case, temp_dir};
+use crate::common::{mpirun, rel_diff, shipped_case, steps, temp_dir};
 use std::path::Path;
 use std::time::Duration;
 
@@ -58,17 +58,6 @@ fn run(np: Option<usize>, extra: &[&str], out: &Path) {
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
-}
-
-/// steps.csv as (header, rows of fields).
-fn steps(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
 }
 
 fn builds(dir: &Path) -> u64 {

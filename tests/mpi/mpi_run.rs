@@ -18,7 +18,7 @@
 //!   the step as a checkpoint.
 #![cfg(feature = "mpi")]
 
-use crate::common::{mpirun, rel_diff, shipped_case, temp_dir};
+use crate::common::{mpirun, ok, rel_diff, shipped_case, steps, temp_dir};
 use mph::io::vtk::{read_pvd, read_pvtu, read_vtu};
 use std::collections::HashSet;
 use std::path::Path;
@@ -66,27 +66,6 @@ fn case_args(out: &Path) -> Vec<String> {
         out.display().to_string(),
     ]);
     a
-}
-
-fn ok(o: &std::process::Output, what: &str) {
-    assert!(
-        o.status.success(),
-        "{what}: {:?}\n{}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// steps.csv as (header, rows of fields).
-fn steps(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(dir.join("steps.csv")).expect("steps.csv");
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
 }
 
 /// The columns that are not wall-clock times.
