@@ -78,16 +78,3 @@ pub fn reference_density(dim: usize, spacing: f64, kernel: &Kernel) -> f64 {
     for_each_lattice_distance(dim, spacing, kernel.radius, |r| n0 += kernel.w(r));
     n0
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn w_vanishes_at_radius_and_is_positive_inside() {
-        let k = Kernel::new(2, 1.0, 1.75);
-        assert_eq!(k.w(1.75), 0.0);
-        assert!(k.w(1.7) > 0.0);
-        assert!(k.dw(1.0) < 0.0);
-    }
-}

@@ -28,7 +28,7 @@ pub fn mpi_launch() -> Option<(&'static str, usize)> {
     launch_in(|k| std::env::var(k).ok())
 }
 
-fn launch_in(var: impl Fn(&str) -> Option<String>) -> Option<(&'static str, usize)> {
+pub fn launch_in(var: impl Fn(&str) -> Option<String>) -> Option<(&'static str, usize)> {
     SIZE_VARIABLES.iter().find_map(|&k| {
         let n: usize = var(k)?.trim().parse().ok()?;
         (n >= 1).then_some((k, n))
@@ -45,42 +45,4 @@ pub fn refusal(variable: &str, ranks: usize) -> String {
          `mph partition CASE --ranks {ranks}` shows how the case would be decomposed \
          (docs/parallel.md)"
     )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn several_ranks_are_detected_from_any_launcher_and_one_is_not() {
-        let env = |pairs: &'static [(&'static str, &'static str)]| {
-            move |k: &str| {
-                pairs
-                    .iter()
-                    .find(|(n, _)| *n == k)
-                    .map(|(_, v)| v.to_string())
-            }
-        };
-        assert_eq!(multi_rank_launch_in(env(&[])), None);
-        assert_eq!(
-            multi_rank_launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "1")])),
-            None
-        );
-        assert_eq!(
-            multi_rank_launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "4")])),
-            Some(("OMPI_COMM_WORLD_SIZE", 4))
-        );
-        assert_eq!(
-            multi_rank_launch_in(env(&[("PMI_SIZE", "2")])),
-            Some(("PMI_SIZE", 2))
-        );
-        assert_eq!(multi_rank_launch_in(env(&[("PMIX_SIZE", "junk")])), None);
-        assert_eq!(
-            launch_in(env(&[("OMPI_COMM_WORLD_SIZE", "1")])),
-            Some(("OMPI_COMM_WORLD_SIZE", 1))
-        );
-        assert_eq!(launch_in(env(&[("PMI_SIZE", "0")])), None);
-        assert!(refusal("PMI_SIZE", 3).contains("3 MPI ranks"));
-        assert!(refusal("PMI_SIZE", 3).contains("--features mpi"));
-    }
 }

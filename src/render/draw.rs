@@ -11,11 +11,11 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// Levels of the continuous colour map.
-const LUT_LEVELS: usize = 200;
+pub const LUT_LEVELS: usize = 200;
 /// Grey levels (from black to white): text antialiasing, axes, walls, background.
 const GREY_LEVELS: usize = 32;
 /// Colours of the materials (tab10 without its grey), repeated for more materials.
-const CATEGORICAL: [[u8; 3]; 9] = [
+pub const CATEGORICAL: [[u8; 3]; 9] = [
     [31, 119, 180],
     [255, 127, 14],
     [44, 160, 44],
@@ -48,7 +48,7 @@ fn grey(level: usize) -> [u8; 3] {
     [g; 3]
 }
 
-fn lut(level: usize) -> [u8; 3] {
+pub fn lut(level: usize) -> [u8; 3] {
     let t = level as f64 / (LUT_LEVELS - 1) as f64 * (VIRIDIS.len() - 1) as f64;
     let k = (t.floor() as usize).min(VIRIDIS.len() - 2);
     let f = t - k as f64;
@@ -439,7 +439,7 @@ impl Scene {
 }
 
 /// `v` with `dec` decimals, without the minus of a value that rounds to zero ("-0.00").
-fn fixed(v: f64, dec: usize) -> String {
+pub fn fixed(v: f64, dec: usize) -> String {
     let s = format!("{v:.dec$}");
     match s.strip_prefix('-') {
         Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
@@ -448,43 +448,9 @@ fn fixed(v: f64, dec: usize) -> String {
 }
 
 /// Decimals that show a quantity of about `step` without trailing noise.
-fn decimals(step: f64) -> usize {
+pub fn decimals(step: f64) -> usize {
     if !(step.is_finite() && step > 0.0) {
         return 0;
     }
     (-step.log10().floor()).clamp(0.0, 6.0) as usize
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tick_labels_have_no_negative_zero() {
-        assert_eq!(fixed(-0.001, 2), "0.00");
-        assert_eq!(fixed(-0.01, 2), "-0.01");
-        assert_eq!(fixed(-5.0, 0), "-5");
-        assert_eq!(decimals(2.5), 0);
-        assert_eq!(decimals(0.25), 1);
-    }
-
-    #[test]
-    fn every_drawn_colour_is_in_the_palette_exactly() {
-        let p = palette();
-        assert_eq!(p.len(), 256);
-        assert!(p.contains(&WALL));
-        let rgb: Vec<u8> = [
-            WALL,
-            [255; 3],
-            [0; 3],
-            lut(0),
-            lut(LUT_LEVELS - 1),
-            CATEGORICAL[3],
-        ]
-        .concat();
-        let idx = to_indices(&rgb, &p);
-        for (k, &i) in idx.iter().enumerate() {
-            assert_eq!(p[i as usize], [rgb[3 * k], rgb[3 * k + 1], rgb[3 * k + 2]]);
-        }
-    }
 }

@@ -6,7 +6,7 @@
 //! axes in mm at equal aspect ratio and a colour bar with the field's unit. 3D runs are drawn
 //! as a side view (projection onto x–z, nearest particles last) or a mid-plane slice.
 
-mod draw;
+pub mod draw;
 mod encode;
 mod frame;
 

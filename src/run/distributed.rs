@@ -70,6 +70,12 @@ pub struct Stopped {
 
 /// Exit codes are below this; the agreed key is rank · CODES + code.
 const CODES: i64 = 1024;
+// Every exit code fits below the key stride of the ranks' agreement (checked by the compiler).
+const _: () = {
+    assert!((crate::error::EXIT_INPUT as i64) < CODES);
+    assert!((crate::error::EXIT_RUN as i64) < CODES);
+    assert!((crate::error::EXIT_INTERRUPTED as i64) < CODES);
+};
 
 /// The ranks agree on `r`: Ok on every rank if it is Ok on every rank, otherwise the lowest
 /// failing rank's [`Stopped`] on all of them. Collective (one all-reduce).
@@ -912,21 +918,5 @@ fn interrupted_message(
             "stopped after step {step} on {ranks} ranks; the checkpoint could not be written, \
              {rows}"
         ),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::CODES;
-
-    #[test]
-    fn every_exit_code_fits_below_the_key_stride() {
-        for code in [
-            crate::error::EXIT_INPUT,
-            crate::error::EXIT_RUN,
-            crate::error::EXIT_INTERRUPTED,
-        ] {
-            assert!(i64::from(code) < CODES);
-        }
     }
 }

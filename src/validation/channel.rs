@@ -86,7 +86,7 @@ impl ChannelResult {
 
 /// A channel case file (`text`, named `file`) at `across` fluid layers between the walls
 /// (spacing H / across), with `overrides` (`--set` syntax), and its simulation.
-pub(super) fn channel_at(
+pub fn channel_at(
     text: &str,
     file: &str,
     across: usize,

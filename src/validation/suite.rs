@@ -39,7 +39,7 @@ pub struct ValidateOptions {
 
 /// The families `names` asks for, in the order given (`all` expands to every family);
 /// an unknown name is an input error naming `--case`.
-fn select(names: &[String]) -> Result<Vec<Box<dyn ValidationFamily>>, MphError> {
+pub fn select(names: &[String]) -> Result<Vec<Box<dyn ValidationFamily>>, MphError> {
     let mut selected = Vec::new();
     for name in names {
         let mut families = all_families();
@@ -81,46 +81,4 @@ pub fn run_validate(opts: &ValidateOptions) -> Result<Vec<Row>, MphError> {
         std::fs::remove_file(&marker).map_err(|e| io_error(&marker, e))?;
     }
     Ok(rows)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn families_keep_their_names_and_order() {
-        assert_eq!(
-            validation_cases(),
-            [
-                "hydrostatic",
-                "poiseuille",
-                "couette",
-                "energy",
-                "dam-break",
-                "gravity-current",
-                "drum",
-                "capillary",
-                "sessile",
-                "bingham-poiseuille",
-                "power-law-poiseuille",
-                "bingham-slump",
-                "bingham-film"
-            ]
-        );
-    }
-
-    #[test]
-    fn an_unknown_case_is_an_input_error_naming_case() {
-        let err = select(&["nope".into()]).err().expect("unknown name");
-        let text = err.to_string();
-        assert!(text.contains("--case"), "{text}");
-        assert!(text.contains("hydrostatic, poiseuille"), "{text}");
-        let names: Vec<_> = select(&["drum".into(), "all".into()])
-            .expect("known names")
-            .iter()
-            .map(|f| f.name())
-            .collect();
-        assert_eq!(names.len(), 14);
-        assert_eq!(names[0], "drum");
-    }
 }

@@ -95,7 +95,7 @@ impl Row {
 
     /// Accepts the row if every value of `measured` lies in [`lo`, `hi`]; `tolerance`
     /// states the bound in the row's own units.
-    pub(crate) fn within(
+    pub fn within(
         mut self,
         measured: &[f64],
         lo: f64,
@@ -108,7 +108,7 @@ impl Row {
     }
 
     /// Accepts the row if every value of `measured` is at most `hi`.
-    pub(crate) fn at_most(self, measured: &[f64], hi: f64, tolerance: impl Into<String>) -> Row {
+    pub fn at_most(self, measured: &[f64], hi: f64, tolerance: impl Into<String>) -> Row {
         self.within(measured, f64::NEG_INFINITY, hi, tolerance)
     }
 }
@@ -136,7 +136,7 @@ pub fn table_text(rows: &[Row], quick: bool) -> String {
 }
 
 /// A row without an acceptance criterion ([`Verdict::Info`]); `within` / `at_most` add one.
-pub(crate) fn row(
+pub fn row(
     case: &str,
     quantity: impl Into<String>,
     reference: impl Into<String>,
@@ -158,51 +158,11 @@ pub(crate) fn row(
     }
 }
 
-pub(crate) fn pct(v: f64) -> String {
+pub fn pct(v: f64) -> String {
     format!("{:.2} %", 100.0 * v)
 }
 
 /// "≤ 2.00 %" for a bound on a relative error given as a fraction.
-pub(crate) fn at_most_pct(bound: f64) -> String {
+pub fn at_most_pct(bound: f64) -> String {
     format!("≤ {}", pct(bound))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn made_up(value: f64) -> Row {
-        row("made-up", "error", "0", pct(value), pct(value), "—", "test").at_most(
-            &[value],
-            0.02,
-            at_most_pct(0.02),
-        )
-    }
-
-    #[test]
-    fn verdict_fails_outside_the_tolerance_and_on_nan() {
-        assert_eq!(verdict(&[0.01], f64::NEG_INFINITY, 0.02), Verdict::Pass);
-        assert_eq!(verdict(&[0.03], f64::NEG_INFINITY, 0.02), Verdict::Fail);
-        assert_eq!(verdict(&[0.9, 1.3], 0.8, 1.2), Verdict::Fail);
-        assert_eq!(verdict(&[0.9, 1.1], 0.8, 1.2), Verdict::Pass);
-        assert_eq!(verdict(&[f64::NAN], f64::NEG_INFINITY, 0.02), Verdict::Fail);
-        assert_eq!(verdict(&[], 0.0, 1.0), Verdict::Fail);
-    }
-
-    #[test]
-    fn a_row_outside_its_tolerance_fails_the_table() {
-        let pass = made_up(0.01);
-        let fail = made_up(0.05);
-        assert_eq!(pass.verdict, Verdict::Pass);
-        assert_eq!(fail.verdict, Verdict::Fail);
-        assert!(fail.markdown().contains("| ≤ 2.00 % | FAIL |"));
-        let info = row("made-up", "front", "—", "1 m", "—", "—", "test");
-        let rows = vec![pass, fail, info];
-        assert_eq!(failures(&rows), 1);
-        let text = table_text(&rows, true);
-        assert!(text.starts_with(&format!("**{QUICK_MARK}**")));
-        assert!(text.contains("FAIL: 1 of 2 checked rows are outside their tolerance"));
-        assert_eq!(failures(&rows[..1]), 0);
-        assert!(table_text(&rows[..1], false).contains("PASS: all 1 checked rows"));
-    }
 }

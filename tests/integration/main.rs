@@ -20,6 +20,7 @@ mod import;
 mod inclusion_factor_reuse;
 mod io_formats;
 mod kernel;
+mod lib_units;
 mod material_contrast;
 mod matrix_free;
 mod multigrid;
