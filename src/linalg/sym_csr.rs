@@ -232,17 +232,7 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             #[cfg(target_arch = "x86_64")]
             ChunkKernel::Sse2 => {
                 assert_eq!(D, 2, "the SSE2 kernel is the 2D one");
-                // SAFETY: D == 2 (asserted), so only the slices' element types are renamed.
-                let (val2, xs2, w2) = unsafe {
-                    (
-                        std::slice::from_raw_parts(
-                            self.val.as_ptr().cast::<Block<2>>(),
-                            self.val.len(),
-                        ),
-                        std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 2]>(), xs.len()),
-                        std::slice::from_raw_parts_mut(w.as_mut_ptr().cast::<[f64; 2]>(), w.len()),
-                    )
-                };
+                let (val2, xs2, w2) = as_2d(&self.val, xs, w);
                 // SAFETY: the matrix was built by `assign_upper` and `w` covers the chunk's
                 // window (asserted above), the kernel's contract.
                 unsafe {
@@ -276,15 +266,7 @@ fn chunk_product_dispatch<const D: usize>(
 ) {
     #[cfg(target_arch = "x86_64")]
     if D == 2 {
-        // SAFETY: D == 2, so the element types are identical and only the lengths'
-        // units are reinterpreted (none change).
-        let (val2, xs2, w2) = unsafe {
-            (
-                std::slice::from_raw_parts(val.as_ptr().cast::<Block<2>>(), val.len()),
-                std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 2]>(), xs.len()),
-                std::slice::from_raw_parts_mut(w.as_mut_ptr().cast::<[f64; 2]>(), w.len()),
-            )
-        };
+        let (val2, xs2, w2) = as_2d(val, xs, w);
         // SAFETY: the slices are the fields of a `SymmetricBlockCsr` set by `assign_upper`,
         // which checked that every stored column j of row i has i ≤ j < n and sized each
         // chunk's window `w` to the farthest column of its rows.
@@ -292,6 +274,26 @@ fn chunk_product_dispatch<const D: usize>(
         return;
     }
     chunk_product(row_ptr, col, val, first, rows, xs, w);
+}
+
+/// The slices of a D = 2 product with their element types named for D = 2 (panics for
+/// another D): the same memory, the lengths unchanged.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn as_2d<'a, const D: usize>(
+    val: &'a [Block<D>],
+    xs: &'a [[f64; D]],
+    w: &'a mut [[f64; D]],
+) -> (&'a [Block<2>], &'a [[f64; 2]], &'a mut [[f64; 2]]) {
+    assert_eq!(D, 2);
+    // SAFETY: D == 2, so the element types are identical and only their names change.
+    unsafe {
+        (
+            std::slice::from_raw_parts(val.as_ptr().cast::<Block<2>>(), val.len()),
+            std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 2]>(), xs.len()),
+            std::slice::from_raw_parts_mut(w.as_mut_ptr().cast::<[f64; 2]>(), w.len()),
+        )
+    }
 }
 
 /// The 2×2-block kernel with SSE2 (part of every x86-64 CPU, so no runtime detection).
