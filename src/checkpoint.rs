@@ -24,7 +24,7 @@ use crate::case::Case;
 use crate::error::{InputError, MphError};
 use crate::io::atomic::write_atomic;
 use crate::particles::{Kind, Particles, WallMotion};
-use crate::setup::build_simulation;
+use crate::setup::{build_parts, SetupParts};
 use crate::simulation::Simulation;
 use crate::vecd::Vector;
 use std::io::Write;
@@ -86,14 +86,35 @@ impl<const D: usize> Checkpoint<D> {
     /// possibly with restart overrides), the state from the stored arrays, derived data
     /// recomputed. `file` names the checkpoint in errors.
     pub fn restore(self, case: &Case, file: &str) -> Result<Simulation<D>, MphError> {
-        let fresh: Simulation<D> = build_simulation(case, file)?;
-        let Simulation {
+        let (step, dissipated_total) = (self.step, self.dissipated_total);
+        let parts = self.restore_parts(case, file)?;
+        let mut sim = Simulation::new(
+            parts.model,
+            parts.particles,
+            parts.walls,
+            parts.domain,
+            parts.solver,
+            parts.initial_guess,
+        )?;
+        sim.step = step;
+        sim.dissipated_total = dissipated_total;
+        Ok(sim)
+    }
+
+    /// The saved particles and walls with the case's model, domain and solver, before any
+    /// neighbour search ([`Self::restore`] builds the lists; a distributed restart keeps a
+    /// rank's share first, `run::dist_setup`). The step and dissipated energy stay in `self`'s
+    /// fields, read before the call.
+    pub fn restore_parts(self, case: &Case, file: &str) -> Result<SetupParts<D>, MphError> {
+        // The case's own particles are generated and dropped: only its model, domain and
+        // solver are used (the checkpoint's particles replace them).
+        let SetupParts {
             model,
             domain,
             mut solver,
             initial_guess,
             ..
-        } = fresh;
+        } = build_parts::<D>(case, file)?;
         // The checksum guards against damage, not against a file pieced together from two
         // runs: indices into the case's tables must be valid before anything uses them.
         let n_materials = model.materials.len();
@@ -111,17 +132,14 @@ impl<const D: usize> Checkpoint<D> {
             .into());
         }
         solver.fallbacks = self.solver_fallbacks;
-        let mut sim = Simulation::new(
+        Ok(SetupParts {
             model,
-            self.particles,
-            self.walls,
+            particles: self.particles,
+            walls: self.walls,
             domain,
             solver,
             initial_guess,
-        )?;
-        sim.step = self.step;
-        sim.dissipated_total = self.dissipated_total;
-        Ok(sim)
+        })
     }
 }
 

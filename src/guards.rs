@@ -5,7 +5,7 @@
 
 use crate::case::{Case, GuardAction, GuardsSpec};
 use crate::error::RunError;
-use crate::neighbor::Neighbors;
+use crate::neighbor::{Domain, Neighbors};
 use crate::particles::Particles;
 use crate::simulation::Simulation;
 use crate::vecd::{self, Vector};
@@ -92,14 +92,26 @@ impl<const D: usize> Guards<D> {
     /// restarted run; otherwise it is the `[domain]`, or the bounding box of all particles
     /// grown by `domain_margin` times its size on every side.
     pub fn new(case: &Case, sim: &Simulation<D>, bounds: Option<(Vector<D>, Vector<D>)>) -> Self {
+        Self::with_positions(case, sim.domain.as_ref(), &sim.particles.x, bounds)
+    }
+
+    /// [`Self::new`] from the parts it reads: the run's domain, the positions of every
+    /// particle (read only without a domain and without `bounds`, for the box around
+    /// them), and the saved box of a restart.
+    pub fn with_positions(
+        case: &Case,
+        domain: Option<&Domain<D>>,
+        positions: &[Vector<D>],
+        bounds: Option<(Vector<D>, Vector<D>)>,
+    ) -> Self {
         let g: &GuardsSpec = &case.guards;
-        let (bounds, periodic) = match (&sim.domain, bounds) {
+        let (bounds, periodic) = match (domain, bounds) {
             (Some(d), _) => ((d.min, d.max), d.periodic),
             (None, Some(b)) => (b, [false; D]),
             (None, None) => {
                 let mut lo = [f64::INFINITY; D];
                 let mut hi = [f64::NEG_INFINITY; D];
-                for x in &sim.particles.x {
+                for x in positions {
                     for k in 0..D {
                         lo[k] = lo[k].min(x[k]);
                         hi[k] = hi[k].max(x[k]);

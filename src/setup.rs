@@ -11,7 +11,7 @@ use crate::particles::{Kind, Material, Particles, WallMotion, NO_MOTION};
 use crate::physics::rheology::Rheology;
 use crate::physics::terms::SurfaceModel;
 use crate::physics::Model;
-use crate::simulation::Simulation;
+use crate::simulation::{InitialGuess, Simulation};
 use crate::solver::{multigrid_params, LinearSolver};
 use crate::vecd::Vector;
 
@@ -20,6 +20,37 @@ pub fn build_simulation<const D: usize>(
     case: &Case,
     file: &str,
 ) -> Result<Simulation<D>, MphError> {
+    let SetupParts {
+        model,
+        particles,
+        walls,
+        domain,
+        solver,
+        initial_guess,
+    } = build_parts(case, file)?;
+    // Nothing has run yet: a failure here (a periodic axis too short for the cells, a
+    // domain far too large for the particles) is the set-up's fault, so an input error.
+    let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)
+        .map_err(|e| MphError::Input(InputError::new(file, None, e.message)))?;
+    Ok(sim)
+}
+
+/// What a case sets up before any neighbour search: the model, the generated particles (in
+/// creation order, ids = creation indices), the wall motions, the domain and the solver.
+/// [`build_simulation`] sorts them and builds the lists; a distributed run keeps only a
+/// rank's share of the particles (`run::dist_setup`).
+pub struct SetupParts<const D: usize> {
+    pub model: Model<D>,
+    pub particles: Particles<D>,
+    pub walls: Vec<WallMotion<D>>,
+    pub domain: Option<Domain<D>>,
+    pub solver: LinearSolver<D>,
+    pub initial_guess: InitialGuess,
+}
+
+/// The parts of the case's set-up ([`SetupParts`]): everything of [`build_simulation`] but
+/// the sort, the lists and the initial strain and pressure.
+pub fn build_parts<const D: usize>(case: &Case, file: &str) -> Result<SetupParts<D>, MphError> {
     let err = |key: &str, msg: String| MphError::Input(InputError::new(file, Some(key), msg));
     let l = case.spacing;
     let t = case.wall_thickness();
@@ -266,11 +297,14 @@ pub fn build_simulation<const D: usize>(
         mg,
     );
     solver.operator = case.solver.operator;
-    // Nothing has run yet: a failure here (a periodic axis too short for the cells, a
-    // domain far too large for the particles) is the set-up's fault, so an input error.
-    let sim = Simulation::new(model, particles, walls, domain, solver, initial_guess)
-        .map_err(|e| MphError::Input(InputError::new(file, None, e.message)))?;
-    Ok(sim)
+    Ok(SetupParts {
+        model,
+        particles,
+        walls,
+        domain,
+        solver,
+        initial_guess,
+    })
 }
 
 /// The particles whose `keep` is true, renumbered (ids are creation indices).

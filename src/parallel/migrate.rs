@@ -164,6 +164,30 @@ impl<const D: usize> DistributedRun<D> {
         }
     }
 
+    /// A run from this rank's particles `mine` (its cells' particles, with the strain and
+    /// pressure of the state) after `step` completed steps: what a distributed set-up that
+    /// never holds the whole state starts from (`run::dist_setup`).
+    pub fn from_share(
+        mine: Particles<D>,
+        walls: Vec<WallMotion<D>>,
+        domain: Option<Domain<D>>,
+        weights: WorkWeights,
+        guess: InitialGuess,
+        step: usize,
+    ) -> Self {
+        DistributedRun {
+            mine,
+            walls,
+            domain,
+            weights,
+            guess,
+            step,
+            hierarchy: KeptHierarchy::default(),
+            accept_unconverged: false,
+            closest_wall: None,
+        }
+    }
+
     /// Advances one step Δt with the exact Jacobi-CG; the caller compares or writes the
     /// result.
     pub fn step<C: Communicator>(

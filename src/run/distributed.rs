@@ -2,11 +2,11 @@
 //! MPI"): the one-process run's case, outputs and exit codes, with the time step of
 //! [`crate::parallel::migrate::DistributedRun`] (the exact-sum Jacobi-CG).
 //!
-//! **Start.** Every rank reads the case (or the checkpoint) and builds the whole state at
-//! the start, as one process does, then keeps the particles of its cells
-//! ([`Decomposition::new`]). That makes a restart from a checkpoint of any rank count (or
-//! of a one-process run) the same code as a fresh start; it also means that every rank
-//! holds the whole case once, at the start (a distributed set-up is left for later).
+//! **Start.** Every rank reads the case (or the checkpoint), generates (or decodes) the
+//! whole run's particles and keeps only its share ([`super::dist_setup`]: the particles of
+//! its cells, with the one-process strain and pressure), before any neighbour list of the
+//! whole run exists; nothing of the whole run stays after the set-up. A restart from a
+//! checkpoint of any rank count (or of a one-process run) is the same code as a fresh start.
 //!
 //! **Outputs.** Rank 0 writes `case.toml`, `steps.csv`, `summary.json` and the `.pvtu` /
 //! `.pvd` index; every rank its VTU piece of each frame
@@ -20,8 +20,10 @@
 //! all-reduce of the lowest failing rank and its exit code), so a failure on one rank stops
 //! all of them at the same point, with the same code, and only the failing rank says why.
 
+use super::dist_setup::{take_share, whole_energies, RankShare};
 use super::progress::{progress_bar, progress_message, BatchProgress};
 use super::start::{check_restart_overrides, prepare_out_dir, remove_temp_debris};
+use super::summary::RankMemory;
 use super::summary::{RestartedFrom, Summary};
 use super::{check_options, default_out_dir, io_err, RunOptions, RunSummary};
 use crate::case::{blame_overrides, load_case, parse_case, Case, OnSolverFailure};
@@ -39,14 +41,16 @@ use crate::parallel::exact_sum::ExactSum;
 use crate::parallel::migrate::{DistSolver, DistributedRun, StepStats};
 use crate::parallel::output::{write_frame, PieceFrames};
 use crate::parallel::status::{is_echo, report_line};
-use crate::parallel::{Decomposition, WorkWeights};
+use crate::parallel::WorkWeights;
 use crate::particles::Particles;
 use crate::physics::energy::{kinetic_at, Energies};
 use crate::physics::rheology::any_viscoplastic;
 use crate::physics::terms::elasticity::elastic_at;
 use crate::physics::terms::gravity::potential_at;
-use crate::setup::build_simulation;
-use crate::simulation::{PhaseTimes, Simulation, StepReport};
+use crate::physics::Model;
+use crate::setup::build_parts;
+use crate::simulation::{PhaseTimes, StepReport};
+use crate::solver::LinearSolver;
 use crate::solver::{Method, OperatorMode, SolveReport};
 use crate::vecd;
 use mpi::collective::SystemOperation;
@@ -145,12 +149,16 @@ fn dimension_of(opts: &RunOptions) -> Result<usize, MphError> {
     }
 }
 
-/// What the ranks run with: the case, the whole state at the start (every rank builds it)
-/// and the run loop's bookkeeping.
+/// What a rank runs with: the case, its share of the state at the start and the run loop's
+/// bookkeeping.
 struct Start<const D: usize> {
     case: Case,
     file: String,
-    sim: Simulation<D>,
+    share: RankShare<D>,
+    /// Completed steps and the energy dissipated so far (a restart's).
+    step: usize,
+    dissipated_total: f64,
+    guards: Guards<D>,
     out_dir: PathBuf,
     state: RunState<D>,
     /// The checkpoint restarted from, and the directory it is in.
@@ -166,7 +174,8 @@ struct Start<const D: usize> {
 /// the exact Jacobi-CG.
 fn check_supported<const D: usize>(
     case: &Case,
-    sim: &Simulation<D>,
+    model: &Model<D>,
+    linear: &LinearSolver<D>,
     file: &str,
 ) -> Result<DistSolver, MphError> {
     let method = case.solver.method;
@@ -182,7 +191,7 @@ fn check_supported<const D: usize>(
         )
         .into())
     };
-    let solver = match (method, &sim.solver.multigrid) {
+    let solver = match (method, &linear.multigrid) {
         (Method::JacobiCg, _) => DistSolver::JacobiCg,
         (Method::Cg, _) | (_, None) => {
             return refuse("a run on MPI ranks has no unpreconditioned CG".to_string())
@@ -190,7 +199,7 @@ fn check_supported<const D: usize>(
         // The ranks' 3D multigrid is the shipped matrix-free one (`dist_multigrid`).
         (_, Some(_))
             if dist_multigrid::matrix_free_fine::<D>()
-                && sim.solver.operator != OperatorMode::MatrixFree =>
+                && linear.operator != OperatorMode::MatrixFree =>
         {
             return Err(InputError::new(
                 file,
@@ -199,7 +208,7 @@ fn check_supported<const D: usize>(
                     "is \"{}\", but the 3D multigrid on MPI ranks is the matrix-free one: set \
                      operator = \"matrix-free\" under [solver] (with \
                      multigrid.smooth_fine_transfer = false), or solver.method = \"jacobi-cg\"",
-                    crate::case::variant_names::<OperatorMode>()[sim.solver.operator as usize]
+                    crate::case::variant_names::<OperatorMode>()[linear.operator as usize]
                 ),
             )
             .into())
@@ -209,7 +218,7 @@ fn check_supported<const D: usize>(
             Err(e) => return refuse(format!("{e} on MPI ranks")),
         },
     };
-    if sim.model.surface.is_some() {
+    if model.surface.is_some() {
         return Err(InputError::new(
             file,
             Some("surface_tension"),
@@ -218,7 +227,7 @@ fn check_supported<const D: usize>(
         )
         .into());
     }
-    if any_viscoplastic(&sim.model) {
+    if any_viscoplastic(model) {
         return Err(InputError::new(
             file,
             Some("material"),
@@ -230,8 +239,14 @@ fn check_supported<const D: usize>(
     Ok(solver)
 }
 
-/// Every rank: the case or checkpoint read and the whole state built (no file written).
-fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
+/// Every rank: the case or checkpoint read and this rank's share of it taken (no file
+/// written). The whole run's particles exist only inside, before their neighbour lists.
+fn load<const D: usize>(
+    opts: &RunOptions,
+    weights: WorkWeights,
+    rank: usize,
+    ranks: usize,
+) -> Result<Start<D>, MphError> {
     if let Some(path) = &opts.restart {
         let file = path.display().to_string();
         // The solver is not part of the saved state: a checkpoint of a one-process run with
@@ -240,8 +255,17 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
         let ckpt = checkpoint::read::<D>(path)?;
         let case = parse_case(&ckpt.case_toml, &file, &opts.overrides)?;
         let state = ckpt.run.clone();
-        let sim = ckpt.restore(&case, &file)?;
-        let solver = check_supported(&case, &sim, &file)?;
+        let (step, dissipated_total) = (ckpt.step, ckpt.dissipated_total);
+        let parts = ckpt.restore_parts(&case, &file)?;
+        let solver = check_supported(&case, &parts.model, &parts.solver, &file)?;
+        let guards = Guards::with_positions(
+            &case,
+            parts.domain.as_ref(),
+            &parts.particles.x,
+            Some(state.guard_box),
+        );
+        // As `Checkpoint::restore`: a failure of the lists is a run error.
+        let share = take_share(parts, weights, rank, ranks)?;
         let source_dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
@@ -250,7 +274,10 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
         return Ok(Start {
             case,
             file,
-            sim,
+            share,
+            step,
+            dissipated_total,
+            guards,
             out_dir,
             state,
             restart: Some((path.clone(), source_dir)),
@@ -259,15 +286,21 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
     }
     let file = opts.case_path.display().to_string();
     let case = load_case(&opts.case_path, &opts.overrides)?;
-    let sim: Simulation<D> = build_simulation(&case, &file).map_err(|e| match e {
+    let blame = |e: MphError| match e {
         MphError::Input(e) => MphError::Input(blame_overrides(e, &opts.overrides)),
         e => e,
-    })?;
-    let solver = check_supported(&case, &sim, &file)?;
+    };
+    let parts = build_parts::<D>(&case, &file).map_err(blame)?;
+    let solver = check_supported(&case, &parts.model, &parts.solver, &file)?;
+    let guards = Guards::with_positions(&case, parts.domain.as_ref(), &parts.particles.x, None);
+    // As `build_simulation`: nothing has run yet, so a failure of the lists (a periodic
+    // axis too short for the cells) is the set-up's fault, an input error.
+    let share = take_share(parts, weights, rank, ranks)
+        .map_err(|e| blame(MphError::Input(InputError::new(&file, None, e.message))))?;
     let out_dir = default_out_dir(opts, &case);
-    let guards = Guards::new(&case, &sim, None);
     let state = RunState {
-        initial_energy: sim.energies().mechanical(),
+        // The whole run's energy needs every rank's elastic shares: set by `run_dim`.
+        initial_energy: f64::NAN,
         total_iterations: 0,
         unconverged_steps: 0,
         next_frame: 0.0,
@@ -277,12 +310,21 @@ fn load<const D: usize>(opts: &RunOptions) -> Result<Start<D>, MphError> {
     Ok(Start {
         case,
         file,
-        sim,
+        share,
+        step: 0,
+        dissipated_total: 0.0,
+        guards,
         out_dir,
         state,
         restart: None,
         solver,
     })
+}
+
+impl<const D: usize> Start<D> {
+    fn time(&self) -> f64 {
+        self.step as f64 * self.share.model.dt
+    }
 }
 
 /// Rank 0's files of the start: the directory, `case.toml`, `steps.csv` (continued on a
@@ -309,7 +351,8 @@ fn open_files<const D: usize>(st: &mut Start<D>, opts: &RunOptions) -> Result<Fi
     remove_temp_debris(out_dir);
     remove_temp_debris(&out_dir.join("frames"));
     let continues = same_directory(out_dir, source_dir);
-    let step = st.sim.step;
+    let step = st.step;
+    let time = st.time();
     let (steps, first_row) = StepsCsv::resume_from_with(
         &source_dir.join("steps.csv"),
         &steps_path,
@@ -331,7 +374,7 @@ fn open_files<const D: usize>(st: &mut Start<D>, opts: &RunOptions) -> Result<Fi
         eprintln!(
             "mph: restarting from {} at step {step} (t = {:.6e} s) on the ranks, {}",
             path.display(),
-            st.sim.time(),
+            time,
             if continues {
                 "continuing its directory".to_string()
             } else {
@@ -355,7 +398,7 @@ fn open_files<const D: usize>(st: &mut Start<D>, opts: &RunOptions) -> Result<Fi
             first_row,
             source_dir: source_dir.display().to_string(),
             step,
-            time: st.sim.time(),
+            time,
         }),
     })
 }
@@ -364,10 +407,9 @@ fn open_files<const D: usize>(st: &mut Start<D>, opts: &RunOptions) -> Result<Fi
 /// and exact maxima, so the same bits on any number of ranks.
 fn diagnostics<C: Communicator, const D: usize>(
     comm: &C,
-    sim: &Simulation<D>,
+    model: &Model<D>,
     mine: &Particles<D>,
 ) -> (Energies, f64, f64) {
-    let model = &sim.model;
     let mut parts = [ExactSum::new(), ExactSum::new(), ExactSum::new()];
     let (mut max_speed, mut front) = (0.0f64, f64::NEG_INFINITY);
     for i in 0..mine.len() {
@@ -418,7 +460,12 @@ fn run_dim<C: Communicator, const D: usize>(
 ) -> Result<RunSummary, Stopped> {
     let wall_start = Instant::now();
     let (rank, size) = (comm.rank() as usize, comm.size() as usize);
-    let mut st = agree(comm, load::<D>(opts))?;
+    let weights = WorkWeights::default();
+    let mut st = agree(comm, load::<D>(opts, weights, rank, size))?;
+    let energies = whole_energies(comm, &st.share);
+    if st.restart.is_none() {
+        st.state.initial_energy = energies.mechanical();
+    }
     // Rank 0's files first: an unusable output directory stops every rank before a step.
     let files = if rank == 0 {
         open_files(&mut st, opts).map(Some)
@@ -432,13 +479,17 @@ fn run_dim<C: Communicator, const D: usize>(
     };
     let Start {
         case,
-        sim,
+        share,
+        step: start_step,
+        dissipated_total: start_dissipated,
+        mut guards,
         out_dir,
         mut state,
         restart,
         solver,
         ..
     } = st;
+    let start_time = start_step as f64 * share.model.dt;
     let frames = PieceFrames::new(&out_dir, rank, size)
         .map_err(|e| io_err(&out_dir, e))
         .map(|f| f.with_frames(earlier_frames));
@@ -446,23 +497,35 @@ fn run_dim<C: Communicator, const D: usize>(
     // SIGINT/SIGTERM/SIGUSR1 on any rank stop all of them at the next step boundary
     // (`interrupts`); only rank 0 prints the signals' messages.
     crate::interrupt::set_collective(rank == 0);
-    let signals = opts.handle_signals && crate::interrupt::install(&out_dir, sim.step);
+    let signals = opts.handle_signals && crate::interrupt::install(&out_dir, start_step);
     let signals = agree_all(comm, signals);
 
-    // The particles of this rank's cells.
-    let weights = WorkWeights::default();
-    let dec = Decomposition::new(&sim.grid, &sim.particles.kind, weights, size)
-        .map_err(|e| MphError::Run(RunError::new(e)));
-    let dec = agree(comm, dec)?;
-    let mut run = DistributedRun::from_simulation(&sim, &dec, weights, rank);
+    // The particles of this rank's cells (the rest of the share is the case's tables).
+    let RankShare {
+        model,
+        solver: linear,
+        walls,
+        domain,
+        initial_guess,
+        mine,
+        n_fluid,
+        n_wall,
+        transient_particles,
+        local_particles,
+        ..
+    } = share;
+    let owned_at_start = mine.len();
+    let mut run =
+        DistributedRun::from_share(mine, walls, domain, weights, initial_guess, start_step);
+    let rss_after_setup_mb = crate::sysinfo::rss_mb();
+    let mut peak_particles_held = local_particles;
     // As one process: a solve out of iterations goes on with its last iterate.
     run.accept_unconverged = case.solver.on_solver_failure == OnSolverFailure::Continue;
     let params = CgParams {
-        tolerance: sim.solver.params.tolerance,
-        max_iterations: sim.solver.params.max_iterations,
+        tolerance: linear.params.tolerance,
+        max_iterations: linear.params.max_iterations,
     };
-    let model = &sim.model;
-    let mut guards = Guards::new(&case, &sim, restart.as_ref().map(|_| state.guard_box));
+    let model = &model;
     let write_frames = case.output_interval > 0.0;
     let eps = 1e-9 * case.time_step;
     let t_out = Instant::now();
@@ -473,30 +536,29 @@ fn run_dim<C: Communicator, const D: usize>(
     let mut output_seconds = t_out.elapsed().as_secs_f64();
 
     let n_steps = (case.end_time / case.time_step).round() as usize;
-    let n_fluid = sim.fluid.rows();
     let mut summary = RunSummary {
         out_dir: out_dir.clone(),
         n_fluid,
-        n_wall: sim.particles.len() - n_fluid,
-        steps: sim.step,
-        final_time: sim.time(),
+        n_wall,
+        steps: start_step,
+        final_time: start_time,
         total_iterations: state.total_iterations,
         unconverged_steps: state.unconverged_steps,
         initial_energy: state.initial_energy,
-        final_energy: sim.energies().mechanical(),
-        dissipated: sim.dissipated_total,
+        final_energy: energies.mechanical(),
+        dissipated: start_dissipated,
         ..Default::default()
     };
-    let mut dissipated_total = sim.dissipated_total;
+    let mut dissipated_total = start_dissipated;
     let mut next_checkpoint = opts
         .checkpoint_interval
-        .map(|dt| dt * ((sim.time() + eps) / dt).floor() + dt);
+        .map(|dt| dt * ((start_time + eps) / dt).floor() + dt);
     let bar = progress_bar(
-        n_steps.saturating_sub(sim.step) as u64,
+        n_steps.saturating_sub(start_step) as u64,
         opts.quiet || rank != 0,
     );
     let mut batch = if rank == 0 {
-        BatchProgress::new(opts, &case, n_steps, sim.step)
+        BatchProgress::new(opts, &case, n_steps, start_step)
     } else {
         None
     };
@@ -516,7 +578,7 @@ fn run_dim<C: Communicator, const D: usize>(
             case_toml: case.to_toml_string(),
             step: run.step,
             dissipated_total,
-            solver_fallbacks: sim.solver.fallbacks,
+            solver_fallbacks: linear.fallbacks,
             walls: run.walls.clone(),
             particles: std::mem::take(&mut run.mine),
             run: state.clone(),
@@ -583,7 +645,8 @@ fn run_dim<C: Communicator, const D: usize>(
             }
         }
         dissipated_total += model.dt * stats.dissipation_rate;
-        let (energies, max_speed, front_x) = diagnostics(comm, &sim, &run.mine);
+        peak_particles_held = peak_particles_held.max(stats.owned + stats.ghosts);
+        let (energies, max_speed, front_x) = diagnostics(comm, model, &run.mine);
         let times = slowest(comm, &stats.times);
         let report = StepReport {
             step,
@@ -778,18 +841,42 @@ fn run_dim<C: Communicator, const D: usize>(
     if let Some(frame) = frame {
         crate::render::after_run_of(&frame, &case, &out_dir);
     }
+    let held = RankMemory {
+        rank,
+        setup_transient_particles: transient_particles,
+        setup_local_particles: local_particles,
+        owned_at_start,
+        peak_particles_held,
+        rss_after_setup_mb,
+        peak_rss_mb: crate::sysinfo::peak_rss_mb(),
+    };
+    let rank_memory = gather_rank_memory(comm, &held);
+    // The pre-flight estimate of the whole run (one process's), as one process reports it.
+    let estimate = crate::memory::estimate(&crate::memory::EstimateInput {
+        n_fluid: n_fluid as f64,
+        n_wall: n_wall as f64,
+        dimension: D,
+        method: linear.method,
+        operator: linear.operator,
+        rc_ratio: model.coupling_radius() / model.spacing,
+        hp_ratio: model.kp.radius / model.spacing,
+        skin_ratio: model.neighbour_skin / model.spacing,
+        run: true,
+        frames: case.output_interval > 0.0,
+    });
     let written = if rank == 0 {
         let path = out_dir.join("summary.json");
         write_atomic(&path, |w| {
-            let mut s = Summary::new(
+            let mut s = Summary::with_estimate(
                 &case,
-                &sim,
+                &estimate,
                 &summary,
                 &guards,
                 &status,
                 restarted_from.as_ref(),
             );
             s.ranks = Some(size);
+            s.rank_memory = rank_memory.clone();
             s.solver_fallbacks = fallbacks;
             s.hierarchy_builds = hierarchy_builds;
             // The ranks multiply by A from the pair data (`PairOperator`): no assembled
@@ -812,6 +899,40 @@ fn run_dim<C: Communicator, const D: usize>(
     }
     written?;
     Ok(summary)
+}
+
+/// Every rank's [`RankMemory`], in rank order, on rank 0 (None on the others): one gather.
+fn gather_rank_memory<C: Communicator>(comm: &C, mine: &RankMemory) -> Option<Vec<RankMemory>> {
+    let local = [
+        mine.setup_transient_particles as f64,
+        mine.setup_local_particles as f64,
+        mine.owned_at_start as f64,
+        mine.peak_particles_held as f64,
+        mine.rss_after_setup_mb,
+        mine.peak_rss_mb,
+    ];
+    let root = comm.process_at_rank(0);
+    if comm.rank() != 0 {
+        root.gather_into(&local[..]);
+        return None;
+    }
+    let mut all = vec![0.0; local.len() * comm.size() as usize];
+    root.gather_into_root(&local[..], &mut all[..]);
+    Some(
+        all.chunks_exact(local.len())
+            .enumerate()
+            .map(|(rank, v)| RankMemory {
+                rank,
+                // Counts are exact in f64.
+                setup_transient_particles: v[0] as usize,
+                setup_local_particles: v[1] as usize,
+                owned_at_start: v[2] as usize,
+                peak_particles_held: v[3] as usize,
+                rss_after_setup_mb: v[4],
+                peak_rss_mb: v[5],
+            })
+            .collect(),
+    )
 }
 
 /// Every rank's particles as one [`crate::render::Frame`] of the speed, on rank 0 (None on

@@ -7,8 +7,12 @@
 //! - `snapshot`: the state before a step, to fall back to when it fails;
 //! - `progress`: the terminal bar and the lines of a batch run;
 //! - `summary`: `summary.json`, a typed record;
-//! - `distributed` (feature `mpi`): the same run on N MPI ranks (docs/parallel.md).
+//! - `distributed` (feature `mpi`): the same run on N MPI ranks (docs/parallel.md);
+//! - `dist_setup` (feature `mpi`): a rank's share of the set-up or restart, nothing of
+//!   the whole run kept.
 
+#[cfg(feature = "mpi")]
+mod dist_setup;
 #[cfg(feature = "mpi")]
 mod distributed;
 mod progress;

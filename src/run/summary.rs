@@ -36,6 +36,9 @@ pub(super) struct Summary<'a> {
     pub operator: crate::solver::OperatorMode,
     pub peak_rss_mb: f64,
     pub phase_seconds: PhaseSeconds,
+    /// Per rank of a distributed run, what it held (absent from a one-process run's file).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rank_memory: Option<Vec<RankMemory>>,
     /// MPI ranks of a distributed run (absent from a one-process run's file).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ranks: Option<usize>,
@@ -53,6 +56,26 @@ pub(super) struct Summary<'a> {
     pub unconverged_steps: usize,
     pub unknowns: usize,
     pub wall_seconds: f64,
+}
+
+/// What one rank of a distributed run held (docs/parallel.md "Set-up and restart on the
+/// ranks"): particle records and resident memory, so that a rank holding the whole run shows.
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct RankMemory {
+    pub rank: usize,
+    /// Particles of the whole run this rank generated (or decoded from the checkpoint) and
+    /// dropped during the set-up: the one transient of the whole run's size.
+    pub setup_transient_particles: usize,
+    /// Particles of the set-up's local set (owned cells and two rings of cells around).
+    pub setup_local_particles: usize,
+    /// Particles owned after the set-up.
+    pub owned_at_start: usize,
+    /// The most particle records held at once after the set-up: the local set of the
+    /// set-up, or a step's owned + ghost particles.
+    pub peak_particles_held: usize,
+    /// Resident memory (VmRSS, MB) right after the set-up, and the peak (VmHWM) at the end.
+    pub rss_after_setup_mb: f64,
+    pub peak_rss_mb: f64,
 }
 
 /// The energy budget of method.md §8.
@@ -124,10 +147,32 @@ impl<'a> Summary<'a> {
         status: &'a str,
         restarted_from: Option<&'a RestartedFrom>,
     ) -> Self {
+        let estimate = crate::memory::estimate_for(case, sim, true);
+        let mut out = Self::with_estimate(case, &estimate, s, guards, status, restarted_from);
+        out.hierarchy_builds = sim.solver.hierarchy_builds;
+        out.matrix_blocks = case
+            .solver
+            .operator
+            .is_assembled()
+            .then(|| sim.assembly.matrix.block_count());
+        out.solver_fallbacks = sim.solver.fallbacks;
+        out
+    }
+
+    /// The summary of a run that holds no whole [`Simulation`] (a distributed one): the
+    /// memory estimate given, no hierarchy builds, matrix or fallbacks (the caller sets
+    /// them).
+    pub fn with_estimate<const D: usize>(
+        case: &'a Case,
+        estimate: &crate::memory::MemoryUse,
+        s: &RunSummary,
+        guards: &'a Guards<D>,
+        status: &'a str,
+        restarted_from: Option<&'a RestartedFrom>,
+    ) -> Self {
         let t = &s.times;
         let peak_rss = crate::sysinfo::peak_rss_mb();
         let per_step = |x: f64| if s.steps > 0 { x / s.steps as f64 } else { 0.0 };
-        let estimate = crate::memory::estimate_for(case, sim, true);
         let mb = |b: f64| b / (1024.0 * 1024.0);
         Self {
             estimated_memory_mb: mb(estimate.total()),
@@ -168,12 +213,8 @@ impl<'a> Summary<'a> {
                     .then_some(guards.min_wall_distance),
                 warnings: guards.warnings,
             },
-            hierarchy_builds: sim.solver.hierarchy_builds,
-            matrix_blocks: case
-                .solver
-                .operator
-                .is_assembled()
-                .then(|| sim.assembly.matrix.block_count()),
+            hierarchy_builds: 0,
+            matrix_blocks: None,
             mean_iterations: per_step(s.total_iterations as f64),
             microseconds_per_fluid_particle_step: if s.steps > 0 {
                 t.total() * 1e6 / (s.steps * s.n_fluid.max(1)) as f64
@@ -195,10 +236,11 @@ impl<'a> Summary<'a> {
                 solve: t.solve,
                 strain: t.strain,
             },
+            rank_memory: None,
             ranks: None,
             restarted_from,
             solver: case.solver.method.name(),
-            solver_fallbacks: sim.solver.fallbacks,
+            solver_fallbacks: 0,
             spacing: case.spacing,
             status,
             steps: s.steps,
