@@ -17,3 +17,4 @@ mod mpi_mg_3d;
 mod mpi_mg_keep;
 mod mpi_pictures;
 mod mpi_run;
+mod mpi_setup_memory;
