@@ -22,10 +22,12 @@
 //! order (a zero share leaves a sum of non-negative shares unchanged): the one-process sum.
 //!
 //! **The transient.** Every rank holds the whole run's particles (creation order, then
-//! sorted) and the grid's per-particle cell index during the sort, ~160 B per particle in
-//! 3D; nothing of their neighbour lists (the bulk of a whole-state start: lists, pair
-//! kernels). A streamed generation (each rank generating only the lattice points of its
-//! cells, after a first pass that counts the points per cell) would remove it.
+//! sorted): 145 B of records per particle in 3D, ~20 B of the generator's and the sort's
+//! indices, and one array's copy while `Particles::permute` reorders it (a restart also holds
+//! the file's bytes while it decodes); nothing of their neighbour lists (the bulk of a
+//! whole-state start: lists, pair kernels). A streamed generation (each rank generating only
+//! the lattice points of its cells, after passes that find the box and count the points per
+//! cell) and a restart reading the fixed-size records in chunks would remove it.
 
 use crate::error::RunError;
 use crate::neighbor::{Domain, Grid, Neighbors};

@@ -70,8 +70,9 @@ pub struct RankMemory {
     pub setup_local_particles: usize,
     /// Particles owned after the set-up.
     pub owned_at_start: usize,
-    /// The most particle records held at once after the set-up: the local set of the
-    /// set-up, or a step's owned + ghost particles.
+    /// The largest particle set held once the whole run's particles were dropped: the
+    /// set-up's local set, or a step's owned + ghost particles (the step's saved copy of
+    /// the owned ones comes on top).
     pub peak_particles_held: usize,
     /// Resident memory (VmRSS, MB) right after the set-up, and the peak (VmHWM) at the end.
     pub rss_after_setup_mb: f64,
