@@ -95,6 +95,27 @@ fn print_done(s: &RunSummary) {
     );
 }
 
+/// Says once (from the lowest such rank) when ranks run more threads than their cores:
+/// the launcher's binding would otherwise halve a hybrid run's speed silently
+/// (`parallel::launch::binding_warning`). Collective: two small all-reduces.
+#[cfg(feature = "mpi")]
+fn warn_if_threads_share_cores<C: mpi::traits::Communicator>(comm: &C) {
+    use mpi::collective::{CommunicatorCollectives, SystemOperation};
+    let threads = rayon::current_num_threads();
+    let cores = std::thread::available_parallelism().map_or(threads, |n| n.get());
+    let short = threads > cores;
+    let mut count = 0i32;
+    comm.all_reduce_into(&i32::from(short), &mut count, SystemOperation::sum());
+    let first = crate::parallel::status::first_failing_rank(comm, short);
+    if first == Some(comm.rank()) {
+        if let Some(w) =
+            crate::parallel::launch::binding_warning(comm.rank(), threads, cores, count as usize)
+        {
+            crate::parallel::status::report_line(&format!("mph: {w}"));
+        }
+    }
+}
+
 /// `mph run` as one of the ranks of an MPI launch: every rank exits with the same code,
 /// and only the rank that failed (the lowest, if several did) says why.
 #[cfg(feature = "mpi")]
@@ -108,6 +129,7 @@ fn main_mpi(opts: &RunOptions) -> ExitCode {
     let rank = world.rank();
     // A panic on one rank must not leave the others waiting: abort the job (exit 3).
     crate::parallel::status::abort_on_panic("mph", rank);
+    warn_if_threads_share_cores(&world);
     let code = match crate::run::run_distributed(&world, opts) {
         Ok(s) => {
             if rank == 0 && !opts.quiet {

@@ -47,6 +47,30 @@ pub fn refusal(variable: &str, ranks: usize) -> String {
     )
 }
 
+/// The warning of a rank that runs more threads than the cores it may run on, if it does:
+/// `threads` the rank's pool, `cores` the CPUs its affinity mask allows
+/// (`std::thread::available_parallelism`, which reads the mask on Linux), `ranks` how many
+/// ranks are in that case. Why: launchers bind ranks to cores — Open MPI binds each rank to
+/// one core when it starts at most two — so `mpirun -np 1 mph --threads 2` runs both
+/// threads on one core, at about half the speed the threads promise (measured in
+/// docs/parallel.md "Cost on the ranks"), and nothing else says so.
+pub fn binding_warning(rank: i32, threads: usize, cores: usize, ranks: usize) -> Option<String> {
+    (threads > cores).then(|| {
+        let others = match ranks {
+            0 | 1 => String::new(),
+            n => format!(" (and {} more ranks)", n - 1),
+        };
+        format!(
+            "warning: rank {rank}{others} runs {threads} threads but may run on {cores} \
+             core{s} only (the launcher bound it): its threads share {cores} core{s}; give \
+             each rank as many cores as threads (Open MPI: `mpirun --bind-to none`, or \
+             `--map-by slot:PE={threads}` to bind each rank to {threads} cores) or run \
+             --threads {cores}",
+            s = if cores == 1 { "" } else { "s" }
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod mpi_binding;
 mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_failures;
