@@ -295,9 +295,8 @@ pub struct LocalSystem<const D: usize> {
     neighbours: Vec<i32>,
     send_buffer: Vec<Vec<f64>>,
     recv_buffer: Vec<Vec<f64>>,
-    /// x and y on the local rows.
+    /// x on the local rows.
     xl: Vec<f64>,
-    yl: Vec<f64>,
     /// The exchanges of x, one per product.
     pub rows_traffic: Traffic,
 }
@@ -448,7 +447,6 @@ impl<const D: usize> LocalSystem<D> {
             owned_rows,
             rhs,
             xl: vec![0.0; rows * D],
-            yl: vec![0.0; rows * D],
             rows_traffic: Traffic::default(),
         })
     }
@@ -464,16 +462,13 @@ impl<const D: usize> LocalSystem<D> {
         self.owned_rows.iter().map(|&r| all[r as usize]).collect()
     }
 
-    /// y = A x on the owned rows: the ghost rows of x from their owners (one exchange), the
-    /// local product, the owned rows kept.
+    /// y = A x on the owned rows: the ghost rows of x from their owners (one exchange), then
+    /// the product's rows of the owned particles only.
     pub fn apply<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
         assert_eq!(y.len(), self.size());
         self.exchange_x(comm, x);
-        self.op.apply(&self.xl, &mut self.yl);
-        for (k, &r) in self.owned_rows.iter().enumerate() {
-            let r = r as usize;
-            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
-        }
+        // The owned rows only: a ghost row is incomplete (its list is cut by the layer).
+        self.op.apply_rows(&self.owned_rows, &self.xl, y);
     }
 
     /// y = Â x on the owned rows (Â the preconditioner's copy of A, see [`CycleOperator`]):
@@ -486,11 +481,8 @@ impl<const D: usize> LocalSystem<D> {
     ) {
         assert_eq!(y.len(), self.size());
         self.exchange_x(comm, x);
-        self.op.apply_for_preconditioner(&self.xl, &mut self.yl);
-        for (k, &r) in self.owned_rows.iter().enumerate() {
-            let r = r as usize;
-            y[k * D..k * D + D].copy_from_slice(&self.yl[r * D..r * D + D]);
-        }
+        self.op
+            .apply_rows_for_preconditioner(&self.owned_rows, &self.xl, y);
     }
 
     /// The scalar diagonal of Â on the owned rows (D per row): what one process's

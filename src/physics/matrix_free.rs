@@ -1095,24 +1095,54 @@ impl<const D: usize> PairOperator<D> {
         y
     }
 
-    /// y = A x with the values `v` (A's own, or their f32 copy for Â).
-    fn product<T: Stored>(&self, v: &Values<'_, T, D>, x: &[f64], y: &mut [f64]) {
-        self.product_with(v, x, y, |i, xs, t| self.row_product(v, i, xs, t));
+    /// y = A x with the values `v` (A's own, or their f32 copy for Â), on every row or on
+    /// `rows` only (see [`Self::product_with`]).
+    fn product<T: Stored>(
+        &self,
+        v: &Values<'_, T, D>,
+        x: &[f64],
+        y: &mut [f64],
+        rows: Option<&[u32]>,
+    ) {
+        self.product_with(v, x, y, rows, |i, xs, t| self.row_product(v, i, xs, t));
     }
 
     /// y = Â x with K̂_μ on C's lists (`g`) and the other values `v`.
-    fn short_product<T: Stored>(&self, v: &Values<'_, T, D>, g: &[f32], x: &[f64], y: &mut [f64]) {
+    fn short_product<T: Stored>(
+        &self,
+        v: &Values<'_, T, D>,
+        g: &[f32],
+        x: &[f64],
+        y: &mut [f64],
+        rows: Option<&[u32]>,
+    ) {
         assert_eq!(g.len(), self.c_start[self.rows], "K̂_μ is on C's lists");
-        self.product_with(v, x, y, |i, xs, t| self.short_row_product(v, g, i, xs, t));
+        self.product_with(v, x, y, rows, |i, xs, t| {
+            self.short_row_product(v, g, i, xs, t)
+        });
     }
 
-    /// Pass 1 with the values `v`, then pass 2 by `row` (row i from x and t).
-    fn product_with<T: Stored, F>(&self, v: &Values<'_, T, D>, x: &[f64], y: &mut [f64], row: F)
-    where
+    /// Pass 1 with the values `v`, then pass 2 by `row` (row i from x and t) on every row,
+    /// or on `rows` only, y then holding those rows in that order. A row of pass 2 reads x
+    /// and t, never another row's result, so a row's bits do not depend on which other rows
+    /// are computed.
+    fn product_with<T: Stored, F>(
+        &self,
+        v: &Values<'_, T, D>,
+        x: &[f64],
+        y: &mut [f64],
+        rows: Option<&[u32]>,
+        row: F,
+    ) where
         F: Fn(usize, &[Vector<D>], &[f64]) -> Vector<D> + Sync,
     {
         assert_eq!(x.len(), self.rows * D, "x has the operator's size");
-        assert_eq!(y.len(), self.rows * D, "y has the operator's size");
+        let out_rows = rows.map_or(self.rows, <[u32]>::len);
+        assert_eq!(
+            y.len(),
+            out_rows * D,
+            "y has one entry per unknown of the rows"
+        );
         assert_eq!(v.pos.len(), self.rows, "the operator is built");
         let (xs, _) = x.as_chunks::<D>();
         let nodes = v.lambda.len();
@@ -1130,16 +1160,48 @@ impl<const D: usize> PairOperator<D> {
                 .collect()
         };
         let (ys, _) = y.as_chunks_mut::<D>();
+        let row_of = |k: usize| rows.map_or(k, |r| r[k] as usize);
         if parallel {
             ys.par_iter_mut()
                 .with_min_len(TASK_ROWS)
                 .enumerate()
-                .for_each(|(i, yi)| *yi = row(i, xs, &t));
+                .for_each(|(k, yk)| *yk = row(row_of(k), xs, &t));
         } else {
-            for (i, yi) in ys.iter_mut().enumerate() {
-                *yi = row(i, xs, &t);
+            for (k, yk) in ys.iter_mut().enumerate() {
+                *yk = row(row_of(k), xs, &t);
             }
         }
+    }
+
+    /// Â x (the cycle's operator, see [`LinearOperator::apply_for_preconditioner`]) on every
+    /// row or on `rows` only.
+    fn preconditioner_product(&self, x: &[f64], y: &mut [f64], rows: Option<&[u32]>) {
+        let shear = self.own_cycle_shear();
+        match (&self.cycle_shear, &self.single) {
+            (Some(CycleShear::Shared(sh)), Some(v)) => {
+                self.short_product(&v.values(&[], &[]), &sh.coef, x, y, rows)
+            }
+            (Some(CycleShear::Shared(sh)), None) => {
+                let v = self.values_parts(&sh.diag, &[], &[], &[]);
+                self.short_product(&v, &sh.coef, x, y, rows)
+            }
+            (_, Some(v)) => self.product(&v.values(&shear.start, &shear.col), x, y, rows),
+            (_, None) => self.product(&self.values_with(shear), x, y, rows),
+        }
+    }
+
+    /// y = A x on the rows `rows` only, y holding them in that order (D entries per row),
+    /// each row the bits [`LinearOperator::apply`] gives it. For a rank's operator over its
+    /// owned and ghost rows (`parallel::distributed`): a ghost row is incomplete and would
+    /// be thrown away, and the ghosts are ~30–45 % of the rows of a small piece, so computing
+    /// them cost that much of every product.
+    pub fn apply_rows(&self, rows: &[u32], x: &[f64], y: &mut [f64]) {
+        self.product(&self.values(), x, y, Some(rows))
+    }
+
+    /// [`Self::apply_rows`] with the cycle's operator Â.
+    pub fn apply_rows_for_preconditioner(&self, rows: &[u32], x: &[f64], y: &mut [f64]) {
+        self.preconditioner_product(x, y, Some(rows))
     }
 }
 
@@ -1149,25 +1211,14 @@ impl<const D: usize> LinearOperator for PairOperator<D> {
     }
 
     fn apply(&self, x: &[f64], y: &mut [f64]) {
-        self.product(&self.values(), x, y)
+        self.product(&self.values(), x, y, None)
     }
 
     /// Â x: the f32 values if the operator keeps them ([`Self::set_cycle_precision`]).
     /// Â x: with K̂_μ if the operator keeps it ([`Self::set_cycle_viscosity_radius`]), with
     /// the f32 values if it keeps them ([`Self::set_cycle_precision`]).
     fn apply_for_preconditioner(&self, x: &[f64], y: &mut [f64]) {
-        let shear = self.own_cycle_shear();
-        match (&self.cycle_shear, &self.single) {
-            (Some(CycleShear::Shared(sh)), Some(v)) => {
-                self.short_product(&v.values(&[], &[]), &sh.coef, x, y)
-            }
-            (Some(CycleShear::Shared(sh)), None) => {
-                let v = self.values_parts(&sh.diag, &[], &[], &[]);
-                self.short_product(&v, &sh.coef, x, y)
-            }
-            (_, Some(v)) => self.product(&v.values(&shear.start, &shear.col), x, y),
-            (_, None) => self.product(&self.values_with(shear), x, y),
-        }
+        self.preconditioner_product(x, y, None)
     }
 
     fn diagonal_for_preconditioner(&self) -> Option<Vec<f64>> {
