@@ -761,7 +761,7 @@ fn check<const D: usize>(
         // A fresh hierarchy, as the cloned one-process solver builds one.
         let mut kept = dist_multigrid::KeptHierarchy::default();
         let solved = dist_multigrid::solve(
-            world, &mut sys, &set, model, &params, mgp, &b, &mut xd, &mut kept,
+            world, &mut sys, &set, model, &params, mgp, &b, &mut xd, &mut kept, 0,
         )
         .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
         if solved.not_converged {

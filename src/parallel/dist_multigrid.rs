@@ -65,6 +65,7 @@ use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, global_dot};
 use super::kept_rows::KeptRows;
+use super::status::{agree_in_step, test_failure_in};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
@@ -85,6 +86,12 @@ use std::time::Instant;
 /// Message tags of the exchange of P's ghost rows (the halo uses 1–3, rows 4, offers 5–6).
 const TAG_P_COUNT: i32 = 9;
 const TAG_P_ROWS: i32 = 10;
+
+/// The build's one numerical failure (decided on rank 0, broadcast): the step falls back to
+/// the exact Jacobi-CG, as one process falls back. Every other error of a build is a refusal
+/// of the parameters or a bug, and fails the step.
+const COARSE_NOT_DEFINITE: &str = "the coarse levels' Cholesky factor (rank 0) is not positive \
+                                   definite";
 
 /// A real buffer behind empty sends (an empty Vec's dangling pointer is Open MPI's
 /// `MPI_IN_PLACE`, see `checkpoint_dist`).
@@ -456,23 +463,11 @@ impl<const D: usize> Level0<D> {
         // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums, the
         // diagonal and the product of the operator the cycle smooths with.
         let diag = match &level.fine {
-            FineRows::Assembled(a_owned) => {
-                let mut diag = Vec::with_capacity(n_owned * D);
-                for (k, &r) in sys.owned_rows.iter().enumerate() {
-                    let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
-                    let at = a_owned.col[kk.clone()]
-                        .iter()
-                        .position(|&c| c == r)
-                        .ok_or_else(|| {
-                            format!("rank {rank}: owned row {k} has no diagonal block")
-                        })?;
-                    let block = a_owned.val[kk.start + at];
-                    diag.extend((0..D).map(|c| block[c][c]));
-                }
-                diag
-            }
-            FineRows::MatrixFree => sys.owned_cycle_diagonal(),
+            FineRows::Assembled(a_owned) => assembled_diagonal(a_owned, &sys.owned_rows, rank),
+            FineRows::MatrixFree => Ok(sys.owned_cycle_diagonal()),
         };
+        // A local error (a bug) is agreed on before the Lanczos steps' exchanges.
+        let diag = agree_in_step(comm, diag, "the multigrid's fine diagonal")?;
         let inv_diag: Vec<f64> = diag
             .iter()
             .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
@@ -501,6 +496,53 @@ impl<const D: usize> Level0<D> {
             .ok()
             .map(|i| i as u32)
     }
+}
+
+/// The scalar diagonal of the assembled owned rows `a_owned` (their local rows `owned_rows`).
+fn assembled_diagonal<const D: usize>(
+    a_owned: &BlockCsr<D>,
+    owned_rows: &[u32],
+    rank: i32,
+) -> Result<Vec<f64>, String> {
+    let mut diag = Vec::with_capacity(owned_rows.len() * D);
+    for (k, &r) in owned_rows.iter().enumerate() {
+        let kk = a_owned.row_ptr[k]..a_owned.row_ptr[k + 1];
+        let at = a_owned.col[kk.clone()]
+            .iter()
+            .position(|&c| c == r)
+            .ok_or_else(|| format!("rank {rank}: owned row {k} has no diagonal block"))?;
+        let block = a_owned.val[kk.start + at];
+        diag.extend((0..D).map(|c| block[c][c]));
+    }
+    Ok(diag)
+}
+
+/// The rows of P of the owned rows from the kept rows of a build (`rows`, by id).
+fn kept_prolongator<const D: usize>(
+    sys: &LocalSystem<D>,
+    set: &LocalSet<D>,
+    rows: &KeptRows<D>,
+    n_agg: usize,
+    rank: i32,
+) -> Result<BlockCsr<D>, String> {
+    let mut p = BlockCsr::<D> {
+        n: sys.owned_rows.len(),
+        ncols: n_agg,
+        row_ptr: vec![0],
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    for &r in &sys.owned_rows {
+        let id = set.particles.id[sys.fluid.particle[r as usize] as usize];
+        // The caller agreed on a reuse only if every owned row has its kept row.
+        let (col, val) = rows
+            .row(id)
+            .ok_or_else(|| format!("rank {rank}: no kept row of P for id {id}"))?;
+        p.col.extend_from_slice(col);
+        p.val.extend_from_slice(val);
+        p.row_ptr.push(p.col.len());
+    }
+    Ok(p)
 }
 
 /// The assembled rows of A of the owned rows (columns the local rows): the one-process
@@ -553,33 +595,44 @@ impl<const D: usize> DistMultigrid<D> {
         model: &Model<D>,
         params: &MultigridParams,
     ) -> Result<Self, String> {
-        Self::build_with_rows(comm, sys, set, model, params).map(|(mg, _)| mg)
+        Self::build_with_rows(comm, sys, set, model, params, 0).map(|(mg, _)| mg)
     }
 
     /// [`Self::build`], also returning the owned rows of P as built (columns the global
     /// level-1 aggregates, rows in the owned order): what a kept hierarchy keeps.
+    ///
+    /// `step` is the time step's number, for the test hook (`MPH_TEST_FAIL_RANK_STEP` with
+    /// the phase `multigrid`) only. The local errors of the build (bugs: a local row in a
+    /// cell no rank owns, a missing row of P, not inputs) are agreed on before the build's
+    /// next collective, so that the failing rank returns its error and the others an echo
+    /// (`status::agree_in_step`) instead of waiting for it.
     fn build_with_rows<C: Communicator>(
         comm: &C,
         sys: &mut LocalSystem<D>,
         set: &LocalSet<D>,
         model: &Model<D>,
         params: &MultigridParams,
+        step: usize,
     ) -> Result<(Self, BlockCsr<D>), String> {
         let level = Level0::new(comm, sys, set, model, params)?;
         let rank = comm.rank();
         let n_local = sys.fluid.rows();
         let n_agg = level.table.len();
-        let mut agg_local = vec![u32::MAX; n_local];
-        for (r, slot) in agg_local.iter_mut().enumerate() {
-            let c = cell_of_row(sys, r);
-            *slot = level.agg_of(&c).ok_or_else(|| {
-                format!(
-                    "rank {rank}: local row {r} lies in cell {c:?}, which no rank owns \
-                     fluid rows of"
-                )
-            })?;
-        }
-        let (p_owned, triplets, p_row_bytes) = match &level.fine {
+        let agg_local: Result<Vec<u32>, String> = (0..n_local)
+            .map(|r| {
+                let c = cell_of_row(sys, r);
+                level.agg_of(&c).ok_or_else(|| {
+                    format!(
+                        "rank {rank}: local row {r} lies in cell {c:?}, which no rank owns \
+                         fluid rows of"
+                    )
+                })
+            })
+            .collect();
+        let agg_local = agg_local
+            .and_then(|a| test_failure_in(rank as usize, step, Some("multigrid")).map(|()| a));
+        let agg_local = agree_in_step(comm, agg_local, "the multigrid's aggregates")?;
+        let part = match &level.fine {
             FineRows::Assembled(a_owned) => assembled_coarse_part(
                 comm,
                 sys,
@@ -588,9 +641,12 @@ impl<const D: usize> DistMultigrid<D> {
                 n_agg,
                 &level.spectrum,
                 params,
-            )?,
-            FineRows::MatrixFree => streamed_coarse_part(sys, set, model, &agg_local, n_agg),
+            ),
+            FineRows::MatrixFree => Ok(streamed_coarse_part(sys, set, model, &agg_local, n_agg)),
         };
+        // Before the gather of A₁'s parts on rank 0.
+        let (p_owned, triplets, p_row_bytes) =
+            agree_in_step(comm, part, "the multigrid's coarse part")?;
         let spectrum = &level.spectrum;
 
         // Rank 0: A₁ from the parts and the hierarchy below.
@@ -662,11 +718,7 @@ impl<const D: usize> DistMultigrid<D> {
         }
         root_rank.broadcast_into(&mut status);
         if status != 0 {
-            return Err(
-                "the coarse levels' Cholesky factor (rank 0) is not positive \
-                        definite"
-                    .into(),
-            );
+            return Err(COARSE_NOT_DEFINITE.into());
         }
         let smoother = Smoother::from_spectrum(params, spectrum);
         let mut mg = Self {
@@ -712,23 +764,9 @@ impl<const D: usize> DistMultigrid<D> {
     ) -> Result<(), String> {
         let level = Level0::new(comm, sys, set, model, params)?;
         let n_agg = self.global_size.1;
-        let mut p = BlockCsr::<D> {
-            n: sys.owned_rows.len(),
-            ncols: n_agg,
-            row_ptr: vec![0],
-            col: Vec::new(),
-            val: Vec::new(),
-        };
-        for &r in &sys.owned_rows {
-            let id = set.particles.id[sys.fluid.particle[r as usize] as usize];
-            // The caller agreed on a reuse only if every owned row has its kept row.
-            let (col, val) = rows
-                .row(id)
-                .ok_or_else(|| format!("rank {}: no kept row of P for id {id}", comm.rank()))?;
-            p.col.extend_from_slice(col);
-            p.val.extend_from_slice(val);
-            p.row_ptr.push(p.col.len());
-        }
+        let p = kept_prolongator(sys, set, rows, n_agg, comm.rank());
+        // Before the gather of the touched aggregates (`set_prolongator`).
+        let p = agree_in_step(comm, p, "the kept multigrid's rows of P")?;
         self.smoother = Smoother::from_spectrum(params, &level.spectrum);
         self.rho = level.spectrum.rho;
         self.global_size = (level.n_global, n_agg);
@@ -1195,9 +1233,10 @@ impl<const D: usize> KeptHierarchy<D> {
         set: &LocalSet<D>,
         model: &Model<D>,
         params: &MultigridParams,
+        step: usize,
     ) -> Result<(), String> {
         self.forget();
-        let (mg, p) = DistMultigrid::build_with_rows(comm, sys, set, model, params)?;
+        let (mg, p) = DistMultigrid::build_with_rows(comm, sys, set, model, params, step)?;
         if params.rebuild_interval > 1 {
             let ids: Vec<u32> = sys
                 .owned_rows
@@ -1217,8 +1256,11 @@ impl<const D: usize> KeptHierarchy<D> {
 /// CG preconditioned by the distributed multigrid, every inner product an exact global sum,
 /// from the x given. The hierarchy is `kept`'s when one process would reuse it (see
 /// [`KeptHierarchy`]) and built otherwise. As one process: a kept hierarchy that loses
-/// definiteness is built afresh and the solve retried, and a build that fails or loses
-/// definiteness falls back to the exact Jacobi-CG and leaves nothing kept.
+/// definiteness is built afresh and the solve retried, and a build whose coarse factor is
+/// not positive definite, or a CG that loses definiteness, falls back to the exact
+/// Jacobi-CG and leaves nothing kept. Any other error of the build (refused parameters, or
+/// a bug found on one rank and agreed on by all) is returned: the step fails on every rank
+/// alike. `step` is the step's number, for the test hook only.
 #[allow(clippy::too_many_arguments)]
 pub fn solve<C: Communicator, const D: usize>(
     comm: &C,
@@ -1230,6 +1272,7 @@ pub fn solve<C: Communicator, const D: usize>(
     b: &[f64],
     x: &mut [f64],
     kept: &mut KeptHierarchy<D>,
+    step: usize,
 ) -> Result<MgSolve, String> {
     let t0 = Instant::now();
     let x0 = x.to_vec();
@@ -1241,31 +1284,33 @@ pub fn solve<C: Communicator, const D: usize>(
         mg.refresh(comm, sys, set, model, mg_params, rows)
     } else {
         out.built = true;
-        kept.build(comm, sys, set, model, mg_params)
+        kept.build(comm, sys, set, model, mg_params, step)
     };
     out.setup_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let mut reduction = GlobalReduction::new(comm);
     let mut result = match prepared {
         Ok(()) => pcg(comm, sys, kept, b, x, params, &mut reduction, &mut out),
-        // Refused parameters are input errors of the run, not a numerical failure.
-        Err(e) if e.starts_with("the distributed multigrid") => return Err(e),
-        Err(_) => {
+        Err(e) if e == COARSE_NOT_DEFINITE => {
             kept.forget();
             Err(CgError::NotPositiveDefinite { iterations: 0 })
         }
+        // Refused parameters (input errors of the run) and the build's agreed local errors.
+        Err(e) => return Err(e),
     };
     if matches!(result, Err(CgError::NotPositiveDefinite { .. })) && !out.built {
         // A kept hierarchy may have aged past use: retry with a fresh one first.
         x.copy_from_slice(&x0);
         out.built = true;
         let t = Instant::now();
-        let built = kept.build(comm, sys, set, model, mg_params);
+        let built = kept.build(comm, sys, set, model, mg_params, step);
         out.setup_seconds += t.elapsed().as_secs_f64();
         result = match built {
             Ok(()) => pcg(comm, sys, kept, b, x, params, &mut reduction, &mut out),
-            Err(e) if e.starts_with("the distributed multigrid") => return Err(e),
-            Err(_) => Err(CgError::NotPositiveDefinite { iterations: 0 }),
+            Err(e) if e == COARSE_NOT_DEFINITE => {
+                Err(CgError::NotPositiveDefinite { iterations: 0 })
+            }
+            Err(e) => return Err(e),
         };
     }
     let info = match result {

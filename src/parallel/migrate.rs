@@ -36,7 +36,7 @@ use super::exact_cg::Reduction;
 use super::exact_cg::{exact_jacobi_cg, inverse_diagonal};
 use super::exact_sum::ExactSum;
 use super::halo::HaloPlan;
-use super::status::{agree_in_step, test_failure};
+use super::status::{agree_in_step, is_echo, test_failure};
 use crate::guards::{closest_wall_contact, WallContact};
 use crate::linalg::{CgError, CgParams};
 use crate::multigrid::MultigridParams;
@@ -363,8 +363,16 @@ impl<const D: usize> DistributedRun<D> {
                     &b,
                     &mut x,
                     &mut self.hierarchy,
+                    self.step + 1,
                 )
-                .map_err(|e| format!("step {}: {e}", self.step + 1))?;
+                // An echo of another rank's failure in the build stays an echo.
+                .map_err(|e| {
+                    if is_echo(comm.rank(), &e) {
+                        e
+                    } else {
+                        format!("step {}: {e}", self.step + 1)
+                    }
+                })?;
                 stats.hierarchy_built = solved.built;
                 stats.times.setup = solved.setup_seconds;
                 stats.iterations = solved.iterations;

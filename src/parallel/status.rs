@@ -77,34 +77,56 @@ pub fn agree_in_step<C: Communicator, T>(
     }
 }
 
-/// The test hook `MPH_TEST_FAIL_RANK_STEP=RANK:STEP[:panic]` (docs/parallel.md
-/// "Failures"): rank RANK fails step STEP on its own, after the migration (where a particle
-/// in no cell of its rank would be found), with an error, or with a panic if `:panic` is
-/// given. For the tests of a failure that one rank alone detects; unset, it costs one
-/// look-up of the environment per step. A malformed value is an error on every rank.
+/// The test hook `MPH_TEST_FAIL_RANK_STEP=RANK:STEP[:panic|:PHASE]` (docs/parallel.md
+/// "Failures"): rank RANK fails step STEP on its own, with an error, or with a panic if
+/// `:panic` is given. Without a phase it fails after the migration (where a particle in no
+/// cell of its rank would be found): this function, called there. With a phase of
+/// [`TEST_PHASES`] it fails inside that phase ([`test_failure_in`], called there). For the
+/// tests of a failure that one rank alone detects; unset, it costs one look-up of the
+/// environment per call. A malformed value is an error on every rank.
 pub fn test_failure(rank: usize, step: usize) -> Result<(), String> {
+    test_failure_in(rank, step, None)
+}
+
+/// The phases the test hook can fail in besides the migration: `multigrid`, the distributed
+/// multigrid's build (between its collectives, where its local errors would be found).
+pub const TEST_PHASES: [&str; 1] = ["multigrid"];
+
+/// [`test_failure`] at `phase` (None: after the migration, also where a malformed value is
+/// reported). The error does not start with `step`: the caller names the step.
+pub fn test_failure_in(rank: usize, step: usize, phase: Option<&str>) -> Result<(), String> {
     const VAR: &str = "MPH_TEST_FAIL_RANK_STEP";
     let Ok(value) = std::env::var(VAR) else {
         return Ok(());
     };
     let parts: Vec<&str> = value.split(':').collect();
+    let numbers = |r: &str, s: &str| r.parse::<usize>().ok().zip(s.parse::<usize>().ok());
+    // (rank, step, phase, panic)
     let parsed = match parts[..] {
-        [r, s] | [r, s, "panic"] => r.parse::<usize>().ok().zip(s.parse::<usize>().ok()),
+        [r, s] => numbers(r, s).map(|(r, s)| (r, s, None, false)),
+        [r, s, "panic"] => numbers(r, s).map(|(r, s)| (r, s, None, true)),
+        [r, s, p] if TEST_PHASES.contains(&p) => numbers(r, s).map(|(r, s)| (r, s, Some(p), false)),
         _ => None,
     };
-    let Some((r, s)) = parsed else {
-        return Err(format!(
-            "{VAR} = {value:?}: expected RANK:STEP or RANK:STEP:panic (a test hook)"
-        ));
+    let Some((r, s, at, panics)) = parsed else {
+        return if phase.is_none() {
+            Err(format!(
+                "{VAR} = {value:?}: expected RANK:STEP, RANK:STEP:panic or RANK:STEP:PHASE \
+                 with PHASE one of {TEST_PHASES:?} (a test hook)"
+            ))
+        } else {
+            Ok(())
+        };
     };
-    if (r, s) != (rank, step) {
+    if (r, s, at) != (rank, step, phase) {
         return Ok(());
     }
-    if parts.len() == 3 {
+    if panics {
         panic!("{VAR}: a panic on rank {rank} in step {step}, as asked (a test hook)");
     }
+    let place = phase.map_or(String::new(), |p| format!(" in phase {p:?}"));
     Err(format!(
-        "step {step}: {VAR} asked rank {rank} to fail here (a test hook)"
+        "{VAR} asked rank {rank} to fail here{place} (a test hook)"
     ))
 }
 

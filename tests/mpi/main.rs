@@ -8,6 +8,7 @@
 mod common;
 
 mod mpi_binding;
+mod mpi_build_failure;
 mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_failures;
