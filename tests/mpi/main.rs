@@ -7,6 +7,8 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod mpi_binding;
+mod mpi_build_failure;
 mod mpi_dist;
 mod mpi_dist_mg;
 mod mpi_failures;
