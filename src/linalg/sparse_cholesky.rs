@@ -26,6 +26,7 @@
 //! fit the memory; the caller ([`crate::multigrid::patch`]) then leaves that one block
 //! without a factor and reports it ([`SparseFactorError`]).
 
+use crate::linalg::simd::SimdKernel;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
 use faer::sparse::linalg::cholesky::{
@@ -358,36 +359,39 @@ impl<T: StoredValue> SparseCholesky<T> {
     }
 
     /// Solves A x = b in place (b: n values), with the stored factor: (L̂ L̂ᵀ) y = P b,
-    /// x = Pᵀ y, every product accumulated in f64.
+    /// x = Pᵀ y, every product accumulated in f64; with the fastest kernel this CPU runs
+    /// (the same bits as the portable one: [`Self::solve_in_place_with`]).
     pub fn solve_in_place(&self, b: &mut [f64]) {
+        self.solve_in_place_with(SimdKernel::best(), b);
+    }
+
+    /// [`Self::solve_in_place`] with the given kernel. Why a choice that does not change
+    /// the result: the AVX2 kernel is the portable code compiled for AVX2 (four f64 lanes
+    /// and the f32-to-f64 conversion four at a time instead of SSE2's two); Rust never
+    /// contracts a product and a sum into an FMA on its own, and every element sees the
+    /// same operations in the same order (the backward dot's four partial sums are the four
+    /// lanes), so the two give the same bits — on any CPU, a run's result does not depend
+    /// on which kernel ran (checked by `tests/integration/sparse_solve_kernels.rs`).
+    ///
+    /// Panics if `kernel` is not available on this CPU.
+    pub fn solve_in_place_with(&self, kernel: SimdKernel, b: &mut [f64]) {
+        assert!(
+            kernel.is_available(),
+            "{kernel:?} is not available on this CPU"
+        );
         let f = &*self.inner;
         assert_eq!(b.len(), f.n);
         let mut y: Vec<f64> = match &f.order {
             Some(order) => order.iter().map(|&i| b[i as usize]).collect(),
             None => b.to_vec(),
         };
-        match &f.layout {
-            Layout::Columns { col_ptr, row } => {
-                columns_forward(col_ptr, row, &f.values, &mut y);
-                columns_backward(col_ptr, row, &f.values, &mut y);
-            }
-            Layout::Supernodes {
-                begin,
-                pattern_ptr,
-                pattern,
-                value_ptr,
-            } => {
-                let mut local = vec![0.0; f.longest_column];
-                let nodes = begin.len() - 1;
-                for s in 0..nodes {
-                    let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
-                    node.forward(&f.values, &mut y, &mut local);
-                }
-                for s in (0..nodes).rev() {
-                    let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
-                    node.backward(&f.values, &mut y, &mut local);
-                }
-            }
+        match kernel {
+            SimdKernel::Portable => sweeps(f, &mut y),
+            // SAFETY: AVX2 and FMA checked above.
+            #[cfg(target_arch = "x86_64")]
+            SimdKernel::Avx2Fma => unsafe { sweeps_avx2(f, &mut y) },
+            #[cfg(not(target_arch = "x86_64"))]
+            SimdKernel::Avx2Fma => unreachable!("checked by is_available"),
         }
         match &f.order {
             Some(order) => {
@@ -416,7 +420,48 @@ impl<T: StoredValue> SparseCholesky<T> {
     }
 }
 
+/// (L̂ L̂ᵀ) x = y in place (y in the factor's order): the forward then the backward sweep.
+/// Inlined into both kernels' entry points, so that the AVX2 one is this code compiled with
+/// AVX2 ([`SparseCholesky::solve_in_place_with`]).
+#[inline(always)]
+fn sweeps<T: StoredValue>(f: &Factor<T>, y: &mut [f64]) {
+    match &f.layout {
+        Layout::Columns { col_ptr, row } => {
+            columns_forward(col_ptr, row, &f.values, y);
+            columns_backward(col_ptr, row, &f.values, y);
+        }
+        Layout::Supernodes {
+            begin,
+            pattern_ptr,
+            pattern,
+            value_ptr,
+        } => {
+            let mut local = vec![0.0; f.longest_column];
+            let nodes = begin.len() - 1;
+            for s in 0..nodes {
+                let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
+                node.forward(&f.values, y, &mut local);
+            }
+            for s in (0..nodes).rev() {
+                let node = Supernode::new(s, begin, pattern_ptr, pattern, value_ptr);
+                node.backward(&f.values, y, &mut local);
+            }
+        }
+    }
+}
+
+/// [`sweeps`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sweeps_avx2<T: StoredValue>(f: &Factor<T>, y: &mut [f64]) {
+    sweeps(f, y);
+}
+
 /// L y = b by columns (diagonal first in each column), in place.
+#[inline(always)]
 fn columns_forward<T: StoredValue>(col_ptr: &[u32], row: &[u32], l: &[T], y: &mut [f64]) {
     for j in 0..y.len() {
         let (p0, p1) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
@@ -429,6 +474,7 @@ fn columns_forward<T: StoredValue>(col_ptr: &[u32], row: &[u32], l: &[T], y: &mu
 }
 
 /// Lᵀ x = y by columns, in place.
+#[inline(always)]
 fn columns_backward<T: StoredValue>(col_ptr: &[u32], row: &[u32], l: &[T], y: &mut [f64]) {
     for j in (0..y.len()).rev() {
         let (p0, p1) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
@@ -472,13 +518,49 @@ impl<'a> Supernode<'a> {
 
     /// Its part of L y = b: the diagonal block's forward substitution, then the rows below
     /// updated (gathered into `local`, column axpys over contiguous values, scattered once).
+    /// Four columns at a time: their values are found in the panel's 4×4 triangle first,
+    /// then each row below takes the four updates in column order in one pass (a quarter
+    /// of the loads and stores of `local`). Every entry sees the same operations in the
+    /// same order as one column after the other, so the bits are those of column by column.
+    #[inline(always)]
     fn forward<T: StoredValue>(&self, l: &[T], y: &mut [f64], local: &mut [f64]) {
         let (c, r) = (self.cols, self.rows);
         let local = &mut local[..r];
         local[..c].copy_from_slice(&y[self.start..self.start + c]);
         local[c..].fill(0.0);
-        for j in 0..c {
-            let col = &l[self.value_start + j * r..self.value_start + (j + 1) * r];
+        let column = |j: usize| &l[self.value_start + j * r..self.value_start + (j + 1) * r];
+        let mut j0 = 0;
+        while j0 + 4 <= c {
+            let mut v = [0.0; 4];
+            for (q, vq) in v.iter_mut().enumerate() {
+                let j = j0 + q;
+                let col = column(j);
+                *vq = local[j] / col[j].load();
+                local[j] = *vq;
+                for (x, e) in local[j + 1..j0 + 4].iter_mut().zip(&col[j + 1..j0 + 4]) {
+                    *x -= e.load() * *vq;
+                }
+            }
+            let (c0, c1, c2, c3) = (column(j0), column(j0 + 1), column(j0 + 2), column(j0 + 3));
+            let below = j0 + 4..r;
+            for ((((x, e0), e1), e2), e3) in local[below.clone()]
+                .iter_mut()
+                .zip(&c0[below.clone()])
+                .zip(&c1[below.clone()])
+                .zip(&c2[below.clone()])
+                .zip(&c3[below])
+            {
+                let mut s = *x;
+                s -= e0.load() * v[0];
+                s -= e1.load() * v[1];
+                s -= e2.load() * v[2];
+                s -= e3.load() * v[3];
+                *x = s;
+            }
+            j0 += 4;
+        }
+        for j in j0..c {
+            let col = column(j);
             let v = local[j] / col[j].load();
             local[j] = v;
             for (x, e) in local[j + 1..].iter_mut().zip(&col[j + 1..]) {
@@ -493,6 +575,7 @@ impl<'a> Supernode<'a> {
 
     /// Its part of Lᵀ x = y, columns in reverse: each a dot product of the column below the
     /// diagonal with the solution there (gathered into `local`).
+    #[inline(always)]
     fn backward<T: StoredValue>(&self, l: &[T], y: &mut [f64], local: &mut [f64]) {
         let (c, r) = (self.cols, self.rows);
         let local = &mut local[..r];
@@ -510,19 +593,23 @@ impl<'a> Supernode<'a> {
 }
 
 /// Σ a_k b_k in f64 with four partial sums (a fixed order: the same bits every time; four
-/// so that the loop vectorises, which one running sum would forbid).
-#[inline]
+/// so that the loop vectorises, which one running sum would forbid). By chunks of four
+/// (no index bounds to check in the loop, or the compiler keeps it scalar): partial sum m
+/// takes the entries k ≡ m mod 4, then the tail (< 4 entries) is summed in order.
+#[inline(always)]
 fn dot<T: StoredValue>(a: &[T], b: &[f64]) -> f64 {
+    let b = &b[..a.len()];
     let mut s = [0.0f64; 4];
-    let chunks = a.len() / 4;
-    for k in 0..chunks {
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
         for m in 0..4 {
-            s[m] += a[4 * k + m].load() * b[4 * k + m];
+            s[m] += x[m].load() * y[m];
         }
     }
     let mut tail = 0.0;
-    for k in 4 * chunks..a.len() {
-        tail += a[k].load() * b[k];
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x.load() * y;
     }
     (s[0] + s[1]) + (s[2] + s[3]) + tail
 }

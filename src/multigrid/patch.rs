@@ -36,7 +36,7 @@ impl BlockFactor {
     fn solve_in_place(&self, kernel: TriangularKernel, b: &mut [f64]) {
         match self {
             BlockFactor::Dense(f) => f.solve_in_place(kernel, b),
-            BlockFactor::Sparse(f) => f.solve_in_place(b),
+            BlockFactor::Sparse(f) => f.solve_in_place_with(kernel, b),
         }
     }
 
@@ -314,7 +314,7 @@ impl PatchSmoother {
         s.omega = match damping {
             Some(w) => w,
             None if s.factors.is_empty() => 1.0,
-            None => 1.0 / s.lambda_max(a, spectral_iterations),
+            None => 1.0 / s.estimate_lambda_max(a, spectral_iterations),
         };
         Ok(s)
     }
@@ -355,10 +355,27 @@ impl PatchSmoother {
         &self.rows[self.start[p]..self.start[p + 1]]
     }
 
-    /// An estimate of λ_max(M⁻¹A) for the current `a` (power iteration, `iterations` steps):
-    /// ω λ_max < 2 is what keeps a reused smoother convergent ([`Self::reindex`]).
+    /// An estimate of λ_max(M⁻¹A) for the current `a` (power iteration, `iterations` steps
+    /// from a fixed pseudo-random vector): ω λ_max < 2 is what keeps a reused smoother
+    /// convergent ([`Self::reindex`]).
     pub fn estimate_lambda_max<const D: usize>(&self, a: &BlockCsr<D>, iterations: usize) -> f64 {
-        self.lambda_max(a, iterations)
+        self.power::<D, _>(|x, y| a.spmv(x, y), cold_start(a.scalar_rows()), iterations)
+    }
+
+    /// The check of kept factors: [`Self::estimate_lambda_max`] with the products by `op`,
+    /// any storage of the current A (the solve's upper block triangle, ~1.6× faster than
+    /// `BlockCsr`'s full rows: the same A, so the same estimate up to the products'
+    /// round-off). The start is the same fixed pseudo-random vector, not the last check's
+    /// iterate: started from that, 5 iterations tracked λ_max well while A drifted slowly
+    /// but lagged one step behind a new dominant direction (measured: 2.33 against the cold
+    /// start's 3.48, so a smoother the cold check refactors was kept; docs/solver.md
+    /// "Session 13"), and a check must not lag.
+    pub fn check_lambda_max<const D: usize>(
+        &self,
+        op: &dyn LinearOperator,
+        iterations: usize,
+    ) -> f64 {
+        self.power::<D, _>(|x, y| op.apply(x, y), cold_start(op.size()), iterations)
     }
 
     /// z = M⁻¹ r = Σ_p R_pᵀ A_p⁻¹ R_p r.
@@ -398,21 +415,21 @@ impl PatchSmoother {
         });
     }
 
-    /// λ_max(M⁻¹A) by power iteration with the A-inner-product Rayleigh quotient.
-    fn lambda_max<const D: usize>(&self, a: &BlockCsr<D>, iterations: usize) -> f64 {
+    /// λ_max(M⁻¹A) by power iteration with the A-inner-product Rayleigh quotient, from
+    /// `v` (`product`: y = A x).
+    fn power<const D: usize, F: Fn(&[f64], &mut [f64])>(
+        &self,
+        product: F,
+        mut v: Vec<f64>,
+        iterations: usize,
+    ) -> f64 {
         let mut local = Vec::new();
-        let n = a.scalar_rows();
-        let mut v: Vec<f64> = (0..n)
-            .map(|i| {
-                let h = (i as u64 + 7).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-            })
-            .collect();
+        let n = v.len();
         let mut av = vec![0.0; n];
         let mut tv = vec![0.0; n];
         let mut lambda = 1.0;
         for _ in 0..iterations.max(1) {
-            a.spmv(&v, &mut av);
+            product(&v, &mut av);
             self.apply_inverse::<D>(&av, &mut tv, &mut local);
             let num = ops::dot(&av, &tv);
             let den = ops::dot(&av, &v);
@@ -451,6 +468,17 @@ impl PatchSmoother {
         self.apply_inverse::<D>(r, z, local);
         ops::axpy(self.omega, z, x);
     }
+}
+
+/// The power iteration's fixed pseudo-random start (the same vector every time: the
+/// estimate, and so ω, does not depend on anything but A and the factors).
+fn cold_start(n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            let h = (i as u64 + 7).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        })
+        .collect()
 }
 
 /// The sparse factor of A's block on the block rows `pr` (increasing): the lower triangle,

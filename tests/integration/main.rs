@@ -37,6 +37,7 @@ mod short_range_cycle;
 mod solver_cli;
 mod solver_fixtures;
 mod sparse_inclusion_blocks;
+mod sparse_solve_kernels;
 mod streamed_hierarchy;
 mod sub_cell_aggregates;
 mod surface_tension;
