@@ -182,7 +182,9 @@ fn the_kept_factors_check_is_the_estimate_on_the_current_a() {
         "lambda_max(M^-1 A): full rows {full}, upper triangle {check}, omega {}",
         blocks.omega
     );
-    assert!(full > 1.0, "{full}");
+    // Exact block solves: M⁻¹A is the identity on each block plus the couplings between
+    // blocks and to the rest (measured on this case, whose blocks do not touch: 1.0).
+    assert!((0.9..10.0).contains(&full), "{full}");
     assert!((check - full).abs() <= 1e-10 * full, "{check} vs {full}");
     // ω is 1/λ_max of the build's A: the kept factors pass the check on that A.
     assert!((blocks.omega * check - 1.0).abs() <= 1e-9);
