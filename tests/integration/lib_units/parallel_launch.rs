@@ -40,7 +40,10 @@ fn a_rank_with_more_threads_than_cores_is_warned_about_and_one_that_fits_is_not(
     assert_eq!(binding_warning(0, 2, 2, 1), None);
     assert_eq!(binding_warning(0, 1, 4, 2), None);
     let w = binding_warning(1, 2, 1, 3).expect("2 threads on 1 core");
-    assert!(w.contains("rank 1 (and 2 more ranks) runs 2 threads"), "{w}");
+    assert!(
+        w.contains("rank 1 (and 2 more ranks) runs 2 threads"),
+        "{w}"
+    );
     assert!(w.contains("on 1 core only"), "{w}");
     assert!(w.contains("--bind-to none"), "{w}");
 }
