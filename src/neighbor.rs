@@ -437,7 +437,10 @@ impl<const D: usize> Grid<D> {
     }
 }
 
-fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool; D]) {
+/// The box of the positions as `Grid::build` takes it without a domain: (min, max, no
+/// periodic axis); a non-finite coordinate makes its axis' min NaN, no positions give a
+/// zero box.
+pub fn bounding_box<const D: usize>(x: &[Vector<D>]) -> (Vector<D>, Vector<D>, [bool; D]) {
     let mut lo = [f64::INFINITY; D];
     let mut hi = [f64::NEG_INFINITY; D];
     for p in x {

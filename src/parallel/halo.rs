@@ -189,3 +189,41 @@ pub fn displacements(counts: &[mpi::Count]) -> Vec<mpi::Count> {
         })
         .collect()
 }
+
+/// A real buffer behind empty sends (an empty `Vec`'s dangling pointer can be Open MPI's
+/// `MPI_IN_PLACE`, see `checkpoint_dist`).
+static DUMMY_F64: [f64; 1] = [0.0];
+
+/// `v`, or an empty slice of a real buffer if `v` is empty (see [`DUMMY_F64`]).
+pub fn sendable(v: &[f64]) -> &[f64] {
+    if v.is_empty() {
+        &DUMMY_F64[..0]
+    } else {
+        v
+    }
+}
+
+/// Every rank's `mine` concatenated on rank 0 in rank order (counts first, then the values:
+/// `MPI_Gather` + `MPI_Gatherv`), with the per-rank counts; the other ranks get two empty
+/// vectors. Collective.
+pub fn gather_to_root<C: Communicator>(comm: &C, mine: &[f64]) -> (Vec<f64>, Vec<mpi::Count>) {
+    let root = comm.process_at_rank(0);
+    let n = mine.len() as mpi::Count;
+    if comm.rank() != 0 {
+        root.gather_into(&n);
+        root.gather_varcount_into(sendable(mine));
+        return (Vec::new(), Vec::new());
+    }
+    let mut counts = vec![0 as mpi::Count; comm.size() as usize];
+    root.gather_into_root(&n, &mut counts[..]);
+    let displs = displacements(&counts);
+    let total: usize = counts.iter().map(|&c| c as usize).sum();
+    // One element more than received: a real buffer even when every rank sends nothing.
+    let mut all = vec![0.0; total + 1];
+    {
+        let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        root.gather_varcount_into_root(sendable(mine), &mut part);
+    }
+    all.truncate(total);
+    (all, counts)
+}

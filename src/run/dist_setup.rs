@@ -205,21 +205,10 @@ const RING_2: u8 = 2;
 const FAR: u8 = 3;
 
 /// The box of every position, as a domain without periodic axes (the lattice `Grid::build`
-/// makes without a domain).
+/// makes without a domain, from the same function).
 fn bounding_domain<const D: usize>(x: &[[f64; D]]) -> Domain<D> {
-    let mut lo = [f64::INFINITY; D];
-    let mut hi = [f64::NEG_INFINITY; D];
-    for p in x {
-        for k in 0..D {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    Domain {
-        min: lo,
-        max: hi,
-        periodic: [false; D],
-    }
+    let (min, max, periodic) = crate::neighbor::bounding_box(x);
+    Domain { min, max, periodic }
 }
 
 /// The whole run's energies at the start, the same bits on every rank and as one process:
@@ -231,28 +220,17 @@ pub fn whole_energies<C: Communicator, const D: usize>(comm: &C, share: &RankSha
         .iter()
         .flat_map(|&(i, e)| [i as f64, e])
         .collect();
-    let root = comm.process_at_rank(0);
-    let count = local.len() as mpi::Count;
+    let (all, _) = crate::parallel::halo::gather_to_root(comm, &local);
     let mut elastic = 0.0f64;
     if comm.rank() == 0 {
-        let mut counts = vec![0 as mpi::Count; comm.size() as usize];
-        root.gather_into_root(&count, &mut counts[..]);
-        let displs = crate::parallel::halo::displacements(&counts);
-        let mut all = vec![0.0; counts.iter().map(|&c| c as usize).sum()];
-        {
-            let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-            root.gather_varcount_into_root(&local[..], &mut part);
-        }
         // Canonical indices are exact in f64 (below 2^53) and distinct.
         let mut pairs: Vec<&[f64]> = all.chunks_exact(2).collect();
         pairs.sort_by(|a, b| a[0].total_cmp(&b[0]));
         for p in pairs {
             elastic += p[1];
         }
-    } else {
-        root.gather_into(&count);
-        root.gather_varcount_into(&local[..]);
     }
+    let root = comm.process_at_rank(0);
     root.broadcast_into(&mut elastic);
     Energies {
         kinetic: share.kinetic,

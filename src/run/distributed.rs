@@ -961,20 +961,9 @@ fn gather_speed_frame<C: Communicator, const D: usize>(
             mine.kind[i] != crate::particles::Kind::Fluid,
         )));
     }
-    let root = comm.process_at_rank(0);
-    let count = local.len() as mpi::Count;
+    let (all, _) = crate::parallel::halo::gather_to_root(comm, &local);
     if comm.rank() != 0 {
-        root.gather_into(&count);
-        root.gather_varcount_into(&local[..]);
         return None;
-    }
-    let mut counts = vec![0 as mpi::Count; comm.size() as usize];
-    root.gather_into_root(&count, &mut counts[..]);
-    let displs = crate::parallel::halo::displacements(&counts);
-    let mut all = vec![0.0; counts.iter().map(|&c| c as usize).sum()];
-    {
-        let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-        root.gather_varcount_into_root(&local[..], &mut part);
     }
     let mut records: Vec<&[f64]> = all.chunks_exact(PER).collect();
     // Ids are exact in f64 (u32).
