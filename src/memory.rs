@@ -19,8 +19,9 @@ pub struct MemoryUse {
     pub particles: f64,
     /// Neighbour lists and the per-entry kernel values computed from them.
     pub neighbours: f64,
-    /// The system: A (full block CSR), its upper-triangle copy for the solve, b, and the
-    /// per-particle and per-edge assembly arrays.
+    /// The system: A (full block CSR), its upper-triangle copy for the solve (or the
+    /// triangle alone and its lower index, `assembled-upper`), b, and the per-particle and
+    /// per-edge assembly arrays.
     pub operator: f64,
     /// The multigrid hierarchy (transfers, coarse operators, smoothers, cycle work vectors);
     /// zero for CG and Jacobi-CG.
@@ -161,6 +162,14 @@ pub mod per {
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
+    /// `solver.operator = "assembled-upper"`: A's upper triangle (the only copy), the index
+    /// of its lower blocks (8 B per lower block), b and the assembly's per-edge arrays: the
+    /// assembled mode's constant less the full block CSR (D² · 8 + 4 B per block) plus the
+    /// index (4 B per block on average).
+    pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [
+        OPERATOR_BLOCK[0] - (4.0 * 8.0 + 4.0) + 4.0,
+        OPERATOR_BLOCK[1] - (9.0 * 8.0 + 4.0) + 4.0,
+    ];
     /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
     /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
     /// a fluid row (+1): measured 1,145 B per fluid particle in 2D at l = 2.5e-4 and
@@ -222,6 +231,7 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
             + per::CANDIDATE_ENTRY[d] * candidates,
         operator: match input.operator {
             OperatorMode::Assembled => per::OPERATOR_BLOCK[d],
+            OperatorMode::AssembledUpper => per::OPERATOR_UPPER_BLOCK[d],
             OperatorMode::Streamed => 0.5 * per::OPERATOR_BLOCK[d],
             OperatorMode::MatrixFree => per::OPERATOR_MATRIX_FREE_ENTRY[d],
         } * input.n_fluid

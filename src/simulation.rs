@@ -8,7 +8,7 @@ use crate::linalg::{CgError, LinearOperator, Precision};
 use crate::multigrid::{CoarseModes, FineLevel};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Particles, WallMotion, NO_MOTION};
-use crate::physics::assembly::{assemble_rhs, stream_system};
+use crate::physics::assembly::{assemble_rhs, assemble_upper, stream_system};
 use crate::physics::energy::{energies, Energies};
 use crate::physics::matrix_free::PairOperator;
 use crate::physics::operators;
@@ -306,6 +306,16 @@ impl<const D: usize> Simulation<D> {
         self.assembly.matrix = full.matrix;
     }
 
+    /// Blocks of the full A of the last step, if the step assembled A's rows (the assembled
+    /// modes; in `assembled-upper` counted from its triangle, both halves).
+    pub fn matrix_blocks(&self) -> Option<usize> {
+        match self.solver.operator {
+            OperatorMode::Assembled => Some(self.assembly.matrix.block_count()),
+            OperatorMode::AssembledUpper => Some(self.solver.upper_full_block_count()),
+            OperatorMode::Streamed | OperatorMode::MatrixFree => None,
+        }
+    }
+
     /// Heap bytes of the streamed mode's fine operator (0 in the assembled mode).
     pub fn fine_operator_bytes(&self) -> usize {
         self.fine.as_ref().map_or(0, |f| f.heap_bytes())
@@ -463,6 +473,13 @@ impl<const D: usize> Simulation<D> {
             (OperatorMode::Streamed | OperatorMode::MatrixFree, None) => {
                 unreachable!("prepare_step builds the fine operator")
             }
+            (OperatorMode::AssembledUpper, _) => self.solver.solve_upper_at(
+                &cells,
+                wants_positions.then_some(&positions[..]),
+                &ids,
+                &self.assembly.rhs,
+                &mut x,
+            ),
             (OperatorMode::Assembled, _) => self.solver.solve_at(
                 &self.assembly.matrix,
                 &cells,
@@ -553,6 +570,12 @@ impl<const D: usize> Simulation<D> {
         };
         match self.solver.operator {
             OperatorMode::Assembled => assemble(&state, &self.fluid, &mut self.assembly),
+            OperatorMode::AssembledUpper => assemble_upper(
+                &state,
+                &self.fluid,
+                &mut self.assembly,
+                self.solver.upper_mut(),
+            ),
             mode @ (OperatorMode::Streamed | OperatorMode::MatrixFree) => {
                 // b alone (the bits the rows of A would give it), the fine operator built
                 // its own way; A₁ is streamed by the solve if it builds a hierarchy.

@@ -5,7 +5,8 @@
 use crate::linalg::dense::NotPositiveDefinite;
 use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{
-    cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
+    cg, BlockCsr, BlockRows, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
+    LowerIndex, SymmetricRows,
 };
 use crate::multigrid::{
     inclusion_blocks, CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid,
@@ -95,10 +96,26 @@ pub enum OperatorMode {
     /// As `streamed`, with the matrix-free fine operator (`physics::matrix_free`): A is
     /// applied from per-pair data, never assembled (~4× fewer bytes per product in 3D).
     MatrixFree,
+    /// A assembled as its upper block triangle only, straight into the solver's storage
+    /// (`physics::assembly::assemble_upper`): the full block CSR never exists. The products
+    /// are those of `assembled`, bit for bit; the multigrid build reads A's full rows
+    /// through [`SymmetricRows`] (lower blocks as transposes of the upper ones, which differ
+    /// from the assembled lower blocks by round-off). Everything the assembled mode offers
+    /// (smoothed first transfer, rigid deflation, inclusions' blocks, patches) works; the
+    /// full A is assembled on request only (`--dump-system`, `mph bench`). What the 3D
+    /// contrast cases use: ~40 % less operator memory (docs/solver.md).
+    AssembledUpper,
 }
 
 impl OperatorMode {
+    /// Whether the solver receives A's rows (`assembled` and `assembled-upper`): what the
+    /// multigrid features that read the fine matrix need.
     pub fn is_assembled(&self) -> bool {
+        matches!(self, OperatorMode::Assembled | OperatorMode::AssembledUpper)
+    }
+
+    /// The default mode (not written into a case file).
+    pub fn is_default(&self) -> bool {
         *self == OperatorMode::Assembled
     }
 }
@@ -157,6 +174,9 @@ pub struct LinearSolver<const D: usize> {
     /// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
     /// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
     upper: SymmetricBlockCsr<D>,
+    /// The lower blocks' positions in `upper`, for reading A's full rows from it
+    /// (`assembled-upper` only; empty otherwise).
+    lower: LowerIndex,
     kept: KeptHierarchy<D>,
     x0: Vec<f64>,
 }
@@ -203,7 +223,7 @@ impl<const D: usize> KeptHierarchy<D> {
     /// used fewer than `params.rebuild_interval` times and the rows are the same particles.
     fn prepare(
         &mut self,
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
@@ -221,7 +241,7 @@ impl<const D: usize> KeptHierarchy<D> {
         if params.rebuild_interval > 1 {
             match mg.levels.first() {
                 Some(l) => self.built_p.clone_from(&l.p),
-                None => self.built_p.n = a.n,
+                None => self.built_p.n = a.rows(),
             }
             self.remember_ids(ids);
         }
@@ -282,10 +302,12 @@ impl<const D: usize> KeptHierarchy<D> {
     }
 
     /// Prepares the hierarchy of `system` (see [`Self::prepare`]).
+    #[allow(clippy::too_many_arguments)]
     fn prepare_for(
         &mut self,
         system: &mut System<'_, D>,
         upper: &SymmetricBlockCsr<D>,
+        lower: &LowerIndex,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
         ids: &[u32],
@@ -294,7 +316,11 @@ impl<const D: usize> KeptHierarchy<D> {
         match system {
             // Affine coarse modes need the fine matrix (the matrix-free build's first
             // transfer is piecewise constant), so positions only reach the assembled build.
-            System::Assembled(a) => self.prepare(a, upper, cells, positions, ids, params),
+            System::Assembled(a) => self.prepare(*a, upper, cells, positions, ids, params),
+            System::Upper => {
+                let rows = SymmetricRows::new(upper, lower);
+                self.prepare(&rows, upper, cells, positions, ids, params)
+            }
             System::MatrixFree { fine, source } => {
                 self.prepare_matrix_free(*fine, &mut **source, cells, ids, params)
             }
@@ -306,6 +332,9 @@ impl<const D: usize> KeptHierarchy<D> {
 enum System<'a, const D: usize> {
     /// The assembled A (the solver keeps its upper triangle for the products).
     Assembled(&'a BlockCsr<D>),
+    /// A's upper triangle, assembled into the solver's own storage
+    /// ([`LinearSolver::upper_mut`]); its full rows are read through [`SymmetricRows`].
+    Upper,
     /// A through its products and block diagonal, and a source of A₁ for the multigrid.
     MatrixFree {
         fine: FineLevel<'a, D>,
@@ -314,10 +343,12 @@ enum System<'a, const D: usize> {
 }
 
 impl<const D: usize> System<'_, D> {
-    /// The Jacobi preconditioner of A.
-    fn update_jacobi(&self, jacobi: &mut Jacobi) {
+    /// The Jacobi preconditioner of A (`upper`, `lower`: the solver's triangle and its
+    /// index, what [`System::Upper`] reads).
+    fn update_jacobi(&self, jacobi: &mut Jacobi, upper: &SymmetricBlockCsr<D>, lower: &LowerIndex) {
         match self {
-            System::Assembled(a) => jacobi.update(a),
+            System::Assembled(a) => jacobi.update(*a),
+            System::Upper => jacobi.update(&SymmetricRows::new(upper, lower)),
             System::MatrixFree { fine, .. } => jacobi.update_from_blocks(fine.block_diagonal),
         }
     }
@@ -356,6 +387,7 @@ impl<const D: usize> LinearSolver<D> {
             fallbacks: 0,
             hierarchy_builds: 0,
             upper: SymmetricBlockCsr::default(),
+            lower: LowerIndex::default(),
             kept: KeptHierarchy::default(),
             x0: Vec::new(),
         }
@@ -397,6 +429,38 @@ impl<const D: usize> LinearSolver<D> {
         self.solve_system(System::Assembled(a), cells, positions, ids, b, x)
     }
 
+    /// [`Self::solve_at`] for the A whose upper block triangle was assembled into
+    /// [`Self::upper_mut`] (`solver.operator = "assembled-upper"`): the same products, the
+    /// multigrid built from A's rows read off the triangle.
+    pub fn solve_upper_at(
+        &mut self,
+        cells: &[[u32; D]],
+        positions: Option<&[[f64; D]]>,
+        ids: &[u32],
+        b: &[f64],
+        x: &mut [f64],
+    ) -> Result<SolveReport, CgError> {
+        assert_eq!(ids.len(), self.upper.rows(), "one id per block row");
+        self.solve_system(System::Upper, cells, positions, ids, b, x)
+    }
+
+    /// The storage of A's upper triangle, for the assembly to write the next system into
+    /// ([`Self::solve_upper_at`] solves it).
+    pub fn upper_mut(&mut self) -> &mut SymmetricBlockCsr<D> {
+        &mut self.upper
+    }
+
+    /// What the last reuse of the kept hierarchy did with the inclusions' block factors
+    /// ([`Multigrid::kept_inclusion_factors`]; None after a build).
+    pub fn kept_inclusion_factors(&self) -> Option<bool> {
+        self.kept.mg.as_ref().and_then(|m| m.kept_inclusion_factors)
+    }
+
+    /// Blocks of the full A of the last `assembled-upper` system (both triangles).
+    pub fn upper_full_block_count(&self) -> usize {
+        SymmetricRows::new(&self.upper, &self.lower).full_block_count()
+    }
+
     /// The same without the assembled A: `fine` multiplies by A and holds its diagonal
     /// blocks; `source` forms the multigrid's first coarse operator A₁ = P₀ᵀ A P₀ when a
     /// hierarchy is built (not on the solves that reuse a kept one). The first transfer is
@@ -431,12 +495,14 @@ impl<const D: usize> LinearSolver<D> {
         x: &mut [f64],
     ) -> Result<SolveReport, CgError> {
         let t0 = Instant::now();
-        if let System::Assembled(a) = system {
-            self.upper.assign_upper(a);
+        match system {
+            System::Assembled(a) => self.upper.assign_upper(a),
+            System::Upper => self.lower.assign(&self.upper),
+            System::MatrixFree { .. } => {}
         }
-        let upper = &self.upper;
+        let (upper, lower) = (&self.upper, &self.lower);
         let op: &dyn LinearOperator = match &system {
-            System::Assembled(_) => upper,
+            System::Assembled(_) | System::Upper => upper,
             System::MatrixFree { fine, .. } => fine.operator,
         };
         let mut identity = Identity;
@@ -451,12 +517,12 @@ impl<const D: usize> LinearSolver<D> {
         let kept = &mut self.kept;
         let precond: &mut dyn crate::linalg::Preconditioner = match multigrid {
             None if self.method == Method::JacobiCg => {
-                system.update_jacobi(&mut self.jacobi);
+                system.update_jacobi(&mut self.jacobi, upper, lower);
                 &mut self.jacobi
             }
             None => &mut identity,
             Some(params) => {
-                match kept.prepare_for(&mut system, upper, cells, positions, ids, params) {
+                match kept.prepare_for(&mut system, upper, lower, cells, positions, ids, params) {
                     Ok(built) => {
                         rebuilt = built;
                         let mg = kept.mg.as_mut().expect("prepared");
@@ -469,11 +535,18 @@ impl<const D: usize> LinearSolver<D> {
                             self.hierarchy_builds += 1;
                             self.last_hierarchy = Some(mg.to_string());
                             if self.hierarchy_builds == 1 && params.inclusion_blocks {
-                                if let System::Assembled(a) = &system {
-                                    let sizes = inclusion_blocks::oversized_groups(a, params);
-                                    if let Some(&largest) = sizes.iter().max() {
-                                        self.oversized_inclusions = Some((sizes.len(), largest));
+                                let sizes = match &system {
+                                    System::Assembled(a) => {
+                                        inclusion_blocks::oversized_groups(*a, params)
                                     }
+                                    System::Upper => inclusion_blocks::oversized_groups(
+                                        &SymmetricRows::new(upper, lower),
+                                        params,
+                                    ),
+                                    System::MatrixFree { .. } => Vec::new(),
+                                };
+                                if let Some(&largest) = sizes.iter().max() {
+                                    self.oversized_inclusions = Some((sizes.len(), largest));
                                 }
                             }
                         }
@@ -485,7 +558,7 @@ impl<const D: usize> LinearSolver<D> {
                         // on a nearly singular block): this step falls back to Jacobi-CG.
                         kept.mg = None;
                         build_failed = true;
-                        system.update_jacobi(&mut self.jacobi);
+                        system.update_jacobi(&mut self.jacobi, upper, lower);
                         &mut self.jacobi
                     }
                 }
@@ -510,7 +583,7 @@ impl<const D: usize> LinearSolver<D> {
             kept.mg = None;
             let params = multigrid.expect("levels > 0 means multigrid");
             if kept
-                .prepare_for(&mut system, upper, cells, positions, ids, params)
+                .prepare_for(&mut system, upper, lower, cells, positions, ids, params)
                 .is_ok()
             {
                 self.hierarchy_builds += 1;
@@ -526,7 +599,7 @@ impl<const D: usize> LinearSolver<D> {
             // (always SPD) instead of failing the run, count it, and build afresh next time.
             kept.mg = None;
             x.copy_from_slice(&x0);
-            system.update_jacobi(&mut self.jacobi);
+            system.update_jacobi(&mut self.jacobi, upper, lower);
             result = cg(
                 op,
                 &mut self.jacobi,
@@ -559,7 +632,8 @@ impl<const D: usize> LinearSolver<D> {
 /// Heap bytes a [`LinearSolver`] holds between solves, by what they are for.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SolverBytes {
-    /// The upper-triangle copy of A the iterations multiply with.
+    /// The upper-triangle copy of A the iterations multiply with (in `assembled-upper`, A
+    /// itself, and the index of its lower blocks).
     pub operator: usize,
     /// The kept multigrid hierarchy and what re-indexing it needs.
     pub hierarchy: usize,
@@ -572,7 +646,7 @@ impl<const D: usize> LinearSolver<D> {
     pub fn heap_bytes(&self) -> SolverBytes {
         let k = &self.kept;
         SolverBytes {
-            operator: self.upper.heap_bytes(),
+            operator: self.upper.heap_bytes() + self.lower.heap_bytes(),
             hierarchy: k.mg.as_ref().map_or(0, Multigrid::heap_bytes)
                 + k.built_p.heap_bytes()
                 + crate::memory::vec_bytes(&k.built_agg)

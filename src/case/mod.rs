@@ -141,7 +141,7 @@ pub struct SolverParams {
     /// Not written when it is the default, so the case files written so far stay as they were.
     #[serde(
         default,
-        skip_serializing_if = "crate::solver::OperatorMode::is_assembled"
+        skip_serializing_if = "crate::solver::OperatorMode::is_default"
     )]
     pub operator: crate::solver::OperatorMode,
 }

@@ -3,6 +3,7 @@
 //! in a fixed order, so results are deterministic and the cost is O(flops).
 
 use super::block_csr::{Block, BlockCsr};
+use super::sym_rows::BlockRows;
 use rayon::prelude::*;
 
 /// Bᵀ, with every block transposed.
@@ -67,26 +68,39 @@ fn mul_add<const D: usize>(acc: &mut Block<D>, a: &Block<D>, b: &Block<D>) {
 /// C = A B.
 pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D> {
     assert_eq!(a.ncols, b.n, "inner dimensions of a block product");
+    product_by_rows(a, b)
+}
+
+/// C = A B for a square A read by rows ([`BlockRows`]: a full block CSR, or a symmetric
+/// matrix's rows from its upper triangle), B of A's size in rows.
+pub fn multiply_rows<const D: usize>(a: &impl BlockRows<D>, b: &BlockCsr<D>) -> BlockCsr<D> {
+    assert_eq!(a.rows(), b.n, "inner dimensions of a block product");
+    product_by_rows(a, b)
+}
+
+/// C = A B, A's columns checked against B's rows by the caller (A need not be square: a
+/// block CSR's rows are [`BlockRows`] rows whatever its column count).
+fn product_by_rows<const D: usize>(a: &impl BlockRows<D>, b: &BlockCsr<D>) -> BlockCsr<D> {
+    let n = a.rows();
     let ncols = b.ncols;
     const ROWS: usize = 64;
-    let chunks: Vec<(Vec<usize>, Vec<u32>, Vec<Block<D>>)> = (0..a.n.div_ceil(ROWS))
+    let chunks: Vec<(Vec<usize>, Vec<u32>, Vec<Block<D>>)> = (0..n.div_ceil(ROWS))
         .into_par_iter()
         .map_init(
             || RowAccumulator::<D>::new(ncols),
             |acc, chunk| {
                 let lo = chunk * ROWS;
-                let hi = (lo + ROWS).min(a.n);
+                let hi = (lo + ROWS).min(n);
                 let mut lens = Vec::with_capacity(hi - lo);
                 let mut cols: Vec<u32> = Vec::new();
                 let mut vals: Vec<Block<D>> = Vec::new();
                 for i in lo..hi {
-                    for ka in a.row_ptr[i]..a.row_ptr[i + 1] {
-                        let j = a.col[ka] as usize;
-                        let aij = &a.val[ka];
+                    a.for_each_block(i, |j, aij| {
+                        let j = j as usize;
                         for kb in b.row_ptr[j]..b.row_ptr[j + 1] {
                             mul_add(acc.entry(b.col[kb]), aij, &b.val[kb]);
                         }
-                    }
+                    });
                     lens.push(acc.drain_sorted(&mut cols, &mut vals));
                 }
                 (lens, cols, vals)
@@ -94,9 +108,9 @@ pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D>
         )
         .collect();
     let mut out = BlockCsr {
-        n: a.n,
+        n,
         ncols,
-        row_ptr: Vec::with_capacity(a.n + 1),
+        row_ptr: Vec::with_capacity(n + 1),
         col: Vec::new(),
         val: Vec::new(),
     };
@@ -157,6 +171,10 @@ impl<const D: usize> RowAccumulator<D> {
 }
 
 /// The Galerkin product Pᵀ A P (with `pt` = Pᵀ precomputed).
-pub fn galerkin<const D: usize>(pt: &BlockCsr<D>, a: &BlockCsr<D>, p: &BlockCsr<D>) -> BlockCsr<D> {
-    multiply(pt, &multiply(a, p))
+pub fn galerkin<const D: usize>(
+    pt: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
+    p: &BlockCsr<D>,
+) -> BlockCsr<D> {
+    multiply(pt, &multiply_rows(a, p))
 }

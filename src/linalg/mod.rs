@@ -10,7 +10,9 @@ pub mod precond;
 pub mod simd;
 pub mod sparse_cholesky;
 pub mod sym_csr;
+pub mod sym_rows;
 
 pub use block_csr::BlockCsr;
 pub use cg::{cg, CgError, CgInfo, CgParams, CgWorkspace};
 pub use precond::{ForPreconditioner, Identity, Jacobi, LinearOperator, Precision, Preconditioner};
+pub use sym_rows::{BlockRows, LowerIndex, SymmetricRows};

@@ -98,8 +98,8 @@ impl Jacobi {
     }
 
     /// Recomputes the inverse diagonal for a new matrix, reusing the buffer.
-    pub fn update<const D: usize>(&mut self, a: &BlockCsr<D>) {
-        a.diagonal(&mut self.inv_diag);
+    pub fn update<const D: usize>(&mut self, a: &impl super::BlockRows<D>) {
+        a.scalar_diagonal(&mut self.inv_diag);
         self.invert();
     }
 

@@ -78,31 +78,8 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             lo + a.col[lo..hi].partition_point(|&j| (j as usize) < i)
         };
         let stored: usize = (0..n).map(|i| a.row_ptr[i + 1] - first_upper(i)).sum();
-        let per_row = (stored / n.max(1)).max(1);
-        // At least four chunks, so that the coarse levels (a few hundred rows) are split
-        // between threads too; a function of the matrix only, never of the thread count.
-        let chunk_rows = (CHUNK_BLOCKS / per_row)
-            .clamp(64, CHUNK_ROWS)
-            .min(n.div_ceil(4).max(32));
-        let mut spill_rows = 0;
-        for i in 0..n {
-            let cols = &a.col[first_upper(i)..a.row_ptr[i + 1]];
-            if cols.is_empty() {
-                continue;
-            }
-            // The largest column, not the last: the kernel relies on every column lying
-            // inside the window and below n, whatever the order in a row.
-            let max_col = cols.iter().copied().max().unwrap_or(0) as usize;
-            let min_col = cols.iter().copied().min().unwrap_or(0) as usize;
-            assert!(max_col < n, "column {max_col} outside a {n} row matrix");
-            // Holds when a's rows are sorted (the partition above relies on it too).
-            assert!(
-                min_col >= i,
-                "row {i} of the triangle has column {min_col} < {i}"
-            );
-            let chunk_end = ((i / chunk_rows + 1) * chunk_rows).min(n);
-            spill_rows = spill_rows.max((max_col + 1).saturating_sub(chunk_end));
-        }
+        let (chunk_rows, spill_rows) =
+            checked_layout(n, stored, |i| &a.col[first_upper(i)..a.row_ptr[i + 1]]);
         // Checked: commit. Nothing below can panic (short of running out of memory).
         self.n = n;
         self.row_ptr.clear();
@@ -126,6 +103,87 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         let mut s = Self::default();
         s.assign_upper(a);
         s
+    }
+
+    /// Fills the triangle row by row without a full matrix: row i gets `lens[i]` blocks,
+    /// which `fill` writes (it receives one (columns, blocks) pair of slices per row, in
+    /// row order, to fill in any order or in parallel; columns must be increasing, the
+    /// first the diagonal's, all in i..n). Storage is reused.
+    ///
+    /// Until the same checks as [`Self::assign_upper`]'s have passed on what `fill` wrote,
+    /// this matrix is the empty one (never a half-written structure that the unchecked 2D
+    /// kernel could multiply with); a refused fill panics and leaves it empty.
+    pub fn assign_upper_rows(
+        &mut self,
+        lens: &[usize],
+        fill: impl FnOnce(Vec<(&mut [u32], &mut [Block<D>])>),
+    ) {
+        let n = lens.len();
+        let (mut row_ptr, mut col, mut val) = (
+            std::mem::take(&mut self.row_ptr),
+            std::mem::take(&mut self.col),
+            std::mem::take(&mut self.val),
+        );
+        self.n = 0;
+        self.spill_rows = 0;
+        self.windows
+            .get_mut()
+            .unwrap_or_else(|e| e.into_inner())
+            .clear();
+        row_ptr.clear();
+        row_ptr.reserve(n + 1);
+        row_ptr.push(0);
+        for &len in lens {
+            row_ptr.push(row_ptr[row_ptr.len() - 1] + len);
+        }
+        let total = row_ptr[n];
+        col.clear();
+        col.resize(total, 0);
+        val.clear();
+        val.resize(total, [[0.0; D]; D]);
+        {
+            let mut rows = Vec::with_capacity(n);
+            let (mut c_rest, mut v_rest) = (&mut col[..], &mut val[..]);
+            for &len in lens {
+                let (c, ct) = std::mem::take(&mut c_rest).split_at_mut(len);
+                let (v, vt) = std::mem::take(&mut v_rest).split_at_mut(len);
+                rows.push((c, v));
+                (c_rest, v_rest) = (ct, vt);
+            }
+            fill(rows);
+        }
+        let (chunk_rows, spill_rows) =
+            checked_layout(n, total, |i| &col[row_ptr[i]..row_ptr[i + 1]]);
+        // Checked: commit.
+        self.n = n;
+        self.row_ptr = row_ptr;
+        self.col = col;
+        self.val = val;
+        self.chunk_rows = chunk_rows;
+        self.spill_rows = spill_rows;
+        let len = n.div_ceil(chunk_rows) * self.window_rows() * D;
+        let windows = self.windows.get_mut().unwrap_or_else(|e| e.into_inner());
+        windows.resize(len, 0.0);
+    }
+
+    /// Block rows.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+
+    /// Row i's blocks are `row_ptr()[i]..row_ptr()[i + 1]` of [`Self::col`] and [`Self::val`].
+    pub fn row_ptr(&self) -> &[usize] {
+        &self.row_ptr
+    }
+
+    /// The column of every stored block (row by row, increasing, the diagonal first).
+    pub fn col(&self) -> &[u32] {
+        &self.col
+    }
+
+    /// The stored blocks.
+    pub fn val(&self) -> &[Block<D>] {
+        &self.val
     }
 
     /// Stored blocks (the upper triangle with the diagonal).
@@ -241,6 +299,43 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             }
         }
     }
+}
+
+/// The chunking of a triangle of `n` rows holding `stored` blocks, whose row i has the
+/// columns `cols(i)`: (rows per chunk, rows past its end a chunk's transposed blocks reach).
+/// Panics unless every column j of row i has i ≤ j < n, what the unchecked 2D kernel relies
+/// on (the windows then cover the farthest column of each chunk).
+fn checked_layout<'a>(
+    n: usize,
+    stored: usize,
+    cols: impl Fn(usize) -> &'a [u32],
+) -> (usize, usize) {
+    let per_row = (stored / n.max(1)).max(1);
+    // At least four chunks, so that the coarse levels (a few hundred rows) are split
+    // between threads too; a function of the matrix only, never of the thread count.
+    let chunk_rows = (CHUNK_BLOCKS / per_row)
+        .clamp(64, CHUNK_ROWS)
+        .min(n.div_ceil(4).max(32));
+    let mut spill_rows = 0;
+    for i in 0..n {
+        let cols = cols(i);
+        if cols.is_empty() {
+            continue;
+        }
+        // The largest column, not the last: the kernel relies on every column lying
+        // inside the window and below n, whatever the order in a row.
+        let max_col = cols.iter().copied().max().unwrap_or(0) as usize;
+        let min_col = cols.iter().copied().min().unwrap_or(0) as usize;
+        assert!(max_col < n, "column {max_col} outside a {n} row matrix");
+        // Holds when a's rows are sorted (the partition above relies on it too).
+        assert!(
+            min_col >= i,
+            "row {i} of the triangle has column {min_col} < {i}"
+        );
+        let chunk_end = ((i / chunk_rows + 1) * chunk_rows).min(n);
+        spill_rows = spill_rows.max((max_col + 1).saturating_sub(chunk_end));
+    }
+    (chunk_rows, spill_rows)
 }
 
 /// The kernels of a chunk's product ([`SymmetricBlockCsr::chunk_product_with`]).

@@ -21,7 +21,8 @@
 
 use super::smoother::Spectrum;
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::block_ops::multiply;
+use crate::linalg::block_ops::multiply_rows;
+use crate::linalg::BlockRows;
 
 /// A column whose part orthogonal to the kept ones is below this fraction of its norm is
 /// dropped as dependent. Genuine modes of an aggregate sit far above it (the linear modes of a
@@ -190,13 +191,13 @@ impl<const D: usize> AffineModes<D> {
 /// P = P₀ − ω D⁻¹ A P₀ with ω = 4 / (3 ρ(D⁻¹A)), for a P₀ with any number of blocks per row
 /// (the piecewise-constant case has its own, identical-bits path in the hierarchy).
 pub fn smooth_prolongator<const D: usize>(
-    a: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
     p0: &BlockCsr<D>,
     spectrum: &Spectrum,
 ) -> BlockCsr<D> {
     let inv = &spectrum.inv_diag;
     let omega = 4.0 / (3.0 * spectrum.rho);
-    let ap = multiply(a, p0);
+    let ap = multiply_rows(a, p0);
     let mut out = BlockCsr::<D> {
         n: ap.n,
         ncols: ap.ncols,

@@ -56,7 +56,7 @@ pub trait CoarseOperatorSource<const D: usize> {
 impl<const D: usize> CoarseOperatorSource<D> for &BlockCsr<D> {
     fn coarse_operator(&mut self, agg: &[u32], n_coarse: usize) -> BlockCsr<D> {
         let p0 = piecewise_constant::<D>(agg, n_coarse);
-        galerkin(&transpose(&p0), self, &p0)
+        galerkin(&transpose(&p0), *self, &p0)
     }
 }
 

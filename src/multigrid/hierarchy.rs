@@ -11,10 +11,10 @@ use super::patch::{PatchSmoother, PatchWork};
 use super::rigid::RigidDeflation;
 use super::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::block_ops::{galerkin, multiply, transpose, transpose_into};
+use crate::linalg::block_ops::{galerkin, multiply_rows, transpose, transpose_into};
 use crate::linalg::dense::{Cholesky, NotPositiveDefinite};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
-use crate::linalg::{ForPreconditioner, LinearOperator};
+use crate::linalg::{BlockRows, ForPreconditioner, LinearOperator};
 use std::fmt;
 
 /// One level k < L: its transfer from level k + 1 and its smoother.
@@ -98,7 +98,7 @@ pub const KEPT_BLOCKS_LIMIT: f64 = 1.5;
 /// on and A has any ([`super::inclusion_blocks`]); `omega`: the blocks' damping of an earlier
 /// build (None: estimated).
 fn point_or_blocks<const D: usize>(
-    a: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
     params: &MultigridParams,
     spectrum: &Spectrum,
     omega: Option<f64>,
@@ -144,6 +144,10 @@ pub struct Multigrid<const D: usize> {
     /// The rigid-body deflation of the fine level's near-rigid inclusions
     /// (`rigid_deflation`), applied around the cycle ([`super::rigid`]); None: plain cycle.
     pub deflation: Option<RigidDeflation<D>>,
+    /// What the last [`Self::refresh_fine_level_at`] did with the inclusions' block
+    /// factors: Some(true) kept the build's, Some(false) refactored them; None: no refresh
+    /// yet, or the level has no inclusions' blocks.
+    pub kept_inclusion_factors: Option<bool>,
 }
 
 /// Groups nodes by their cell coordinates shifted right by `shift` bits (0: same cell,
@@ -185,13 +189,13 @@ pub fn piecewise_constant<const D: usize>(agg: &[u32], n_coarse: usize) -> Block
 /// P = (I − ω D⁻¹ A) P₀ with ω = 4 / (3 ρ(D⁻¹A)): one damped-Jacobi step applied to the
 /// aggregation, so coarse basis functions are smooth instead of piecewise constant.
 pub fn smooth_prolongator<const D: usize>(
-    a: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
     p0: &BlockCsr<D>,
     spectrum: &Spectrum,
 ) -> BlockCsr<D> {
     let inv = &spectrum.inv_diag;
     let omega = 4.0 / (3.0 * spectrum.rho);
-    let mut ap = multiply(a, p0);
+    let mut ap = multiply_rows(a, p0);
     for i in 0..ap.n {
         for k in ap.row_ptr[i]..ap.row_ptr[i + 1] {
             for r in 0..D {
@@ -227,18 +231,18 @@ fn permute_rows_into<const D: usize>(p: &BlockCsr<D>, src_row: &[u32], out: &mut
     }
 }
 
-fn dense<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
+fn dense<const D: usize>(a: &impl BlockRows<D>) -> Vec<f64> {
     let n = a.scalar_rows();
     let mut m = vec![0.0; n * n];
-    for i in 0..a.n {
-        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-            let j = a.col[k] as usize;
+    for i in 0..a.rows() {
+        a.for_each_block(i, |j, b| {
+            let j = j as usize;
             for r in 0..D {
                 for c in 0..D {
-                    m[(i * D + r) * n + j * D + c] = a.val[k][r][c];
+                    m[(i * D + r) * n + j * D + c] = b[r][c];
                 }
             }
-        }
+        });
     }
     m
 }
@@ -295,7 +299,7 @@ impl<const D: usize> Coarsening<D> {
     }
 
     /// P = (I − ωD⁻¹A) P₀ for the kind of P₀ this hierarchy uses.
-    fn smooth(&self, a: &BlockCsr<D>, p0: &BlockCsr<D>, spectrum: &Spectrum) -> BlockCsr<D> {
+    fn smooth(&self, a: &impl BlockRows<D>, p0: &BlockCsr<D>, spectrum: &Spectrum) -> BlockCsr<D> {
         match self.affine {
             Some(_) => affine::smooth_prolongator(a, p0, spectrum),
             None => smooth_prolongator(a, p0, spectrum),
@@ -341,6 +345,7 @@ impl<const D: usize> Coarsening<D> {
             work,
             sizes: self.sizes,
             deflation: None,
+            kept_inclusion_factors: None,
         }
     }
 }
@@ -358,7 +363,7 @@ impl<const D: usize> Multigrid<D> {
     /// The same, with the fine level's spectral estimate multiplying by `fine`, an operator
     /// equal to `a` in a faster storage (the upper triangle the iterations use).
     pub fn build_with_fine_operator(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
         params: &MultigridParams,
@@ -369,7 +374,7 @@ impl<const D: usize> Multigrid<D> {
     /// The same, with the position of every row (what `coarse_modes = "affine"` needs; with
     /// None the coarse modes are constant).
     pub fn build_at_positions(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
@@ -378,7 +383,7 @@ impl<const D: usize> Multigrid<D> {
         let mut h = Coarsening {
             levels: Vec::new(),
             ops: Vec::new(),
-            sizes: vec![(a.n, a.block_count())],
+            sizes: vec![(a.rows(), a.full_block_count())],
             node_cells: cells.to_vec(),
             affine: match (params.coarse_modes, positions) {
                 (CoarseModes::Affine, Some(x)) => Some(AffineModes::on_particles(x)),
@@ -388,7 +393,8 @@ impl<const D: usize> Multigrid<D> {
         // Level 0 → 1 groups particles by cell.
         let (agg, coarse_cells) = aggregate(cells, 0);
         let (p0, coarse_cells) = Coarsening::tentative(&mut h.affine, &agg, coarse_cells);
-        if a.n > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < a.n {
+        if a.rows() > params.coarsest_size && params.max_levels > 0 && coarse_cells.len() < a.rows()
+        {
             let spectrum = Spectrum::with_operator(a, fine, params.spectral_iterations);
             let p = if params.smooths_transfer(0) {
                 h.smooth(a, &p0, &spectrum)
@@ -422,7 +428,7 @@ impl<const D: usize> Multigrid<D> {
     /// Rebuilds the rigid-body deflation for `a` (rows at `positions`) if the parameters ask
     /// for it: every solve, as the particles move and are re-sorted (it costs one pass over
     /// the stiff rows of A, far less than the hierarchy). Without positions: none.
-    pub fn refresh_deflation(&mut self, a: &BlockCsr<D>, positions: Option<&[[f64; D]]>) {
+    pub fn refresh_deflation(&mut self, a: &impl BlockRows<D>, positions: Option<&[[f64; D]]>) {
         self.deflation = match (self.params.rigid_deflation, positions) {
             (true, Some(x)) => RigidDeflation::build(a, x, self.params.rigid_strength),
             _ => None,
@@ -484,7 +490,7 @@ impl<const D: usize> Multigrid<D> {
     /// Galerkin product of the current A).
     pub fn refresh_fine_level(
         &mut self,
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
         built_p: &BlockCsr<D>,
@@ -497,7 +503,7 @@ impl<const D: usize> Multigrid<D> {
     /// deflation (`rigid_deflation`) is rebuilt.
     pub fn refresh_fine_level_at(
         &mut self,
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         fine: &dyn LinearOperator,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
@@ -505,8 +511,9 @@ impl<const D: usize> Multigrid<D> {
         build_row: &[u32],
     ) -> Result<(), NotPositiveDefinite> {
         self.refresh_deflation(a, positions);
-        assert_eq!(build_row.len(), a.n, "one build row per current row");
-        assert_eq!(built_p.n, a.n, "the same particles");
+        self.kept_inclusion_factors = None;
+        assert_eq!(build_row.len(), a.rows(), "one build row per current row");
+        assert_eq!(built_p.n, a.rows(), "the same particles");
         let Some(level) = self.levels.first_mut() else {
             // A single dense level has nothing to reuse: refactor.
             *self = Self::build_with_fine_operator(a, fine, cells, &self.params)?;
@@ -540,7 +547,8 @@ impl<const D: usize> Multigrid<D> {
                         let lambda = blocks.check_lambda_max::<D>(fine, params.spectral_iterations);
                         if blocks.omega * lambda <= KEPT_BLOCKS_LIMIT {
                             *point = Smoother::new(a, params, &spectrum);
-                            self.sizes[0] = (a.n, a.block_count());
+                            self.sizes[0] = (a.rows(), a.full_block_count());
+                            self.kept_inclusion_factors = Some(true);
                             return Ok(());
                         }
                     }
@@ -554,11 +562,12 @@ impl<const D: usize> Multigrid<D> {
                 // refreshes map from.
                 if let LevelSmoother::Blocks(_, b) = &mut smoother {
                     b.number_as_built(build_row);
+                    self.kept_inclusion_factors = Some(false);
                 }
                 smoother
             }
         };
-        self.sizes[0] = (a.n, a.block_count());
+        self.sizes[0] = (a.rows(), a.full_block_count());
         Ok(())
     }
 

@@ -21,8 +21,8 @@
 use super::params::MultigridParams;
 use super::patch::PatchSmoother;
 use super::rigid::{frobenius, median_diagonal, stiff_groups};
-use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::dense::NotPositiveDefinite;
+use crate::linalg::BlockRows;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -44,7 +44,7 @@ pub const MAX_SPARSE_BLOCK_ROWS: usize = 30_000;
 /// The block smoother of the stiff groups of `a` (None: A has none). `omega`: a kept
 /// damping (None: estimated by power iteration, as the patch smoother's).
 pub fn build<const D: usize>(
-    a: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
     params: &MultigridParams,
     omega: Option<f64>,
 ) -> Result<Option<PatchSmoother>, NotPositiveDefinite> {
@@ -77,7 +77,10 @@ pub fn build<const D: usize>(
 }
 
 /// The stiff groups of `a` with their rims: the candidate blocks.
-pub fn grown_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<Vec<u32>> {
+pub fn grown_groups<const D: usize>(
+    a: &impl BlockRows<D>,
+    params: &MultigridParams,
+) -> Vec<Vec<u32>> {
     let groups = stiff_groups(a, params.rigid_strength);
     if groups.is_empty() {
         return Vec::new();
@@ -90,7 +93,10 @@ pub fn grown_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -
 /// without a block (the point smoother and the deflation alone then, at 4× the iterations
 /// per step at l = 0.02): what the run warns about, so that a refined case does not lose
 /// the blocks silently.
-pub fn oversized_groups<const D: usize>(a: &BlockCsr<D>, params: &MultigridParams) -> Vec<usize> {
+pub fn oversized_groups<const D: usize>(
+    a: &impl BlockRows<D>,
+    params: &MultigridParams,
+) -> Vec<usize> {
     if params.inclusion_split_rows > 0 {
         // Split groups all get blocks.
         return Vec::new();
@@ -130,8 +136,12 @@ pub fn split_group(group: &[u32], limit: usize) -> Vec<&[u32]> {
 /// small test case: 211 iterations with the stiff groups alone, 48 with their rims). Why
 /// disjoint: a block Jacobi step over disjoint blocks is the plainest SPD smoother; where
 /// two rims touch, A still couples them, and ω (from λ_max) falls below 1 (0.45 at l = 0.04).
-fn with_rims<const D: usize>(a: &BlockCsr<D>, groups: &[Vec<u32>], tau: f64) -> Vec<Vec<u32>> {
-    let mut member = vec![u32::MAX; a.n];
+fn with_rims<const D: usize>(
+    a: &impl BlockRows<D>,
+    groups: &[Vec<u32>],
+    tau: f64,
+) -> Vec<Vec<u32>> {
+    let mut member = vec![u32::MAX; a.rows()];
     for (h, g) in groups.iter().enumerate() {
         for &i in g {
             member[i as usize] = h as u32;
@@ -145,14 +155,13 @@ fn with_rims<const D: usize>(a: &BlockCsr<D>, groups: &[Vec<u32>], tau: f64) -> 
             let mut best: HashMap<u32, f64> = HashMap::new();
             for &i in g {
                 let i = i as usize;
-                for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-                    let j = a.col[k];
-                    let f = frobenius(&a.val[k]);
+                a.for_each_block(i, |j, b| {
+                    let f = frobenius(b);
                     if member[j as usize] == u32::MAX && f >= tau {
                         let e = best.entry(j).or_insert(f);
                         *e = e.max(f);
                     }
-                }
+                });
             }
             let mut v: Vec<(u32, f64)> = best.into_iter().collect();
             v.sort_unstable_by_key(|p| p.0);

@@ -9,12 +9,12 @@
 //! stays SPD. It removes the locally divergence-free error that point smoothers leave
 //! (docs/solver.md): the grad-div term's near-kernel is resolved inside each patch.
 
-use crate::linalg::block_csr::BlockCsr;
+use crate::linalg::block_csr::Block;
 use crate::linalg::dense::{
     packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
 };
 use crate::linalg::sparse_cholesky::{LayoutChoice, SparseCholesky, SparseFactorError};
-use crate::linalg::{ops, LinearOperator};
+use crate::linalg::{ops, BlockRows, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -125,7 +125,7 @@ impl PatchSmoother {
     /// `damping` None: ω from a power-iteration estimate of λ_max(M⁻¹A) (ω = 1/λ_max); a kept
     /// hierarchy's refresh passes the ω of its build.
     pub fn new<const D: usize>(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         cells: &[[u32; D]],
         damping: Option<f64>,
         spectral_iterations: usize,
@@ -198,7 +198,7 @@ impl PatchSmoother {
     /// more. A non-positive pivot stays an error (`NotPositiveDefinite`, the caller's
     /// fallback), as for the dense factors.
     pub fn from_patches<const D: usize>(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         start: Vec<usize>,
         rows: Vec<u32>,
         damping: Option<f64>,
@@ -220,7 +220,7 @@ impl PatchSmoother {
     /// faer's workspace at the numeric factorisation): how a test forces the
     /// lack-of-resources path.
     pub fn from_patches_within<const D: usize>(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         start: Vec<usize>,
         rows: Vec<u32>,
         damping: Option<f64>,
@@ -255,20 +255,19 @@ impl PatchSmoother {
                 // The lower triangle of A_p, packed by rows: block (li, lj) with lj ≤ li.
                 let mut m = vec![0.0; packed_row_start(n)];
                 for (li, &i) in pr.iter().enumerate() {
-                    let i = i as usize;
-                    for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-                        if let Ok(lj) = pr[..=li].binary_search(&a.col[k]) {
+                    a.for_each_block(i as usize, |j, b| {
+                        if let Ok(lj) = pr[..=li].binary_search(&j) {
                             for r in 0..D {
                                 let row = li * D + r;
                                 for c in 0..D {
                                     let col = lj * D + c;
                                     if col <= row {
-                                        m[packed_row_start(row) + col] = a.val[k][r][c];
+                                        m[packed_row_start(row) + col] = b[r][c];
                                     }
                                 }
                             }
                         }
-                    }
+                    });
                 }
                 (
                     p,
@@ -299,7 +298,7 @@ impl PatchSmoother {
         }
         let (start, rows, factors) = (kept_start, kept_rows, kept_factors);
 
-        let (row_start, row_slots) = row_slots(a.n, &rows);
+        let (row_start, row_slots) = row_slots(a.rows(), &rows);
         let mut s = Self {
             start,
             build_rows: rows.clone(),
@@ -358,8 +357,16 @@ impl PatchSmoother {
     /// An estimate of λ_max(M⁻¹A) for the current `a` (power iteration, `iterations` steps
     /// from a fixed pseudo-random vector): ω λ_max < 2 is what keeps a reused smoother
     /// convergent ([`Self::reindex`]).
-    pub fn estimate_lambda_max<const D: usize>(&self, a: &BlockCsr<D>, iterations: usize) -> f64 {
-        self.power::<D, _>(|x, y| a.spmv(x, y), cold_start(a.scalar_rows()), iterations)
+    pub fn estimate_lambda_max<const D: usize>(
+        &self,
+        a: &impl BlockRows<D>,
+        iterations: usize,
+    ) -> f64 {
+        self.power::<D, _>(
+            |x, y| a.product(x, y),
+            cold_start(a.scalar_rows()),
+            iterations,
+        )
     }
 
     /// The check of kept factors: [`Self::estimate_lambda_max`] with the products by `op`,
@@ -485,7 +492,7 @@ fn cold_start(n: usize) -> Vec<f64> {
 /// block (li, lj) with lj ≤ li expanded to scalars, as the dense patch reads it; refused
 /// over `max_bytes` ([`SparseCholesky::factor_within`]).
 fn sparse_factor<const D: usize>(
-    a: &BlockCsr<D>,
+    a: &impl BlockRows<D>,
     pr: &[u32],
     max_bytes: usize,
 ) -> Result<SparseCholesky, SparseFactorError> {
@@ -493,23 +500,25 @@ fn sparse_factor<const D: usize>(
     let mut row_ptr: Vec<u32> = Vec::with_capacity(n + 1);
     row_ptr.push(0);
     let (mut cols, mut values) = (Vec::new(), Vec::new());
-    let mut linked: Vec<(usize, usize)> = Vec::new();
+    // The row's blocks inside the patch with their patch positions (copies: a row read
+    // from an upper triangle forms its lower blocks as it goes).
+    let mut linked: Vec<(Block<D>, usize)> = Vec::new();
     for (li, &i) in pr.iter().enumerate() {
-        let i = i as usize;
         // A's columns are increasing in each row, and so are their patch positions.
         linked.clear();
-        linked.extend(
-            (a.row_ptr[i]..a.row_ptr[i + 1])
-                .filter_map(|k| pr[..=li].binary_search(&a.col[k]).ok().map(|lj| (k, lj))),
-        );
+        a.for_each_block(i as usize, |j, b| {
+            if let Ok(lj) = pr[..=li].binary_search(&j) {
+                linked.push((*b, lj));
+            }
+        });
         for r in 0..D {
             let row = li * D + r;
-            for &(k, lj) in &linked {
+            for (b, lj) in &linked {
                 for c in 0..D {
                     let col = lj * D + c;
                     if col <= row {
                         cols.push(col as u32);
-                        values.push(a.val[k][r][c]);
+                        values.push(b[r][c]);
                     }
                 }
             }

@@ -22,8 +22,8 @@
 //! column lives on its group and the rows within A's reach of it), so B costs no product with
 //! A beyond the cycle's: Zᵀr, two small dense solves, W s and Wᵀy.
 
-use crate::linalg::block_csr::BlockCsr;
 use crate::linalg::dense::Cholesky;
+use crate::linalg::BlockRows;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -76,19 +76,19 @@ fn find(parent: &mut [u32], mut i: u32) -> u32 {
 
 /// The median Frobenius norm of the diagonal blocks of `a` (n > 0): the scale of the
 /// stiff-link thresholds.
-pub fn median_diagonal<const D: usize>(a: &BlockCsr<D>) -> f64 {
-    let mut diag: Vec<f64> = (0..a.n)
-        .map(|i| a.find(i, i).map_or(0.0, |k| frobenius(&a.val[k])))
+pub fn median_diagonal<const D: usize>(a: &impl BlockRows<D>) -> f64 {
+    let mut diag: Vec<f64> = (0..a.rows())
+        .map(|i| a.diagonal_block(i).map_or(0.0, frobenius))
         .collect();
-    let mid = a.n / 2;
+    let mid = a.rows() / 2;
     let (_, median, _) = diag.select_nth_unstable_by(mid, f64::total_cmp);
     *median
 }
 
 /// The groups of stiff links of `a` (see the module doc): rows of each, increasing; groups in
 /// the order of their first row.
-pub fn stiff_groups<const D: usize>(a: &BlockCsr<D>, strength: f64) -> Vec<Vec<u32>> {
-    let n = a.n;
+pub fn stiff_groups<const D: usize>(a: &impl BlockRows<D>, strength: f64) -> Vec<Vec<u32>> {
+    let n = a.rows();
     if n == 0 {
         return Vec::new();
     }
@@ -98,10 +98,13 @@ pub fn stiff_groups<const D: usize>(a: &BlockCsr<D>, strength: f64) -> Vec<Vec<u
     let strong: Vec<Vec<u32>> = (0..n)
         .into_par_iter()
         .map(|i| {
-            (a.row_ptr[i]..a.row_ptr[i + 1])
-                .filter(|&k| a.col[k] as usize > i && frobenius(&a.val[k]) >= tau)
-                .map(|k| a.col[k])
-                .collect()
+            let mut js = Vec::new();
+            a.for_each_block(i, |j, b| {
+                if j as usize > i && frobenius(b) >= tau {
+                    js.push(j);
+                }
+            });
+            js
         })
         .collect();
     let mut parent: Vec<u32> = (0..n as u32).collect();
@@ -211,8 +214,8 @@ impl<const D: usize> RigidDeflation<D> {
     /// The deflation of `a`, whose row i's particle is at `positions[i]`; None without any
     /// group, beyond [`MAX_COLUMNS`], or if E is not numerically positive definite (the
     /// cycle then runs without it).
-    pub fn build(a: &BlockCsr<D>, positions: &[[f64; D]], strength: f64) -> Option<Self> {
-        assert_eq!(positions.len(), a.n, "one position per block row");
+    pub fn build(a: &impl BlockRows<D>, positions: &[[f64; D]], strength: f64) -> Option<Self> {
+        assert_eq!(positions.len(), a.rows(), "one position per block row");
         let rows_of = stiff_groups(a, strength);
         if rows_of.is_empty() {
             return None;
@@ -228,14 +231,12 @@ impl<const D: usize> RigidDeflation<D> {
                 let mut w: Vec<[f64; D]> = Vec::new();
                 for (li, &j) in rows.iter().enumerate() {
                     let j = j as usize;
-                    for k in a.row_ptr[j]..a.row_ptr[j + 1] {
-                        let i = a.col[k];
+                    a.for_each_block(j, |i, blk| {
                         let ri = *slot.entry(i).or_insert_with(|| {
                             reach.push(i);
                             w.resize(w.len() + modes, [0.0; D]);
                             reach.len() - 1
                         });
-                        let blk = &a.val[k];
                         for m in 0..modes {
                             let zj = &z[li * modes + m];
                             let out = &mut w[ri * modes + m];
@@ -243,7 +244,7 @@ impl<const D: usize> RigidDeflation<D> {
                                 *o += (0..D).map(|c| blk[c][r] * zj[c]).sum::<f64>();
                             }
                         }
-                    }
+                    });
                 }
                 Group {
                     rows,
@@ -264,7 +265,7 @@ impl<const D: usize> RigidDeflation<D> {
             return None;
         }
         // E = Zᵀ W: row (h, b) of Z meets W_g on the rows of h inside g's reach.
-        let mut member = vec![(u32::MAX, 0u32); a.n];
+        let mut member = vec![(u32::MAX, 0u32); a.rows()];
         for (h, g) in groups.iter().enumerate() {
             for (li, &i) in g.rows.iter().enumerate() {
                 member[i as usize] = (h as u32, li as u32);

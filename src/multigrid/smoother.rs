@@ -5,7 +5,7 @@
 
 use super::params::{MultigridParams, SmootherKind};
 use crate::linalg::block_csr::BlockCsr;
-use crate::linalg::{ops, LinearOperator};
+use crate::linalg::{ops, BlockRows, LinearOperator};
 
 /// A smoother set up for one level's matrix.
 #[derive(Debug, Clone)]
@@ -169,12 +169,12 @@ impl Spectrum {
     /// The same, with the products of the estimate done by `op`, an operator equal to `a`
     /// in a faster storage.
     pub fn with_operator<const D: usize>(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         op: &dyn LinearOperator,
         iterations: usize,
     ) -> Self {
         let mut diag = Vec::new();
-        a.diagonal(&mut diag);
+        a.scalar_diagonal(&mut diag);
         Self::from_diagonal(&diag, op, iterations)
     }
 
@@ -190,21 +190,21 @@ impl Spectrum {
 }
 
 /// Σ_j |a_ij| of every scalar row: the l1-Jacobi divisor.
-fn abs_row_sums<const D: usize>(a: &BlockCsr<D>) -> Vec<f64> {
+fn abs_row_sums<const D: usize>(a: &impl BlockRows<D>) -> Vec<f64> {
     let mut l1 = vec![0.0; a.scalar_rows()];
-    for i in 0..a.n {
-        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
-            for (r, row) in a.val[k].iter().enumerate() {
+    for i in 0..a.rows() {
+        a.for_each_block(i, |_, b| {
+            for (r, row) in b.iter().enumerate() {
                 l1[i * D + r] += row.iter().map(|v| v.abs()).sum::<f64>();
             }
-        }
+        });
     }
     l1
 }
 
 impl Smoother {
     pub fn new<const D: usize>(
-        a: &BlockCsr<D>,
+        a: &impl BlockRows<D>,
         params: &MultigridParams,
         spectrum: &Spectrum,
     ) -> Self {

@@ -13,6 +13,7 @@ use super::terms::{
     BulkViscosity, Dissipation, Elasticity, Gravity, Row, ShearViscosity, State, SurfaceTension,
 };
 use crate::linalg::block_csr::{Block, BlockCsr};
+use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::neighbor::Neighbors;
 use crate::particles::Particles;
 use crate::vecd::{self, Vector};
@@ -256,6 +257,78 @@ pub fn stream_system<const D: usize>(
     };
     assemble(s, fluid, &mut sink);
     sink.coarse
+}
+
+/// b and the known pressures into `out` (its matrix left empty), A into `upper` as its upper
+/// block triangle only: the full A is never allocated. Each row is filled by the same row
+/// fill as [`assemble`] (in one thread's scratch, the pattern [`build_pattern`] gives it) and
+/// its blocks j ≥ i copied out, so the triangle is the bits of
+/// `SymmetricBlockCsr::new(&A)` for the A that [`assemble`] stores, and b is its b.
+/// Scratch: one row per thread plus one lookup of 4 bytes per fluid row per thread.
+pub fn assemble_upper<const D: usize>(
+    s: &State<D>,
+    fluid: &FluidIndex,
+    out: &mut Assembly<D>,
+    upper: &mut SymmetricBlockCsr<D>,
+) {
+    out.matrix = BlockCsr::default();
+    let mut sink = UpperOnly {
+        assembly: out,
+        upper,
+    };
+    assemble(s, fluid, &mut sink);
+}
+
+/// The sink of [`assemble_upper`]: b and the known pressures in `assembly`, A's upper block
+/// triangle in `upper`.
+pub struct UpperOnly<'a, const D: usize> {
+    pub assembly: &'a mut Assembly<D>,
+    pub upper: &'a mut SymmetricBlockCsr<D>,
+}
+
+impl<const D: usize> RowSink<D> for UpperOnly<'_, D> {
+    fn known_pressure_mut(&mut self) -> &mut Vec<f64> {
+        &mut self.assembly.known_pressure
+    }
+
+    fn take_rows(
+        &mut self,
+        s: &State<D>,
+        fluid: &FluidIndex,
+        p: &[f64],
+        fill: impl Fn(&mut Row<D>, &[f64]) + Sync,
+    ) {
+        let rows = fluid.rows();
+        let rhs = &mut self.assembly.rhs;
+        rhs.clear();
+        rhs.resize(rows * D, 0.0);
+        // Blocks j ≥ i of every row: the pattern's columns counted first (a pass over the
+        // neighbour lists, far cheaper than the blocks), so the triangle is written in place.
+        let lens: Vec<usize> = (0..rows)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|i| {
+                row_columns(s.particles, s.nbrs, fluid, i)
+                    .filter(|&c| c as usize >= i)
+                    .count()
+            })
+            .collect();
+        self.upper.assign_upper_rows(&lens, |triangle_rows| {
+            triangle_rows
+                .into_par_iter()
+                .zip(rhs.par_chunks_mut(D))
+                .enumerate()
+                .for_each_init(
+                    || RowScratch::new(rows),
+                    |scratch, (i, ((cols, vals), b))| {
+                        b.copy_from_slice(&scratch.fill(s, fluid, i, p, &fill));
+                        let first = scratch.cols.partition_point(|&c| (c as usize) < i);
+                        cols.copy_from_slice(&scratch.cols[first..]);
+                        vals.copy_from_slice(&scratch.vals[first..]);
+                    },
+                );
+        });
+    }
 }
 
 /// One row of A at a time: its pattern, values and the slot lookup of the pattern.

@@ -151,11 +151,7 @@ impl<'a> Summary<'a> {
         let estimate = crate::memory::estimate_for(case, sim, true);
         let mut out = Self::with_estimate(case, &estimate, s, guards, status, restarted_from);
         out.hierarchy_builds = sim.solver.hierarchy_builds;
-        out.matrix_blocks = case
-            .solver
-            .operator
-            .is_assembled()
-            .then(|| sim.assembly.matrix.block_count());
+        out.matrix_blocks = sim.matrix_blocks();
         out.solver_fallbacks = sim.solver.fallbacks;
         out
     }

@@ -43,6 +43,7 @@ mod streamed_hierarchy;
 mod sub_cell_aggregates;
 mod surface_tension;
 mod typed_config;
+mod upper_rows;
 mod validation;
 mod verlet_run;
 mod viscoplastic;
