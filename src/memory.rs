@@ -163,13 +163,12 @@ pub mod per {
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
     /// `solver.operator = "assembled-upper"`: A's upper triangle (the only copy), the index
-    /// of its lower blocks (8 B per lower block), b and the assembly's per-edge arrays: the
-    /// assembled mode's constant less the full block CSR (D² · 8 + 4 B per block) plus the
-    /// index (4 B per block on average).
-    pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [
-        OPERATOR_BLOCK[0] - (4.0 * 8.0 + 4.0) + 4.0,
-        OPERATOR_BLOCK[1] - (9.0 * 8.0 + 4.0) + 4.0,
-    ];
+    /// of its lower blocks (8 B per lower block), b and the assembly's per-particle arrays.
+    /// Measured with `mph bench` against the assembled mode in the same binary (operator
+    /// bytes per fluid particle): 2D dam break at l = 5e-4 1,977 → 838 B (0.424×), 3D
+    /// inclusions at l = 0.04 18,961 → 6,625 B (0.349×); [`OPERATOR_BLOCK`] times those
+    /// ratios, rounded up (docs/solver.md, "A kept as its upper triangle only").
+    pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [38.5, 48.0];
     /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
     /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
     /// a fluid row (+1): measured 1,145 B per fluid particle in 2D at l = 2.5e-4 and

@@ -290,7 +290,8 @@ impl MultigridParams {
         if !setting.assembled {
             return format!(
                 "{what}: kept the preset; the 3D response (rigid-body deflation of the \
-                 inclusions) needs the assembled A (solver.operator = \"assembled\"), \
+                 inclusions) needs the assembled A (solver.operator = \"assembled-upper\" or \
+                 \"assembled\"), \
                  expect hundreds of CG iterations per step"
             );
         }
