@@ -103,7 +103,8 @@ pub enum OperatorMode {
     /// from the assembled lower blocks by round-off). Everything the assembled mode offers
     /// (smoothed first transfer, rigid deflation, inclusions' blocks, patches) works; the
     /// full A is assembled on request only (`--dump-system`, `mph bench`). What the 3D
-    /// contrast cases use: ~40 % less operator memory (docs/solver.md).
+    /// contrast cases use: the operator's bytes −65 %, the peak RSS of
+    /// `cases/inclusions_3d.toml` −27 % at l = 0.02 (docs/solver.md).
     AssembledUpper,
 }
 
