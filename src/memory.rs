@@ -19,8 +19,9 @@ pub struct MemoryUse {
     pub particles: f64,
     /// Neighbour lists and the per-entry kernel values computed from them.
     pub neighbours: f64,
-    /// The system: A (full block CSR), its upper-triangle copy for the solve, b, and the
-    /// per-particle and per-edge assembly arrays.
+    /// The system: A (full block CSR), its upper-triangle copy for the solve (or the
+    /// triangle alone and its lower index, `assembled-upper`), b, and the per-particle and
+    /// per-edge assembly arrays.
     pub operator: f64,
     /// The multigrid hierarchy (transfers, coarse operators, smoothers, cycle work vectors);
     /// zero for CG and Jacobi-CG.
@@ -161,6 +162,13 @@ pub mod per {
     /// A (full), its upper-triangle copy, b and the assembly's per-edge arrays, per block of
     /// a fluid row with all its lattice neighbours within the coupling radius (+1 diagonal).
     pub const OPERATOR_BLOCK: [f64; 2] = [90.0, 136.0];
+    /// `solver.operator = "assembled-upper"`: A's upper triangle (the only copy), the index
+    /// of its lower blocks (8 B per lower block), b and the assembly's per-particle arrays.
+    /// Measured with `mph bench` against the assembled mode in the same binary (operator
+    /// bytes per fluid particle): 2D dam break at l = 5e-4 1,977 → 838 B (0.424×), 3D
+    /// inclusions at l = 0.04 18,961 → 6,625 B (0.349×); [`OPERATOR_BLOCK`] times those
+    /// ratios, rounded up (docs/solver.md, "A kept as its upper triangle only").
+    pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [38.5, 48.0];
     /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
     /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
     /// a fluid row (+1): measured 1,145 B per fluid particle in 2D at l = 2.5e-4 and
@@ -222,6 +230,7 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
             + per::CANDIDATE_ENTRY[d] * candidates,
         operator: match input.operator {
             OperatorMode::Assembled => per::OPERATOR_BLOCK[d],
+            OperatorMode::AssembledUpper => per::OPERATOR_UPPER_BLOCK[d],
             OperatorMode::Streamed => 0.5 * per::OPERATOR_BLOCK[d],
             OperatorMode::MatrixFree => per::OPERATOR_MATRIX_FREE_ENTRY[d],
         } * input.n_fluid
