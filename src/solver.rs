@@ -4,8 +4,10 @@
 
 use crate::linalg::dense::NotPositiveDefinite;
 use crate::linalg::sym_csr::SymmetricBlockCsr;
+use crate::linalg::sym_csr_f32::{SymmetricValuesF32, UpperWithF32Cycle};
 use crate::linalg::{
-    cg, BlockCsr, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
+    cg, BlockCsr, CgError, CgParams, CgWorkspace, ForPreconditioner, Identity, Jacobi,
+    LinearOperator, Precision,
 };
 use crate::multigrid::{
     inclusion_blocks, CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid,
@@ -157,6 +159,9 @@ pub struct LinearSolver<const D: usize> {
     /// The upper-triangle copy of A the iterations multiply with (half the bytes of the full
     /// block CSR, see [`SymmetricBlockCsr`]), kept between solves so its storage is reused.
     upper: SymmetricBlockCsr<D>,
+    /// With `multigrid.precision = "f32"`: the values of `upper` rounded to f32, what the
+    /// cycle's fine products read (CG keeps the f64 `upper`); empty otherwise.
+    upper_f32: SymmetricValuesF32<D>,
     kept: KeptHierarchy<D>,
     x0: Vec<f64>,
 }
@@ -285,7 +290,7 @@ impl<const D: usize> KeptHierarchy<D> {
     fn prepare_for(
         &mut self,
         system: &mut System<'_, D>,
-        upper: &SymmetricBlockCsr<D>,
+        upper: &dyn LinearOperator,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
         ids: &[u32],
@@ -356,6 +361,7 @@ impl<const D: usize> LinearSolver<D> {
             fallbacks: 0,
             hierarchy_builds: 0,
             upper: SymmetricBlockCsr::default(),
+            upper_f32: SymmetricValuesF32::default(),
             kept: KeptHierarchy::default(),
             x0: Vec::new(),
         }
@@ -434,11 +440,30 @@ impl<const D: usize> LinearSolver<D> {
         if let System::Assembled(a) = system {
             self.upper.assign_upper(a);
         }
+        // The cycle's f32 values of A, rounded anew for every A (CG keeps the f64 triangle).
+        let wants_f32 = matches!(system, System::Assembled(_))
+            && !matches!(self.method, Method::Cg | Method::JacobiCg)
+            && self
+                .multigrid
+                .as_ref()
+                .is_some_and(|p| p.precision == Precision::F32);
+        let cycle_f32 = wants_f32 && self.upper_f32.assign(&self.upper);
+        if !cycle_f32 && self.upper_f32.heap_bytes() > 0 {
+            self.upper_f32 = SymmetricValuesF32::default();
+        }
         let upper = &self.upper;
+        let with_f32 = UpperWithF32Cycle {
+            upper,
+            values: &self.upper_f32,
+        };
         let op: &dyn LinearOperator = match &system {
+            System::Assembled(_) if cycle_f32 => &with_f32,
             System::Assembled(_) => upper,
             System::MatrixFree { fine, .. } => fine.operator,
         };
+        // What the hierarchy's spectral estimates and kept-factor checks multiply with: the
+        // operator the cycle smooths with (A itself unless the f32 values are on).
+        let cycle_op = ForPreconditioner(op);
         let mut identity = Identity;
         let mut mg_pre;
         let mut levels = 0;
@@ -456,7 +481,7 @@ impl<const D: usize> LinearSolver<D> {
             }
             None => &mut identity,
             Some(params) => {
-                match kept.prepare_for(&mut system, upper, cells, positions, ids, params) {
+                match kept.prepare_for(&mut system, &cycle_op, cells, positions, ids, params) {
                     Ok(built) => {
                         rebuilt = built;
                         let mg = kept.mg.as_mut().expect("prepared");
@@ -510,7 +535,7 @@ impl<const D: usize> LinearSolver<D> {
             kept.mg = None;
             let params = multigrid.expect("levels > 0 means multigrid");
             if kept
-                .prepare_for(&mut system, upper, cells, positions, ids, params)
+                .prepare_for(&mut system, &cycle_op, cells, positions, ids, params)
                 .is_ok()
             {
                 self.hierarchy_builds += 1;
@@ -572,7 +597,7 @@ impl<const D: usize> LinearSolver<D> {
     pub fn heap_bytes(&self) -> SolverBytes {
         let k = &self.kept;
         SolverBytes {
-            operator: self.upper.heap_bytes(),
+            operator: self.upper.heap_bytes() + self.upper_f32.heap_bytes(),
             hierarchy: k.mg.as_ref().map_or(0, Multigrid::heap_bytes)
                 + k.built_p.heap_bytes()
                 + crate::memory::vec_bytes(&k.built_agg)

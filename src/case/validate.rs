@@ -146,15 +146,16 @@ impl Case {
 
     fn validate_multigrid(&self, file: &str) -> Result<(), InputError> {
         self.multigrid.validate(file, "multigrid.")?;
-        // Only the matrix-free operator keeps an f32 copy of its data for the cycle.
+        // The matrix-free operator and the assembled A's upper triangle keep an f32 copy of
+        // their values for the cycle; the streamed diagnostic does not.
         if self.multigrid.precision == Some(crate::linalg::Precision::F32)
-            && self.solver.operator != crate::solver::OperatorMode::MatrixFree
+            && self.solver.operator == crate::solver::OperatorMode::Streamed
         {
             return Err(InputError::new(
                 file,
                 Some("multigrid.precision"),
-                "\"f32\" needs solver.operator = \"matrix-free\" (the other operators keep no \
-                 f32 copy of their data)"
+                "\"f32\" needs solver.operator = \"matrix-free\" or \"assembled\" (the \
+                 streamed operator keeps no f32 copy of its data)"
                     .to_string(),
             ));
         }

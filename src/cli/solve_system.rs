@@ -207,16 +207,6 @@ fn solve_system_command(args: &Args) -> Result<(), MphError> {
         })?;
     // The same checks as a case's [multigrid] table: a typo'd value is refused, not ignored.
     spec.validate("--mg", "")?;
-    // A dumped system is an assembled A: no operator here keeps an f32 copy, so the key
-    // would be silently ignored.
-    if spec.precision == Some(crate::multigrid::Precision::F32) {
-        return Err(MphError::Input(InputError::new(
-            "--mg",
-            Some("precision"),
-            "\"f32\" needs the matrix-free operator of a run (solver.operator = \"matrix-free\"); \
-             a dumped system is solved with its assembled A, in f64",
-        )));
-    }
     if spec.cycle_viscosity_radius_ratio.is_some() {
         return Err(MphError::Input(InputError::new(
             "--mg",

@@ -10,6 +10,7 @@ pub mod precond;
 pub mod simd;
 pub mod sparse_cholesky;
 pub mod sym_csr;
+pub mod sym_csr_f32;
 
 pub use block_csr::BlockCsr;
 pub use cg::{cg, CgError, CgInfo, CgParams, CgWorkspace};

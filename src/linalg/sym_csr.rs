@@ -204,6 +204,18 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         self.chunk_rows
     }
 
+    /// Block rows.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+
+    /// The stored triangle: row pointers, column indices and blocks (what a copy of the
+    /// values in another precision shares the indices of, `super::sym_csr_f32`). Every
+    /// column j of row i has i ≤ j < n and lies in its chunk's window.
+    pub fn parts(&self) -> (&[usize], &[u32], &[Block<D>]) {
+        (&self.row_ptr, &self.col, &self.val)
+    }
+
     /// Rows `first..first + rows` of the product into `w`, that chunk's window of y
     /// ([`Self::window_rows`] long), with `kernel`: what [`Self::spmv`] does per chunk, for
     /// comparing the kernels. Panics if the chunk is not one of the matrix's, if `w` is

@@ -537,7 +537,8 @@ impl<const D: usize> Multigrid<D> {
                     if params.keep_inclusion_factors {
                         // In place: the re-indexing always starts from the build's numbering.
                         blocks.reindex(build_row);
-                        let lambda = blocks.check_lambda_max::<D>(fine, params.spectral_iterations);
+                        let iterations = params.spectral_iterations;
+                        let lambda = blocks.check_lambda_max_on_blocks::<D>(a, fine, iterations);
                         if blocks.omega * lambda <= KEPT_BLOCKS_LIMIT {
                             *point = Smoother::new(a, params, &spectrum);
                             self.sizes[0] = (a.n, a.block_count());

@@ -99,7 +99,8 @@ pub struct MultigridParams {
     pub coarse_modes: CoarseModes,
     /// The precision of the fine operator's data inside the cycle (its smoothing and
     /// residuals); the fine operator decides whether it keeps such a copy (the matrix-free
-    /// one does, see `physics::matrix_free`).
+    /// one does, see `physics::matrix_free`, and so does the assembled A's upper triangle,
+    /// `linalg::sym_csr_f32`).
     pub precision: Precision,
     /// What to do under material contrast (see [`Self::respond_to_contrast`]).
     pub material_contrast: ContrastResponse,
@@ -443,7 +444,7 @@ pub struct MultigridOverrides {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coarse_modes: Option<CoarseModes>,
     /// `f64` or `f32`: the precision of the fine operator's data inside the cycle (with
-    /// `solver.operator = "matrix-free"`).
+    /// `solver.operator = "matrix-free"` or `"assembled"`; refused with `"streamed"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub precision: Option<Precision>,
     /// `auto` (the `sa-cheb-mgcg` and `patch-mgcg` presets) or `off` (`mgcg`): switch on the

@@ -14,6 +14,7 @@ use crate::linalg::dense::{
     packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
 };
 use crate::linalg::sparse_cholesky::{LayoutChoice, SparseCholesky, SparseFactorError};
+use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{ops, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -378,6 +379,52 @@ impl PatchSmoother {
         self.power::<D, _>(|x, y| op.apply(x, y), cold_start(op.size()), iterations)
     }
 
+    /// [`Self::check_lambda_max`] with the products after the first on the blocks' rows
+    /// only: A_bb, the principal submatrix of `a` on the rows of the blocks (every patch's
+    /// rows, the set S), as an upper triangle of its own. Why that is the same iteration:
+    /// M⁻¹ = R_Sᵀ M_b⁻¹ R_S reads a vector on S only and is zero off S, so after the first
+    /// step v is zero off S; then (A v) on S is A_bb v_S, and the Rayleigh quotient
+    /// (A v, M⁻¹A v) / (A v, v) only sums over S (its other terms are products with zeros).
+    /// The nonzero eigenvalues of M⁻¹A are those of M_b⁻¹A_bb. The first product (from the
+    /// cold start, nonzero everywhere) is `op`'s, so the estimate is the full check's up to
+    /// the products' round-off; the other products read ~the fraction of A's blocks that
+    /// couple two block rows (inclusions at l = 0.02: 55 % of the rows) plus one copy of
+    /// them per check. `a` must be the A that `op` multiplies by (or its f32 rounding).
+    pub fn check_lambda_max_on_blocks<const D: usize>(
+        &self,
+        a: &BlockCsr<D>,
+        op: &dyn LinearOperator,
+        iterations: usize,
+    ) -> f64 {
+        assert_eq!(op.size(), a.scalar_rows(), "op is an operator of a's size");
+        let mut rows: Vec<u32> = self.rows.clone();
+        rows.sort_unstable();
+        rows.dedup();
+        if rows.is_empty() || iterations <= 1 {
+            return self.check_lambda_max::<D>(op, iterations);
+        }
+        let sub = SymmetricBlockCsr::new(&upper_principal_submatrix(a, &rows));
+        let (mut xs, mut ys) = (vec![0.0; rows.len() * D], vec![0.0; rows.len() * D]);
+        let mut first = true;
+        let product = |x: &[f64], y: &mut [f64]| {
+            if std::mem::take(&mut first) {
+                op.apply(x, y);
+                return;
+            }
+            for (xl, &i) in xs.chunks_exact_mut(D).zip(&rows) {
+                let i = i as usize;
+                xl.copy_from_slice(&x[i * D..i * D + D]);
+            }
+            sub.spmv(&xs, &mut ys);
+            y.fill(0.0);
+            for (yl, &i) in ys.chunks_exact(D).zip(&rows) {
+                let i = i as usize;
+                y[i * D..i * D + D].copy_from_slice(yl);
+            }
+        };
+        self.power::<D, _>(product, cold_start(op.size()), iterations)
+    }
+
     /// z = M⁻¹ r = Σ_p R_pᵀ A_p⁻¹ R_p r.
     fn apply_inverse<const D: usize>(&self, r: &[f64], z: &mut [f64], local: &mut Vec<f64>) {
         local.resize(self.rows.len() * D, 0.0);
@@ -417,9 +464,9 @@ impl PatchSmoother {
 
     /// λ_max(M⁻¹A) by power iteration with the A-inner-product Rayleigh quotient, from
     /// `v` (`product`: y = A x).
-    fn power<const D: usize, F: Fn(&[f64], &mut [f64])>(
+    fn power<const D: usize, F: FnMut(&[f64], &mut [f64])>(
         &self,
-        product: F,
+        mut product: F,
         mut v: Vec<f64>,
         iterations: usize,
     ) -> f64 {
@@ -479,6 +526,35 @@ fn cold_start(n: usize) -> Vec<f64> {
             ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         })
         .collect()
+}
+
+/// The upper block triangle of A's principal submatrix on the block rows `rows` (increasing),
+/// renumbered 0..rows.len() in that order (so each row's columns stay increasing and ≥ it).
+fn upper_principal_submatrix<const D: usize>(a: &BlockCsr<D>, rows: &[u32]) -> BlockCsr<D> {
+    let mut local = vec![u32::MAX; a.n];
+    for (l, &i) in rows.iter().enumerate() {
+        local[i as usize] = l as u32;
+    }
+    let mut sub = BlockCsr {
+        n: rows.len(),
+        ncols: rows.len(),
+        row_ptr: Vec::with_capacity(rows.len() + 1),
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    sub.row_ptr.push(0);
+    for &i in rows {
+        let i = i as usize;
+        for k in a.row_ptr[i]..a.row_ptr[i + 1] {
+            let j = a.col[k] as usize;
+            if j >= i && local[j] != u32::MAX {
+                sub.col.push(local[j]);
+                sub.val.push(a.val[k]);
+            }
+        }
+        sub.row_ptr.push(sub.col.len());
+    }
+    sub
 }
 
 /// The sparse factor of A's block on the block rows `pr` (increasing): the lower triangle,

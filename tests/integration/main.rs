@@ -6,6 +6,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod assembled_cycle_precision;
 mod canonical_order;
 mod case_input;
 mod cli;

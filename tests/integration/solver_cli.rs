@@ -20,8 +20,6 @@ fn a_bad_mg_value_is_refused_with_the_key_named() {
         ("sweeps=0", "sweeps", "at least 1"),
         ("damping=2.5", "damping", "(0, 2)"),
         ("no_such_key=1", "no_such_key", "unknown"),
-        // A dumped system has no f32 copy to use: refused rather than silently ignored.
-        ("precision=f32", "precision", "matrix-free"),
     ] {
         let o = mph(&["solve-system", &fixture(), "--solvers", "mgcg", "--mg", arg]);
         let err = String::from_utf8_lossy(&o.stderr);
