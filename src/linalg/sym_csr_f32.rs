@@ -96,6 +96,9 @@ impl<const D: usize> SymmetricValuesF32<D> {
             self.n = 0;
             return false;
         }
+        // One zero block past the last: the 3D kernel reads each block row as 4 floats, the
+        // last row's fourth from the next block.
+        self.val.push([[0.0; D]; D]);
         self.n = upper.rows();
         let len = upper.rows().div_ceil(upper.chunk_rows().max(1)) * upper.window_rows() * D;
         let windows = self.windows.get_mut().unwrap_or_else(|e| e.into_inner());
@@ -113,7 +116,7 @@ impl<const D: usize> SymmetricValuesF32<D> {
     /// Whether the values are those of a triangle of `upper`'s shape (the same block rows
     /// and stored blocks).
     pub fn matches(&self, upper: &SymmetricBlockCsr<D>) -> bool {
-        self.n == upper.rows() && self.val.len() == upper.block_count()
+        self.n == upper.rows() && self.val.len() == upper.block_count() + 1
     }
 
     /// Bytes of the f32 values.
@@ -131,7 +134,9 @@ impl<const D: usize> SymmetricValuesF32<D> {
         assert_eq!(x.len(), n * D, "x has the matrix's size");
         assert_eq!(y.len(), n * D, "y has the matrix's size");
         let (row_ptr, col, _) = upper.parts();
-        let val = &self.val[..];
+        // The stored blocks (the zero block past them is the 3D kernel's padding).
+        let val = &self.val[..self.val.len() - 1];
+        let padded = &self.val[..];
         let (xs, _) = x.as_chunks::<D>();
         let chunk_rows = upper.chunk_rows().max(1);
         let window_rows = upper.window_rows();
@@ -149,6 +154,14 @@ impl<const D: usize> SymmetricValuesF32<D> {
                 SimdKernel::Portable => chunk_product_f32(row_ptr, col, val, first, rows, xs, w),
                 // SAFETY: the kernel is set only when the CPU has AVX2 and FMA
                 // (`SimdKernel::best`, `set_kernel`); the function is the portable one.
+                #[cfg(target_arch = "x86_64")]
+                SimdKernel::Avx2Fma if D == 3 => {
+                    let (padded, xs, w) = as_3d(padded, xs, w);
+                    // SAFETY: the CPU has AVX2 and FMA (above); the triangle was built by
+                    // `assign_upper`, so every column j of these rows has i ≤ j < n and lies
+                    // in the chunk's window `w`, and `padded` ends with the padding block.
+                    unsafe { avx2::chunk_product_3(row_ptr, col, padded, first, rows, xs, w) }
+                }
                 #[cfg(target_arch = "x86_64")]
                 SimdKernel::Avx2Fma => unsafe {
                     chunk_product_f32_avx2(row_ptr, col, val, first, rows, xs, w)
@@ -190,6 +203,138 @@ impl<const D: usize> SymmetricValuesF32<D> {
             y.par_chunks_mut(chunk_rows * D)
                 .enumerate()
                 .for_each(gather);
+        }
+    }
+}
+
+/// The slices of a D = 3 product with their element types named for D = 3 (panics for
+/// another D): the same memory, the lengths unchanged.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn as_3d<'a, const D: usize>(
+    val: &'a [BlockF32<D>],
+    xs: &'a [[f64; D]],
+    w: &'a mut [[f64; D]],
+) -> (&'a [BlockF32<3>], &'a [[f64; 3]], &'a mut [[f64; 3]]) {
+    assert_eq!(D, 3);
+    // SAFETY: D == 3, so the element types are identical and only their names change.
+    unsafe {
+        (
+            std::slice::from_raw_parts(val.as_ptr().cast::<BlockF32<3>>(), val.len()),
+            std::slice::from_raw_parts(xs.as_ptr().cast::<[f64; 3]>(), xs.len()),
+            std::slice::from_raw_parts_mut(w.as_mut_ptr().cast::<[f64; 3]>(), w.len()),
+        )
+    }
+}
+
+/// The 3×3-block kernel with f32 values in AVX2 + FMA. Why by hand: compiled from the
+/// portable code the block costs ~50 scalar operations (the compiler does not see the block
+/// rows as vectors), and the product was bound by them, not by the halved bytes (12.0 ms
+/// against 16.0 ms in f64 for the 1.2 M blocks at l = 0.04, docs/solver.md session 14).
+/// Here a block row is one load of 4 floats (the fourth belongs to the next row or block:
+/// multiplied by a zero lane of x, it adds nothing), widened to 4 doubles: B x_j is three
+/// lane-wise FMAs into per-row accumulators (summed across lanes at the row's end), Bᵀ x_i
+/// three multiply-adds of the rows by x_i's broadcast components. The sums are formed in
+/// another order than the portable kernel's (per lane across the row's blocks), so the last
+/// bits differ from it; the kernel is fixed per CPU (`SimdKernel::best`) and the chunks fixed
+/// per matrix, so a case still gives the same bits for any thread count.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::BlockF32;
+    use std::arch::x86_64::*;
+
+    /// Rows first..first + rows of the product into the window `w`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA. Every column j stored in these rows must satisfy
+    /// i ≤ j < xs.len() for its row i, and j − first < w.len(); `val` must hold one more
+    /// block than `col` (the padding). The lengths of the slices themselves are asserted.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn chunk_product_3(
+        row_ptr: &[usize],
+        col: &[u32],
+        val: &[BlockF32<3>],
+        first: usize,
+        rows: usize,
+        xs: &[[f64; 3]],
+        w: &mut [[f64; 3]],
+    ) {
+        w.fill([0.0; 3]);
+        assert!(first + rows < row_ptr.len() && row_ptr[first + rows] <= col.len());
+        assert!(val.len() > col.len() && w.len() >= rows && first + rows <= xs.len());
+        let xp = xs.as_ptr().cast::<f64>();
+        let vp = val.as_ptr().cast::<f32>();
+        let wp = w.as_mut_ptr().cast::<f64>();
+        // SAFETY (all unchecked accesses below): k < row_ptr[first + rows] ≤ col.len() <
+        // val.len(), so the 12 floats from 9k are inside `val` (the padding block past the
+        // last); every column j satisfies j < xs.len() (x_j read as 3 lanes, the fourth
+        // masked off) and j − first < w.len(); i < first + rows ≤ n.
+        unsafe {
+            let three = _mm256_setr_epi64x(-1, -1, -1, 0);
+            let load_x = |j: usize| _mm256_maskload_pd(xp.add(3 * j), three);
+            let block_rows = |k: usize| {
+                let p = vp.add(9 * k);
+                (
+                    _mm256_cvtps_pd(_mm_loadu_ps(p)),
+                    _mm256_cvtps_pd(_mm_loadu_ps(p.add(3))),
+                    _mm256_cvtps_pd(_mm_loadu_ps(p.add(6))),
+                )
+            };
+            for local in 0..rows {
+                let i = first + local;
+                let xi = load_x(i);
+                let (xi0, xi1, xi2) = (
+                    _mm256_broadcast_sd(&*xp.add(3 * i)),
+                    _mm256_broadcast_sd(&*xp.add(3 * i + 1)),
+                    _mm256_broadcast_sd(&*xp.add(3 * i + 2)),
+                );
+                let (mut lo, hi) = (row_ptr[i], row_ptr[i + 1]);
+                // acc[r]: lane c holds Σ_blocks B[r][c] x_j[c]; two sets alternate so that
+                // consecutive blocks do not wait on each other's adds.
+                let mut a = [_mm256_setzero_pd(); 3];
+                let mut b = [_mm256_setzero_pd(); 3];
+                if lo < hi && *col.get_unchecked(lo) as usize == i {
+                    let (r0, r1, r2) = block_rows(lo);
+                    a = [
+                        _mm256_mul_pd(r0, xi),
+                        _mm256_mul_pd(r1, xi),
+                        _mm256_mul_pd(r2, xi),
+                    ];
+                    lo += 1;
+                }
+                let block = |k: usize, acc: &mut [__m256d; 3]| {
+                    let j = *col.get_unchecked(k) as usize;
+                    let (r0, r1, r2) = block_rows(k);
+                    let xj = load_x(j);
+                    acc[0] = _mm256_fmadd_pd(r0, xj, acc[0]);
+                    acc[1] = _mm256_fmadd_pd(r1, xj, acc[1]);
+                    acc[2] = _mm256_fmadd_pd(r2, xj, acc[2]);
+                    // y_j += Bᵀ x_i = row 0 · x_i0 + row 1 · x_i1 + row 2 · x_i2.
+                    let t =
+                        _mm256_fmadd_pd(r2, xi2, _mm256_fmadd_pd(r1, xi1, _mm256_mul_pd(r0, xi0)));
+                    let wj = wp.add(3 * (j - first));
+                    let t_lo = _mm256_castpd256_pd128(t);
+                    let t_hi = _mm256_extractf128_pd(t, 1);
+                    _mm_storeu_pd(wj, _mm_add_pd(_mm_loadu_pd(wj), t_lo));
+                    _mm_store_sd(wj.add(2), _mm_add_sd(_mm_load_sd(wj.add(2)), t_hi));
+                };
+                let mut k = lo;
+                while k + 1 < hi {
+                    block(k, &mut a);
+                    block(k + 1, &mut b);
+                    k += 2;
+                }
+                if k < hi {
+                    block(k, &mut a);
+                }
+                let wi = wp.add(3 * local);
+                for r in 0..3 {
+                    let s = _mm256_add_pd(a[r], b[r]);
+                    let h = _mm_add_pd(_mm256_castpd256_pd128(s), _mm256_extractf128_pd(s, 1));
+                    let sum = _mm_add_sd(h, _mm_unpackhi_pd(h, h));
+                    *wi.add(r) += _mm_cvtsd_f64(sum);
+                }
+            }
         }
     }
 }

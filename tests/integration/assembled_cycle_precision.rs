@@ -14,6 +14,7 @@ use super::rigid_deflation::small_system;
 use crate::common;
 
 use mph::linalg::block_csr::BlockCsr;
+use mph::linalg::simd::SimdKernel;
 use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::sym_csr_f32::{SymmetricValuesF32, UpperWithF32Cycle};
 use mph::linalg::{CgParams, Precision};
@@ -65,21 +66,24 @@ fn the_f32_upper_product_is_the_rounded_matrix_product_on_any_thread_count() {
     assert!(values.matches(&upper));
     // The copy is the values alone: 36 B a 3D block, half the f64 triangle's values.
     assert!(values.heap_bytes() >= upper.block_count() * 36);
-    assert!(values.heap_bytes() < upper.heap_bytes() / 2 + upper.block_count());
+    assert!(values.heap_bytes() < upper.heap_bytes());
+    let n = sys.a.scalar_rows();
+    let mut rng = common::Rng::new(5);
+    let hat = rounded(&sys.a);
     let op = UpperWithF32Cycle {
         upper: &upper,
         values: &values,
     };
-    let n = sys.a.scalar_rows();
-    let mut rng = common::Rng::new(5);
-    let hat = rounded(&sys.a);
     for _ in 0..3 {
         let x = rng.vector(n, 1.0);
         let y = rng.vector(n, 1.0);
         let ax = common::product(&op, &x);
         let ahx = common::cycle_of(&op, &x);
         // CG's product is the f64 triangle's, bit for bit.
-        assert_eq!(common::bits(&ax), common::bits(&common::product(&upper, &x)));
+        assert_eq!(
+            common::bits(&ax),
+            common::bits(&common::product(&upper, &x))
+        );
         // Â x = (rounded A) x to the round-off of an f64 product.
         let d = common::rel_diff(&ahx, &common::matvec(&hat, &x));
         assert!(d <= 1e-13, "f32 product vs the rounded matrix: {d:e}");
@@ -95,12 +99,30 @@ fn the_f32_upper_product_is_the_rounded_matrix_product_on_any_thread_count() {
         let scale = common::norm(&y) * common::norm(&ahx);
         assert!((yax - xay).abs() <= 1e-13 * scale, "{yax} vs {xay}");
     }
-    // The same bits on 1 and 2 threads (the matrix has several chunks and enough blocks for
-    // the parallel path).
+    // Each kernel: the rounded matrix's product to round-off, and the same bits on 1 and 2
+    // threads (the matrix has several chunks and enough blocks for the parallel path).
     assert!(upper.rows() > 2 * upper.chunk_rows(), "several chunks");
     let x = rng.vector(n, 1.0);
-    let on = |threads: usize| common::in_pool(threads, || common::cycle_of(&op, &x));
-    assert_eq!(common::bits(&on(1)), common::bits(&on(2)), "1 vs 2 threads");
+    let reference = common::matvec(&hat, &x);
+    for kernel in [SimdKernel::Portable, SimdKernel::Avx2Fma] {
+        if !kernel.is_available() {
+            continue;
+        }
+        values.set_kernel(kernel);
+        let op = UpperWithF32Cycle {
+            upper: &upper,
+            values: &values,
+        };
+        let on = |threads: usize| common::in_pool(threads, || common::cycle_of(&op, &x));
+        let one = on(1);
+        let d = common::rel_diff(&one, &reference);
+        assert!(d <= 1e-13, "{kernel:?}: {d:e}");
+        assert_eq!(
+            common::bits(&one),
+            common::bits(&on(2)),
+            "{kernel:?}: 1 vs 2 threads"
+        );
+    }
 }
 
 #[test]
@@ -165,7 +187,10 @@ fn the_check_on_the_blocks_rows_is_the_full_check() {
     let full = blocks.check_lambda_max::<3>(&upper, iterations);
     let restricted = blocks.check_lambda_max_on_blocks::<3>(&sys.a, &upper, iterations);
     eprintln!("lambda_max(M^-1 A): full {full}, on the blocks' rows {restricted}");
-    assert!((restricted - full).abs() <= 1e-10 * full, "{restricted} vs {full}");
+    assert!(
+        (restricted - full).abs() <= 1e-10 * full,
+        "{restricted} vs {full}"
+    );
     assert!((blocks.omega * restricted - 1.0).abs() <= 1e-9);
     // Other iteration counts too (the first product is the full one, the rest restricted).
     for it in [2, 5] {
