@@ -4,9 +4,10 @@
 
 use crate::linalg::dense::NotPositiveDefinite;
 use crate::linalg::sym_csr::SymmetricBlockCsr;
+use crate::linalg::sym_csr_f32::{SymmetricValuesF32, UpperWithF32Cycle};
 use crate::linalg::{
-    cg, BlockCsr, BlockRows, CgError, CgParams, CgWorkspace, Identity, Jacobi, LinearOperator,
-    LowerIndex, SymmetricRows,
+    cg, BlockCsr, BlockRows, CgError, CgParams, CgWorkspace, ForPreconditioner, Identity, Jacobi,
+    LinearOperator, LowerIndex, Precision, SymmetricRows,
 };
 use crate::multigrid::{
     inclusion_blocks, CoarseOperatorSource, FineLevel, MgPreconditioner, Multigrid,
@@ -178,6 +179,9 @@ pub struct LinearSolver<const D: usize> {
     /// The lower blocks' positions in `upper`, for reading A's full rows from it
     /// (`assembled-upper` only; empty otherwise).
     lower: LowerIndex,
+    /// With `multigrid.precision = "f32"`: the values of `upper` rounded to f32, what the
+    /// cycle's fine products read (CG keeps the f64 `upper`); empty otherwise.
+    upper_f32: SymmetricValuesF32<D>,
     kept: KeptHierarchy<D>,
     x0: Vec<f64>,
 }
@@ -309,6 +313,7 @@ impl<const D: usize> KeptHierarchy<D> {
         system: &mut System<'_, D>,
         upper: &SymmetricBlockCsr<D>,
         lower: &LowerIndex,
+        cycle_op: &dyn LinearOperator,
         cells: &[[u32; D]],
         positions: Option<&[[f64; D]]>,
         ids: &[u32],
@@ -317,10 +322,10 @@ impl<const D: usize> KeptHierarchy<D> {
         match system {
             // Affine coarse modes need the fine matrix (the matrix-free build's first
             // transfer is piecewise constant), so positions only reach the assembled build.
-            System::Assembled(a) => self.prepare(*a, upper, cells, positions, ids, params),
+            System::Assembled(a) => self.prepare(*a, cycle_op, cells, positions, ids, params),
             System::Upper => {
                 let rows = SymmetricRows::new(upper, lower);
-                self.prepare(&rows, upper, cells, positions, ids, params)
+                self.prepare(&rows, cycle_op, cells, positions, ids, params)
             }
             System::MatrixFree { fine, source } => {
                 self.prepare_matrix_free(*fine, &mut **source, cells, ids, params)
@@ -389,6 +394,7 @@ impl<const D: usize> LinearSolver<D> {
             hierarchy_builds: 0,
             upper: SymmetricBlockCsr::default(),
             lower: LowerIndex::default(),
+            upper_f32: SymmetricValuesF32::default(),
             kept: KeptHierarchy::default(),
             x0: Vec::new(),
         }
@@ -501,11 +507,30 @@ impl<const D: usize> LinearSolver<D> {
             System::Upper => self.lower.assign(&self.upper),
             System::MatrixFree { .. } => {}
         }
+        // The cycle's f32 values of A, rounded anew for every A (CG keeps the f64 triangle).
+        let wants_f32 = matches!(system, System::Assembled(_) | System::Upper)
+            && !matches!(self.method, Method::Cg | Method::JacobiCg)
+            && self
+                .multigrid
+                .as_ref()
+                .is_some_and(|p| p.precision == Precision::F32);
+        let cycle_f32 = wants_f32 && self.upper_f32.assign(&self.upper);
+        if !cycle_f32 && self.upper_f32.heap_bytes() > 0 {
+            self.upper_f32 = SymmetricValuesF32::default();
+        }
         let (upper, lower) = (&self.upper, &self.lower);
+        let with_f32 = UpperWithF32Cycle {
+            upper,
+            values: &self.upper_f32,
+        };
         let op: &dyn LinearOperator = match &system {
+            System::Assembled(_) | System::Upper if cycle_f32 => &with_f32,
             System::Assembled(_) | System::Upper => upper,
             System::MatrixFree { fine, .. } => fine.operator,
         };
+        // What the hierarchy's spectral estimates and kept-factor checks multiply with: the
+        // operator the cycle smooths with (A itself unless the f32 values are on).
+        let cycle_op = ForPreconditioner(op);
         let mut identity = Identity;
         let mut mg_pre;
         let mut levels = 0;
@@ -523,7 +548,16 @@ impl<const D: usize> LinearSolver<D> {
             }
             None => &mut identity,
             Some(params) => {
-                match kept.prepare_for(&mut system, upper, lower, cells, positions, ids, params) {
+                match kept.prepare_for(
+                    &mut system,
+                    upper,
+                    lower,
+                    &cycle_op,
+                    cells,
+                    positions,
+                    ids,
+                    params,
+                ) {
                     Ok(built) => {
                         rebuilt = built;
                         let mg = kept.mg.as_mut().expect("prepared");
@@ -584,7 +618,16 @@ impl<const D: usize> LinearSolver<D> {
             kept.mg = None;
             let params = multigrid.expect("levels > 0 means multigrid");
             if kept
-                .prepare_for(&mut system, upper, lower, cells, positions, ids, params)
+                .prepare_for(
+                    &mut system,
+                    upper,
+                    lower,
+                    &cycle_op,
+                    cells,
+                    positions,
+                    ids,
+                    params,
+                )
                 .is_ok()
             {
                 self.hierarchy_builds += 1;
@@ -647,7 +690,9 @@ impl<const D: usize> LinearSolver<D> {
     pub fn heap_bytes(&self) -> SolverBytes {
         let k = &self.kept;
         SolverBytes {
-            operator: self.upper.heap_bytes() + self.lower.heap_bytes(),
+            operator: self.upper.heap_bytes()
+                + self.lower.heap_bytes()
+                + self.upper_f32.heap_bytes(),
             hierarchy: k.mg.as_ref().map_or(0, Multigrid::heap_bytes)
                 + k.built_p.heap_bytes()
                 + crate::memory::vec_bytes(&k.built_agg)

@@ -10,6 +10,7 @@ pub mod precond;
 pub mod simd;
 pub mod sparse_cholesky;
 pub mod sym_csr;
+pub mod sym_csr_f32;
 pub mod sym_rows;
 
 pub use block_csr::BlockCsr;
