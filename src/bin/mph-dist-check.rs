@@ -33,7 +33,11 @@
 //! 1e-10 relative, the spectral bound the one-process one to 1e-12, and the multigrid CG
 //! takes the shipped one-process solver's iterations within 1, to its solution within 1e-6;
 //! with `--advance K` the steps are solved by it and compared with `Simulation::step` (the
-//! iterations within 1, the velocities to 1e-6 relative). A 3D case is refused (exit 2).
+//! iterations within 1, the velocities to 1e-6 relative). On a 3D case (the shipped
+//! matrix-free multigrid) the one-step check is level 1's on the ranks instead
+//! (`level1_check`: the distributed A₁ product against one process's A₁, the level-1
+//! bound, the cycle with level 1 on the ranks against level 1 on rank 0); `--advance K`
+//! compares the iterations and velocities with `Simulation::step` as in 2D.
 //! Exits 0 if every check passed on every rank, 1 if one failed, 2 on bad input on any rank
 //! (every rank agrees on the status before it communicates, so none waits for a rank that
 //! has stopped, and the message names the rank that failed).
@@ -43,7 +47,8 @@ use mph::linalg::precond::LinearOperator;
 use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::Preconditioner;
 use mph::linalg::{cg, CgParams, CgWorkspace, Jacobi};
-use mph::multigrid::hierarchy::LevelSmoother;
+use mph::multigrid::hierarchy::{aggregate, LevelSmoother};
+use mph::multigrid::smoother::Spectrum;
 use mph::multigrid::{MgPreconditioner, Multigrid, MultigridParams};
 use mph::parallel::dist_multigrid::{self, DistMultigrid};
 use mph::parallel::distributed::{GlobalReduction, LocalSet, LocalSystem};
@@ -53,7 +58,9 @@ use mph::parallel::halo::{global_dot, HaloPlan};
 use mph::parallel::migrate::{DistSolver, DistributedRun};
 use mph::parallel::{Decomposition, WorkWeights};
 use mph::particles::Particles;
+use mph::physics::assembly::stream_system;
 use mph::physics::matrix_free::PairOperator;
+use mph::physics::Assembly;
 use mph::setup::build_simulation;
 use mph::simulation::Simulation;
 use mph::solver::{Method, SolveReport};
@@ -206,12 +213,6 @@ fn multigrid_params<const D: usize>(
             "--solver mgcg needs a multigrid [solver] method in the case, not {}",
             sim.solver.method.name()
         )),
-        (Some(_), _) if D != 2 => Err(
-            "the distributed multigrid is 2D only for now (the 3D one-process solver \
-                 is matrix-free: its first transfer and f32 data are not distributed yet); \
-                 use --solver jacobi"
-                .to_string(),
-        ),
         (Some(p), _) => dist_multigrid::supported(p).map(|()| p.clone()),
     };
     if let Err(e) = &params {
@@ -485,7 +486,14 @@ fn check<const D: usize>(
         *mine.id.last_mut().expect("pushed") = p.id[i];
     }
     let mut set = LocalSet::gather(world, plan, &mine).map_err(Stop::Failed)?;
-    let mut sys = LocalSystem::build(world, &mut set, model, domain).map_err(Stop::Failed)?;
+    // The copy Â the 3D multigrid's cycle smooths with, as a distributed run configures it
+    // (none in 2D or without the multigrid).
+    let cycle = mg_params
+        .as_ref()
+        .map(|p| dist_multigrid::cycle_operator(p, model))
+        .unwrap_or_default();
+    let mut sys = LocalSystem::build_with_cycle(world, &mut set, model, domain, cycle)
+        .map_err(Stop::Failed)?;
 
     let mut failures = 0u64;
     let mut fail = |what: String| {
@@ -674,7 +682,10 @@ fn check<const D: usize>(
         library_seconds,
         distributed_seconds,
     );
-    if let Some(mgp) = &mg_params {
+    if let Some(mgp) = mg_params.as_ref().filter(|_| D == 3) {
+        failures += level1_check(world, &sim, &mut sys, &set, &rows, mgp, spec)?;
+    }
+    if let Some(mgp) = mg_params.as_ref().filter(|_| D == 2) {
         let jacobi_iterations = distributed.iterations;
         let mg_fail = |what: String| {
             eprintln!("mph-dist-check: rank {rank} of {size}: {spec}: mgcg: {what}");
@@ -815,6 +826,138 @@ fn check<const D: usize>(
             println!("hierarchy below level 1 (rank 0):\n{}", dm.description);
         }
         failures += mg_failures;
+    }
+    Ok(failures)
+}
+
+/// The 3D multigrid's level 1 on the ranks (`--solver mgcg` on a 3D case; docs/parallel.md
+/// "Level 1 on the ranks"): every rank's rows of A₁ are its cells' one-process rows
+/// (the distributed product y₁ = A₁x₁ against one process's A₁, streamed as the shipped
+/// solver streams it, to 1e-12 relative, for a pseudo-random x₁ of the one-process cells),
+/// the level-1 bound ρ(D₁⁻¹A₁) of the ranks is one process's to 1e-12, and the V-cycle
+/// with level 1 on the ranks equals the cycle with level 1 on rank 0 (its one-process
+/// cycle from level 1 down) to 1e-10 relative. Prints the coarse values per cycle of both.
+fn level1_check<const D: usize>(
+    world: &impl Communicator,
+    sim: &Simulation<D>,
+    sys: &mut LocalSystem<D>,
+    set: &LocalSet<D>,
+    rows: &[usize],
+    mgp: &MultigridParams,
+    spec: &str,
+) -> Result<u64, Stop> {
+    let (rank, size) = (world.rank(), world.size());
+    let mut failures = 0u64;
+    let mut fail = |what: String| {
+        eprintln!("mph-dist-check: rank {rank} of {size}: {spec}: mgcg: {what}");
+        failures += 1;
+    };
+    // The relative deviation max |a − b| / max |b| over all ranks.
+    let deviation = |a: &[f64], b: &[f64]| -> f64 {
+        let mut dev = [0.0f64; 2];
+        for (x, y) in a.iter().zip(b) {
+            dev[0] = dev[0].max((x - y).abs());
+            dev[1] = dev[1].max(y.abs());
+        }
+        if a.iter().any(|v| !v.is_finite()) {
+            dev[0] = f64::INFINITY;
+        }
+        let mut all = [0.0f64; 2];
+        world.all_reduce_into(&dev[..], &mut all[..], SystemOperation::max());
+        all[0] / all[1].max(f64::MIN_POSITIVE)
+    };
+    // One process's A₁, as the shipped matrix-free solver streams it.
+    let cells = sim.row_cells();
+    let (agg, coarse_cells) = aggregate(&cells, 0);
+    let a1 = stream_system(
+        &sim.state(),
+        &sim.fluid,
+        Some((&agg, coarse_cells.len())),
+        &mut Assembly::default(),
+    );
+    let mut dm = DistMultigrid::build(world, sys, set, &sim.model, mgp)
+        .map_err(|e| Stop::Failed(format!("distributed multigrid: {e}")))?;
+    let mine = dm.level1_cells().expect("3D keeps level 1's rows").to_vec();
+    let mut counted = 0u64;
+    world.all_reduce_into(&(mine.len() as u64), &mut counted, SystemOperation::sum());
+    if counted as usize != a1.n {
+        fail(format!(
+            "the ranks hold {counted} level-1 rows, one process's A1 has {}",
+            a1.n
+        ));
+    }
+    let x1: Vec<f64> = (0..a1.n * D)
+        .map(|k| (0.61 * k as f64).sin() + 0.05 * (k % D) as f64)
+        .collect();
+    let mut y1 = vec![0.0; a1.n * D];
+    a1.spmv(&x1, &mut y1);
+    let pick = |v: &[f64]| -> Vec<f64> {
+        mine.iter()
+            .flat_map(|&g| v[g as usize * D..g as usize * D + D].iter().copied())
+            .collect()
+    };
+    let mut yd = vec![f64::NAN; mine.len() * D];
+    dm.level1_product(world, &pick(&x1), &mut yd);
+    let product_rel = deviation(&yd, &pick(&y1));
+    if product_rel.is_nan() || product_rel > 1e-12 {
+        fail(format!(
+            "the distributed A1 product differs from one process by {product_rel:.3e} (relative)"
+        ));
+    }
+    let on_ranks = dm.level1_on_ranks();
+    let mut line = format!(
+        "rank {rank} of {size}: {spec}: mgcg level 1: {} cells here, {} in all; A1 product \
+         deviation {product_rel:.3e}; level 1 on the ranks: {on_ranks}",
+        mine.len(),
+        a1.n
+    );
+    if let Some(rho) = dm.level1_rho() {
+        let one = Spectrum::of(&a1, mgp.spectral_iterations).rho;
+        let rho_rel = (rho - one).abs() / one;
+        if rho_rel.is_nan() || rho_rel > 1e-12 {
+            fail(format!(
+                "level-1 rho {rho:e} on the ranks, {one:e} on one process"
+            ));
+        }
+        // The cycle with level 1 on the ranks against level 1 on rank 0.
+        let n = sys.size();
+        let r: Vec<f64> = rows
+            .iter()
+            .flat_map(|&g| (0..D).map(move |c| ((g * D + c) as f64 * 0.37).sin()))
+            .collect();
+        let mut z_ranks = vec![f64::NAN; n];
+        dm.apply(world, sys, &r, &mut z_ranks);
+        let ranks_values = dm.traffic;
+        dm.run_level1_on_ranks(world, false);
+        let mut z_root = vec![f64::NAN; n];
+        dm.apply(world, sys, &r, &mut z_root);
+        let root_values = dm.traffic;
+        dm.run_level1_on_ranks(world, true);
+        let cycle_rel = deviation(&z_ranks, &z_root);
+        if cycle_rel.is_nan() || cycle_rel > 1e-10 {
+            fail(format!(
+                "the cycle with level 1 on the ranks differs from level 1 on rank 0 by \
+                 {cycle_rel:.3e} (relative)"
+            ));
+        }
+        if !on_ranks {
+            fail("a fresh build does not run level 1 on the ranks".into());
+        }
+        line += &format!(
+            "; level-1 rho {rho:.6} (one process {one:.6}, deviation {rho_rel:.3e}); cycle \
+             deviation from level 1 on rank 0 {cycle_rel:.3e}; coarse values per cycle {} \
+             (rank 0 all ranks: {}), with level 1 on rank 0 {} ({})",
+            ranks_values.values_per_cycle,
+            ranks_values.root_values_per_cycle,
+            root_values.values_per_cycle,
+            root_values.root_values_per_cycle,
+        );
+    } else {
+        line += "; level 1 is the coarsest (no level 2: it stays on rank 0)";
+    }
+    println!("{line}; {failures} failures");
+    if rank == 0 {
+        println!("hierarchy below level 1 (rank 0):\n{}", dm.description);
     }
     Ok(failures)
 }

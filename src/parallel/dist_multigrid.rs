@@ -43,7 +43,16 @@
 //! f32 values with `precision = "f32"`: [`cycle_operator`]); P₀ is piecewise constant (the
 //! first transfer unsmoothed), so no rows of P travel, and A₁ = P₀ᵀ A P₀ is streamed from the
 //! rows of A, each rank the coarse rows of its own cells: the one-process A₁ bit for bit
-//! (`streamed_coarse_part`). Levels 1..L, the cycle and the kept hierarchy are the 2D ones.
+//! (`streamed_coarse_part`). Levels 1..L, the cycle and the kept hierarchy are the 2D ones,
+//! except that **level 1 runs on the ranks when there is a level 2** ([`super::dist_level1`]):
+//! each rank keeps the rows of A₁ of its own cells with a halo of cells, smooths level 1
+//! there (its bound from the distributed Lanczos), restricts to the level-2 aggregates its
+//! rows of P₁ reach and sends those to rank 0, which runs the one-process cycle from level
+//! 2 down (`cycle::apply_from_level`) — about 8× fewer values per cycle than level 1's.
+//! Rank 0 still gathers A₁ and builds the whole one-process hierarchy from it (A₂ is its
+//! Galerkin product), so a solve can always fall back to level 1 on rank 0: when A₁ is the
+//! coarsest level, and for a kept hierarchy whose rows of P₀ have migrated away from their
+//! build cell's owner ([`DistMultigrid::level1_on_ranks`]).
 //!
 //! What it refuses (the one-process options that need more than this): the patch smoother,
 //! affine coarse modes, l1-Jacobi, the W-cycle, the inclusions' blocks and rigid-body
@@ -61,6 +70,7 @@
 //! owned particles); it skips P's smoothing, the ghost rows' exchange, the Galerkin product
 //! and the coarse build.
 
+use super::dist_level1::{level2_aggregates, Level1, Level1Rows};
 use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, global_dot};
@@ -70,6 +80,7 @@ use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{ops, CgError, CgParams, Preconditioner};
+use crate::multigrid::cycle::apply_from_level;
 use crate::multigrid::hierarchy::smooth_prolongator;
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
 use crate::multigrid::SmootherKind;
@@ -191,19 +202,89 @@ fn shifted_params(p: &MultigridParams) -> MultigridParams {
     }
 }
 
-/// Rank 0's part: the one-process hierarchy from level 1 down and where each rank's values
-/// go in r₁.
-struct RootLevels<const D: usize> {
-    mg: Multigrid<D>,
-    a1_upper: SymmetricBlockCsr<D>,
+/// Rank 0's side of one coarse exchange: where each rank's values go in the coarse
+/// right-hand side `r`, and the correction `x` they come back from.
+struct Gathered<const D: usize> {
     /// Every rank's touched aggregates, concatenated in rank order, with counts and
     /// displacements in f64 (D per aggregate).
     touched_all: Vec<u32>,
     counts: Vec<Count>,
     displs: Vec<Count>,
-    r1: Vec<f64>,
-    x1: Vec<f64>,
+    r: Vec<f64>,
+    x: Vec<f64>,
     values: Vec<f64>,
+}
+
+impl<const D: usize> Gathered<D> {
+    /// From the gathered touched lists (`gather_to_root` of every rank's aggregates) of a
+    /// level of `nodes` aggregates.
+    fn new(touched_all: &[f64], counts_agg: &[Count], nodes: usize) -> Self {
+        let counts: Vec<Count> = counts_agg.iter().map(|&c| c * D as Count).collect();
+        let displs = displacements(&counts);
+        let total: usize = counts.iter().map(|&c| c as usize).sum();
+        Self {
+            touched_all: touched_all.iter().map(|&t| t as u32).collect(),
+            counts,
+            displs,
+            r: vec![0.0; nodes * D],
+            x: vec![0.0; nodes * D],
+            // One spare element: never an empty buffer.
+            values: vec![0.0; total + 1],
+        }
+    }
+
+    /// f64 received from all ranks per exchange.
+    fn total(&self) -> usize {
+        self.counts.iter().map(|&c| c as usize).sum()
+    }
+
+    /// Rank 0's side: gathers every rank's partial sums on its touched aggregates (its own
+    /// `mine`), adds them into `r` in rank order, `solve`s for `x`, and sends every rank
+    /// `x` on its touched aggregates (its own into `back`).
+    fn root_exchange<C: Communicator>(
+        &mut self,
+        comm: &C,
+        mine: &[f64],
+        back: &mut [f64],
+        solve: impl FnOnce(&[f64], &mut [f64]),
+    ) {
+        let root_rank = comm.process_at_rank(0);
+        {
+            let mut part =
+                PartitionMut::new(&mut self.values[..], &self.counts[..], &self.displs[..]);
+            root_rank.gather_varcount_into_root(sendable(mine), &mut part);
+        }
+        self.r.fill(0.0);
+        for (k, &g) in self.touched_all.iter().enumerate() {
+            let g = g as usize;
+            for c in 0..D {
+                self.r[g * D + c] += self.values[k * D + c];
+            }
+        }
+        solve(&self.r, &mut self.x);
+        for (k, &g) in self.touched_all.iter().enumerate() {
+            let g = g as usize;
+            self.values[k * D..k * D + D].copy_from_slice(&self.x[g * D..g * D + D]);
+        }
+        let part = Partition::new(&self.values[..], &self.counts[..], &self.displs[..]);
+        root_rank.scatter_varcount_into_root(&part, back);
+    }
+}
+
+/// The other ranks' side of [`Gathered::root_exchange`].
+fn leaf_exchange<C: Communicator>(comm: &C, mine: &[f64], back: &mut [f64]) {
+    let root_rank = comm.process_at_rank(0);
+    root_rank.gather_varcount_into(sendable(mine));
+    root_rank.scatter_varcount_into(back);
+}
+
+/// Rank 0's part: the one-process hierarchy from level 1 down, where each rank's level-1
+/// values go in r₁ and, with level 1 on the ranks, its level-2 values in r₂.
+struct RootLevels<const D: usize> {
+    mg: Multigrid<D>,
+    a1_upper: SymmetricBlockCsr<D>,
+    level1: Gathered<D>,
+    level2: Option<Gathered<D>>,
 }
 
 /// The distributed multigrid of one step's system on this rank.
@@ -226,6 +307,17 @@ pub struct DistMultigrid<const D: usize> {
     /// Rows and aggregates of level 0 and 1 over all ranks.
     pub global_size: (usize, usize),
     root: Option<RootLevels<D>>,
+    /// Level 1 on the ranks (3D with a level 2: `super::dist_level1`), and whether this
+    /// solve's cycle uses it (every rank's P₀ reaches only its own level-1 cells) or sends
+    /// level 1 to rank 0 as without it.
+    level1: Option<Level1<D>>,
+    level1_active: bool,
+    /// Position among the level-1 owned cells of each touched aggregate of P₀ (when active).
+    level1_pos: Vec<u32>,
+    r1: Vec<f64>,
+    x1: Vec<f64>,
+    /// The rows of A₁ of this rank's cells without a level 2 (3D; the product alone).
+    level1_rows: Option<Level1Rows<D>>,
     /// The hierarchy from level 1 down as rank 0 prints it (empty on the other ranks).
     pub description: String,
     pub traffic: CoarseTraffic,
@@ -358,6 +450,8 @@ struct Level0<const D: usize> {
     table: Vec<([u32; D], u64)>,
     /// The first one-process row of each entry of `table`.
     offset: Vec<u64>,
+    /// The rank owning each entry of `table` (its cell's fluid rows).
+    owner: Vec<u32>,
     n_global: usize,
     global_rows: Vec<u32>,
     spectrum: Spectrum,
@@ -392,7 +486,7 @@ impl<const D: usize> Level0<D> {
             .iter()
             .map(|&r| cell_of_row(sys, r as usize))
             .collect();
-        // (cell, fluid rows) of this rank's cells: the owned rows of a cell are consecutive
+        // (cell, fluid rows, rank) of this rank's cells: the owned rows of a cell are consecutive
         // (the local order is by cell).
         let mut mine: Vec<u64> = Vec::new();
         let mut k = 0;
@@ -404,13 +498,16 @@ impl<const D: usize> Level0<D> {
             }
             mine.extend(c.iter().map(|&v| v as u64));
             mine.push((k - start) as u64);
+            mine.push(rank as u64);
         }
         let all = all_gather_u64(comm, &mine);
-        let mut table: Vec<([u32; D], u64)> = all
-            .chunks_exact(D + 1)
-            .map(|e| (std::array::from_fn(|k| e[k] as u32), e[D]))
+        let mut owned_table: Vec<([u32; D], u64, u32)> = all
+            .chunks_exact(D + 2)
+            .map(|e| (std::array::from_fn(|k| e[k] as u32), e[D], e[D + 1] as u32))
             .collect();
-        table.sort_by_key(|e| order_key(&e.0));
+        owned_table.sort_by_key(|e| order_key(&e.0));
+        let owner: Vec<u32> = owned_table.iter().map(|e| e.2).collect();
+        let table: Vec<([u32; D], u64)> = owned_table.iter().map(|e| (e.0, e.1)).collect();
         if let Some(w) = table.windows(2).find(|w| w[0].0 == w[1].0) {
             return Err(format!(
                 "rank {rank}: cell {:?} has fluid rows on two ranks: the distributed \
@@ -439,6 +536,7 @@ impl<const D: usize> Level0<D> {
             owned_cells,
             table,
             offset,
+            owner,
             n_global,
             global_rows: Vec::with_capacity(n_owned),
             spectrum: Spectrum {
@@ -654,6 +752,7 @@ impl<const D: usize> DistMultigrid<D> {
         let mut root = None;
         let mut description = String::new();
         let mut status = 0i32;
+        let mut has_level2 = 0i32;
         if rank == 0 {
             let (trip, _) = gather_to_root(comm, &triplets);
             let mut entries: Vec<(u32, u32, Block<D>)> = trip
@@ -700,15 +799,12 @@ impl<const D: usize> DistMultigrid<D> {
             match Multigrid::build(&a1, &cells, &shifted_params(params)) {
                 Ok(mg) => {
                     description = mg.to_string();
+                    has_level2 = i32::from(!mg.levels.is_empty());
                     root = Some(RootLevels {
                         a1_upper: SymmetricBlockCsr::new(&a1),
                         mg,
-                        touched_all: Vec::new(),
-                        counts: Vec::new(),
-                        displs: Vec::new(),
-                        r1: vec![0.0; n_agg * D],
-                        x1: vec![0.0; n_agg * D],
-                        values: Vec::new(),
+                        level1: Gathered::new(&[], &[], 0),
+                        level2: None,
                     });
                 }
                 Err(_) => status = 1,
@@ -719,6 +815,28 @@ impl<const D: usize> DistMultigrid<D> {
         root_rank.broadcast_into(&mut status);
         if status != 0 {
             return Err(COARSE_NOT_DEFINITE.into());
+        }
+        root_rank.broadcast_into(&mut has_level2);
+
+        // 3D: the rows of A₁ of this rank's cells stay here too, and with a level 2 below
+        // level 1 runs on the ranks (`dist_level1`).
+        let (mut level1, mut level1_rows) = (None, None);
+        if matches!(level.fine, FineRows::MatrixFree) {
+            let rows = Level1Rows::new(comm, &triplets, &level.owner, &set.plan.neighbours);
+            let rows = agree_in_step(comm, rows, "the multigrid's level-1 rows")?;
+            if has_level2 == 1 {
+                let cells: Vec<[u32; D]> = level.table.iter().map(|e| e.0).collect();
+                let (level2, n_level2) = level2_aggregates(&cells);
+                let l1 = Level1::new(comm, rows, &level2, n_level2, &shifted_params(params))?;
+                let touched_f: Vec<f64> = l1.touched.iter().map(|&t| t as f64).collect();
+                let (all, counts) = gather_to_root(comm, &touched_f);
+                if let Some(root) = &mut root {
+                    root.level2 = Some(Gathered::new(&all, &counts, n_level2));
+                }
+                level1 = Some(l1);
+            } else {
+                level1_rows = Some(rows);
+            }
         }
         let smoother = Smoother::from_spectrum(params, spectrum);
         let mut mg = Self {
@@ -732,6 +850,12 @@ impl<const D: usize> DistMultigrid<D> {
             owned_cells: Vec::new(),
             global_size: (level.n_global, n_agg),
             root,
+            level1,
+            level1_active: false,
+            level1_pos: Vec::new(),
+            r1: Vec::new(),
+            x1: Vec::new(),
+            level1_rows,
             description,
             traffic: CoarseTraffic {
                 a1_bytes: (triplets.len() * 8) as u64,
@@ -801,15 +925,39 @@ impl<const D: usize> DistMultigrid<D> {
         let (touched_all, counts_agg) = gather_to_root(comm, &touched_f);
         self.traffic.values_per_cycle = (touched.len() * D) as u64;
         self.touched = touched;
+        let n_agg = self.global_size.1;
         if let Some(root) = &mut self.root {
-            root.touched_all = touched_all.iter().map(|&t| t as u32).collect();
-            root.counts = counts_agg.iter().map(|&c| c * D as Count).collect();
-            root.displs = displacements(&root.counts);
-            let total: usize = root.counts.iter().map(|&c| c as usize).sum();
-            self.traffic.root_values_per_cycle = total as u64;
-            // One spare element: never an empty buffer.
-            root.values.clear();
-            root.values.resize(total + 1, 0.0);
+            root.level1 = Gathered::new(&touched_all, &counts_agg, n_agg);
+            self.traffic.root_values_per_cycle = root.level1.total() as u64;
+        }
+        self.activate_level1(comm);
+    }
+
+    /// Whether this solve's cycle runs level 1 on the ranks: there is a level 2 and every
+    /// rank's P₀ reaches only level-1 cells it owns (always at a build; a kept hierarchy's
+    /// rows may have migrated away from their build's cell owner, and then level 1 goes to
+    /// rank 0 as without a level 2 — rank 0 keeps the whole hierarchy for that). One
+    /// all-reduce, so every rank takes the same branch.
+    fn activate_level1<C: Communicator>(&mut self, comm: &C) {
+        self.level1_active = false;
+        let Some(l1) = &self.level1 else {
+            return;
+        };
+        let pos: Option<Vec<u32>> = self
+            .touched
+            .iter()
+            .map(|t| l1.rows.owned.binary_search(t).ok().map(|p| p as u32))
+            .collect();
+        let mine = i32::from(pos.is_some());
+        let mut all = 0i32;
+        comm.all_reduce_into(&mine, &mut all, SystemOperation::min());
+        if all == 1 {
+            self.level1_active = true;
+            self.level1_pos = pos.expect("every rank found its cells");
+            self.traffic.values_per_cycle = (l1.touched.len() * D) as u64;
+            if let Some(level2) = self.root.as_ref().and_then(|r| r.level2.as_ref()) {
+                self.traffic.root_values_per_cycle = level2.total() as u64;
+            }
         }
     }
 
@@ -841,6 +989,11 @@ impl<const D: usize> DistMultigrid<D> {
             p,
             pt,
             root,
+            level1,
+            level1_active,
+            level1_pos,
+            r1,
+            x1,
             work,
             res,
             rc,
@@ -859,37 +1012,46 @@ impl<const D: usize> DistMultigrid<D> {
         rc.resize(m + 1, 0.0);
         xc.resize(m + 1, 0.0);
         pt.spmv(&res[..], &mut rc[..m]);
-        let root_rank = comm.process_at_rank(0);
-        match root {
-            Some(root) => {
-                {
-                    let mut part =
-                        PartitionMut::new(&mut root.values[..], &root.counts[..], &root.displs[..]);
-                    root_rank.gather_varcount_into_root(&rc[..m], &mut part);
+        match level1.as_mut().filter(|_| *level1_active) {
+            // Level 1 here, levels 2..L on rank 0.
+            Some(l1) => {
+                let n1 = l1.rows.size();
+                r1.clear();
+                r1.resize(n1, 0.0);
+                x1.resize(n1, 0.0);
+                for (k, &at) in level1_pos.iter().enumerate() {
+                    let at = at as usize;
+                    r1[at * D..at * D + D].copy_from_slice(&rc[k * D..k * D + D]);
                 }
-                root.r1.fill(0.0);
-                for (k, &g) in root.touched_all.iter().enumerate() {
-                    let g = g as usize;
-                    for c in 0..D {
-                        root.r1[g * D + c] += root.values[k * D + c];
+                let mut coarse = |r2: &[f64], x2: &mut [f64]| match root.as_mut() {
+                    Some(RootLevels { mg, level2, .. }) => level2
+                        .as_mut()
+                        .expect("rank 0 holds level 2's pattern")
+                        .root_exchange(comm, r2, x2, |b, x| apply_from_level(mg, 1, b, x)),
+                    None => leaf_exchange(comm, r2, x2),
+                };
+                l1.cycle(comm, &r1[..], &mut x1[..], &mut coarse);
+                for (k, &at) in level1_pos.iter().enumerate() {
+                    let at = at as usize;
+                    xc[k * D..k * D + D].copy_from_slice(&x1[at * D..at * D + D]);
+                }
+            }
+            // Levels 1..L on rank 0.
+            None => match root.as_mut() {
+                Some(RootLevels {
+                    mg,
+                    a1_upper,
+                    level1: gathered,
+                    ..
+                }) => gathered.root_exchange(comm, &rc[..m], &mut xc[..m], |b, x| {
+                    MgPreconditioner {
+                        fine: &*a1_upper,
+                        mg,
                     }
-                }
-                MgPreconditioner {
-                    fine: &root.a1_upper,
-                    mg: &mut root.mg,
-                }
-                .apply(&root.r1, &mut root.x1);
-                for (k, &g) in root.touched_all.iter().enumerate() {
-                    let g = g as usize;
-                    root.values[k * D..k * D + D].copy_from_slice(&root.x1[g * D..g * D + D]);
-                }
-                let part = Partition::new(&root.values[..], &root.counts[..], &root.displs[..]);
-                root_rank.scatter_varcount_into_root(&part, &mut xc[..m]);
-            }
-            None => {
-                root_rank.gather_varcount_into(&rc[..m]);
-                root_rank.scatter_varcount_into(&mut xc[..m]);
-            }
+                    .apply(b, x)
+                }),
+                None => leaf_exchange(comm, &rc[..m], &mut xc[..m]),
+            },
         }
         // z += P e₁, then the post-smoothing.
         p.spmv(&xc[..m], &mut res[..]);
@@ -898,9 +1060,55 @@ impl<const D: usize> DistMultigrid<D> {
         traffic.cycles += 1;
     }
 
-    /// The level-1 aggregates this rank exchanges with rank 0 per cycle.
+    /// The level-1 aggregates this rank exchanges with rank 0 per cycle without level 1 on
+    /// the ranks.
     pub fn touched(&self) -> usize {
         self.touched.len()
+    }
+
+    /// Whether this solve's cycle runs level 1 on the ranks (3D with a level 2).
+    pub fn level1_on_ranks(&self) -> bool {
+        self.level1_active
+    }
+
+    /// The rows of A₁ of this rank's cells (3D): their one-process cell indices.
+    pub fn level1_cells(&self) -> Option<&[u32]> {
+        match (&self.level1, &self.level1_rows) {
+            (Some(l1), _) => Some(&l1.rows.owned),
+            (None, Some(rows)) => Some(&rows.owned),
+            (None, None) => None,
+        }
+    }
+
+    /// y₁ = A₁ x₁ on this rank's cells (3D; x₁ on the cells of [`Self::level1_cells`]).
+    /// Collective.
+    pub fn level1_product<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
+        match (&mut self.level1, &mut self.level1_rows) {
+            (Some(l1), _) => l1.rows.product(comm, x, y),
+            (None, Some(rows)) => rows.product(comm, x, y),
+            (None, None) => panic!("no level-1 rows on the ranks (2D)"),
+        }
+    }
+
+    /// The level-1 smoother's bound ρ(D₁⁻¹A₁) estimated on the ranks (level 1 on the ranks).
+    pub fn level1_rho(&self) -> Option<f64> {
+        self.level1.as_ref().map(|l| l.rho)
+    }
+
+    /// Runs the following cycles with level 1 on the ranks (`on`, where it can: see
+    /// [`Self::level1_on_ranks`]) or on rank 0 with levels 2..L (the path without a level
+    /// 2, rank 0's one-process cycle from level 1 down): the check compares the two.
+    /// Collective.
+    pub fn run_level1_on_ranks<C: Communicator>(&mut self, comm: &C, on: bool) {
+        if on {
+            self.activate_level1(comm);
+        } else {
+            self.level1_active = false;
+            self.traffic.values_per_cycle = (self.touched.len() * D) as u64;
+            if let Some(root) = &self.root {
+                self.traffic.root_values_per_cycle = root.level1.total() as u64;
+            }
+        }
     }
 }
 

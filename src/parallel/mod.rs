@@ -9,6 +9,8 @@
 pub mod checkpoint_dist;
 pub mod decomposition;
 #[cfg(feature = "mpi")]
+pub mod dist_level1;
+#[cfg(feature = "mpi")]
 pub mod dist_multigrid;
 #[cfg(feature = "mpi")]
 pub mod distributed;

@@ -15,6 +15,7 @@ mod mpi_failures;
 mod mpi_halo;
 mod mpi_interrupt;
 mod mpi_io;
+mod mpi_level1;
 mod mpi_mg_3d;
 mod mpi_mg_keep;
 mod mpi_pictures;

@@ -7,7 +7,8 @@
 //! iterations (±1); then several steps advanced with migration, each step's iterations
 //! against the one-process run of the shipped solver and the velocities to round-off; the
 //! test asserts the same per step on every rank and rank count, and far fewer iterations
-//! than the exact Jacobi-CG of the same steps. A 3D case is refused with exit 2.
+//! than the exact Jacobi-CG of the same steps. A 3D case the ranks' multigrid does not run
+//! (sub-cell first aggregates) is refused with exit 2 (the 3D checks: `mpi_level1.rs`).
 #![cfg(feature = "mpi")]
 
 use crate::common::{mpirun, shipped_case};
@@ -141,9 +142,11 @@ fn many_steps_with_migration_take_the_one_process_multigrid_iterations() {
 }
 
 #[test]
-fn a_3d_case_is_refused_with_exit_2_and_a_reason() {
+fn a_3d_case_the_ranks_cannot_run_is_refused_with_exit_2_and_a_reason() {
+    // The thick-walls case ships sub-cell first aggregates (`first_aggregate_split = 2`),
+    // which the ranks' level 1 (whole cells) does not do.
     let bin = env!("CARGO_BIN_EXE_mph-dist-check").to_string();
-    let case = shipped_case("dam_break_3d.toml") + ",spacing=2e-3";
+    let case = shipped_case("dam_break_3d_thick_walls.toml") + ",spacing=2e-3";
     let args: Vec<String> = ["-np", "2", &bin, "--solver", "mgcg", "--steps", "0", &case]
         .iter()
         .map(|s| s.to_string())
@@ -151,6 +154,6 @@ fn a_3d_case_is_refused_with_exit_2_and_a_reason() {
     let o = mpirun(&args, Duration::from_secs(120));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("2D only"), "{err}");
+    assert!(err.contains("multigrid.first_aggregate_split"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }

@@ -1,0 +1,327 @@
+//! Level 1 of the 3D multigrid on the ranks (docs/parallel.md "Level 1 on the ranks"): the
+//! rows of A₁ of a rank's own cells, the level-1 halo, the distributed product, and — when
+//! the hierarchy has a level 2 — the level-1 smoother and the owned rows of the transfer
+//! P₁ from level 2.
+//!
+//! **Why it is rank-local.** In 3D the first transfer P₀ is piecewise constant over the
+//! cells and a cell is owned whole by one rank, so the level-1 residual of a cell is summed
+//! by its owner alone, and each rank already streams the coarse rows of its own cells
+//! (`streamed_coarse_part`). A₁ couples neighbouring cells only (a fine row couples within
+//! one cell width), so the columns of an owned row are owned cells and the cells of the
+//! neighbour ranks next to them: a halo of cells, set up with the particles' [`HaloPlan`]
+//! (cells are ids, the neighbour ranks the particles' ones, which own every such cell).
+//!
+//! **Numbering.** Owned cells first (increasing one-process index), then the ghost cells
+//! grouped by owner as the plan stores them. Every row keeps the one-process column order
+//! (global index increasing), so a row's product and P₁'s smoothing sum in one process's
+//! order: the product is one process's bits, P₁ its bits up to the spectral bound's
+//! round-off.
+//!
+//! **The spectral bound** of D₁⁻¹A₁ is one process's Lanczos (`Spectrum::of` of A₁) run on
+//! the ranks, as level 0's: the start vector of the one-process scalar rows, the distributed
+//! product, exact global sums.
+//!
+//! **Level 2 spans ranks**: its aggregates are 2×2×2 cells (`hierarchy::aggregate` with
+//! shift 1 over the whole level 1, which every rank knows from the build's table), and the
+//! smoothed P₁ of an owned cell reaches its neighbours' level-2 aggregates. A rank restricts
+//! onto the level-2 aggregates its rows of P₁ touch and sends those partial sums to rank 0,
+//! which holds levels 2..L (`super::dist_multigrid`).
+
+use super::halo::{global_dot, HaloPlan};
+use crate::linalg::block_csr::{Block, BlockCsr};
+use crate::linalg::block_ops::transpose;
+use crate::linalg::ops;
+use crate::multigrid::hierarchy::{aggregate, smooth_prolongator};
+use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
+use crate::multigrid::MultigridParams;
+use mpi::traits::*;
+use std::collections::HashMap;
+
+/// The rows of A₁ of this rank's cells and their halo: the distributed product.
+pub struct Level1Rows<const D: usize> {
+    /// One-process index of each owned cell, increasing.
+    pub owned: Vec<u32>,
+    /// One-process index of each ghost cell, in the halo's slot order.
+    pub ghosts: Vec<u32>,
+    /// The owned rows; columns the local cells (owned, then ghosts).
+    a: BlockCsr<D>,
+    halo: HaloPlan,
+    /// x on the local cells, the exchange's buffer.
+    local_x: Vec<[f64; D]>,
+}
+
+impl<const D: usize> Level1Rows<D> {
+    /// From this rank's coarse rows as (row, column, D×D block) triplets of the one-process
+    /// cells, rows increasing and each row's columns increasing (`streamed_coarse_part`),
+    /// `owner[g]` the rank owning cell g and `neighbours` the particles' neighbour ranks.
+    /// Collective (the halo plan's two rounds of messages with the neighbours).
+    pub fn new<C: Communicator>(
+        comm: &C,
+        triplets: &[f64],
+        owner: &[u32],
+        neighbours: &[i32],
+    ) -> Result<Self, String> {
+        let rank = comm.rank();
+        let entries: Vec<(u32, u32, Block<D>)> = triplets
+            .chunks_exact(2 + D * D)
+            .map(|e| {
+                let b: Block<D> =
+                    std::array::from_fn(|i| std::array::from_fn(|j| e[2 + i * D + j]));
+                (e[0] as u32, e[1] as u32, b)
+            })
+            .collect();
+        let mut owned: Vec<u32> = entries.iter().map(|e| e.0).collect();
+        owned.dedup();
+        // Ghost columns grouped by owner, each group increasing.
+        let mut needed: Vec<Vec<u32>> = vec![Vec::new(); neighbours.len()];
+        let mut problem = None;
+        for &(_, c, _) in &entries {
+            if owned.binary_search(&c).is_ok() {
+                continue;
+            }
+            let o = owner.get(c as usize).copied().unwrap_or(u32::MAX);
+            match neighbours.iter().position(|&n| n as u32 == o) {
+                Some(k) => needed[k].push(c),
+                None => {
+                    problem.get_or_insert(format!(
+                        "rank {rank}: level-1 column {c} is owned by rank {o}, which is not a \
+                         neighbour rank"
+                    ));
+                }
+            }
+        }
+        for n in &mut needed {
+            n.sort_unstable();
+            n.dedup();
+        }
+        let local_of_id: HashMap<u32, usize> =
+            owned.iter().enumerate().map(|(k, &g)| (g, k)).collect();
+        // Every rank makes its requests (the neighbours expect one) before a local problem
+        // is reported: the caller agrees on the outcome.
+        let halo = HaloPlan::new(
+            comm,
+            owned.len(),
+            neighbours.to_vec(),
+            &needed,
+            &local_of_id,
+        );
+        if let Some(p) = problem {
+            return Err(p);
+        }
+        let halo = halo?;
+        let ghosts: Vec<u32> = needed.concat();
+        let mut local_of: HashMap<u32, u32> =
+            local_of_id.iter().map(|(&g, &l)| (g, l as u32)).collect();
+        for (k, &g) in ghosts.iter().enumerate() {
+            local_of.insert(g, (owned.len() + k) as u32);
+        }
+        let n_owned = owned.len();
+        let mut a = BlockCsr::<D> {
+            n: n_owned,
+            ncols: n_owned + ghosts.len(),
+            row_ptr: vec![0],
+            col: Vec::with_capacity(entries.len()),
+            val: Vec::with_capacity(entries.len()),
+        };
+        let mut row = 0usize;
+        for (r, c, b) in entries {
+            while owned[row] != r {
+                a.row_ptr.push(a.col.len());
+                row += 1;
+            }
+            a.col.push(local_of[&c]);
+            a.val.push(b);
+        }
+        while a.row_ptr.len() < n_owned + 1 {
+            a.row_ptr.push(a.col.len());
+        }
+        let local_x = vec![[0.0; D]; a.ncols];
+        Ok(Self {
+            owned,
+            ghosts,
+            a,
+            halo,
+            local_x,
+        })
+    }
+
+    /// Scalar rows of the owned cells.
+    pub fn size(&self) -> usize {
+        self.owned.len() * D
+    }
+
+    /// y = A₁ x on the owned cells (x on the owned cells): one exchange of the ghost cells'
+    /// values, then the owned rows. Collective.
+    pub fn product<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
+        let n = self.owned.len();
+        for (slot, v) in self.local_x[..n].iter_mut().zip(x.chunks_exact(D)) {
+            slot.copy_from_slice(v);
+        }
+        self.halo.exchange(comm, &mut self.local_x);
+        self.a.spmv(self.local_x.as_flattened(), y);
+    }
+
+    /// The scalar diagonal of the owned rows.
+    pub fn diagonal(&self) -> Result<Vec<f64>, String> {
+        let mut diag = Vec::with_capacity(self.size());
+        for k in 0..self.a.n {
+            // The columns are in the one-process order, not the local one: a linear search.
+            let range = self.a.row_ptr[k]..self.a.row_ptr[k + 1];
+            let at = self.a.col[range.clone()]
+                .iter()
+                .position(|&c| c as usize == k)
+                .map(|e| range.start + e)
+                .ok_or_else(|| format!("level-1 cell {} has no diagonal block", self.owned[k]))?;
+            diag.extend((0..D).map(|c| self.a.val[at][c][c]));
+        }
+        Ok(diag)
+    }
+
+    /// Bytes of one exchange this rank receives (the ghost cells' values).
+    pub fn halo_bytes(&self) -> usize {
+        self.halo.recv_bytes(D)
+    }
+}
+
+/// Level 1 with a level 2 below it: its rows, its smoother and the owned rows of P₁.
+pub struct Level1<const D: usize> {
+    pub rows: Level1Rows<D>,
+    smoother: Smoother,
+    /// The estimate of ρ(D₁⁻¹A₁) on the ranks (one process's to round-off).
+    pub rho: f64,
+    /// P₁ on the owned cells, its columns the positions in `touched` of the level-2
+    /// aggregates it reaches, and its transpose.
+    p: BlockCsr<D>,
+    pt: BlockCsr<D>,
+    /// The level-2 aggregates (one-process numbering) this rank's rows of P₁ reach,
+    /// increasing.
+    pub touched: Vec<u32>,
+    work: SmootherWork,
+    x: Vec<f64>,
+    res: Vec<f64>,
+}
+
+/// The level-2 aggregate of every level-1 cell (`cells`, in the one-process order of level
+/// 1), as one process coarsens level 1, and the number of level-2 aggregates.
+pub fn level2_aggregates<const D: usize>(cells: &[[u32; D]]) -> (Vec<u32>, usize) {
+    let (agg, coarse) = aggregate(cells, 1);
+    (agg, coarse.len())
+}
+
+impl<const D: usize> Level1<D> {
+    /// The smoother from the distributed Lanczos bound and P₁ of the owned cells
+    /// (`level2[g]` the level-2 aggregate of cell g; `params` those of the hierarchy from
+    /// level 1 down, whose transfer 0 is P₁). Collective (the Lanczos steps).
+    pub fn new<C: Communicator>(
+        comm: &C,
+        mut rows: Level1Rows<D>,
+        level2: &[u32],
+        n_level2: usize,
+        params: &MultigridParams,
+    ) -> Result<Self, String> {
+        let diag = rows.diagonal();
+        let diag = super::status::agree_in_step(comm, diag, "the level-1 diagonal")?;
+        let inv_diag: Vec<f64> = diag
+            .iter()
+            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+            .collect();
+        let start: Vec<f64> = rows
+            .owned
+            .iter()
+            .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
+            .collect();
+        let n_global = level2.len() * D;
+        let rho = lanczos_max(
+            n_global,
+            &mut |x, y| rows.product(comm, x, y),
+            &inv_diag,
+            start,
+            &mut |x, y| global_dot(comm, x, y),
+            params.spectral_iterations,
+        );
+        let spectrum = Spectrum { inv_diag, rho };
+        let smoother = Smoother::from_spectrum(params, &spectrum);
+        // P₁'s tentative rows on the local cells (owned, then ghosts).
+        let eye: Block<D> =
+            std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
+        let local_cells: Vec<u32> = rows.owned.iter().chain(&rows.ghosts).copied().collect();
+        let n_local = local_cells.len();
+        let p0 = BlockCsr::<D> {
+            n: n_local,
+            ncols: n_level2,
+            row_ptr: (0..=n_local).collect(),
+            col: local_cells.iter().map(|&g| level2[g as usize]).collect(),
+            val: vec![eye; n_local],
+        };
+        let n_owned = rows.owned.len();
+        let mut p = if params.smooths_transfer(0) {
+            smooth_prolongator(&rows.a, &p0, &spectrum)
+        } else {
+            BlockCsr {
+                n: n_owned,
+                ncols: n_level2,
+                row_ptr: (0..=n_owned).collect(),
+                col: p0.col[..n_owned].to_vec(),
+                val: vec![eye; n_owned],
+            }
+        };
+        let mut touched: Vec<u32> = p.col.clone();
+        touched.sort_unstable();
+        touched.dedup();
+        for c in &mut p.col {
+            *c = touched.binary_search(c).expect("a column of P1 is touched") as u32;
+        }
+        p.ncols = touched.len();
+        let pt = transpose(&p);
+        Ok(Self {
+            rows,
+            smoother,
+            rho,
+            p,
+            pt,
+            touched,
+            work: SmootherWork::default(),
+            x: Vec::new(),
+            res: Vec::new(),
+        })
+    }
+
+    /// Level 1 of the V-cycle on the owned cells: pre-smooths A₁ x₁ = r₁ from x₁ = 0,
+    /// restricts the residual onto the touched level-2 aggregates, has `coarse` turn those
+    /// partial sums into the level-2 correction on the same aggregates (the exchange with
+    /// rank 0), prolongs and post-smooths. Returns x₁ in `x1`. Collective.
+    pub fn cycle<C: Communicator>(
+        &mut self,
+        comm: &C,
+        r1: &[f64],
+        x1: &mut [f64],
+        coarse: &mut dyn FnMut(&[f64], &mut [f64]),
+    ) {
+        let n = r1.len();
+        let Self {
+            rows,
+            smoother,
+            p,
+            pt,
+            work,
+            res,
+            x,
+            ..
+        } = self;
+        let mut product = |v: &[f64], w: &mut [f64]| rows.product(comm, v, w);
+        x1.fill(0.0);
+        smoother.apply_with(&mut product, r1, x1, true, work);
+        res.resize(n, 0.0);
+        product(&*x1, &mut res[..]);
+        ops::residual_from_product(r1, &mut res[..]);
+        // One spare element: the buffers handed to MPI are never empty.
+        let m = pt.n * D;
+        let mut r2 = vec![0.0; m + 1];
+        x.resize(m + 1, 0.0);
+        pt.spmv(&res[..], &mut r2[..m]);
+        coarse(&r2[..m], &mut x[..m]);
+        p.spmv(&x[..m], &mut res[..]);
+        ops::axpy(1.0, &res[..], x1);
+        smoother.apply_with(&mut product, r1, x1, false, work);
+    }
+}
