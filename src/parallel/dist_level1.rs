@@ -325,3 +325,206 @@ impl<const D: usize> Level1<D> {
         smoother.apply_with(&mut product, r1, x1, false, work);
     }
 }
+
+/// Message tags of the foreign cells' exchanges (the halo uses 1–3, rows 4, offers 5–6,
+/// P's rows 9–10).
+const TAG_FOREIGN_IDS: i32 = 11;
+const TAG_FOREIGN_R: i32 = 12;
+const TAG_FOREIGN_X: i32 = 13;
+
+/// The level-1 cells a rank's rows of P₀ reach but another rank owns at level 1: a kept
+/// hierarchy's rows of P₀ point to their build cells, and particles migrate between builds,
+/// so a rank may hold rows of a cell whose level-1 row stayed with the build's owner. Their
+/// partial residuals go to the owner, which adds them (in rank order) before level 1's
+/// cycle, and the corrections come back.
+#[derive(Debug, Default)]
+pub struct ForeignCells {
+    /// The level-1 owners this rank sends partial sums to, increasing, and per owner the
+    /// positions of the cells among this rank's touched aggregates.
+    to: Vec<i32>,
+    send_at: Vec<Vec<u32>>,
+    /// The ranks that send this rank partial sums, increasing, and per rank the positions
+    /// of the cells among this rank's level-1 cells.
+    from: Vec<i32>,
+    recv_at: Vec<Vec<u32>>,
+    send: Vec<Vec<f64>>,
+    recv: Vec<Vec<f64>>,
+}
+
+/// Sends `sends[k]` to `to[k]` and receives `recvs[k]` (sized by the caller) from
+/// `from[k]`, all non-blocking.
+fn swap<C: Communicator, T: Equivalence>(
+    comm: &C,
+    to: &[i32],
+    sends: &[Vec<T>],
+    from: &[i32],
+    recvs: &mut [Vec<T>],
+    tag: i32,
+) {
+    mpi::request::multiple_scope(to.len() + from.len(), |scope, reqs| {
+        for (buf, &r) in recvs.iter_mut().zip(from) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..], tag));
+        }
+        for (buf, &r) in sends.iter().zip(to) {
+            let p = comm.process_at_rank(r);
+            reqs.add(p.immediate_send_with_tag(scope, &buf[..], tag));
+        }
+        let mut done = Vec::with_capacity(to.len() + from.len());
+        reqs.wait_all(&mut done);
+    });
+}
+
+impl ForeignCells {
+    /// For this rank's touched level-1 aggregates `touched`, its level-1 cells `owned` and
+    /// the level-1 owner of every cell `owner`: the position of each touched aggregate
+    /// among `owned` (u32::MAX for a foreign one) and the exchange of the foreign ones.
+    /// None (on every rank alike) if a cell has no owner that holds its row. Collective:
+    /// one all-to-all of counts, then the cells' ids to their owners.
+    pub fn new<C: Communicator>(
+        comm: &C,
+        touched: &[u32],
+        owned: &[u32],
+        owner: &[u32],
+    ) -> Option<(Vec<u32>, Self)> {
+        let size = comm.size() as usize;
+        let rank = comm.rank() as u32;
+        let mut pos = Vec::with_capacity(touched.len());
+        let mut per_rank: Vec<Vec<(u32, u32)>> = vec![Vec::new(); size];
+        let mut ok = true;
+        for (k, &t) in touched.iter().enumerate() {
+            match owned.binary_search(&t) {
+                Ok(p) => pos.push(p as u32),
+                Err(_) => {
+                    pos.push(u32::MAX);
+                    match owner.get(t as usize) {
+                        Some(&o) if o != rank && (o as usize) < size => {
+                            per_rank[o as usize].push((t, k as u32))
+                        }
+                        _ => ok = false,
+                    }
+                }
+            }
+        }
+        let counts: Vec<u64> = per_rank.iter().map(|v| v.len() as u64).collect();
+        let mut theirs = vec![0u64; size];
+        comm.all_to_all_into(&counts[..], &mut theirs[..]);
+        let mut me = Self::default();
+        let mut ids: Vec<Vec<u32>> = Vec::new();
+        for (o, cells) in per_rank.iter().enumerate() {
+            if !cells.is_empty() {
+                me.to.push(o as i32);
+                ids.push(cells.iter().map(|e| e.0).collect());
+                me.send_at.push(cells.iter().map(|e| e.1).collect());
+            }
+        }
+        let mut asked: Vec<Vec<u32>> = Vec::new();
+        for (r, &c) in theirs.iter().enumerate() {
+            if c > 0 {
+                me.from.push(r as i32);
+                asked.push(vec![0u32; c as usize]);
+            }
+        }
+        swap(comm, &me.to, &ids, &me.from, &mut asked, TAG_FOREIGN_IDS);
+        for cells in &asked {
+            let at: Option<Vec<u32>> = cells
+                .iter()
+                .map(|c| owned.binary_search(c).ok().map(|p| p as u32))
+                .collect();
+            match at {
+                Some(at) => me.recv_at.push(at),
+                None => {
+                    ok = false;
+                    me.recv_at.push(Vec::new());
+                }
+            }
+        }
+        let mine = i32::from(ok);
+        let mut all = 0i32;
+        comm.all_reduce_into(&mine, &mut all, mpi::collective::SystemOperation::min());
+        if all != 1 {
+            return None;
+        }
+        me.send = me.send_at.iter().map(|v| vec![0.0; v.len()]).collect();
+        me.recv = me.recv_at.iter().map(|v| vec![0.0; v.len()]).collect();
+        Some((pos, me))
+    }
+
+    /// Whether this rank exchanges any foreign cell.
+    pub fn is_empty(&self) -> bool {
+        self.to.is_empty() && self.from.is_empty()
+    }
+
+    /// The foreign cells this rank sends per cycle.
+    pub fn sent_cells(&self) -> usize {
+        self.send_at.iter().map(Vec::len).sum()
+    }
+
+    /// Sends the partial residuals `rc` (D per touched aggregate) of the foreign cells to
+    /// their owners and adds the ones received into `r1` (D per level-1 cell), senders in
+    /// increasing rank order. Collective with the ranks concerned.
+    pub fn add_partials<C: Communicator, const D: usize>(
+        &mut self,
+        comm: &C,
+        rc: &[f64],
+        r1: &mut [f64],
+    ) {
+        for (buf, at) in self.send.iter_mut().zip(&self.send_at) {
+            buf.clear();
+            for &k in at {
+                buf.extend_from_slice(&rc[k as usize * D..k as usize * D + D]);
+            }
+        }
+        for (buf, at) in self.recv.iter_mut().zip(&self.recv_at) {
+            buf.resize(at.len() * D, 0.0);
+        }
+        swap(
+            comm,
+            &self.to,
+            &self.send,
+            &self.from,
+            &mut self.recv,
+            TAG_FOREIGN_R,
+        );
+        for (buf, at) in self.recv.iter().zip(&self.recv_at) {
+            for (v, &p) in buf.chunks_exact(D).zip(at) {
+                for c in 0..D {
+                    r1[p as usize * D + c] += v[c];
+                }
+            }
+        }
+    }
+
+    /// Sends the corrections `x1` of the cells the other ranks sent partial sums of back to
+    /// them, and receives this rank's foreign cells' corrections into `xc` (D per touched
+    /// aggregate). Collective with the ranks concerned.
+    pub fn return_corrections<C: Communicator, const D: usize>(
+        &mut self,
+        comm: &C,
+        x1: &[f64],
+        xc: &mut [f64],
+    ) {
+        for (buf, at) in self.recv.iter_mut().zip(&self.recv_at) {
+            buf.clear();
+            for &p in at {
+                buf.extend_from_slice(&x1[p as usize * D..p as usize * D + D]);
+            }
+        }
+        for (buf, at) in self.send.iter_mut().zip(&self.send_at) {
+            buf.resize(at.len() * D, 0.0);
+        }
+        swap(
+            comm,
+            &self.from,
+            &self.recv,
+            &self.to,
+            &mut self.send,
+            TAG_FOREIGN_X,
+        );
+        for (buf, at) in self.send.iter().zip(&self.send_at) {
+            for (v, &k) in buf.chunks_exact(D).zip(at) {
+                xc[k as usize * D..k as usize * D + D].copy_from_slice(v);
+            }
+        }
+    }
+}

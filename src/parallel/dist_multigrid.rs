@@ -50,9 +50,10 @@
 //! rows of P₁ reach and sends those to rank 0, which runs the one-process cycle from level
 //! 2 down (`cycle::apply_from_level`) — about 8× fewer values per cycle than level 1's.
 //! Rank 0 still gathers A₁ and builds the whole one-process hierarchy from it (A₂ is its
-//! Galerkin product), so a solve can always fall back to level 1 on rank 0: when A₁ is the
-//! coarsest level, and for a kept hierarchy whose rows of P₀ have migrated away from their
-//! build cell's owner ([`DistMultigrid::level1_on_ranks`]).
+//! Galerkin product), so level 1 stays on rank 0 when A₁ is the coarsest level. A kept
+//! hierarchy's level 1 stays with the build's cell owners: rows of P₀ that migrated with
+//! their particles send their cells' partial residuals to those owners and get the
+//! corrections back (`dist_level1::ForeignCells`).
 //!
 //! What it refuses (the one-process options that need more than this): the patch smoother,
 //! affine coarse modes, l1-Jacobi, the W-cycle, the inclusions' blocks and rigid-body
@@ -70,7 +71,7 @@
 //! owned particles); it skips P's smoothing, the ghost rows' exchange, the Galerkin product
 //! and the coarse build.
 
-use super::dist_level1::{level2_aggregates, Level1, Level1Rows};
+use super::dist_level1::{level2_aggregates, ForeignCells, Level1, Level1Rows};
 use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, global_dot};
@@ -130,6 +131,9 @@ pub struct CoarseTraffic {
     /// it sent to its neighbours.
     pub a1_bytes: u64,
     pub p_row_bytes: u64,
+    /// With level 1 on the ranks: the f64 this rank sends per cycle to the level-1 owners
+    /// of cells its kept rows of P₀ reach but it does not own (and receives back).
+    pub foreign_values_per_cycle: u64,
 }
 
 /// Why the distributed multigrid cannot run these parameters, if it cannot.
@@ -312,8 +316,12 @@ pub struct DistMultigrid<const D: usize> {
     /// level 1 to rank 0 as without it.
     level1: Option<Level1<D>>,
     level1_active: bool,
-    /// Position among the level-1 owned cells of each touched aggregate of P₀ (when active).
+    /// Position among the level-1 owned cells of each touched aggregate of P₀ (when active;
+    /// u32::MAX: a foreign cell, see `foreign`).
     level1_pos: Vec<u32>,
+    /// The level-1 owner of every cell (the build's).
+    level1_owner: Vec<u32>,
+    foreign: ForeignCells,
     r1: Vec<f64>,
     x1: Vec<f64>,
     /// The rows of A₁ of this rank's cells without a level 2 (3D; the product alone).
@@ -853,6 +861,8 @@ impl<const D: usize> DistMultigrid<D> {
             level1,
             level1_active: false,
             level1_pos: Vec::new(),
+            level1_owner: level.owner.clone(),
+            foreign: ForeignCells::default(),
             r1: Vec::new(),
             x1: Vec::new(),
             level1_rows,
@@ -933,28 +943,25 @@ impl<const D: usize> DistMultigrid<D> {
         self.activate_level1(comm);
     }
 
-    /// Whether this solve's cycle runs level 1 on the ranks: there is a level 2 and every
-    /// rank's P₀ reaches only level-1 cells it owns (always at a build; a kept hierarchy's
-    /// rows may have migrated away from their build's cell owner, and then level 1 goes to
-    /// rank 0 as without a level 2 — rank 0 keeps the whole hierarchy for that). One
-    /// all-reduce, so every rank takes the same branch.
+    /// Whether this solve's cycle runs level 1 on the ranks: whenever there is a level 2.
+    /// The level-1 rows stay with the build's cell owners; a kept hierarchy's rows of P₀
+    /// that migrated to another rank reach cells that rank does not own, whose partial
+    /// residuals then go to their owners ([`ForeignCells`], set up here, collectively).
+    /// Should a cell have no owner holding its row (not expected), level 1 goes to rank 0
+    /// as without a level 2 — rank 0 keeps the whole hierarchy — on every rank alike.
     fn activate_level1<C: Communicator>(&mut self, comm: &C) {
         self.level1_active = false;
         let Some(l1) = &self.level1 else {
             return;
         };
-        let pos: Option<Vec<u32>> = self
-            .touched
-            .iter()
-            .map(|t| l1.rows.owned.binary_search(t).ok().map(|p| p as u32))
-            .collect();
-        let mine = i32::from(pos.is_some());
-        let mut all = 0i32;
-        comm.all_reduce_into(&mine, &mut all, SystemOperation::min());
-        if all == 1 {
+        if let Some((pos, foreign)) =
+            ForeignCells::new(comm, &self.touched, &l1.rows.owned, &self.level1_owner)
+        {
             self.level1_active = true;
-            self.level1_pos = pos.expect("every rank found its cells");
+            self.level1_pos = pos;
             self.traffic.values_per_cycle = (l1.touched.len() * D) as u64;
+            self.traffic.foreign_values_per_cycle = (foreign.sent_cells() * D) as u64;
+            self.foreign = foreign;
             if let Some(level2) = self.root.as_ref().and_then(|r| r.level2.as_ref()) {
                 self.traffic.root_values_per_cycle = level2.total() as u64;
             }
@@ -992,6 +999,7 @@ impl<const D: usize> DistMultigrid<D> {
             level1,
             level1_active,
             level1_pos,
+            foreign,
             r1,
             x1,
             work,
@@ -1020,9 +1028,12 @@ impl<const D: usize> DistMultigrid<D> {
                 r1.resize(n1, 0.0);
                 x1.resize(n1, 0.0);
                 for (k, &at) in level1_pos.iter().enumerate() {
-                    let at = at as usize;
-                    r1[at * D..at * D + D].copy_from_slice(&rc[k * D..k * D + D]);
+                    if at != u32::MAX {
+                        let at = at as usize;
+                        r1[at * D..at * D + D].copy_from_slice(&rc[k * D..k * D + D]);
+                    }
                 }
+                foreign.add_partials::<C, D>(comm, &rc[..m], &mut r1[..]);
                 let mut coarse = |r2: &[f64], x2: &mut [f64]| match root.as_mut() {
                     Some(RootLevels { mg, level2, .. }) => level2
                         .as_mut()
@@ -1032,9 +1043,12 @@ impl<const D: usize> DistMultigrid<D> {
                 };
                 l1.cycle(comm, &r1[..], &mut x1[..], &mut coarse);
                 for (k, &at) in level1_pos.iter().enumerate() {
-                    let at = at as usize;
-                    xc[k * D..k * D + D].copy_from_slice(&x1[at * D..at * D + D]);
+                    if at != u32::MAX {
+                        let at = at as usize;
+                        xc[k * D..k * D + D].copy_from_slice(&x1[at * D..at * D + D]);
+                    }
                 }
+                foreign.return_corrections::<C, D>(comm, &x1[..], &mut xc[..m]);
             }
             // Levels 1..L on rank 0.
             None => match root.as_mut() {

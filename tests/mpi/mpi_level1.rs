@@ -75,3 +75,72 @@ fn the_ranks_rows_of_a1_multiply_as_one_process_on_1_to_4_ranks() {
         eprintln!("np = {np}: {}", lines[0]);
     }
 }
+
+#[test]
+fn level_1_on_the_ranks_is_the_rank_0_cycle_and_takes_the_one_process_iterations() {
+    // l = 1e-3: 252 level-1 cells, 64 level-2 aggregates below them.
+    let case = shipped_case("dam_break_3d.toml") + ",spacing=1e-3";
+    for np in [2, 3] {
+        let n = np.to_string();
+        let out = check(&["-np", &n, "--solver", "mgcg", "--steps", "1", &case]);
+        let lines = level1_lines(&out, np);
+        for l in &lines {
+            assert!(l.contains("level 1 on the ranks: true"), "np = {np}: {l}");
+            assert!(
+                number(l, "deviation from level 1 on rank 0 ") < 1e-10,
+                "{l}"
+            );
+            assert!(number(l, "(one process ") > 0.0, "{l}");
+        }
+        let root = lines
+            .iter()
+            .find(|l| l.starts_with("rank 0 "))
+            .expect("rank 0's line");
+        let ranks = number(root, "(rank 0 all ranks: ");
+        let on_root = number(root, "with level 1 on rank 0 ");
+        let on_root_all = field(root, "with level 1 on rank 0 ");
+        let on_root_all: f64 = root
+            .split(&format!("with level 1 on rank 0 {on_root_all} ("))
+            .nth(1)
+            .and_then(|r| r.split(')').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("rank 0's values with level 1 on rank 0 in {root}"));
+        assert!(on_root > 0.0, "{root}");
+        assert!(
+            ranks > 0.0 && 2.0 * ranks < on_root_all,
+            "np = {np}: {root}"
+        );
+        eprintln!("np = {np}: {root}");
+    }
+    // Steps with migration (twice the shipped Δt/l) and the shipped kept hierarchy: the
+    // one-process iterations, and level 1 stays on the ranks after the particles moved
+    // (the values per cycle stay those of level 2).
+    let case = case + ",time_step=2e-3";
+    let out = check(&["-np", "2", "--solver", "mgcg", "--advance", "3", &case]);
+    let steps: Vec<&str> = out.lines().filter(|l| l.contains(": step ")).collect();
+    assert_eq!(steps.len(), 6, "{out}");
+    for l in &steps {
+        let its = number(l, "CG ") as i64;
+        let one = number(l, "(one process ") as i64;
+        assert!((its - one).abs() <= 1, "{l}");
+        assert!(number(l, "velocity deviation ") < 1e-6, "{l}");
+    }
+    for rank in ["rank 0 ", "rank 1 "] {
+        let values: Vec<f64> = steps
+            .iter()
+            .filter(|l| l.starts_with(rank))
+            .map(|l| number(l, "coarse values per cycle "))
+            .collect();
+        assert!(
+            values.iter().all(|&v| v > 0.0 && v <= 1.5 * values[0]),
+            "{rank}: {values:?}"
+        );
+    }
+    let migrated: u64 = out
+        .lines()
+        .filter(|l| l.contains(" advanced "))
+        .map(|l| field(l, "migrated ").parse::<u64>().expect("a count"))
+        .max()
+        .expect("a summary");
+    assert!(migrated > 0, "{out}");
+}
