@@ -74,7 +74,7 @@
 use super::dist_level1::{level2_aggregates, ForeignCells, Level1, Level1Rows};
 use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
-use super::halo::{displacements, global_dot};
+use super::halo::{displacements, gather_to_root, global_dot, sendable};
 use super::kept_rows::KeptRows;
 use super::status::{agree_in_step, test_failure_in};
 use crate::linalg::block_csr::{Block, BlockCsr};
@@ -104,18 +104,6 @@ const TAG_P_ROWS: i32 = 10;
 /// of the parameters or a bug, and fails the step.
 const COARSE_NOT_DEFINITE: &str = "the coarse levels' Cholesky factor (rank 0) is not positive \
                                    definite";
-
-/// A real buffer behind empty sends (an empty Vec's dangling pointer is Open MPI's
-/// `MPI_IN_PLACE`, see `checkpoint_dist`).
-static DUMMY_F64: [f64; 1] = [0.0];
-
-fn sendable(v: &[f64]) -> &[f64] {
-    if v.is_empty() {
-        &DUMMY_F64[..0]
-    } else {
-        v
-    }
-}
 
 /// What the coarse gather and scatter cost this rank.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -1331,30 +1319,6 @@ fn streamed_coarse_part<const D: usize>(
         val: vec![eye; n_owned],
     };
     (p_owned, triplets, 0)
-}
-
-/// Gathers every rank's `mine` on rank 0 (counts, then values), in rank order; the other
-/// ranks get an empty vector.
-fn gather_to_root<C: Communicator>(comm: &C, mine: &[f64]) -> (Vec<f64>, Vec<Count>) {
-    let root = comm.process_at_rank(0);
-    let n = mine.len() as Count;
-    if comm.rank() == 0 {
-        let mut counts = vec![0 as Count; comm.size() as usize];
-        root.gather_into_root(&n, &mut counts[..]);
-        let displs = displacements(&counts);
-        let total: usize = counts.iter().map(|&c| c as usize).sum();
-        let mut all = vec![0.0; total + 1];
-        {
-            let mut part = PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-            root.gather_varcount_into_root(sendable(mine), &mut part);
-        }
-        all.truncate(total);
-        (all, counts)
-    } else {
-        root.gather_into(&n);
-        root.gather_varcount_into(sendable(mine));
-        (Vec::new(), Vec::new())
-    }
 }
 
 /// One distributed multigrid solve.
