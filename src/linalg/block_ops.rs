@@ -71,10 +71,10 @@ pub fn multiply<const D: usize>(a: &BlockCsr<D>, b: &BlockCsr<D>) -> BlockCsr<D>
     product_by_rows(a, b)
 }
 
-/// C = A B for a square A read by rows ([`BlockRows`]: a full block CSR, or a symmetric
-/// matrix's rows from its upper triangle), B of A's size in rows.
+/// C = A B for an A read by rows ([`BlockRows`]: a full block CSR, square or not, or a
+/// symmetric matrix's rows from its upper triangle), B with A's columns as rows.
 pub fn multiply_rows<const D: usize>(a: &impl BlockRows<D>, b: &BlockCsr<D>) -> BlockCsr<D> {
-    assert_eq!(a.rows(), b.n, "inner dimensions of a block product");
+    assert_eq!(a.cols(), b.n, "inner dimensions of a block product");
     product_by_rows(a, b)
 }
 

@@ -19,8 +19,13 @@ use super::sym_csr::SymmetricBlockCsr;
 
 /// A square block matrix read by rows, columns increasing within a row.
 pub trait BlockRows<const D: usize>: Sync {
-    /// Block rows (= block columns).
+    /// Block rows.
     fn rows(&self) -> usize;
+    /// Block columns: the rows, but a block CSR need not be square (the ranks' owned rows
+    /// of A have the local set's columns, owned and ghost).
+    fn cols(&self) -> usize {
+        self.rows()
+    }
     /// Blocks of the full matrix (both triangles and the diagonal).
     fn full_block_count(&self) -> usize;
     /// Calls `f(j, A_ij)` for every stored block of row i, in increasing column j.
@@ -52,6 +57,9 @@ pub trait BlockRows<const D: usize>: Sync {
 impl<const D: usize> BlockRows<D> for BlockCsr<D> {
     fn rows(&self) -> usize {
         self.n
+    }
+    fn cols(&self) -> usize {
+        self.ncols
     }
     fn full_block_count(&self) -> usize {
         self.block_count()

@@ -217,3 +217,37 @@ fn the_operator_holds_the_full_a_less() {
         "operator {op_upper} B against {op_full} B, A {a_bytes} B, index {lower_bytes} B"
     );
 }
+
+// A block CSR read by rows need not be square: the ranks' owned rows of A have the local
+// set's columns (owned and ghost), and their smoothed prolongator multiplies them by P₀ of
+// all local rows. `multiply_rows` must check A's columns, not its rows, against B's rows,
+// and give `multiply`'s product bit for bit.
+#[test]
+fn a_rectangular_block_csr_multiplies_by_rows_as_by_multiply() {
+    use mph::linalg::block_ops::{multiply, multiply_rows};
+    let block = |s: f64| -> [[f64; 2]; 2] { [[s, 0.5 * s], [-0.25 * s, 2.0 * s]] };
+    // 2 rows × 3 columns, then B: 3 rows × 2 columns.
+    let a = BlockCsr::<2> {
+        n: 2,
+        ncols: 3,
+        row_ptr: vec![0, 2, 4],
+        col: vec![0, 2, 1, 2],
+        val: vec![block(1.0), block(2.0), block(-3.0), block(0.5)],
+    };
+    let b = BlockCsr::<2> {
+        n: 3,
+        ncols: 2,
+        row_ptr: vec![0, 1, 2, 4],
+        col: vec![0, 1, 0, 1],
+        val: vec![block(1.5), block(-1.0), block(0.25), block(4.0)],
+    };
+    assert_eq!(BlockRows::<2>::cols(&a), 3);
+    let by_rows = multiply_rows(&a, &b);
+    let plain = multiply(&a, &b);
+    assert_eq!((by_rows.n, by_rows.ncols), (2, 2));
+    assert_eq!(by_rows.row_ptr, plain.row_ptr);
+    assert_eq!(by_rows.col, plain.col);
+    assert_eq!(by_rows.val, plain.val);
+    // Row 0 = A₀₀B₀ + A₀₂B₂ has both columns; row 1 = A₁₁B₁ + A₁₂B₂ too.
+    assert_eq!(by_rows.col, vec![0, 1, 0, 1]);
+}
