@@ -15,7 +15,7 @@ use crate::linalg::dense::{
 };
 use crate::linalg::sparse_cholesky::{LayoutChoice, SparseCholesky, SparseFactorError};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
-use crate::linalg::{ops, BlockCsr, BlockRows, LinearOperator};
+use crate::linalg::{ops, BlockRows, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -410,7 +410,7 @@ impl PatchSmoother {
         if rows.is_empty() || iterations <= 1 {
             return self.check_lambda_max::<D>(op, iterations);
         }
-        let sub = SymmetricBlockCsr::new(&upper_principal_submatrix(a, &rows));
+        let sub = upper_principal_submatrix(a, &rows);
         let (mut xs, mut ys) = (vec![0.0; rows.len() * D], vec![0.0; rows.len() * D]);
         let mut first = true;
         let product = |x: &[f64], y: &mut [f64]| {
@@ -536,31 +536,39 @@ fn cold_start(n: usize) -> Vec<f64> {
 }
 
 /// The upper block triangle of A's principal submatrix on the block rows `rows` (increasing),
-/// renumbered 0..rows.len() in that order (so each row's columns stay increasing and ≥ it).
-fn upper_principal_submatrix<const D: usize>(a: &impl BlockRows<D>, rows: &[u32]) -> BlockCsr<D> {
+/// renumbered 0..rows.len() in that order (so each row's columns stay increasing, the first
+/// its diagonal), written straight into the triangle's storage (no full copy of
+/// the submatrix alongside it: at l = 0.02 it is ~0.3 GB).
+fn upper_principal_submatrix<const D: usize>(
+    a: &impl BlockRows<D>,
+    rows: &[u32],
+) -> SymmetricBlockCsr<D> {
     let mut local = vec![u32::MAX; a.rows()];
     for (l, &i) in rows.iter().enumerate() {
         local[i as usize] = l as u32;
     }
-    let mut sub = BlockCsr {
-        n: rows.len(),
-        ncols: rows.len(),
-        row_ptr: Vec::with_capacity(rows.len() + 1),
-        col: Vec::new(),
-        val: Vec::new(),
-    };
-    sub.row_ptr.push(0);
-    for &i in rows {
-        let i = i as usize;
-        a.for_each_block(i, |j, block| {
-            let j = j as usize;
-            if j >= i && local[j] != u32::MAX {
-                sub.col.push(local[j]);
-                sub.val.push(*block);
-            }
-        });
-        sub.row_ptr.push(sub.col.len());
-    }
+    let kept = |i: usize, j: u32| j as usize >= i && local[j as usize] != u32::MAX;
+    let lens: Vec<usize> = rows
+        .iter()
+        .map(|&i| {
+            let mut n = 0;
+            a.for_each_block(i as usize, |j, _| n += usize::from(kept(i as usize, j)));
+            n
+        })
+        .collect();
+    let mut sub = SymmetricBlockCsr::default();
+    sub.assign_upper_rows(&lens, |slots| {
+        for ((cols, vals), &i) in slots.into_iter().zip(rows) {
+            let mut k = 0;
+            a.for_each_block(i as usize, |j, block| {
+                if kept(i as usize, j) {
+                    cols[k] = local[j as usize];
+                    vals[k] = *block;
+                    k += 1;
+                }
+            });
+        }
+    });
     sub
 }
 
