@@ -203,7 +203,6 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         assert_eq!(x.len(), self.n * D, "x has the matrix's size");
         assert_eq!(y.len(), self.n * D, "y has the matrix's size");
         let (xs, _) = x.as_chunks::<D>();
-        let stride = self.window_rows() * D;
         let mut guard = self.windows.lock().unwrap_or_else(|e| e.into_inner());
         let windows = &mut guard[..];
         let n = self.n;
@@ -215,41 +214,13 @@ impl<const D: usize> SymmetricBlockCsr<D> {
             let rows = chunk_rows.min(n - first);
             chunk_product_dispatch(&self.row_ptr, &self.col, &self.val, first, rows, xs, w);
         };
-        // Serial below two chunks or a product too small to pay for waking the pool.
-        let serial = n <= chunk_rows || self.col.len() <= PARALLEL_BLOCKS;
-        if serial {
-            windows.chunks_mut(stride).enumerate().for_each(chunk_task);
-        } else {
-            windows
-                .par_chunks_mut(stride)
-                .enumerate()
-                .for_each(chunk_task);
-        }
-        let windows = &*windows;
-        let gather = |(t, yt): (usize, &mut [f64])| {
-            // The chunk's own window first, then what earlier chunks reach, in chunk order.
-            yt.copy_from_slice(&windows[t * stride..t * stride + yt.len()]);
-            let lo_t = t * chunk_rows * D;
-            // Only the last few chunks' windows reach this one.
-            for c in t.saturating_sub(window_rows.div_ceil(chunk_rows))..t {
-                let lo_c = c * chunk_rows * D;
-                let to = (lo_t + yt.len()).min(lo_c + stride);
-                if lo_t >= to {
-                    continue;
-                }
-                let src = &windows[c * stride + (lo_t - lo_c)..c * stride + (to - lo_c)];
-                for (yv, s) in yt.iter_mut().zip(src) {
-                    *yv += s;
-                }
-            }
-        };
-        if serial {
-            y.chunks_mut(chunk_rows * D).enumerate().for_each(gather);
-        } else {
-            y.par_chunks_mut(chunk_rows * D)
-                .enumerate()
-                .for_each(gather);
-        }
+        windowed_product::<D>(
+            (n, chunk_rows, window_rows),
+            self.col.len(),
+            windows,
+            y,
+            chunk_task,
+        );
     }
 
     /// Rows of y a chunk's window covers: its own rows and the farthest reach past them.
@@ -582,5 +553,58 @@ impl<const D: usize> SymmetricBlockCsr<D> {
         use crate::memory::vec_bytes as b;
         let windows = self.windows.lock().map(|w| b(&w)).unwrap_or(0);
         b(&self.row_ptr) + b(&self.col) + b(&self.val) + windows
+    }
+}
+
+/// The chunked triangle product's driver, shared by the f64 and f32 values
+/// ([`super::sym_csr_f32`]): `chunk_task(c, window)` writes chunk c's rows' products (their
+/// own rows and the rows above them they reach) into its window of `windows` (one window of
+/// `window_rows · D` per chunk), in parallel unless the product is small; then each chunk of
+/// y is its own window plus what the earlier chunks' windows reach of it, added in chunk
+/// order, so the sums, and the bits, do not depend on the thread count. `shape` is (rows,
+/// rows per chunk, rows per window); `blocks` the stored blocks (for the serial threshold).
+pub(crate) fn windowed_product<const D: usize>(
+    shape: (usize, usize, usize),
+    blocks: usize,
+    windows: &mut [f64],
+    y: &mut [f64],
+    chunk_task: impl Fn((usize, &mut [f64])) + Sync,
+) {
+    let (n, chunk_rows, window_rows) = shape;
+    let stride = window_rows * D;
+    // Serial below two chunks or a product too small to pay for waking the pool.
+    let serial = n <= chunk_rows || blocks <= PARALLEL_BLOCKS;
+    if serial {
+        windows.chunks_mut(stride).enumerate().for_each(&chunk_task);
+    } else {
+        windows
+            .par_chunks_mut(stride)
+            .enumerate()
+            .for_each(&chunk_task);
+    }
+    let windows = &*windows;
+    let gather = |(t, yt): (usize, &mut [f64])| {
+        // The chunk's own window first, then what earlier chunks reach, in chunk order.
+        yt.copy_from_slice(&windows[t * stride..t * stride + yt.len()]);
+        let lo_t = t * chunk_rows * D;
+        // Only the last few chunks' windows reach this one.
+        for c in t.saturating_sub(window_rows.div_ceil(chunk_rows))..t {
+            let lo_c = c * chunk_rows * D;
+            let to = (lo_t + yt.len()).min(lo_c + stride);
+            if lo_t >= to {
+                continue;
+            }
+            let src = &windows[c * stride + (lo_t - lo_c)..c * stride + (to - lo_c)];
+            for (yv, s) in yt.iter_mut().zip(src) {
+                *yv += s;
+            }
+        }
+    };
+    if serial {
+        y.chunks_mut(chunk_rows * D).enumerate().for_each(gather);
+    } else {
+        y.par_chunks_mut(chunk_rows * D)
+            .enumerate()
+            .for_each(gather);
     }
 }

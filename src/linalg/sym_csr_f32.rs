@@ -18,15 +18,11 @@
 use super::block_csr::Block;
 use super::precond::LinearOperator;
 use super::simd::SimdKernel;
-use super::sym_csr::SymmetricBlockCsr;
-use rayon::prelude::*;
+use super::sym_csr::{windowed_product, SymmetricBlockCsr};
 use std::sync::Mutex;
 
 /// A block of f32 values.
 pub type BlockF32<const D: usize> = [[f32; D]; D];
-
-/// Products of fewer stored blocks run on the calling thread (as `SymmetricBlockCsr`).
-const PARALLEL_BLOCKS: usize = 8_192;
 
 /// The f32 values of a [`SymmetricBlockCsr`], in its storage order.
 #[derive(Debug)]
@@ -170,40 +166,14 @@ impl<const D: usize> SymmetricValuesF32<D> {
                 SimdKernel::Avx2Fma => unreachable!("checked by is_available"),
             }
         };
-        let serial = n <= chunk_rows || col.len() <= PARALLEL_BLOCKS;
-        if serial {
-            windows.chunks_mut(stride).enumerate().for_each(chunk_task);
-        } else {
-            windows
-                .par_chunks_mut(stride)
-                .enumerate()
-                .for_each(chunk_task);
-        }
-        let windows = &*windows;
-        // The chunk's own window first, then what earlier chunks reach, in chunk order (the
-        // f64 product's order).
-        let gather = |(t, yt): (usize, &mut [f64])| {
-            yt.copy_from_slice(&windows[t * stride..t * stride + yt.len()]);
-            let lo_t = t * chunk_rows * D;
-            for c in t.saturating_sub(window_rows.div_ceil(chunk_rows))..t {
-                let lo_c = c * chunk_rows * D;
-                let to = (lo_t + yt.len()).min(lo_c + stride);
-                if lo_t >= to {
-                    continue;
-                }
-                let src = &windows[c * stride + (lo_t - lo_c)..c * stride + (to - lo_c)];
-                for (yv, s) in yt.iter_mut().zip(src) {
-                    *yv += s;
-                }
-            }
-        };
-        if serial {
-            y.chunks_mut(chunk_rows * D).enumerate().for_each(gather);
-        } else {
-            y.par_chunks_mut(chunk_rows * D)
-                .enumerate()
-                .for_each(gather);
-        }
+        // The f64 product's driver: the same windows, summed in the same order.
+        windowed_product::<D>(
+            (n, chunk_rows, window_rows),
+            col.len(),
+            windows,
+            y,
+            chunk_task,
+        );
     }
 }
 
