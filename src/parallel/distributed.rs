@@ -27,7 +27,7 @@ use super::halo::HaloPlan;
 use crate::linalg::precond::{LinearOperator, Precision};
 use crate::neighbor::{Domain, Grid, Neighbors};
 use crate::particles::{Kind, Particles};
-use crate::physics::matrix_free::PairOperator;
+use crate::physics::matrix_free::{PairOperator, RowSubset};
 use crate::physics::model::{FluidIndex, Model, NOT_FLUID};
 use crate::physics::rheology::any_viscoplastic;
 use crate::physics::{assemble_rhs, Assembly, PairKernels, State};
@@ -286,6 +286,9 @@ pub struct LocalSystem<const D: usize> {
     pub op: PairOperator<D>,
     /// Local rows of the owned fluid particles, increasing (= their one-process order).
     pub owned_rows: Vec<u32>,
+    /// The owned rows with the nodes of the product's pass 1 they read: what the products
+    /// on the owned rows compute.
+    owned_subset: RowSubset,
     /// b of the owned rows.
     pub rhs: Vec<f64>,
     /// Per neighbour rank: the local rows it needs from this one, and the local rows its
@@ -433,6 +436,7 @@ impl<const D: usize> LocalSystem<D> {
             .collect();
         let neighbours = set.plan.neighbours.clone();
         let rows = fluid.rows();
+        let owned_subset = op.row_subset(owned_rows.clone());
         Ok(Self {
             grid,
             nbrs,
@@ -444,6 +448,7 @@ impl<const D: usize> LocalSystem<D> {
             neighbours,
             fluid,
             op,
+            owned_subset,
             owned_rows,
             rhs,
             xl: vec![0.0; rows * D],
@@ -468,7 +473,7 @@ impl<const D: usize> LocalSystem<D> {
         assert_eq!(y.len(), self.size());
         self.exchange_x(comm, x);
         // The owned rows only: a ghost row is incomplete (its list is cut by the layer).
-        self.op.apply_rows(&self.owned_rows, &self.xl, y);
+        self.op.apply_rows(&self.owned_subset, &self.xl, y);
     }
 
     /// y = Â x on the owned rows (Â the preconditioner's copy of A, see [`CycleOperator`]):
@@ -482,7 +487,7 @@ impl<const D: usize> LocalSystem<D> {
         assert_eq!(y.len(), self.size());
         self.exchange_x(comm, x);
         self.op
-            .apply_rows_for_preconditioner(&self.owned_rows, &self.xl, y);
+            .apply_rows_for_preconditioner(&self.owned_subset, &self.xl, y);
     }
 
     /// The scalar diagonal of Â on the owned rows (D per row): what one process's

@@ -1102,7 +1102,7 @@ impl<const D: usize> PairOperator<D> {
         v: &Values<'_, T, D>,
         x: &[f64],
         y: &mut [f64],
-        rows: Option<&[u32]>,
+        rows: Option<&RowSubset>,
     ) {
         self.product_with(v, x, y, rows, |i, xs, t| self.row_product(v, i, xs, t));
     }
@@ -1114,7 +1114,7 @@ impl<const D: usize> PairOperator<D> {
         g: &[f32],
         x: &[f64],
         y: &mut [f64],
-        rows: Option<&[u32]>,
+        rows: Option<&RowSubset>,
     ) {
         assert_eq!(g.len(), self.c_start[self.rows], "K̂_μ is on C's lists");
         self.product_with(v, x, y, rows, |i, xs, t| {
@@ -1123,21 +1123,22 @@ impl<const D: usize> PairOperator<D> {
     }
 
     /// Pass 1 with the values `v`, then pass 2 by `row` (row i from x and t) on every row,
-    /// or on `rows` only, y then holding those rows in that order. A row of pass 2 reads x
-    /// and t, never another row's result, so a row's bits do not depend on which other rows
-    /// are computed.
+    /// or on the rows of `rows` only, y then holding those rows in that order, pass 1 then
+    /// on the nodes those rows read only. A row of pass 2 reads x and t, never another
+    /// row's result, and t at a node is a function of x alone, so a row's bits do not
+    /// depend on which other rows or nodes are computed.
     fn product_with<T: Stored, F>(
         &self,
         v: &Values<'_, T, D>,
         x: &[f64],
         y: &mut [f64],
-        rows: Option<&[u32]>,
+        rows: Option<&RowSubset>,
         row: F,
     ) where
         F: Fn(usize, &[Vector<D>], &[f64]) -> Vector<D> + Sync,
     {
         assert_eq!(x.len(), self.rows * D, "x has the operator's size");
-        let out_rows = rows.map_or(self.rows, <[u32]>::len);
+        let out_rows = rows.map_or(self.rows, |r| r.rows.len());
         assert_eq!(
             y.len(),
             out_rows * D,
@@ -1148,19 +1149,38 @@ impl<const D: usize> PairOperator<D> {
         let nodes = v.lambda.len();
         // The size of the problem (A's entries) decides, for A and Â alike.
         let parallel = self.shear.col.len() >= PARALLEL_ENTRIES;
-        let t: Vec<f64> = if parallel {
-            (0..nodes)
+        let t: Vec<f64> = match rows {
+            None if parallel => (0..nodes)
                 .into_par_iter()
                 .with_min_len(4 * TASK_ROWS)
                 .map(|m| self.scaled_c_transpose(v, m, xs))
-                .collect()
-        } else {
-            (0..nodes)
+                .collect(),
+            None => (0..nodes)
                 .map(|m| self.scaled_c_transpose(v, m, xs))
-                .collect()
+                .collect(),
+            Some(subset) => {
+                assert_eq!(subset.node_count, nodes, "the subset is of this operator");
+                let at = |&m: &u32| self.scaled_c_transpose(v, m as usize, xs);
+                let values: Vec<f64> = if parallel {
+                    subset
+                        .nodes
+                        .par_iter()
+                        .with_min_len(4 * TASK_ROWS)
+                        .map(at)
+                        .collect()
+                } else {
+                    subset.nodes.iter().map(at).collect()
+                };
+                // The nodes no row of the subset reads stay 0 (never read).
+                let mut t = vec![0.0; nodes];
+                for (&m, &value) in subset.nodes.iter().zip(&values) {
+                    t[m as usize] = value;
+                }
+                t
+            }
         };
         let (ys, _) = y.as_chunks_mut::<D>();
-        let row_of = |k: usize| rows.map_or(k, |r| r[k] as usize);
+        let row_of = |k: usize| rows.map_or(k, |r| r.rows[k] as usize);
         if parallel {
             ys.par_iter_mut()
                 .with_min_len(TASK_ROWS)
@@ -1175,7 +1195,7 @@ impl<const D: usize> PairOperator<D> {
 
     /// Â x (the cycle's operator, see [`LinearOperator::apply_for_preconditioner`]) on every
     /// row or on `rows` only.
-    fn preconditioner_product(&self, x: &[f64], y: &mut [f64], rows: Option<&[u32]>) {
+    fn preconditioner_product(&self, x: &[f64], y: &mut [f64], rows: Option<&RowSubset>) {
         let shear = self.own_cycle_shear();
         match (&self.cycle_shear, &self.single) {
             (Some(CycleShear::Shared(sh)), Some(v)) => {
@@ -1190,18 +1210,64 @@ impl<const D: usize> PairOperator<D> {
         }
     }
 
-    /// y = A x on the rows `rows` only, y holding them in that order (D entries per row),
-    /// each row the bits [`LinearOperator::apply`] gives it. For a rank's operator over its
-    /// owned and ghost rows (`parallel::distributed`): a ghost row is incomplete and would
-    /// be thrown away, and the ghosts are ~30–45 % of the rows of a small piece, so computing
-    /// them cost that much of every product.
-    pub fn apply_rows(&self, rows: &[u32], x: &[f64], y: &mut [f64]) {
+    /// The rows `rows` (local fluid rows) with the nodes their pass 2 reads t at: each row
+    /// itself and the nodes of its C list (fluid rows and wall nodes), increasing. What
+    /// [`Self::apply_rows`] multiplies by; built once per operator build.
+    pub fn row_subset(&self, rows: Vec<u32>) -> RowSubset {
+        let nodes = self.lambda.len();
+        let mut read = vec![false; nodes];
+        for &i in &rows {
+            let i = i as usize;
+            read[i] = true;
+            for &m in &self.c_node[self.c_start[i]..self.c_start[i + 1]] {
+                read[m as usize] = true;
+            }
+        }
+        let nodes_read = (0..nodes as u32).filter(|&m| read[m as usize]).collect();
+        RowSubset {
+            rows,
+            nodes: nodes_read,
+            node_count: nodes,
+        }
+    }
+
+    /// y = A x on the rows of `rows` only, y holding them in that order (D entries per
+    /// row), each row the bits [`LinearOperator::apply`] gives it, pass 1 on the nodes
+    /// those rows read only. For a rank's operator over its owned and ghost rows
+    /// (`parallel::distributed`): a ghost row is incomplete and would be thrown away, and
+    /// the ghosts are ~30–45 % of the rows of a small piece, so computing them cost that
+    /// much of every product; pass 1 at the nodes no owned row reads (the ghost layer
+    /// beyond h_p of the owned rows, the walls far from them) was as dear again
+    /// (docs/parallel.md, "Cost on the ranks against one process", session 15).
+    pub fn apply_rows(&self, rows: &RowSubset, x: &[f64], y: &mut [f64]) {
         self.product(&self.values(), x, y, Some(rows))
     }
 
     /// [`Self::apply_rows`] with the cycle's operator Â.
-    pub fn apply_rows_for_preconditioner(&self, rows: &[u32], x: &[f64], y: &mut [f64]) {
+    pub fn apply_rows_for_preconditioner(&self, rows: &RowSubset, x: &[f64], y: &mut [f64]) {
         self.preconditioner_product(x, y, Some(rows))
+    }
+}
+
+/// Some rows of a [`PairOperator`] and the nodes of pass 1 they read
+/// ([`PairOperator::row_subset`]): a product on those rows computes t at those nodes only.
+#[derive(Debug, Clone, Default)]
+pub struct RowSubset {
+    rows: Vec<u32>,
+    nodes: Vec<u32>,
+    /// The operator's node count (a subset of another operator is refused).
+    node_count: usize,
+}
+
+impl RowSubset {
+    /// The rows, in the order a product on them returns them.
+    pub fn rows(&self) -> &[u32] {
+        &self.rows
+    }
+
+    /// The nodes pass 1 computes, increasing.
+    pub fn nodes(&self) -> &[u32] {
+        &self.nodes
     }
 }
 

@@ -406,3 +406,67 @@ fn gather_kernel_choice_follows_the_cpu() {
     };
     assert_eq!(chosen, expected);
 }
+
+/// The rows of the channel's left half (x below the median of the fluid's x): a piece with
+/// a cut through the fluid, as a rank's owned rows are among its ghost rows.
+fn left_half<const D: usize>(sim: &Simulation<D>) -> Vec<u32> {
+    let x = &sim.particles.x;
+    let mut xs: Vec<f64> = sim.fluid.particle.iter().map(|&p| x[p as usize][0]).collect();
+    xs.sort_by(f64::total_cmp);
+    let median = xs[xs.len() / 2];
+    (0..sim.fluid.rows() as u32)
+        .filter(|&r| x[sim.fluid.particle[r as usize] as usize][0] < median)
+        .collect()
+}
+
+fn check_row_subset<const D: usize>(seed: u64) {
+    use mph::linalg::precond::Precision;
+    let sim = prepared::<D>(seed);
+    let rows = left_half(&sim);
+    let n = sim.fluid.rows() * D;
+    let x = Rng::new(seed + 3).vector(n, 1.0);
+    let l = sim.model.spacing;
+    // A, Â on C's lists in f32 (the 3D shipped cycle's operator), Â with its own K̂_μ.
+    let setups: [(Option<f64>, Precision); 3] = [
+        (None, Precision::F64),
+        (Some(1.5 * l), Precision::F32),
+        (Some(2.5 * l), Precision::F64),
+    ];
+    for (radius, precision) in setups {
+        let mut op = PairOperator::default();
+        op.set_cycle_precision(precision);
+        op.set_cycle_viscosity_radius(radius);
+        op.rebuild(&sim.state(), &sim.fluid, sim.domain.as_ref());
+        let subset = op.row_subset(rows.clone());
+        assert_eq!(subset.rows(), &rows[..]);
+        // Pass 1 skips nodes (the right half's beyond h_p of the cut), computes every row's own.
+        let nodes = subset.nodes();
+        assert!(nodes.is_sorted());
+        assert!(rows.iter().all(|r| nodes.binary_search(r).is_ok()));
+        assert!(
+            nodes.len() < op.rows() + op.wall_nodes(),
+            "{D}D: the subset reads every node"
+        );
+        let pick = |full: &[f64]| -> Vec<u64> {
+            rows.iter()
+                .flat_map(|&r| full[r as usize * D..r as usize * D + D].iter().map(|v| v.to_bits()))
+                .collect()
+        };
+        let mut y = vec![f64::NAN; rows.len() * D];
+        op.apply_rows(&subset, &x, &mut y);
+        assert_eq!(bits(&y), pick(&apply(&op, &x)), "{D}D {radius:?}: A x on the rows");
+        let mut full = vec![f64::NAN; n];
+        op.apply_for_preconditioner(&x, &mut full);
+        op.apply_rows_for_preconditioner(&subset, &x, &mut y);
+        assert_eq!(bits(&y), pick(&full), "{D}D {radius:?}: Â x on the rows");
+    }
+}
+
+// The product on some rows (a rank's owned rows among its ghosts) with pass 1 on the nodes
+// those rows read only gives those rows of the full product bit for bit, for A and Â; the
+// nodes left out are not read by them (a node missing from the subset would change a row).
+#[test]
+fn product_on_some_rows_is_those_rows_of_the_full_product() {
+    check_row_subset::<2>(31);
+    check_row_subset::<3>(32);
+}
