@@ -411,7 +411,12 @@ fn gather_kernel_choice_follows_the_cpu() {
 /// a cut through the fluid, as a rank's owned rows are among its ghost rows.
 fn left_half<const D: usize>(sim: &Simulation<D>) -> Vec<u32> {
     let x = &sim.particles.x;
-    let mut xs: Vec<f64> = sim.fluid.particle.iter().map(|&p| x[p as usize][0]).collect();
+    let mut xs: Vec<f64> = sim
+        .fluid
+        .particle
+        .iter()
+        .map(|&p| x[p as usize][0])
+        .collect();
     xs.sort_by(f64::total_cmp);
     let median = xs[xs.len() / 2];
     (0..sim.fluid.rows() as u32)
@@ -449,12 +454,20 @@ fn check_row_subset<const D: usize>(seed: u64) {
         );
         let pick = |full: &[f64]| -> Vec<u64> {
             rows.iter()
-                .flat_map(|&r| full[r as usize * D..r as usize * D + D].iter().map(|v| v.to_bits()))
+                .flat_map(|&r| {
+                    full[r as usize * D..r as usize * D + D]
+                        .iter()
+                        .map(|v| v.to_bits())
+                })
                 .collect()
         };
         let mut y = vec![f64::NAN; rows.len() * D];
         op.apply_rows(&subset, &x, &mut y);
-        assert_eq!(bits(&y), pick(&apply(&op, &x)), "{D}D {radius:?}: A x on the rows");
+        assert_eq!(
+            bits(&y),
+            pick(&apply(&op, &x)),
+            "{D}D {radius:?}: A x on the rows"
+        );
         let mut full = vec![f64::NAN; n];
         op.apply_for_preconditioner(&x, &mut full);
         op.apply_rows_for_preconditioner(&subset, &x, &mut y);
