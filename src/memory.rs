@@ -100,6 +100,56 @@ pub struct EstimateInput {
     pub frames: bool,
 }
 
+/// What the estimate of a contrast case adds to [`EstimateInput`]'s (zero: nothing).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolverExtras {
+    /// The cycle reads A's upper triangle rounded to f32 (`multigrid.precision = "f32"` on
+    /// an assembled operator): a copy of the values beside the f64 triangle during a solve.
+    pub cycle_f32: bool,
+    /// The near-rigid inclusions' sparse factors (`multigrid.inclusion_blocks`), estimated
+    /// from the inclusions' sizes ([`InclusionFactors::of_blocks`]); zero without.
+    pub inclusion_factors: InclusionFactors,
+}
+
+/// The inclusions' sparse block factors of a case: what they keep, and the transient of
+/// factoring the largest (its f64 values, beside the stored f32 ones).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct InclusionFactors {
+    pub kept: f64,
+    pub largest_transient: f64,
+}
+
+impl InclusionFactors {
+    /// The factors of blocks of `rows` block rows each (`dimension` unknowns per row).
+    pub fn of_blocks(rows: impl IntoIterator<Item = f64>, dimension: usize) -> Self {
+        let mut out = Self::default();
+        for r in rows {
+            let bytes = sparse_factor_bytes(r * dimension as f64);
+            out.kept += bytes;
+            out.largest_transient = out.largest_transient.max(2.0 * bytes);
+        }
+        out
+    }
+}
+
+/// Bytes of the stored sparse factor (f32 values, u32 indices) of an inclusion's block of
+/// `n` unknowns: the power law through the two measured 3D inclusion blocks, 1.893 MB at
+/// n = 954 (l = 0.04) and 64.76 MB at n = 7,632 (l = 0.02; heaptrack, 27 blocks each,
+/// docs/solver.md session 15), exponent ln(34.21) / ln 8 = 1.70, and never more than n²
+/// entries (a block that is one supernode stores its whole square). The exponent is
+/// the measured one, above nested dissection's asymptotic 4/3 for a 3D lattice: the blocks'
+/// couplings reach 3.5 spacings, so at these sizes the factor is still filling towards
+/// dense. Beyond l = 0.02 it is an extrapolation, likely an over-estimate (with 4/3 the
+/// l = 0.01 blocks would hold half as much: still ~28 GB for the 27 inclusions).
+pub fn sparse_factor_bytes(n: f64) -> f64 {
+    const AT_7632: f64 = 64.76e6;
+    let dense = 4.0 * n * n;
+    dense.min(AT_7632 * (n / 7632.0).powf(FACTOR_FILL_EXPONENT))
+}
+
+/// The exponent of [`sparse_factor_bytes`] in the block's unknowns.
+pub const FACTOR_FILL_EXPONENT: f64 = 1.699;
+
 /// Lattice points k ≠ 0 of the unit lattice with |k| < r: the neighbours within r (in
 /// spacings) of a particle inside a block.
 pub fn lattice_neighbours(dimension: usize, r: f64) -> f64 {
@@ -169,6 +219,11 @@ pub mod per {
     /// inclusions at l = 0.04 18,961 → 6,625 B (0.349×); [`OPERATOR_BLOCK`] times those
     /// ratios, rounded up (docs/solver.md, "A kept as its upper triangle only").
     pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [38.5, 48.0];
+    /// The f32 copy of the triangle's values (`multigrid.precision = "f32"`), per block of
+    /// [`OPERATOR_UPPER_BLOCK`]: 4 D² B per stored (upper) block, about half of the full
+    /// blocks, plus the product's scratch windows; measured 419 MB at l = 0.02 (20.7 M full
+    /// blocks: 20.2 B each) on the 3D inclusions, rounded up.
+    pub const CYCLE_F32_BLOCK: [f64; 2] = [9.0, 20.5];
     /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
     /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
     /// a fluid row (+1): measured 1,145 B per fluid particle in 2D at l = 2.5e-4 and
@@ -197,6 +252,11 @@ pub mod per {
 
 /// Estimated peak memory of a run, by component (bytes).
 pub fn estimate(input: &EstimateInput) -> MemoryUse {
+    estimate_with(input, &SolverExtras::default())
+}
+
+/// [`estimate`] with the f32 cycle values and the inclusions' factors of `extras`.
+pub fn estimate_with(input: &EstimateInput, extras: &SolverExtras) -> MemoryUse {
     let d = usize::from(input.dimension == 3);
     let n = input.n_fluid + input.n_wall;
     let fluid_entries = lattice_neighbours(input.dimension, input.rc_ratio);
@@ -234,8 +294,15 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
             OperatorMode::Streamed => 0.5 * per::OPERATOR_BLOCK[d],
             OperatorMode::MatrixFree => per::OPERATOR_MATRIX_FREE_ENTRY[d],
         } * input.n_fluid
-            * (fluid_entries + 1.0),
-        hierarchy: hierarchy * input.n_fluid,
+            * (fluid_entries + 1.0)
+            + if extras.cycle_f32 && input.operator.is_assembled() {
+                per::CYCLE_F32_BLOCK[d] * input.n_fluid * (fluid_entries + 1.0)
+            } else {
+                0.0
+            },
+        hierarchy: hierarchy * input.n_fluid
+            + extras.inclusion_factors.kept
+            + extras.inclusion_factors.largest_transient,
         vectors: per::VECTORS[d] * input.n_fluid,
         output: if input.frames { per::OUTPUT * n } else { 0.0 },
         baseline: per::BASELINE,
@@ -245,7 +312,7 @@ pub fn estimate(input: &EstimateInput) -> MemoryUse {
 /// The estimate for the particle counts and settings of a built simulation.
 pub fn estimate_for<const D: usize>(case: &Case, sim: &Simulation<D>, run: bool) -> MemoryUse {
     let n_fluid = sim.fluid.rows() as f64;
-    estimate(&EstimateInput {
+    let input = EstimateInput {
         n_fluid,
         n_wall: sim.particles.len() as f64 - n_fluid,
         dimension: D,
@@ -256,5 +323,18 @@ pub fn estimate_for<const D: usize>(case: &Case, sim: &Simulation<D>, run: bool)
         skin_ratio: sim.verlet_skin / sim.model.spacing,
         run,
         frames: run && case.output_interval > 0.0,
-    })
+    };
+    let extras = SolverExtras {
+        cycle_f32: (sim.solver.multigrid.as_ref()).is_some_and(|p| {
+            p.precision == crate::linalg::Precision::F32
+                && !matches!(sim.solver.method, Method::Cg | Method::JacobiCg)
+        }),
+        inclusion_factors: match &sim.solver.multigrid {
+            Some(p) if p.inclusion_blocks && sim.solver.operator.is_assembled() => {
+                crate::preflight::inclusion_factors(case, D, sim.model.spacing)
+            }
+            _ => InclusionFactors::default(),
+        },
+    };
+    estimate_with(&input, &extras)
 }

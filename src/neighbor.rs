@@ -722,6 +722,15 @@ impl<const D: usize> Neighbors<D> {
         &self.e
     }
 
+    /// Frees the stored unit vectors until the next build, which stores them again if they
+    /// are kept: meanwhile [`Neighbors::geometry`] forms them from the positions (the same
+    /// bits). For the assembled operators, which read them many times while A is assembled
+    /// and a handful of times after (pressure, dissipation): 24 B per entry within h_p off
+    /// the solve's peak (0.16 GB of the 3D inclusions at l = 0.02, docs/solver.md).
+    pub fn release_unit_vectors(&mut self) {
+        self.e = Vec::new();
+    }
+
     /// Whether the next builds store the unit vectors of the entries within h_p (see the
     /// field `keep_e`); either way [`Neighbors::geometry`] returns the same bits.
     pub fn set_keep_unit_vectors(&mut self, keep: bool) {

@@ -8,9 +8,10 @@
 //! - a time step beyond the explicit surface force's capillary limit (a warning only: a
 //!   viscous liquid carries it, see [`capillary_time_step`]).
 
-use crate::case::{BlockKind, BlockSpec, Case};
+use crate::case::{resolve_coords, BlockKind, BlockSpec, Case, MaterialSpec};
 use crate::error::InputError;
-use crate::memory::{self, EstimateInput};
+use crate::memory::{self, EstimateInput, InclusionFactors, SolverExtras};
+use crate::multigrid::{material_contrast, ContrastSetting, MultigridParams};
 use crate::sysinfo::available_memory;
 use crate::vecd::Vector;
 
@@ -41,6 +42,84 @@ pub fn memory_estimate(n_fluid: f64, n_wall: f64, dim: usize, rc_ratio: f64, hp_
     .total()
 }
 
+/// The multigrid parameters a case will solve with, the contrast response applied as the
+/// set-up applies it, but from the materials of its fluid blocks (the check runs before any
+/// particle exists). None: a solver without multigrid.
+pub fn planned_multigrid(case: &Case, dim: usize) -> Option<MultigridParams> {
+    let mut p = crate::solver::multigrid_params(case.solver.method, &case.multigrid)?;
+    let contrast = material_contrast(
+        fluid_materials(case).map(|m| (m.newtonian_viscosity(), m.bulk_viscosity)),
+    );
+    let setting = ContrastSetting {
+        dimension: dim,
+        assembled: case.solver.operator.is_assembled(),
+    };
+    // The line is the set-up's to print.
+    let _ = p.respond_to_contrast(contrast, setting, &case.multigrid);
+    Some(p)
+}
+
+/// The material of each lattice-filled fluid block (a block naming no known material is the
+/// set-up's error to report, not this estimate's).
+fn fluid_blocks(case: &Case) -> impl Iterator<Item = (&BlockSpec, &MaterialSpec)> {
+    case.blocks
+        .iter()
+        .filter(|b| b.kind == BlockKind::Fluid)
+        .filter_map(|b| {
+            let m = case.materials.iter().find(|m| m.name == b.material)?;
+            Some((b, m))
+        })
+}
+
+fn fluid_materials(case: &Case) -> impl Iterator<Item = &MaterialSpec> {
+    fluid_blocks(case).map(|(_, m)| m)
+}
+
+/// Block rows of an inclusion's block per particle of the inclusion: the stiff group and
+/// the rim its couplings reach ([`crate::multigrid::inclusion_blocks`]); measured 318 / 125
+/// = 2.544 at l = 0.04 and 68,696 / 27,000 = 2.544 at l = 0.02 on `cases/inclusions_3d.toml`.
+pub const INCLUSION_BLOCK_GROWTH: f64 = 2.544;
+
+/// The inclusions' sparse factors a case will hold with `multigrid.inclusion_blocks`: one
+/// block per lattice-filled fluid block whose material is stiff (its shear or bulk
+/// viscosity at least `multigrid.contrast_threshold` times the softest fluid material's),
+/// of [`INCLUSION_BLOCK_GROWTH`] rows per particle, left out above
+/// [`crate::multigrid::inclusion_blocks::MAX_SPARSE_BLOCK_ROWS`] as the build leaves them.
+/// The bound it assumes: inclusion blocks that touch are separate groups here (the build
+/// would merge them into one larger block, whose factor costs more than the two).
+pub fn inclusion_factors(case: &Case, dim: usize, spacing: f64) -> InclusionFactors {
+    let Some(p) = planned_multigrid(case, dim) else {
+        return InclusionFactors::default();
+    };
+    if !p.inclusion_blocks || !case.solver.operator.is_assembled() {
+        return InclusionFactors::default();
+    }
+    let softest = |f: fn(&MaterialSpec) -> f64| {
+        fluid_materials(case)
+            .map(f)
+            .filter(|v| *v > 0.0)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (mu0, lambda0) = (
+        softest(MaterialSpec::newtonian_viscosity),
+        softest(|m| m.bulk_viscosity),
+    );
+    let t = case.wall_thickness();
+    let max_rows = crate::multigrid::inclusion_blocks::MAX_SPARSE_BLOCK_ROWS as f64;
+    let rows = fluid_blocks(case).filter_map(|(b, m)| {
+        let stiff = m.newtonian_viscosity() >= p.contrast_threshold * mu0
+            || m.bulk_viscosity >= p.contrast_threshold * lambda0;
+        if !stiff || b.file.is_some() {
+            return None;
+        }
+        let lo = resolve_coords(&b.min, t).ok()?;
+        let hi = resolve_coords(&b.max, t).ok()?;
+        let rows = INCLUSION_BLOCK_GROWTH * box_count(&lo, &hi, spacing);
+        (rows <= max_rows).then_some(rows)
+    });
+    InclusionFactors::of_blocks(rows, dim)
+}
+
 /// Share of the available memory a run may plan to use: the estimate is within about
 /// ±20 % of the measured peak (tests/integration/first_hour_memory.rs), and the machine needs room for
 /// the page cache of the files the run writes and for whatever else starts meanwhile.
@@ -49,18 +128,46 @@ pub const MEMORY_SAFETY: f64 = 0.8;
 /// Refuses a case whose estimated memory exceeds [`MEMORY_SAFETY`] of the available
 /// memory, naming the spacing that would fit, or (checked second, as the less telling
 /// reason) whose particle count does not fit the 32-bit particle indices.
-pub fn check_memory(file: &str, spacing: f64, input: &EstimateInput) -> Result<(), InputError> {
+pub fn check_memory(
+    file: &str,
+    spacing: f64,
+    input: &EstimateInput,
+    extras: &SolverExtras,
+) -> Result<(), InputError> {
     let n = input.n_fluid + input.n_wall;
     let n_fluid = input.n_fluid;
-    let need = memory::estimate(input);
+    let need = memory::estimate_with(input, extras);
     let bytes = need.total();
     let gb = |b: f64| b / 1e9;
     if let Some(avail) = available_memory() {
         let usable = MEMORY_SAFETY * avail;
         if bytes > usable {
-            // Everything but the baseline scales with the particle count, ∝ l^-D.
-            let scale = (need.total() - need.baseline) / (usable - need.baseline).max(1.0);
-            let fit = spacing * scale.powf(1.0 / input.dimension as f64) * 1.01;
+            // Everything but the baseline and the inclusions' factors scales with the
+            // particle count, ∝ l^-D; the factors as their blocks' fill, ∝ l^-(1.70 D)
+            // (`memory::sparse_factor_bytes`): the spacing where the sum fits, by bisection
+            // on the spacing's ratio s ≥ 1.
+            let d = input.dimension as f64;
+            let factors =
+                extras.inclusion_factors.kept + extras.inclusion_factors.largest_transient;
+            let linear = need.total() - need.baseline - factors;
+            let at = |s: f64| {
+                need.baseline
+                    + linear * s.powf(-d)
+                    + factors * s.powf(-memory::FACTOR_FILL_EXPONENT * d)
+            };
+            let (mut lo, mut hi) = (1.0f64, 2.0f64);
+            while at(hi) > usable && hi < 1e6 {
+                (lo, hi) = (hi, 2.0 * hi);
+            }
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if at(mid) > usable {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let fit = spacing * hi * 1.01;
             let parts: Vec<String> = need
                 .components()
                 .iter()

@@ -124,6 +124,11 @@ pub fn build_parts<const D: usize>(case: &Case, file: &str) -> Result<SetupParts
             run: true,
             frames: case.output_interval > 0.0,
         },
+        &crate::memory::SolverExtras {
+            cycle_f32: crate::preflight::planned_multigrid(case, D)
+                .is_some_and(|p| p.precision == crate::linalg::Precision::F32),
+            inclusion_factors: crate::preflight::inclusion_factors(case, D, l),
+        },
     )?;
 
     let mut particles = Particles::<D>::default();

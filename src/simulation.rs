@@ -594,6 +594,10 @@ impl<const D: usize> Simulation<D> {
                     .build(&state, &self.fluid, self.domain.as_ref());
             }
         }
+        if self.solver.operator.is_assembled() {
+            // A holds what the unit vectors were kept for: the solve's peak need not.
+            self.nbrs.release_unit_vectors();
+        }
         times.assembly = t2.elapsed().as_secs_f64();
 
         let rows = self.fluid.rows();

@@ -180,7 +180,8 @@ pub struct LinearSolver<const D: usize> {
     /// (`assembled-upper` only; empty otherwise).
     lower: LowerIndex,
     /// With `multigrid.precision = "f32"`: the values of `upper` rounded to f32, what the
-    /// cycle's fine products read (CG keeps the f64 `upper`); empty otherwise.
+    /// cycle's fine products read (CG keeps the f64 `upper`), held during a solve only;
+    /// empty otherwise.
     upper_f32: SymmetricValuesF32<D>,
     kept: KeptHierarchy<D>,
     x0: Vec<f64>,
@@ -660,6 +661,10 @@ impl<const D: usize> LinearSolver<D> {
             fallback = true;
         }
         self.x0 = x0;
+        // The f32 values are rounded anew for every A: held between solves they would sit
+        // beside the next step's neighbour lists and assembly (0.4 GB of the 3D
+        // inclusions at l = 0.02) for nothing but their storage's reuse.
+        self.upper_f32.release();
         let info = result?;
         Ok(SolveReport {
             iterations: info.iterations,

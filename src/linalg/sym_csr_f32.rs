@@ -67,7 +67,9 @@ impl<const D: usize> SymmetricValuesF32<D> {
     pub fn assign(&mut self, upper: &SymmetricBlockCsr<D>) -> bool {
         let (row_ptr, col, val) = upper.parts();
         self.val.clear();
-        self.val.reserve(val.len());
+        // The blocks and the zero block pushed past the last (`reserve` of the blocks alone
+        // made the last push double the capacity: 36 B per block more in the heap).
+        self.val.reserve_exact(val.len() + 1);
         let mut finite = true;
         for i in 0..upper.rows() {
             for k in row_ptr[i]..row_ptr[i + 1] {
@@ -100,6 +102,14 @@ impl<const D: usize> SymmetricValuesF32<D> {
         let windows = self.windows.get_mut().unwrap_or_else(|e| e.into_inner());
         windows.resize(len, 0.0);
         true
+    }
+
+    /// Frees the values and the scratch windows (the kernel choice stays): the next
+    /// [`Self::assign`] rounds them anew, as it does for every A anyway.
+    pub fn release(&mut self) {
+        self.val = Vec::new();
+        self.n = 0;
+        *self.windows.get_mut().unwrap_or_else(|e| e.into_inner()) = Vec::new();
     }
 
     /// The chunk kernel's instruction set (the fastest available by default; the portable

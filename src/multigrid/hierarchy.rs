@@ -131,10 +131,10 @@ pub struct Multigrid<const D: usize> {
     pub params: MultigridParams,
     /// Levels 0..L−1 (level 0 is the fine matrix, not stored here).
     pub levels: Vec<Level<D>>,
-    /// Operators of levels 1..=L (index k − 1).
-    pub ops: Vec<BlockCsr<D>>,
-    /// The same, as upper block triangles: what the cycle multiplies with (the products
-    /// are ~1.6× faster, see [`SymmetricBlockCsr`]).
+    /// Operators of levels 1..=L (index k − 1), as upper block triangles: what the cycle
+    /// multiplies with (the products are ~1.6× faster, see [`SymmetricBlockCsr`]). The
+    /// full block CSR the build forms them from is not kept (0.09 GB of the 3D inclusions
+    /// at l = 0.02; [`Self::coarse_operator`] expands one).
     pub ops_upper: Vec<SymmetricBlockCsr<D>>,
     /// Dense factor of the coarsest operator (level L; the fine matrix if L = 0).
     pub coarse: Cholesky,
@@ -335,11 +335,13 @@ impl<const D: usize> Coarsening<D> {
 
     fn finish(self, coarse: Cholesky, params: &MultigridParams) -> Multigrid<D> {
         let work = vec![LevelWork::default(); self.levels.len()];
-        let ops_upper = self.ops.iter().map(SymmetricBlockCsr::new).collect();
+        // Each full operator is dropped as soon as its triangle is made.
+        let ops_upper = (self.ops.into_iter())
+            .map(|a| SymmetricBlockCsr::new(&a))
+            .collect();
         Multigrid {
             params: params.clone(),
             levels: self.levels,
-            ops: self.ops,
             ops_upper,
             coarse,
             work,
@@ -480,6 +482,17 @@ impl<const D: usize> Multigrid<D> {
         Ok(h.finish(coarse, params))
     }
 
+    /// The operator of level k + 1 as a full block CSR, expanded from its triangle (the
+    /// lower blocks the transposes of the upper ones): for inspection and tests.
+    pub fn coarse_operator(&self, k: usize) -> BlockCsr<D> {
+        let upper = &self.ops_upper[k];
+        let mut lower = crate::linalg::sym_rows::LowerIndex::default();
+        lower.assign(upper);
+        crate::linalg::sym_rows::to_block_csr(&crate::linalg::sym_rows::SymmetricRows::new(
+            upper, &lower,
+        ))
+    }
+
     /// Reuses this hierarchy, built for an earlier matrix, for `a`: the fine rows are the
     /// same particles in another order (`build_row[i]` is the row that current row i had
     /// when `built_p` — the level-0 prolongator as built — was formed). Level 0's
@@ -558,6 +571,12 @@ impl<const D: usize> Multigrid<D> {
                     LevelSmoother::Blocks(_, b) => Some(b.omega),
                     _ => None,
                 };
+                // The kept factors go before the new ones are made: both alive would double
+                // the factors' bytes at this step (~1 GB at l = 0.02). If the new build
+                // fails, the caller drops the hierarchy.
+                if let LevelSmoother::Blocks(_, b) = &mut level.smoother {
+                    b.release_factors();
+                }
                 let mut smoother = point_or_blocks(a, params, &spectrum, omega)?;
                 // Blocks factored now are kept in the build's numbering, which later
                 // refreshes map from.
@@ -680,7 +699,6 @@ impl<const D: usize> Multigrid<D> {
                     }
             })
             .sum();
-        let ops: usize = self.ops.iter().map(BlockCsr::heap_bytes).sum();
         let upper: usize = self
             .ops_upper
             .iter()
@@ -701,8 +719,6 @@ impl<const D: usize> Multigrid<D> {
             .sum();
         b(&self.levels)
             + levels
-            + b(&self.ops)
-            + ops
             + b(&self.ops_upper)
             + upper
             + self.coarse.heap_bytes()

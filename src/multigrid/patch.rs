@@ -14,7 +14,6 @@ use crate::linalg::dense::{
     packed_row_start, NotPositiveDefinite, PackedCholesky, TriangularKernel,
 };
 use crate::linalg::sparse_cholesky::{LayoutChoice, SparseCholesky, SparseFactorError};
-use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{ops, BlockRows, LinearOperator};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -319,6 +318,17 @@ impl PatchSmoother {
         Ok(s)
     }
 
+    /// Frees the factors (and the patch lists) of a smoother about to be replaced: what
+    /// is left smooths nothing (no patches). ω is kept.
+    pub fn release_factors(&mut self) {
+        self.start = vec![0];
+        self.rows = Vec::new();
+        self.build_rows = Vec::new();
+        self.factors = Vec::new();
+        self.row_start = Vec::new();
+        self.row_slots = Vec::new();
+    }
+
     /// Numbers the rows as in the build of a kept hierarchy (`build_row[i]`: the row that
     /// current row i had then), for blocks factored after that build: what [`Self::reindex`]
     /// starts from.
@@ -388,15 +398,19 @@ impl PatchSmoother {
 
     /// [`Self::check_lambda_max`] with the products after the first on the blocks' rows
     /// only: A_bb, the principal submatrix of `a` on the rows of the blocks (every patch's
-    /// rows, the set S), as an upper triangle of its own. Why that is the same iteration:
-    /// M⁻¹ = R_Sᵀ M_b⁻¹ R_S reads a vector on S only and is zero off S, so after the first
-    /// step v is zero off S; then (A v) on S is A_bb v_S, and the Rayleigh quotient
-    /// (A v, M⁻¹A v) / (A v, v) only sums over S (its other terms are products with zeros).
-    /// The nonzero eigenvalues of M⁻¹A are those of M_b⁻¹A_bb. The first product (from the
-    /// cold start, nonzero everywhere) is `op`'s, so the estimate is the full check's up to
-    /// the products' round-off; the other products read ~the fraction of A's blocks that
-    /// couple two block rows (inclusions at l = 0.02: 55 % of the rows) plus one copy of
-    /// them per check. `a` must be the A that `op` multiplies by (or its f32 rounding).
+    /// rows, the set S). Why that is the same iteration: M⁻¹ = R_Sᵀ M_b⁻¹ R_S reads a vector
+    /// on S only and is zero off S, so after the first step v is zero off S; then (A v) on
+    /// S is A_bb v_S, and the Rayleigh quotient (A v, M⁻¹A v) / (A v, v) only sums over S
+    /// (its other terms are products with zeros). The nonzero eigenvalues of M⁻¹A are those
+    /// of M_b⁻¹A_bb. The first product (from the cold start, nonzero everywhere) is `op`'s,
+    /// so the estimate is the full check's up to the products' round-off.
+    ///
+    /// A_bb v_S is `a`'s own product of v (zero off S) with the rows off S set to zero,
+    /// [`masked_product`]: no copy of A_bb (until session 14 it was copied into a triangle
+    /// of its own for each check, 0.33 GB at l = 0.02, the peak of a reuse step). The sums
+    /// are formed in the order of `a`'s product, not of the copy's, so the estimate is the
+    /// copy's to round-off. `a` must be the A that `op` multiplies by (or the f64 values
+    /// whose f32 rounding `op` reads).
     pub fn check_lambda_max_on_blocks<const D: usize>(
         &self,
         a: &impl BlockRows<D>,
@@ -404,29 +418,19 @@ impl PatchSmoother {
         iterations: usize,
     ) -> f64 {
         assert_eq!(op.size(), a.scalar_rows(), "op is an operator of a's size");
-        let mut rows: Vec<u32> = self.rows.clone();
-        rows.sort_unstable();
-        rows.dedup();
-        if rows.is_empty() || iterations <= 1 {
+        if self.rows.is_empty() || iterations <= 1 {
             return self.check_lambda_max::<D>(op, iterations);
         }
-        let sub = upper_principal_submatrix(a, &rows);
-        let (mut xs, mut ys) = (vec![0.0; rows.len() * D], vec![0.0; rows.len() * D]);
+        let mut in_blocks = vec![false; a.rows()];
+        for &i in &self.rows {
+            in_blocks[i as usize] = true;
+        }
         let mut first = true;
         let product = |x: &[f64], y: &mut [f64]| {
             if std::mem::take(&mut first) {
                 op.apply(x, y);
-                return;
-            }
-            for (xl, &i) in xs.chunks_exact_mut(D).zip(&rows) {
-                let i = i as usize;
-                xl.copy_from_slice(&x[i * D..i * D + D]);
-            }
-            sub.spmv(&xs, &mut ys);
-            y.fill(0.0);
-            for (yl, &i) in ys.chunks_exact(D).zip(&rows) {
-                let i = i as usize;
-                y[i * D..i * D + D].copy_from_slice(yl);
+            } else {
+                masked_product(a, &in_blocks, x, y);
             }
         };
         self.power::<D, _>(product, cold_start(op.size()), iterations)
@@ -535,41 +539,25 @@ fn cold_start(n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// The upper block triangle of A's principal submatrix on the block rows `rows` (increasing),
-/// renumbered 0..rows.len() in that order (so each row's columns stay increasing, the first
-/// its diagonal), written straight into the triangle's storage (no full copy of
-/// the submatrix alongside it: at l = 0.02 it is ~0.3 GB).
-fn upper_principal_submatrix<const D: usize>(
+/// y = A_SS x on the rows S (`inside[i]`), zero off them, for an x that is zero off S:
+/// `a`'s product of x with the rows off S then zeroed (the columns off S multiply zeros, so
+/// they add nothing). What [`PatchSmoother::check_lambda_max_on_blocks`] multiplies with.
+pub fn masked_product<const D: usize>(
     a: &impl BlockRows<D>,
-    rows: &[u32],
-) -> SymmetricBlockCsr<D> {
-    let mut local = vec![u32::MAX; a.rows()];
-    for (l, &i) in rows.iter().enumerate() {
-        local[i as usize] = l as u32;
-    }
-    let kept = |i: usize, j: u32| j as usize >= i && local[j as usize] != u32::MAX;
-    let lens: Vec<usize> = rows
-        .iter()
-        .map(|&i| {
-            let mut n = 0;
-            a.for_each_block(i as usize, |j, _| n += usize::from(kept(i as usize, j)));
-            n
-        })
-        .collect();
-    let mut sub = SymmetricBlockCsr::default();
-    sub.assign_upper_rows(&lens, |slots| {
-        for ((cols, vals), &i) in slots.into_iter().zip(rows) {
-            let mut k = 0;
-            a.for_each_block(i as usize, |j, block| {
-                if kept(i as usize, j) {
-                    cols[k] = local[j as usize];
-                    vals[k] = *block;
-                    k += 1;
-                }
-            });
+    inside: &[bool],
+    x: &[f64],
+    y: &mut [f64],
+) {
+    debug_assert!(x
+        .chunks_exact(D)
+        .zip(inside)
+        .all(|(xi, &s)| s || xi.iter().all(|&v| v == 0.0)));
+    a.product(x, y);
+    for (yi, &s) in y.chunks_exact_mut(D).zip(inside) {
+        if !s {
+            yi.fill(0.0);
         }
-    });
-    sub
+    }
 }
 
 /// The sparse factor of A's block on the block rows `pr` (increasing): the lower triangle,

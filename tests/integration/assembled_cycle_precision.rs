@@ -163,8 +163,9 @@ fn the_solver_in_f32_meets_the_tolerance_on_a_with_the_f64_iterations() {
     let (it32, bytes32, x32) = solve(Precision::F32);
     eprintln!("iterations f64 {it64}, f32 {it32}; operator bytes {bytes64} / {bytes32}");
     assert!(it32 <= it64 + 2, "{it32} vs {it64}");
-    // The f32 values are held (and used: the iterates differ).
-    assert!(bytes32 > bytes64 + bytes64 / 4, "{bytes32} vs {bytes64}");
+    // The f32 values are used (the iterates differ), and freed after the solve (they are
+    // rounded anew for every A).
+    assert_eq!(bytes32, bytes64);
     assert_ne!(common::bits(&x32), common::bits(&x64));
 }
 

@@ -19,6 +19,7 @@ mod fused_cycle_operator;
 mod fused_cycle_periodic;
 mod import;
 mod inclusion_factor_reuse;
+mod inclusion_memory;
 mod io_formats;
 mod kernel;
 mod lib_units;

@@ -25,9 +25,13 @@ fn spmv<const D: usize>(a: &BlockCsr<D>, x: &[f64]) -> Vec<f64> {
 
 /// Checks R = Pᵀ, A_c = Pᵀ A P (through random vectors) and symmetry on every level.
 fn check_hierarchy<const D: usize>(a: &BlockCsr<D>, mg: &Multigrid<D>, rng: &mut Rng) {
+    // The coarse operators as the cycle holds them (triangles), expanded to full rows.
+    let ops: Vec<BlockCsr<D>> = (0..mg.levels.len())
+        .map(|k| mg.coarse_operator(k))
+        .collect();
     let mut fine = a;
     for (k, level) in mg.levels.iter().enumerate() {
-        let coarse = &mg.ops[k];
+        let coarse = &ops[k];
         // R = Pᵀ: xᵀ (P y) = (R x)ᵀ y.
         let x = rng.vector(level.p.n * D, 1.0);
         let y = rng.vector(level.p.ncols * D, 1.0);

@@ -79,8 +79,8 @@ fn matrix_free_build_is_the_build_with_an_unsmoothed_fine_transfer() {
     );
     assert!(free.to_string().contains("not held"));
     assert!(assembled.operator_complexity().unwrap() > 1.0);
-    for (x, y) in assembled.ops.iter().zip(&free.ops) {
-        assert_eq!((&x.col, &x.val), (&y.col, &y.val));
+    for (x, y) in assembled.ops_upper.iter().zip(&free.ops_upper) {
+        assert_eq!(x.parts(), y.parts());
     }
     for (x, y) in assembled.levels.iter().zip(&free.levels) {
         assert_eq!((&x.p.col, &x.p.val), (&y.p.col, &y.p.val));
