@@ -221,8 +221,9 @@ pub mod per {
     pub const OPERATOR_UPPER_BLOCK: [f64; 2] = [38.5, 48.0];
     /// The f32 copy of the triangle's values (`multigrid.precision = "f32"`), per block of
     /// [`OPERATOR_UPPER_BLOCK`]: 4 D² B per stored (upper) block, about half of the full
-    /// blocks, plus the product's scratch windows; measured 419 MB at l = 0.02 (20.7 M full
-    /// blocks: 20.2 B each) on the 3D inclusions, rounded up.
+    /// blocks, plus the product's scratch windows. 3D: measured 419 MB at l = 0.02 (20.7 M
+    /// full blocks: 20.2 B each) on the 3D inclusions, rounded up; 2D: counted (8 B per full
+    /// block and the windows), not measured (the 2D cases keep f64).
     pub const CYCLE_F32_BLOCK: [f64; 2] = [9.0, 20.5];
     /// `solver.operator = "matrix-free"`: the pair operator (a u32 and an f64 per h_v entry,
     /// C per h_p entry, the diagonal blocks), b and the known pressures, per lattice entry of
