@@ -431,6 +431,9 @@ impl<const D: usize> Multigrid<D> {
     /// for it: every solve, as the particles move and are re-sorted (it costs one pass over
     /// the stiff rows of A, far less than the hierarchy). Without positions: none.
     pub fn refresh_deflation(&mut self, a: &impl BlockRows<D>, positions: Option<&[[f64; D]]>) {
+        // The old one goes first: the new one does not read it, and both alive were the
+        // peak of a reuse step (0.03 GB at l = 0.02).
+        self.deflation = None;
         self.deflation = match (self.params.rigid_deflation, positions) {
             (true, Some(x)) => RigidDeflation::build(a, x, self.params.rigid_strength),
             _ => None,
