@@ -928,11 +928,60 @@ fn level1_check<const D: usize>(
         let mut z_ranks = vec![f64::NAN; n];
         dm.apply(world, sys, &r, &mut z_ranks);
         let ranks_values = dm.traffic;
-        dm.run_level1_on_ranks(world, false);
+        // A₂ summed on rank 0 from the ranks' parts against one process's A₂ (its
+        // hierarchy of the streamed A₁, as the shipped solver builds it from level 1 down).
+        let a2_rel = if rank == 0 {
+            let shifted_cells: Vec<[u32; D]> =
+                coarse_cells.iter().map(|c| c.map(|v| v >> 1)).collect();
+            let one = Multigrid::build(&a1, &shifted_cells, &dist_multigrid::shifted_params(mgp))
+                .map_err(|e| Stop::Failed(format!("one-process hierarchy of A1: {e:?}")))?;
+            match (dm.level2_operator(), one.ops.first()) {
+                (Some(a2), Some(one)) => {
+                    if a2.n != one.n || a2.row_ptr != one.row_ptr || a2.col != one.col {
+                        f64::INFINITY
+                    } else {
+                        let (mut dev, mut max) = (0.0f64, 0.0f64);
+                        for (x, y) in a2.val.iter().zip(&one.val) {
+                            for (u, v) in x.as_flattened().iter().zip(y.as_flattened()) {
+                                dev = dev.max((u - v).abs());
+                                max = max.max(v.abs());
+                            }
+                        }
+                        dev / max.max(f64::MIN_POSITIVE)
+                    }
+                }
+                _ => f64::INFINITY,
+            }
+        } else {
+            0.0
+        };
+        if a2_rel.is_nan() || a2_rel > 1e-13 {
+            fail(format!(
+                "A2 from the ranks' parts differs from one process's by {a2_rel:.3e} \
+                 (relative; infinite: another pattern or none)"
+            ));
+        }
+        if ranks_values.a1_bytes != 0 {
+            fail(format!(
+                "the build sent {} B of A1 to rank 0 with level 1 on the ranks",
+                ranks_values.a1_bytes
+            ));
+        }
+        let mut a2_sent = 0u64;
+        world.all_reduce_into(&ranks_values.a2_bytes, &mut a2_sent, SystemOperation::sum());
+        if rank == 0 && ranks_values.root_build_bytes != a2_sent {
+            fail(format!(
+                "rank 0 received {} B at the build, the ranks sent {a2_sent} B of A2's parts",
+                ranks_values.root_build_bytes
+            ));
+        }
+        dm.run_level1_on_ranks(world, false)
+            .map_err(|e| Stop::Failed(format!("levels 1..L on rank 0: {e}")))?;
         let mut z_root = vec![f64::NAN; n];
         dm.apply(world, sys, &r, &mut z_root);
         let root_values = dm.traffic;
-        dm.run_level1_on_ranks(world, true);
+        dm.run_level1_on_ranks(world, true)
+            .map_err(|e| Stop::Failed(format!("level 1 on the ranks: {e}")))?;
         let cycle_rel = deviation(&z_ranks, &z_root);
         if cycle_rel.is_nan() || cycle_rel > 1e-10 {
             fail(format!(
@@ -946,11 +995,19 @@ fn level1_check<const D: usize>(
         line += &format!(
             "; level-1 rho {rho:.6} (one process {one:.6}, deviation {rho_rel:.3e}); cycle \
              deviation from level 1 on rank 0 {cycle_rel:.3e}; coarse values per cycle {} \
-             (rank 0 all ranks: {}), with level 1 on rank 0 {} ({})",
+             (rank 0 all ranks: {}), with level 1 on rank 0 {} ({}); build: A1 sent {} B, \
+             A2 part sent {} B (all ranks {a2_sent} B), P1 ghost rows sent {} B, rank 0 \
+             received {} B; A2 deviation {a2_rel:.3e}; A1 rows gathered later for level 1 \
+             on rank 0 {} B",
             ranks_values.values_per_cycle,
             ranks_values.root_values_per_cycle,
             root_values.values_per_cycle,
             root_values.root_values_per_cycle,
+            ranks_values.a1_bytes,
+            ranks_values.a2_bytes,
+            ranks_values.p1_row_bytes,
+            ranks_values.root_build_bytes,
+            root_values.a1_bytes,
         );
     } else {
         line += "; level 1 is the coarsest (no level 2: it stays on rank 0)";

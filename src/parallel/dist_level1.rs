@@ -26,10 +26,19 @@
 //! smoothed P₁ of an owned cell reaches its neighbours' level-2 aggregates. A rank restricts
 //! onto the level-2 aggregates its rows of P₁ touch and sends those partial sums to rank 0,
 //! which holds levels 2..L (`super::dist_multigrid`).
+//!
+//! **A₂ is formed on the ranks** ([`Level1::level2_part`]): A₂ = P₁ᵀA₁P₁ =
+//! Σ_ranks Σ_{i owned} P₁(i,:)ᵀ (A₁P₁)(i,:), and (A₁P₁)(i,:) needs the rows of P₁ of the ghost
+//! cells, which only their owners can form (a ghost's row of P₁ needs its whole row of A₁):
+//! they travel once per build over the level-1 halo. Each rank sends rank 0 the upper block
+//! triangle of its part (a part is not symmetric, but the upper triangle of the sum is the
+//! sum of the parts' upper triangles: half the bytes) as (row, column, block) triplets in
+//! increasing (row, column) order; rank 0 adds them in rank order and mirrors the triangle,
+//! so A₁ and the P₁ of other ranks' cells never leave their ranks.
 
 use super::halo::{global_dot, HaloPlan};
 use crate::linalg::block_csr::{Block, BlockCsr};
-use crate::linalg::block_ops::transpose;
+use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::ops;
 use crate::multigrid::hierarchy::{aggregate, smooth_prolongator};
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
@@ -181,6 +190,28 @@ impl<const D: usize> Level1Rows<D> {
     pub fn halo_bytes(&self) -> usize {
         self.halo.recv_bytes(D)
     }
+
+    /// The owned rows as (row, column, D×D block) triplets of the one-process cells, rows
+    /// increasing and each row's columns in the one-process order: what the build streamed
+    /// (`Self::new`'s input), for the path that gathers A₁ on rank 0.
+    pub fn triplets(&self) -> Vec<f64> {
+        let n = self.owned.len();
+        let mut out = Vec::with_capacity(self.a.col.len() * (2 + D * D));
+        for (k, &g) in self.owned.iter().enumerate() {
+            for e in self.a.row_ptr[k]..self.a.row_ptr[k + 1] {
+                let c = self.a.col[e] as usize;
+                let global = if c < n {
+                    self.owned[c]
+                } else {
+                    self.ghosts[c - n]
+                };
+                out.push(g as f64);
+                out.push(global as f64);
+                out.extend(self.a.val[e].iter().flatten());
+            }
+        }
+        out
+    }
 }
 
 /// Level 1 with a level 2 below it: its rows, its smoother and the owned rows of P₁.
@@ -196,16 +227,33 @@ pub struct Level1<const D: usize> {
     /// The level-2 aggregates (one-process numbering) this rank's rows of P₁ reach,
     /// increasing.
     pub touched: Vec<u32>,
+    /// Level-2 aggregates over all ranks.
+    n_level2: usize,
     work: SmootherWork,
     x: Vec<f64>,
     res: Vec<f64>,
 }
 
 /// The level-2 aggregate of every level-1 cell (`cells`, in the one-process order of level
-/// 1), as one process coarsens level 1, and the number of level-2 aggregates.
-pub fn level2_aggregates<const D: usize>(cells: &[[u32; D]]) -> (Vec<u32>, usize) {
-    let (agg, coarse) = aggregate(cells, 1);
-    (agg, coarse.len())
+/// 1), as one process coarsens level 1, and the cells of the level-2 aggregates (the
+/// level-1 cells' coordinates shifted once).
+pub fn level2_aggregates<const D: usize>(cells: &[[u32; D]]) -> (Vec<u32>, Vec<[u32; D]>) {
+    aggregate(cells, 1)
+}
+
+/// Message tags of the exchange of P₁'s ghost rows (the halo uses 1–3, rows 4, offers 5–6,
+/// P₀'s rows 9–10, the foreign cells 11–13).
+pub const TAG_P1_COUNT: i32 = 14;
+pub const TAG_P1_ROWS: i32 = 15;
+
+/// This rank's part of A₂ = P₁ᵀA₁P₁ ([`Level1::level2_part`]).
+#[derive(Debug, Clone, Default)]
+pub struct Level2Part {
+    /// (row, column, D×D block) triplets of the level-2 aggregates (one-process numbering)
+    /// of the upper block triangle (column ≥ row), (row, column) increasing.
+    pub triplets: Vec<f64>,
+    /// Bytes of P₁'s rows this rank sent to its neighbours (their ghost rows).
+    pub p_row_bytes: usize,
 }
 
 impl<const D: usize> Level1<D> {
@@ -280,9 +328,99 @@ impl<const D: usize> Level1<D> {
             p,
             pt,
             touched,
+            n_level2,
             work: SmootherWork::default(),
             x: Vec::new(),
             res: Vec::new(),
+        })
+    }
+
+    /// This rank's part Σ_{i owned} P₁(i,:)ᵀ (A₁P₁)(i,:) of A₂ = P₁ᵀA₁P₁. The ghost cells'
+    /// rows of P₁ come from their owners over the level-1 halo (once: per row its length,
+    /// then (column, block) pairs, columns the one-process level-2 aggregates); then the two
+    /// products of the owned rows. Collective with the neighbour ranks. A malformed message
+    /// (a bug) is an error for the caller to agree on.
+    pub fn level2_part<C: Communicator>(
+        &self,
+        comm: &C,
+        exchange: impl FnOnce(&C, &[i32], &[Vec<f64>]) -> Vec<Vec<f64>>,
+    ) -> Result<Level2Part, String> {
+        let rank = comm.rank();
+        let halo = &self.rows.halo;
+        let n_owned = self.rows.owned.len();
+        // P₁'s owned rows in the one-process numbering of level 2.
+        let mut p = self.p.clone();
+        for c in &mut p.col {
+            *c = self.touched[*c as usize];
+        }
+        p.ncols = self.n_level2;
+        let sends: Vec<Vec<f64>> = halo
+            .send
+            .iter()
+            .map(|cells| {
+                let mut out = Vec::new();
+                for &k in cells {
+                    let range = p.row_ptr[k as usize]..p.row_ptr[k as usize + 1];
+                    out.push(range.len() as f64);
+                    for e in range {
+                        out.push(p.col[e] as f64);
+                        out.extend(p.val[e].iter().flatten());
+                    }
+                }
+                out
+            })
+            .collect();
+        let p_row_bytes = sends.iter().map(|s| s.len() * 8).sum();
+        let received = exchange(comm, &halo.neighbours, &sends);
+        // P₁ on the local cells: the owned rows, then the ghosts in their slot order.
+        let mut local = p.clone();
+        let ended = || format!("rank {rank}: a message of P1's ghost rows ended early");
+        for (buf, slots) in received.iter().zip(&halo.recv) {
+            let mut at = 0;
+            for _ in slots.clone() {
+                let len = *buf.get(at).ok_or_else(ended)? as usize;
+                at += 1;
+                for _ in 0..len {
+                    let e = buf.get(at..at + 1 + D * D).ok_or_else(ended)?;
+                    local.col.push(e[0] as u32);
+                    local.val.push(std::array::from_fn(|i| {
+                        std::array::from_fn(|j| e[1 + i * D + j])
+                    }));
+                    at += 1 + D * D;
+                }
+                local.row_ptr.push(local.col.len());
+            }
+            if at != buf.len() {
+                return Err(format!(
+                    "rank {rank}: a message of P1's ghost rows has {} values, {at} expected",
+                    buf.len()
+                ));
+            }
+        }
+        local.n = local.row_ptr.len() - 1;
+        if local.n != self.rows.a.ncols {
+            return Err(format!(
+                "rank {rank}: {} local rows of P1 for {} local cells",
+                local.n, self.rows.a.ncols
+            ));
+        }
+        debug_assert_eq!(n_owned, p.n);
+        let ap = multiply(&self.rows.a, &local);
+        let part = multiply(&transpose(&p), &ap);
+        let mut triplets = Vec::with_capacity(part.col.len() * (2 + D * D));
+        for r in 0..part.n {
+            for e in part.row_ptr[r]..part.row_ptr[r + 1] {
+                if (part.col[e] as usize) < r {
+                    continue;
+                }
+                triplets.push(r as f64);
+                triplets.push(part.col[e] as f64);
+                triplets.extend(part.val[e].iter().flatten());
+            }
+        }
+        Ok(Level2Part {
+            triplets,
+            p_row_bytes,
         })
     }
 

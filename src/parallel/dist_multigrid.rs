@@ -71,7 +71,9 @@
 //! owned particles); it skips P's smoothing, the ghost rows' exchange, the Galerkin product
 //! and the coarse build.
 
-use super::dist_level1::{level2_aggregates, ForeignCells, Level1, Level1Rows};
+use super::dist_level1::{
+    level2_aggregates, ForeignCells, Level1, Level1Rows, TAG_P1_COUNT, TAG_P1_ROWS,
+};
 use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, gather_to_root, global_dot, sendable};
@@ -81,7 +83,6 @@ use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
 use crate::linalg::{ops, CgError, CgParams, Preconditioner};
-use crate::multigrid::cycle::apply_from_level;
 use crate::multigrid::hierarchy::smooth_prolongator;
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
 use crate::multigrid::SmootherKind;
@@ -115,10 +116,17 @@ pub struct CoarseTraffic {
     pub values_per_cycle: u64,
     /// On rank 0: the f64 it receives per cycle from all ranks together (and sends back).
     pub root_values_per_cycle: u64,
-    /// Bytes of this rank's part of A₁ sent to rank 0 at the build, and of P's ghost rows
-    /// it sent to its neighbours.
+    /// Bytes of this rank's part of A₁ sent to rank 0 (at the build, or when a cycle with
+    /// level 1 on rank 0 first needs it), and of P's ghost rows it sent to its neighbours.
     pub a1_bytes: u64,
     pub p_row_bytes: u64,
+    /// With level 1 on the ranks: bytes of this rank's part of A₂ sent to rank 0 at the
+    /// build, and of P₁'s ghost rows it sent to its neighbours.
+    pub a2_bytes: u64,
+    pub p1_row_bytes: u64,
+    /// On rank 0: the bytes of coarse operators it received at the build (A₁'s parts, or
+    /// with level 1 on the ranks A₂'s).
+    pub root_build_bytes: u64,
     /// With level 1 on the ranks: the f64 this rank sends per cycle to the level-1 owners
     /// of cells its kept rows of P₀ reach but it does not own (and receives back).
     pub foreign_values_per_cycle: u64,
@@ -181,7 +189,7 @@ pub fn cycle_operator<const D: usize>(params: &MultigridParams, model: &Model<D>
 
 /// The parameters of the hierarchy below level 1 built as a hierarchy of its own (its level
 /// 0 is level 1): transfer k of it is transfer k + 1 of the whole.
-fn shifted_params(p: &MultigridParams) -> MultigridParams {
+pub fn shifted_params(p: &MultigridParams) -> MultigridParams {
     MultigridParams {
         smoothed_levels: if p.smoothed_levels == usize::MAX {
             usize::MAX
@@ -270,13 +278,132 @@ fn leaf_exchange<C: Communicator>(comm: &C, mine: &[f64], back: &mut [f64]) {
     root_rank.scatter_varcount_into(back);
 }
 
-/// Rank 0's part: the one-process hierarchy from level 1 down, where each rank's level-1
+/// A one-process hierarchy on rank 0 and its first level's operator (upper triangle), whose
+/// cycle rank 0 runs from that level down.
+struct RootHierarchy<const D: usize> {
+    mg: Multigrid<D>,
+    first: SymmetricBlockCsr<D>,
+}
+
+impl<const D: usize> RootHierarchy<D> {
+    /// The one-process hierarchy of `a` (its rows in `cells`, coarsened as `Multigrid::build`
+    /// coarsens them: the caller shifts the cells and the parameters to the level `a` is).
+    fn build(
+        a: &BlockCsr<D>,
+        cells: &[[u32; D]],
+        params: &MultigridParams,
+    ) -> Result<Self, String> {
+        let mg = Multigrid::build(a, cells, params).map_err(|_| COARSE_NOT_DEFINITE)?;
+        Ok(Self {
+            mg,
+            first: SymmetricBlockCsr::new(a),
+        })
+    }
+
+    /// x = B b, the V-cycle from the first level down.
+    fn apply(&mut self, b: &[f64], x: &mut [f64]) {
+        MgPreconditioner {
+            fine: &self.first,
+            mg: &mut self.mg,
+        }
+        .apply(b, x)
+    }
+}
+
+/// Rank 0's part: the one-process hierarchy from level 1 down (A₁ gathered) or, with level 1
+/// on the ranks, from level 2 down (A₂ from the ranks' parts); where each rank's level-1
 /// values go in r₁ and, with level 1 on the ranks, its level-2 values in r₂.
 struct RootLevels<const D: usize> {
-    mg: Multigrid<D>,
-    a1_upper: SymmetricBlockCsr<D>,
+    /// Levels 1..L: built at the build without a level 2; with level 1 on the ranks only
+    /// when a cycle with level 1 on rank 0 needs it ([`DistMultigrid::gather_level1`]).
+    from_level1: Option<RootHierarchy<D>>,
+    /// Levels 2..L with level 1 on the ranks, and A₂ as summed (for the check).
+    from_level2: Option<(RootHierarchy<D>, BlockCsr<D>)>,
+    /// The level-1 cells (one-process order) and the hierarchy's parameters: what a later
+    /// build of levels 1..L needs.
+    cells: Vec<[u32; D]>,
+    params: MultigridParams,
     level1: Gathered<D>,
     level2: Option<Gathered<D>>,
+}
+
+/// Every rank's (row, column, D×D block) triplets (`trip`: `gather_to_root`'s concatenation
+/// in rank order) summed into one block CSR of `n` rows: the parts of one entry added in rank
+/// order (a stable sort), so the same case and rank count give the same bits.
+fn sum_in_rank_order<const D: usize>(trip: &[f64], n: usize) -> BlockCsr<D> {
+    let mut entries: Vec<(u32, u32, Block<D>)> = trip
+        .chunks_exact(2 + D * D)
+        .map(|e| {
+            let b: Block<D> = std::array::from_fn(|i| std::array::from_fn(|j| e[2 + i * D + j]));
+            (e[0] as u32, e[1] as u32, b)
+        })
+        .collect();
+    // Stable: the parts of one entry are summed in rank order.
+    entries.sort_by_key(|e| (e.0, e.1));
+    let mut a = BlockCsr::<D> {
+        n,
+        ncols: n,
+        row_ptr: vec![0; n + 1],
+        col: Vec::new(),
+        val: Vec::new(),
+    };
+    let mut last: Option<(u32, u32)> = None;
+    for (r, c, b) in entries {
+        if last == Some((r, c)) {
+            let v = a.val.last_mut().expect("an entry");
+            for i in 0..D {
+                for j in 0..D {
+                    v[i][j] += b[i][j];
+                }
+            }
+        } else {
+            a.col.push(c);
+            a.val.push(b);
+            a.row_ptr[r as usize + 1] += 1;
+            last = Some((r, c));
+        }
+    }
+    for r in 0..n {
+        a.row_ptr[r + 1] += a.row_ptr[r];
+    }
+    a
+}
+
+/// The whole symmetric matrix from its upper block triangle `u` (diagonal blocks whole):
+/// row r's blocks left of the diagonal are the transposed blocks above it in column r.
+fn symmetric_from_upper<const D: usize>(u: &BlockCsr<D>) -> BlockCsr<D> {
+    let lower = transpose(u);
+    let mut a = BlockCsr::<D> {
+        n: u.n,
+        ncols: u.n,
+        row_ptr: Vec::with_capacity(u.n + 1),
+        col: Vec::with_capacity(2 * u.col.len()),
+        val: Vec::with_capacity(2 * u.col.len()),
+    };
+    a.row_ptr.push(0);
+    for r in 0..u.n {
+        for e in lower.row_ptr[r]..lower.row_ptr[r + 1] {
+            if (lower.col[e] as usize) < r {
+                a.col.push(lower.col[e]);
+                a.val.push(lower.val[e]);
+            }
+        }
+        a.col
+            .extend_from_slice(&u.col[u.row_ptr[r]..u.row_ptr[r + 1]]);
+        a.val
+            .extend_from_slice(&u.val[u.row_ptr[r]..u.row_ptr[r + 1]]);
+        a.row_ptr.push(a.col.len());
+    }
+    a
+}
+
+/// Whether one process's hierarchy of A₁ (`n1` cells, `n2` level-2 aggregates below them)
+/// has a level 2: `Multigrid::build`'s condition for a first transfer, with the parameters
+/// shifted to level 1 as rank 0 builds them. Every rank knows both counts from the build's
+/// table, so all decide alike without rank 0's A₁.
+fn has_level2(n1: usize, n2: usize, params: &MultigridParams) -> bool {
+    let p = shifted_params(params);
+    n1 > p.coarsest_size && p.max_levels > 0 && n2 < n1
 }
 
 /// The distributed multigrid of one step's system on this rank.
@@ -304,6 +431,9 @@ pub struct DistMultigrid<const D: usize> {
     /// level 1 to rank 0 as without it.
     level1: Option<Level1<D>>,
     level1_active: bool,
+    /// With level 1 on the ranks: whether rank 0 holds levels 1..L too (A₁ gathered for a
+    /// cycle with level 1 on rank 0), the same on every rank.
+    level1_gathered: bool,
     /// Position among the level-1 owned cells of each touched aggregate of P₀ (when active;
     /// u32::MAX: a foreign cell, see `foreign`).
     level1_pos: Vec<u32>,
@@ -348,11 +478,13 @@ fn order_key<const D: usize>(c: &[u32; D]) -> [u32; D] {
     std::array::from_fn(|k| c[D - 1 - k])
 }
 
-/// Sends `sends[k]` to `neighbours[k]` and receives theirs (lengths first), non-blocking.
+/// Sends `sends[k]` to `neighbours[k]` and receives theirs (lengths first, with the tags
+/// `(count, values)`), non-blocking.
 fn exchange_variable<C: Communicator>(
     comm: &C,
     neighbours: &[i32],
     sends: &[Vec<f64>],
+    (tag_count, tag_rows): (i32, i32),
 ) -> Vec<Vec<f64>> {
     let n = neighbours.len();
     let mine: Vec<u64> = sends.iter().map(|s| s.len() as u64).collect();
@@ -360,11 +492,11 @@ fn exchange_variable<C: Communicator>(
     mpi::request::multiple_scope(2 * n, |scope, reqs| {
         for (buf, &r) in theirs.chunks_mut(1).zip(neighbours) {
             let p = comm.process_at_rank(r);
-            reqs.add(p.immediate_receive_into_with_tag(scope, buf, TAG_P_COUNT));
+            reqs.add(p.immediate_receive_into_with_tag(scope, buf, tag_count));
         }
         for (k, &r) in neighbours.iter().enumerate() {
             let p = comm.process_at_rank(r);
-            reqs.add(p.immediate_send_with_tag(scope, &mine[k..k + 1], TAG_P_COUNT));
+            reqs.add(p.immediate_send_with_tag(scope, &mine[k..k + 1], tag_count));
         }
         let mut done = Vec::with_capacity(2 * n);
         reqs.wait_all(&mut done);
@@ -374,11 +506,11 @@ fn exchange_variable<C: Communicator>(
     mpi::request::multiple_scope(2 * n, |scope, reqs| {
         for ((buf, &r), &c) in received.iter_mut().zip(neighbours).zip(&theirs) {
             let p = comm.process_at_rank(r);
-            reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..c as usize], TAG_P_ROWS));
+            reqs.add(p.immediate_receive_into_with_tag(scope, &mut buf[..c as usize], tag_rows));
         }
         for (s, &r) in sends.iter().zip(neighbours) {
             let p = comm.process_at_rank(r);
-            reqs.add(p.immediate_send_with_tag(scope, sendable(s), TAG_P_ROWS));
+            reqs.add(p.immediate_send_with_tag(scope, sendable(s), tag_rows));
         }
         let mut done = Vec::with_capacity(2 * n);
         reqs.wait_all(&mut done);
@@ -742,96 +874,99 @@ impl<const D: usize> DistMultigrid<D> {
         let (p_owned, triplets, p_row_bytes) =
             agree_in_step(comm, part, "the multigrid's coarse part")?;
         let spectrum = &level.spectrum;
-
-        // Rank 0: A₁ from the parts and the hierarchy below.
+        let matrix_free = matches!(level.fine, FineRows::MatrixFree);
+        let cells: Vec<[u32; D]> = level.table.iter().map(|e| e.0).collect();
+        let (level2, level2_cells) = level2_aggregates(&cells);
         let root_rank = comm.process_at_rank(0);
         let mut root = None;
         let mut description = String::new();
         let mut status = 0i32;
-        let mut has_level2 = 0i32;
-        if rank == 0 {
-            let (trip, _) = gather_to_root(comm, &triplets);
-            let mut entries: Vec<(u32, u32, Block<D>)> = trip
-                .chunks_exact(2 + D * D)
-                .map(|e| {
-                    let b: Block<D> =
-                        std::array::from_fn(|i| std::array::from_fn(|j| e[2 + i * D + j]));
-                    (e[0] as u32, e[1] as u32, b)
-                })
-                .collect();
-            // Stable: the parts of one entry are summed in rank order.
-            entries.sort_by_key(|e| (e.0, e.1));
-            let mut a1 = BlockCsr::<D> {
-                n: n_agg,
-                ncols: n_agg,
-                row_ptr: vec![0; n_agg + 1],
-                col: Vec::new(),
-                val: Vec::new(),
-            };
-            let mut last: Option<(u32, u32)> = None;
-            for (r, c, b) in entries {
-                if last == Some((r, c)) {
-                    let v = a1.val.last_mut().expect("an entry");
-                    for i in 0..D {
-                        for j in 0..D {
-                            v[i][j] += b[i][j];
-                        }
-                    }
-                } else {
-                    a1.col.push(c);
-                    a1.val.push(b);
-                    a1.row_ptr[r as usize + 1] += 1;
-                    last = Some((r, c));
-                }
-            }
-            for r in 0..n_agg {
-                a1.row_ptr[r + 1] += a1.row_ptr[r];
-            }
-            let cells: Vec<[u32; D]> = level
-                .table
-                .iter()
-                .map(|e| std::array::from_fn(|k| e.0[k] >> 1))
-                .collect();
-            match Multigrid::build(&a1, &cells, &shifted_params(params)) {
-                Ok(mg) => {
-                    description = mg.to_string();
-                    has_level2 = i32::from(!mg.levels.is_empty());
-                    root = Some(RootLevels {
-                        a1_upper: SymmetricBlockCsr::new(&a1),
-                        mg,
-                        level1: Gathered::new(&[], &[], 0),
-                        level2: None,
-                    });
-                }
-                Err(_) => status = 1,
-            }
-        } else {
-            gather_to_root(comm, &triplets);
-        }
-        root_rank.broadcast_into(&mut status);
-        if status != 0 {
-            return Err(COARSE_NOT_DEFINITE.into());
-        }
-        root_rank.broadcast_into(&mut has_level2);
-
-        // 3D: the rows of A₁ of this rank's cells stay here too, and with a level 2 below
-        // level 1 runs on the ranks (`dist_level1`).
+        let mut traffic = CoarseTraffic {
+            p_row_bytes: p_row_bytes as u64,
+            ..CoarseTraffic::default()
+        };
         let (mut level1, mut level1_rows) = (None, None);
-        if matches!(level.fine, FineRows::MatrixFree) {
+        let root_levels = |from_level1, from_level2| RootLevels {
+            from_level1,
+            from_level2,
+            cells: cells.clone(),
+            params: params.clone(),
+            level1: Gathered::new(&[], &[], 0),
+            level2: None,
+        };
+        if matrix_free && has_level2(n_agg, level2_cells.len(), params) {
+            // 3D with a level 2: level 1 on the ranks (`dist_level1`), each rank its rows of
+            // A₁ and of P₁; rank 0 gets the parts of A₂ = P₁ᵀA₁P₁, never A₁.
             let rows = Level1Rows::new(comm, &triplets, &level.owner, &set.plan.neighbours);
             let rows = agree_in_step(comm, rows, "the multigrid's level-1 rows")?;
-            if has_level2 == 1 {
-                let cells: Vec<[u32; D]> = level.table.iter().map(|e| e.0).collect();
-                let (level2, n_level2) = level2_aggregates(&cells);
-                let l1 = Level1::new(comm, rows, &level2, n_level2, &shifted_params(params))?;
-                let touched_f: Vec<f64> = l1.touched.iter().map(|&t| t as f64).collect();
-                let (all, counts) = gather_to_root(comm, &touched_f);
-                if let Some(root) = &mut root {
-                    root.level2 = Some(Gathered::new(&all, &counts, n_level2));
+            drop(triplets);
+            let shifted = shifted_params(params);
+            let l1 = Level1::new(comm, rows, &level2, level2_cells.len(), &shifted)?;
+            let part = l1.level2_part(comm, |c, n, s| {
+                exchange_variable(c, n, s, (TAG_P1_COUNT, TAG_P1_ROWS))
+            });
+            // Before the gather of A₂'s parts on rank 0.
+            let part = agree_in_step(comm, part, "the multigrid's part of A2")?;
+            traffic.a2_bytes = (part.triplets.len() * 8) as u64;
+            traffic.p1_row_bytes = part.p_row_bytes as u64;
+            let (trip, _) = gather_to_root(comm, &part.triplets);
+            drop(part);
+            if rank == 0 {
+                traffic.root_build_bytes = (trip.len() * 8) as u64;
+                let a2 = symmetric_from_upper(&sum_in_rank_order::<D>(&trip, level2_cells.len()));
+                drop(trip);
+                // Levels 2..L as one process coarsens level 2 (its cells shifted once more,
+                // the parameters two levels).
+                let cells3: Vec<[u32; D]> =
+                    level2_cells.iter().map(|c| c.map(|v| v >> 1)).collect();
+                match RootHierarchy::build(&a2, &cells3, &shifted_params(&shifted)) {
+                    Ok(h) => {
+                        description = format!(
+                            "level 1: {n_agg} cells on the ranks; levels from 2 down (A2 \
+                             summed from the ranks' parts):\n{}",
+                            h.mg
+                        );
+                        root = Some(root_levels(None, Some((h, a2))));
+                    }
+                    Err(_) => status = 1,
                 }
-                level1 = Some(l1);
-            } else {
-                level1_rows = Some(rows);
+            }
+            root_rank.broadcast_into(&mut status);
+            if status != 0 {
+                return Err(COARSE_NOT_DEFINITE.into());
+            }
+            let touched_f: Vec<f64> = l1.touched.iter().map(|&t| t as f64).collect();
+            let (all, counts) = gather_to_root(comm, &touched_f);
+            if let Some(root) = &mut root {
+                root.level2 = Some(Gathered::new(&all, &counts, level2_cells.len()));
+            }
+            level1 = Some(l1);
+        } else {
+            // Rank 0: A₁ from the parts and the hierarchy below.
+            let (trip, _) = gather_to_root(comm, &triplets);
+            traffic.a1_bytes = (triplets.len() * 8) as u64;
+            if rank == 0 {
+                traffic.root_build_bytes = (trip.len() * 8) as u64;
+                let a1 = sum_in_rank_order::<D>(&trip, n_agg);
+                drop(trip);
+                let shifted_cells: Vec<[u32; D]> =
+                    cells.iter().map(|c| c.map(|v| v >> 1)).collect();
+                match RootHierarchy::build(&a1, &shifted_cells, &shifted_params(params)) {
+                    Ok(h) => {
+                        description = h.mg.to_string();
+                        root = Some(root_levels(Some(h), None));
+                    }
+                    Err(_) => status = 1,
+                }
+            }
+            root_rank.broadcast_into(&mut status);
+            if status != 0 {
+                return Err(COARSE_NOT_DEFINITE.into());
+            }
+            // 3D: the rows of A₁ of this rank's cells stay here too (A₁ is the coarsest).
+            if matrix_free {
+                let rows = Level1Rows::new(comm, &triplets, &level.owner, &set.plan.neighbours);
+                level1_rows = Some(agree_in_step(comm, rows, "the multigrid's level-1 rows")?);
             }
         }
         let smoother = Smoother::from_spectrum(params, spectrum);
@@ -848,6 +983,7 @@ impl<const D: usize> DistMultigrid<D> {
             root,
             level1,
             level1_active: false,
+            level1_gathered: false,
             level1_pos: Vec::new(),
             level1_owner: level.owner.clone(),
             foreign: ForeignCells::default(),
@@ -855,18 +991,14 @@ impl<const D: usize> DistMultigrid<D> {
             x1: Vec::new(),
             level1_rows,
             description,
-            traffic: CoarseTraffic {
-                a1_bytes: (triplets.len() * 8) as u64,
-                p_row_bytes: p_row_bytes as u64,
-                ..CoarseTraffic::default()
-            },
+            traffic,
             work: SmootherWork::default(),
             res: Vec::new(),
             rc: Vec::new(),
             xc: Vec::new(),
         };
         mg.take_level0(level);
-        mg.set_prolongator(comm, p_owned.clone());
+        mg.set_prolongator(comm, p_owned.clone())?;
         Ok((mg, p_owned))
     }
 
@@ -894,8 +1026,7 @@ impl<const D: usize> DistMultigrid<D> {
         self.global_size = (level.n_global, n_agg);
         self.traffic = CoarseTraffic::default();
         self.take_level0(level);
-        self.set_prolongator(comm, p);
-        Ok(())
+        self.set_prolongator(comm, p)
     }
 
     /// Level 0's parts the cycle keeps.
@@ -908,8 +1039,13 @@ impl<const D: usize> DistMultigrid<D> {
     /// P of the owned rows (`p`, columns the global level-1 aggregates) in the numbering of
     /// the aggregates it touches, its transpose, and on rank 0 where each rank's values go
     /// in r₁: every rank's touched aggregates gathered. Collective; called whenever the
-    /// owned rows change (every step: particles migrate).
-    fn set_prolongator<C: Communicator>(&mut self, comm: &C, mut p: BlockCsr<D>) {
+    /// owned rows change (every step: particles migrate). Fails only as
+    /// [`Self::activate_level1`] does.
+    fn set_prolongator<C: Communicator>(
+        &mut self,
+        comm: &C,
+        mut p: BlockCsr<D>,
+    ) -> Result<(), String> {
         let mut touched: Vec<u32> = p.col.clone();
         touched.sort_unstable();
         touched.dedup();
@@ -928,7 +1064,7 @@ impl<const D: usize> DistMultigrid<D> {
             root.level1 = Gathered::new(&touched_all, &counts_agg, n_agg);
             self.traffic.root_values_per_cycle = root.level1.total() as u64;
         }
-        self.activate_level1(comm);
+        self.activate_level1(comm)
     }
 
     /// Whether this solve's cycle runs level 1 on the ranks: whenever there is a level 2.
@@ -936,24 +1072,68 @@ impl<const D: usize> DistMultigrid<D> {
     /// that migrated to another rank reach cells that rank does not own, whose partial
     /// residuals then go to their owners ([`ForeignCells`], set up here, collectively).
     /// Should a cell have no owner holding its row (not expected), level 1 goes to rank 0
-    /// as without a level 2 — rank 0 keeps the whole hierarchy — on every rank alike.
-    fn activate_level1<C: Communicator>(&mut self, comm: &C) {
+    /// as without a level 2, on every rank alike: rank 0 then gathers A₁ and builds levels
+    /// 1..L ([`Self::gather_level1`]; its failure is the build's `COARSE_NOT_DEFINITE`).
+    fn activate_level1<C: Communicator>(&mut self, comm: &C) -> Result<(), String> {
         self.level1_active = false;
         let Some(l1) = &self.level1 else {
-            return;
+            return Ok(());
         };
-        if let Some((pos, foreign)) =
-            ForeignCells::new(comm, &self.touched, &l1.rows.owned, &self.level1_owner)
-        {
-            self.level1_active = true;
-            self.level1_pos = pos;
-            self.traffic.values_per_cycle = (l1.touched.len() * D) as u64;
-            self.traffic.foreign_values_per_cycle = (foreign.sent_cells() * D) as u64;
-            self.foreign = foreign;
-            if let Some(level2) = self.root.as_ref().and_then(|r| r.level2.as_ref()) {
-                self.traffic.root_values_per_cycle = level2.total() as u64;
+        match ForeignCells::new(comm, &self.touched, &l1.rows.owned, &self.level1_owner) {
+            Some((pos, foreign)) => {
+                self.level1_active = true;
+                self.level1_pos = pos;
+                self.traffic.values_per_cycle = (l1.touched.len() * D) as u64;
+                self.traffic.foreign_values_per_cycle = (foreign.sent_cells() * D) as u64;
+                self.foreign = foreign;
+                if let Some(level2) = self.root.as_ref().and_then(|r| r.level2.as_ref()) {
+                    self.traffic.root_values_per_cycle = level2.total() as u64;
+                }
+                Ok(())
+            }
+            None => self.gather_level1(comm),
+        }
+    }
+
+    /// With level 1 on the ranks, levels 1..L on rank 0 from A₁ gathered there (the ranks'
+    /// rows of A₁, summed in rank order as a build without a level 2 sums them), once: for
+    /// cycles with level 1 on rank 0 (the check's comparison, and a kept hierarchy whose
+    /// cells lost their owners). Collective; the same outcome on every rank.
+    fn gather_level1<C: Communicator>(&mut self, comm: &C) -> Result<(), String> {
+        let Some(l1) = &self.level1 else {
+            return Ok(());
+        };
+        // Every rank holds the same state: rank 0's hierarchy exists on all or on none.
+        if self.level1_gathered {
+            return Ok(());
+        }
+        let triplets = l1.rows.triplets();
+        self.traffic.a1_bytes += (triplets.len() * 8) as u64;
+        let (trip, _) = gather_to_root(comm, &triplets);
+        let mut status = 0i32;
+        if let Some(root) = &mut self.root {
+            let a1 = sum_in_rank_order::<D>(&trip, self.global_size.1);
+            let cells: Vec<[u32; D]> = root.cells.iter().map(|c| c.map(|v| v >> 1)).collect();
+            match RootHierarchy::build(&a1, &cells, &shifted_params(&root.params)) {
+                Ok(h) => root.from_level1 = Some(h),
+                Err(_) => status = 1,
             }
         }
+        comm.process_at_rank(0).broadcast_into(&mut status);
+        if status != 0 {
+            return Err(COARSE_NOT_DEFINITE.into());
+        }
+        self.level1_gathered = true;
+        Ok(())
+    }
+
+    /// On rank 0 with level 1 on the ranks: A₂ as summed from the ranks' parts (the check
+    /// compares it with one process's).
+    pub fn level2_operator(&self) -> Option<&BlockCsr<D>> {
+        self.root
+            .as_ref()
+            .and_then(|r| r.from_level2.as_ref())
+            .map(|(_, a2)| a2)
     }
 
     /// y = A x on the owned rows (one exchange of x's ghost rows, then the owned rows): the
@@ -1023,10 +1203,17 @@ impl<const D: usize> DistMultigrid<D> {
                 }
                 foreign.add_partials::<C, D>(comm, &rc[..m], &mut r1[..]);
                 let mut coarse = |r2: &[f64], x2: &mut [f64]| match root.as_mut() {
-                    Some(RootLevels { mg, level2, .. }) => level2
-                        .as_mut()
-                        .expect("rank 0 holds level 2's pattern")
-                        .root_exchange(comm, r2, x2, |b, x| apply_from_level(mg, 1, b, x)),
+                    Some(RootLevels {
+                        from_level2,
+                        level2,
+                        ..
+                    }) => {
+                        let (h, _) = from_level2.as_mut().expect("rank 0 holds levels 2..L");
+                        level2
+                            .as_mut()
+                            .expect("rank 0 holds level 2's pattern")
+                            .root_exchange(comm, r2, x2, |b, x| h.apply(b, x))
+                    }
                     None => leaf_exchange(comm, r2, x2),
                 };
                 l1.cycle(comm, &r1[..], &mut x1[..], &mut coarse);
@@ -1041,17 +1228,13 @@ impl<const D: usize> DistMultigrid<D> {
             // Levels 1..L on rank 0.
             None => match root.as_mut() {
                 Some(RootLevels {
-                    mg,
-                    a1_upper,
+                    from_level1,
                     level1: gathered,
                     ..
-                }) => gathered.root_exchange(comm, &rc[..m], &mut xc[..m], |b, x| {
-                    MgPreconditioner {
-                        fine: &*a1_upper,
-                        mg,
-                    }
-                    .apply(b, x)
-                }),
+                }) => {
+                    let h = from_level1.as_mut().expect("rank 0 holds levels 1..L");
+                    gathered.root_exchange(comm, &rc[..m], &mut xc[..m], |b, x| h.apply(b, x))
+                }
                 None => leaf_exchange(comm, &rc[..m], &mut xc[..m]),
             },
         }
@@ -1099,17 +1282,24 @@ impl<const D: usize> DistMultigrid<D> {
 
     /// Runs the following cycles with level 1 on the ranks (`on`, where it can: see
     /// [`Self::level1_on_ranks`]) or on rank 0 with levels 2..L (the path without a level
-    /// 2, rank 0's one-process cycle from level 1 down): the check compares the two.
-    /// Collective.
-    pub fn run_level1_on_ranks<C: Communicator>(&mut self, comm: &C, on: bool) {
+    /// 2, rank 0's one-process cycle from level 1 down, from A₁ gathered on rank 0 the
+    /// first time): the check compares the two. Collective; fails as the build's coarse
+    /// factor fails.
+    pub fn run_level1_on_ranks<C: Communicator>(
+        &mut self,
+        comm: &C,
+        on: bool,
+    ) -> Result<(), String> {
         if on {
-            self.activate_level1(comm);
+            self.activate_level1(comm)
         } else {
+            self.gather_level1(comm)?;
             self.level1_active = false;
             self.traffic.values_per_cycle = (self.touched.len() * D) as u64;
             if let Some(root) = &self.root {
                 self.traffic.root_values_per_cycle = root.level1.total() as u64;
             }
+            Ok(())
         }
     }
 }
@@ -1194,7 +1384,7 @@ fn assembled_coarse_part<C: Communicator, const D: usize>(
         })
         .collect();
     let p_row_bytes: usize = sends.iter().map(|s| s.len() * 8).sum();
-    let received = exchange_variable(comm, neighbours, &sends);
+    let received = exchange_variable(comm, neighbours, &sends, (TAG_P_COUNT, TAG_P_ROWS));
     let mut ghost_p: Vec<Option<Vec<(u32, Block<D>)>>> = vec![None; ghost_rows.len()];
     for (buf, rows) in received.iter().zip(recv_rows) {
         let mut at = 0;

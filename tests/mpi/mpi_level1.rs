@@ -6,12 +6,15 @@
 //!   distributed product y₁ = A₁x₁ (one exchange of the ghost cells, the owned rows) is one
 //!   process's product of the streamed A₁ to 1e-12 relative, for a pseudo-random x₁ of the
 //!   one-process cells.
-//! - At l = 1e-3 (a level 2 below level 1) on 2 and 3 ranks: level 1 runs on the ranks, its
+//! - At l = 1e-3 (a level 2 below level 1) on 1–4 ranks: level 1 runs on the ranks, its
 //!   Lanczos bound is one process's to 1e-12, the V-cycle with level 1 on the ranks is the
-//!   cycle with level 1 on rank 0 (rank 0's one-process cycle from level 1 down) to 1e-10,
-//!   and rank 0 receives under 3/4 of the values per cycle it receives with level 1 on
-//!   rank 0; then three steps advanced with migration and the kept hierarchy take the
-//!   one-process iterations ±1 with level 1 staying on the ranks.
+//!   cycle with level 1 on rank 0 (rank 0's one-process cycle from level 1 down, A₁
+//!   gathered for the comparison) to 1e-10, and rank 0 receives under 3/4 of the values
+//!   per cycle it receives with level 1 on rank 0. The build sends rank 0 no A₁: A₂ summed
+//!   on rank 0 from the ranks' parts is one process's A₂ (same pattern, every block to
+//!   1e-13 of its largest entry), and what rank 0 received at the build is exactly the
+//!   parts' bytes. Then three steps advanced with migration and the kept hierarchy take
+//!   the one-process iterations ±1 with level 1 staying on the ranks.
 #![cfg(feature = "mpi")]
 
 use crate::common::{mpirun, shipped_case};
@@ -81,12 +84,15 @@ fn the_ranks_rows_of_a1_multiply_as_one_process_on_1_to_4_ranks() {
 fn level_1_on_the_ranks_is_the_rank_0_cycle_and_takes_the_one_process_iterations() {
     // l = 1e-3: 252 level-1 cells, 64 level-2 aggregates below them.
     let case = shipped_case("dam_break_3d.toml") + ",spacing=1e-3";
-    for np in [2, 3] {
+    for np in 1..=4 {
         let n = np.to_string();
         let out = check(&["-np", &n, "--solver", "mgcg", "--steps", "1", &case]);
         let lines = level1_lines(&out, np);
         for l in &lines {
             assert!(l.contains("level 1 on the ranks: true"), "np = {np}: {l}");
+            // No A₁ leaves the ranks at the build; every rank sends its part of A₂.
+            assert_eq!(number(l, "build: A1 sent "), 0.0, "np = {np}: {l}");
+            assert!(number(l, "A2 part sent ") > 0.0, "np = {np}: {l}");
             assert!(
                 number(l, "deviation from level 1 on rank 0 ") < 1e-10,
                 "{l}"
@@ -107,6 +113,12 @@ fn level_1_on_the_ranks_is_the_rank_0_cycle_and_takes_the_one_process_iterations
             .and_then(|v| v.parse().ok())
             .unwrap_or_else(|| panic!("rank 0's values with level 1 on rank 0 in {root}"));
         assert!(on_root > 0.0, "{root}");
+        // A₂ from the parts is one process's, and rank 0 received the parts and nothing else.
+        let a2 = number(root, "A2 deviation ");
+        assert!(a2 < 1e-13, "np = {np}: {root}");
+        let received = number(root, "rank 0 received ");
+        assert!(received > 0.0, "{root}");
+        assert_eq!(received, number(root, "(all ranks "), "np = {np}: {root}");
         // Fewer values: level 2's partial sums instead of level 1's (2.3× fewer on 2
         // ranks, 1.7× on 3 at this size: P₁'s smoothing reaches the neighbours' level-2
         // aggregates, a layer as wide as a small rank's share).
