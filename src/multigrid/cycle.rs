@@ -77,19 +77,3 @@ fn cycle<const D: usize>(
     ops::axpy(1.0, &w.r, x);
     level.smoother.apply::<D>(a, b, x, false, w);
 }
-
-/// x ← B_k b: the V-cycle of `mg` from its level k ≥ 1 down (level k's operator is
-/// `mg.ops_upper[k − 1]`), as [`MgPreconditioner::apply`] runs it below level k − 1. For a
-/// caller that runs the levels above k itself (the ranks' level 1,
-/// `parallel::dist_level1`). No deflation (a caller that runs level 0 elsewhere has none).
-pub fn apply_from_level<const D: usize>(mg: &mut Multigrid<D>, k: usize, b: &[f64], x: &mut [f64]) {
-    assert!(
-        k >= 1 && k <= mg.levels.len(),
-        "level {k} of a hierarchy of {} transfers",
-        mg.levels.len()
-    );
-    let mut work = std::mem::take(&mut mg.work);
-    let op = &mg.ops_upper[k - 1];
-    cycle(mg, op, k, &mut work[k..], b, x);
-    mg.work = work;
-}

@@ -48,9 +48,13 @@
 //! each rank keeps the rows of A₁ of its own cells with a halo of cells, smooths level 1
 //! there (its bound from the distributed Lanczos), restricts to the level-2 aggregates its
 //! rows of P₁ reach and sends those to rank 0, which runs the one-process cycle from level
-//! 2 down (`cycle::apply_from_level`) — about 8× fewer values per cycle than level 1's.
-//! Rank 0 still gathers A₁ and builds the whole one-process hierarchy from it (A₂ is its
-//! Galerkin product), so level 1 stays on rank 0 when A₁ is the coarsest level. A kept
+//! 2 down — about 8× fewer values per cycle than level 1's. Then rank 0 never receives A₁:
+//! each rank forms its part of A₂ = P₁ᵀA₁P₁ (`Level1::level2_part`), rank 0 adds the parts
+//! in rank order and builds levels 2..L from A₂ with the one-process `Multigrid::build`
+//! (the parameters shifted two levels). Without a level 2 (A₁ the coarsest) rank 0 gathers
+//! A₁ as in 2D and level 1 stays there; a cycle with level 1 on rank 0 otherwise (the
+//! check's comparison, a kept hierarchy whose cells lost their owners) gathers A₁ then,
+//! once ([`DistMultigrid::run_level1_on_ranks`]). A kept
 //! hierarchy's level 1 stays with the build's cell owners: rows of P₀ that migrated with
 //! their particles send their cells' partial residuals to those owners and get the
 //! corrections back (`dist_level1::ForeignCells`).
