@@ -36,7 +36,9 @@
 //! iterations within 1, the velocities to 1e-6 relative). On a 3D case (the shipped
 //! matrix-free multigrid) the one-step check is level 1's on the ranks instead
 //! (`level1_check`: the distributed A₁ product against one process's A₁, the level-1
-//! bound, the cycle with level 1 on the ranks against level 1 on rank 0); `--advance K`
+//! bound, the cycle with level 1 on the ranks against level 1 on rank 0, and A₂ summed on
+//! rank 0 from the ranks' parts against one process's A₂ with no A₁ sent at the build);
+//! `--advance K`
 //! compares the iterations and velocities with `Simulation::step` as in 2D.
 //! Exits 0 if every check passed on every rank, 1 if one failed, 2 on bad input on any rank
 //! (every rank agrees on the status before it communicates, so none waits for a rank that
@@ -836,7 +838,11 @@ fn check<const D: usize>(
 /// solver streams it, to 1e-12 relative, for a pseudo-random x₁ of the one-process cells),
 /// the level-1 bound ρ(D₁⁻¹A₁) of the ranks is one process's to 1e-12, and the V-cycle
 /// with level 1 on the ranks equals the cycle with level 1 on rank 0 (its one-process
-/// cycle from level 1 down) to 1e-10 relative. Prints the coarse values per cycle of both.
+/// cycle from level 1 down) to 1e-10 relative. With level 1 on the ranks the build sends
+/// rank 0 no A₁, rank 0 receives exactly the bytes of the ranks' parts of A₂, and A₂ summed
+/// there is one process's A₂ (its hierarchy of the streamed A₁): the same pattern, every
+/// entry to 1e-13 of the largest. Prints the coarse values per cycle of both and the build's
+/// bytes.
 fn level1_check<const D: usize>(
     world: &impl Communicator,
     sim: &Simulation<D>,
