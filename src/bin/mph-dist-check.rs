@@ -941,7 +941,9 @@ fn level1_check<const D: usize>(
                 coarse_cells.iter().map(|c| c.map(|v| v >> 1)).collect();
             let one = Multigrid::build(&a1, &shifted_cells, &dist_multigrid::shifted_params(mgp))
                 .map_err(|e| Stop::Failed(format!("one-process hierarchy of A1: {e:?}")))?;
-            match (dm.level2_operator(), one.ops.first()) {
+            // One process keeps A₂ as its triangle: compare the full rows.
+            let one_a2 = (!one.ops_upper.is_empty()).then(|| one.coarse_operator(0));
+            match (dm.level2_operator(), one_a2.as_ref()) {
                 (Some(a2), Some(one)) => {
                     if a2.n != one.n || a2.row_ptr != one.row_ptr || a2.col != one.col {
                         f64::INFINITY
