@@ -37,6 +37,7 @@
 //! so A₁ and the P₁ of other ranks' cells never leave their ranks.
 
 use super::halo::{global_dot, HaloPlan};
+use super::row_messages::{pack_rows, read_row};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::ops;
@@ -357,18 +358,7 @@ impl<const D: usize> Level1<D> {
         let sends: Vec<Vec<f64>> = halo
             .send
             .iter()
-            .map(|cells| {
-                let mut out = Vec::new();
-                for &k in cells {
-                    let range = p.row_ptr[k as usize]..p.row_ptr[k as usize + 1];
-                    out.push(range.len() as f64);
-                    for e in range {
-                        out.push(p.col[e] as f64);
-                        out.extend(p.val[e].iter().flatten());
-                    }
-                }
-                out
-            })
+            .map(|cells| pack_rows(&p, cells.iter().map(|&k| k as usize)))
             .collect();
         let p_row_bytes = sends.iter().map(|s| s.len() * 8).sum();
         let received = exchange(comm, &halo.neighbours, &sends);
@@ -378,15 +368,9 @@ impl<const D: usize> Level1<D> {
         for (buf, slots) in received.iter().zip(&halo.recv) {
             let mut at = 0;
             for _ in slots.clone() {
-                let len = *buf.get(at).ok_or_else(ended)? as usize;
-                at += 1;
-                for _ in 0..len {
-                    let e = buf.get(at..at + 1 + D * D).ok_or_else(ended)?;
-                    local.col.push(e[0] as u32);
-                    local.val.push(std::array::from_fn(|i| {
-                        std::array::from_fn(|j| e[1 + i * D + j])
-                    }));
-                    at += 1 + D * D;
+                for (c, b) in read_row::<D>(buf, &mut at).ok_or_else(ended)? {
+                    local.col.push(c);
+                    local.val.push(b);
                 }
                 local.row_ptr.push(local.col.len());
             }

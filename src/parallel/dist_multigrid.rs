@@ -82,6 +82,7 @@ use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, gather_to_root, global_dot, sendable};
 use super::kept_rows::KeptRows;
+use super::row_messages::{pack_rows, read_row};
 use super::status::{agree_in_step, test_failure_in};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
@@ -1374,17 +1375,10 @@ fn assembled_coarse_part<C: Communicator, const D: usize>(
     let sends: Vec<Vec<f64>> = send_rows
         .iter()
         .map(|rows| {
-            let mut out = Vec::new();
-            for &r in rows {
-                let k = owned_index[r as usize] as usize;
-                let range = p_owned.row_ptr[k]..p_owned.row_ptr[k + 1];
-                out.push(range.len() as f64);
-                for e in range {
-                    out.push(p_owned.col[e] as f64);
-                    out.extend(p_owned.val[e].iter().flatten());
-                }
-            }
-            out
+            pack_rows(
+                &p_owned,
+                rows.iter().map(|&r| owned_index[r as usize] as usize),
+            )
         })
         .collect();
     let p_row_bytes: usize = sends.iter().map(|s| s.len() * 8).sum();
@@ -1393,18 +1387,7 @@ fn assembled_coarse_part<C: Communicator, const D: usize>(
     for (buf, rows) in received.iter().zip(recv_rows) {
         let mut at = 0;
         for &r in rows {
-            let len = *buf.get(at).ok_or("a message of P's rows ended early")? as usize;
-            at += 1;
-            let mut row = Vec::with_capacity(len);
-            for _ in 0..len {
-                let e = buf
-                    .get(at..at + 1 + D * D)
-                    .ok_or("a message of P's rows ended early")?;
-                let block: Block<D> =
-                    std::array::from_fn(|i| std::array::from_fn(|j| e[1 + i * D + j]));
-                row.push((e[0] as u32, block));
-                at += 1 + D * D;
-            }
+            let row = read_row::<D>(buf, &mut at).ok_or("a message of P's rows ended early")?;
             let g = renumber[r as usize] as usize - n_owned;
             ghost_p[g] = Some(row);
         }

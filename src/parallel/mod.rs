@@ -26,6 +26,8 @@ pub mod launch;
 pub mod migrate;
 pub mod output;
 #[cfg(feature = "mpi")]
+pub mod row_messages;
+#[cfg(feature = "mpi")]
 pub mod status;
 
 pub use decomposition::{Decomposition, WorkWeights, DEFAULT_WALL_WEIGHT};

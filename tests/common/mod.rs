@@ -6,6 +6,7 @@
 
 use mph::case::parse_case;
 use mph::linalg::BlockCsr;
+use mph::neighbor::Neighbors;
 use mph::particles::Kind;
 use mph::physics::{assemble, Assembly};
 use mph::setup::build_simulation;
@@ -364,4 +365,35 @@ pub fn short_cycle_cg(
         )
         .expect("converges");
     (report, x)
+}
+
+/// A fresh neighbour search of `sim`'s particles with the radii its own lists use (the
+/// coupling radius for fluid rows, the wall list radius otherwise), storing the unit
+/// vectors if `keep_unit_vectors`: what a kept or filtered list must equal.
+pub fn fresh_neighbors<const D: usize>(
+    sim: &Simulation<D>,
+    keep_unit_vectors: bool,
+) -> Neighbors<D> {
+    let mut fresh = Neighbors::default();
+    fresh.set_keep_unit_vectors(keep_unit_vectors);
+    let kinds = &sim.particles.kind;
+    let (rc, hp, wall_rc) = (
+        sim.model.coupling_radius(),
+        sim.model.kp.radius,
+        sim.model.wall_list_radius(),
+    );
+    fresh.build(
+        &sim.grid,
+        &sim.particles.x,
+        sim.domain.as_ref(),
+        |i| {
+            if kinds[i].has_coupling_list() {
+                rc
+            } else {
+                wall_rc
+            }
+        },
+        hp,
+    );
+    fresh
 }

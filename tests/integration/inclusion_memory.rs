@@ -19,7 +19,6 @@ use mph::linalg::sym_csr_f32::SymmetricValuesF32;
 use mph::memory::InclusionFactors;
 use mph::multigrid::patch::masked_product;
 use mph::multigrid::{inclusion_blocks, ContrastResponse, MultigridParams};
-use mph::neighbor::Neighbors;
 use mph::simulation::Simulation;
 
 /// The 3D contrast response's parameters (deflation and inclusion blocks).
@@ -179,27 +178,7 @@ fn a_step_frees_the_unit_vectors_with_the_same_geometry() {
         "freed once A is assembled"
     );
     // A fresh search storing them: the same geometry, bit for bit.
-    let mut kept = Neighbors::default();
-    kept.set_keep_unit_vectors(true);
-    let kinds = &sim.particles.kind;
-    let (rc, hp, wall_rc) = (
-        sim.model.coupling_radius(),
-        sim.model.kp.radius,
-        sim.model.wall_list_radius(),
-    );
-    kept.build(
-        &sim.grid,
-        &sim.particles.x,
-        sim.domain.as_ref(),
-        |i| {
-            if kinds[i].has_coupling_list() {
-                rc
-            } else {
-                wall_rc
-            }
-        },
-        hp,
-    );
+    let kept = common::fresh_neighbors(&sim, true);
     let x = &sim.particles.x;
     let formed = &sim.nbrs;
     assert_eq!(formed.j, kept.j);

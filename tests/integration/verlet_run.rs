@@ -2,7 +2,7 @@
 //! every step, and so every result, are the same bits (the particle order is the same: the
 //! sort still runs every step).
 
-use crate::common::{build, in_pool, DAM_BREAK_3D};
+use crate::common::{build, fresh_neighbors, in_pool, DAM_BREAK_3D};
 use mph::neighbor::Neighbors;
 use mph::simulation::Simulation;
 
@@ -20,26 +20,7 @@ fn run(skin_ratio: f64, steps: usize) -> (Vec<Vec<u64>>, usize) {
     let mut out = Vec::new();
     for step in 0..steps {
         let r = sim.step().unwrap_or_else(|e| panic!("step {step}: {e:?}"));
-        let mut fresh = Neighbors::default();
-        let kinds = &sim.particles.kind;
-        let (rc, hp, wall_rc) = (
-            sim.model.coupling_radius(),
-            sim.model.kp.radius,
-            sim.model.wall_list_radius(),
-        );
-        fresh.build(
-            &sim.grid,
-            &sim.particles.x,
-            sim.domain.as_ref(),
-            |i| {
-                if kinds[i].has_coupling_list() {
-                    rc
-                } else {
-                    wall_rc
-                }
-            },
-            hp,
-        );
+        let fresh = fresh_neighbors(&sim, false);
         let n = &sim.nbrs;
         assert_eq!(n.near_start, fresh.near_start, "step {step}: near_start");
         assert_eq!(n.far_start, fresh.far_start, "step {step}: far_start");
