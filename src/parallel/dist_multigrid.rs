@@ -92,7 +92,7 @@ use crate::multigrid::hierarchy::smooth_prolongator;
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
 use crate::multigrid::SmootherKind;
 use crate::multigrid::{CoarseModes, Cycle, MgPreconditioner, Multigrid, MultigridParams};
-use crate::physics::assembly::stream_system;
+use crate::physics::assembly::stream_coarse_rows;
 use crate::physics::{assemble, Assembly, Model, State};
 use mpi::collective::SystemOperation;
 use mpi::datatype::{Partition, PartitionMut};
@@ -1429,7 +1429,8 @@ fn assembled_coarse_part<C: Communicator, const D: usize>(
 /// I is summed by its owner alone, from the same fine rows in the same (one-process) order,
 /// each row's blocks in the same column order: the one-process bits, with no sum across
 /// ranks. The rows are streamed in a local numbering of the aggregates the local rows
-/// touch (the ghost rows' coarse rows are incomplete and dropped) and sent as triplets of
+/// touch, the owned cells' rows only (a ghost cell's row would be incomplete: its fine rows
+/// are not filled at all), and sent as triplets of
 /// the global aggregates. Returns P, the triplets and 0 (no rows of P are exchanged).
 fn streamed_coarse_part<const D: usize>(
     sys: &LocalSystem<D>,
@@ -1453,19 +1454,25 @@ fn streamed_coarse_part<const D: usize>(
         nbrs: &sys.nbrs,
         pairs: &sys.pairs,
     };
-    let a1_local = stream_system(
-        &state,
-        &sys.fluid,
-        Some((&local_agg, global_of.len())),
-        &mut Assembly::default(),
-    );
-    // The owned rows' aggregates (consecutive: the local order is by cell).
+    // The owned rows' aggregates (consecutive: the local order is by cell): the coarse
+    // rows streamed; the ghost cells' rows would be incomplete.
     let mut owned_agg: Vec<u32> = sys
         .owned_rows
         .iter()
         .map(|&r| local_agg[r as usize])
         .collect();
     owned_agg.dedup();
+    let mut wanted = vec![false; global_of.len()];
+    for &la in &owned_agg {
+        wanted[la as usize] = true;
+    }
+    let a1_local = stream_coarse_rows(
+        &state,
+        &sys.fluid,
+        Some((&local_agg, global_of.len())),
+        Some(&wanted),
+        &mut Assembly::default(),
+    );
     let mut triplets: Vec<f64> = Vec::new();
     let mut row: Vec<(u32, Block<D>)> = Vec::new();
     for &la in &owned_agg {

@@ -233,6 +233,9 @@ impl<const D: usize> RowSink<D> for Assembly<D> {
 pub struct Streamed<'a, const D: usize> {
     pub assembly: &'a mut Assembly<D>,
     pub aggregation: Option<(&'a [u32], usize)>,
+    /// With an aggregation: the coarse rows to form (`wanted[I]`), the others left empty
+    /// and their fine rows neither filled nor their b set (0); every row if `None`.
+    pub wanted: Option<&'a [bool]>,
     /// A₁, when an aggregation was given.
     pub coarse: BlockCsr<D>,
 }
@@ -249,10 +252,26 @@ pub fn stream_system<const D: usize>(
     aggregation: Option<(&[u32], usize)>,
     out: &mut Assembly<D>,
 ) -> BlockCsr<D> {
+    stream_coarse_rows(s, fluid, aggregation, None, out)
+}
+
+/// [`stream_system`] forming only the coarse rows I with `wanted[I]` (all if `None`): each
+/// of them the bits [`stream_system`] gives it (the same fine rows, fill and order), the
+/// others empty, their fine rows not filled and their b left 0. For a rank, whose ghost
+/// rows' coarse rows are incomplete and dropped: filling those fine rows was ~30 % of the
+/// build's streaming on small pieces (docs/parallel.md, "Cost on the ranks").
+pub fn stream_coarse_rows<const D: usize>(
+    s: &State<D>,
+    fluid: &FluidIndex,
+    aggregation: Option<(&[u32], usize)>,
+    wanted: Option<&[bool]>,
+    out: &mut Assembly<D>,
+) -> BlockCsr<D> {
     out.matrix = BlockCsr::default();
     let mut sink = Streamed {
         assembly: out,
         aggregation,
+        wanted,
         coarse: BlockCsr::default(),
     };
     assemble(s, fluid, &mut sink);
@@ -429,6 +448,10 @@ impl<const D: usize> RowSink<D> for Streamed<'_, D> {
             return;
         };
         assert_eq!(agg.len(), rows, "one aggregate per fluid row");
+        if let Some(w) = self.wanted {
+            assert_eq!(w.len(), n_coarse, "one flag per aggregate");
+        }
+        let wanted = self.wanted;
         // The fine rows of each aggregate, in increasing order (a counting sort).
         let mut start = vec![0usize; n_coarse + 1];
         for &a in agg {
@@ -455,6 +478,9 @@ impl<const D: usize> RowSink<D> for Streamed<'_, D> {
                     (RowScratch::new(rows), acc)
                 },
                 |(row, acc), ci| {
+                    if wanted.is_some_and(|w| !w[ci]) {
+                        return (Vec::new(), Vec::new(), Vec::new());
+                    }
                     acc.cols.clear();
                     acc.vals.clear();
                     let fine = &members[start[ci]..start[ci + 1]];

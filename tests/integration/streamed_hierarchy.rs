@@ -11,7 +11,7 @@ use mph::linalg::sym_csr::SymmetricBlockCsr;
 use mph::linalg::{BlockCsr, CgParams};
 use mph::multigrid::hierarchy::{aggregate, piecewise_constant};
 use mph::multigrid::{CoarseOperatorSource, FineLevel, MultigridParams};
-use mph::physics::assembly::{assemble_rhs, stream_system};
+use mph::physics::assembly::{assemble_rhs, stream_coarse_rows, stream_system};
 use mph::physics::Assembly;
 use mph::simulation::Simulation;
 use mph::solver::{LinearSolver, Method, OperatorMode, SolveReport};
@@ -203,6 +203,66 @@ fn streamed_coarse_operator_is_the_galerkin_product_2d() {
 #[test]
 fn streamed_coarse_operator_is_the_galerkin_product_3d() {
     check_streamed_coarse_operator::<3>();
+}
+
+/// Streaming some coarse rows only (what a rank does with its owned cells): those rows are
+/// the bits of the whole streaming, with their fine rows' b; the others are empty and their
+/// fine rows' b is 0.
+fn check_wanted_rows<const D: usize>() {
+    let sim = moved::<D>(&[]);
+    let (agg, nc) = cell_aggregation(&sim);
+    let mut all_out = Assembly::default();
+    let all = stream_system(&sim.state(), &sim.fluid, Some((&agg, nc)), &mut all_out);
+    // Every other aggregate, so that wanted rows have unwanted neighbours.
+    let wanted: Vec<bool> = (0..nc).map(|k| k % 2 == 0).collect();
+    let mut some_out = Assembly::default();
+    let some = stream_coarse_rows(
+        &sim.state(),
+        &sim.fluid,
+        Some((&agg, nc)),
+        Some(&wanted),
+        &mut some_out,
+    );
+    assert_eq!(some.n, nc);
+    for k in 0..nc {
+        let (a, b) = (
+            all.row_ptr[k]..all.row_ptr[k + 1],
+            some.row_ptr[k]..some.row_ptr[k + 1],
+        );
+        if wanted[k] {
+            assert_eq!(all.col[a.clone()], some.col[b.clone()], "row {k}: columns");
+            let bits = |v: &[Block<D>]| {
+                v.iter()
+                    .flat_map(|b| b.iter().flatten().map(|x| x.to_bits()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&all.val[a]), bits(&some.val[b]), "row {k}: values");
+        } else {
+            assert!(b.is_empty(), "row {k} was not wanted");
+        }
+    }
+    for (i, &k) in agg.iter().enumerate() {
+        let (x, y) = (
+            &all_out.rhs[i * D..i * D + D],
+            &some_out.rhs[i * D..i * D + D],
+        );
+        if wanted[k as usize] {
+            assert_eq!(x, y, "b of fine row {i}");
+        } else {
+            assert!(y.iter().all(|v| *v == 0.0), "b of fine row {i} not filled");
+        }
+    }
+    assert!(wanted.iter().any(|w| !w) && all.val.len() > some.val.len());
+}
+
+#[test]
+fn streaming_some_coarse_rows_gives_their_bits_2d() {
+    check_wanted_rows::<2>();
+}
+
+#[test]
+fn streaming_some_coarse_rows_gives_their_bits_3d() {
+    check_wanted_rows::<3>();
 }
 
 fn check_thread_independence<const D: usize>() {
