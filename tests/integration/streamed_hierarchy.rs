@@ -224,12 +224,12 @@ fn check_wanted_rows<const D: usize>() {
         &mut some_out,
     );
     assert_eq!(some.n, nc);
-    for k in 0..nc {
+    for (k, &want) in wanted.iter().enumerate() {
         let (a, b) = (
             all.row_ptr[k]..all.row_ptr[k + 1],
             some.row_ptr[k]..some.row_ptr[k + 1],
         );
-        if wanted[k] {
+        if want {
             assert_eq!(all.col[a.clone()], some.col[b.clone()], "row {k}: columns");
             let bits = |v: &[Block<D>]| {
                 v.iter()
