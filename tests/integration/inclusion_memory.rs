@@ -31,16 +31,6 @@ fn params() -> MultigridParams {
     }
 }
 
-/// A deterministic vector with entries in [-0.5, 0.5).
-fn pseudo_random(n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|i| {
-            let h = (i as u64 + 3).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            ((h >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        })
-        .collect()
-}
-
 #[test]
 fn the_masked_product_is_a_bb_times_x() {
     let sys = small_system();
@@ -60,7 +50,7 @@ fn the_masked_product_is_a_bb_times_x() {
         sys.a.n
     );
     // x zero off S, as the power iteration's vectors are after its first step.
-    let mut x = pseudo_random(sys.a.n * 3);
+    let mut x = common::Rng::new(7).vector(sys.a.n * 3, 1.0);
     for (xi, &s) in x.chunks_exact_mut(3).zip(&inside) {
         if !s {
             xi.fill(0.0);
@@ -148,7 +138,7 @@ fn the_f32_values_released_and_rounded_again_are_the_same_bits() {
         held < blocks * 36 + sys.a.n * 3 * 8 * 4,
         "{held} for {blocks} blocks"
     );
-    let x = pseudo_random(sys.a.n * 3);
+    let x = common::Rng::new(7).vector(sys.a.n * 3, 1.0);
     let mut first = vec![0.0; x.len()];
     values.spmv(&upper, &x, &mut first);
     values.release();
