@@ -196,6 +196,15 @@ impl<const D: usize> BlockRows<D> for SymmetricRows<'_, D> {
     }
 }
 
+/// The whole symmetric matrix of an upper block triangle, as a block CSR: each row's blocks
+/// left of the diagonal are the transposed blocks above it in its column (for the code that
+/// needs full rows of a matrix held, or received, as its triangle).
+pub fn expand_upper<const D: usize>(upper: &SymmetricBlockCsr<D>) -> BlockCsr<D> {
+    let mut lower = LowerIndex::default();
+    lower.assign(upper);
+    to_block_csr(&SymmetricRows::new(upper, &lower))
+}
+
 /// The full block CSR of the view's matrix (for tests and diagnostics: the full A that the
 /// upper-only path never holds).
 pub fn to_block_csr<const D: usize>(a: &impl BlockRows<D>) -> BlockCsr<D> {

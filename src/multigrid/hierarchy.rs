@@ -488,12 +488,7 @@ impl<const D: usize> Multigrid<D> {
     /// The operator of level k + 1 as a full block CSR, expanded from its triangle (the
     /// lower blocks the transposes of the upper ones): for inspection and tests.
     pub fn coarse_operator(&self, k: usize) -> BlockCsr<D> {
-        let upper = &self.ops_upper[k];
-        let mut lower = crate::linalg::sym_rows::LowerIndex::default();
-        lower.assign(upper);
-        crate::linalg::sym_rows::to_block_csr(&crate::linalg::sym_rows::SymmetricRows::new(
-            upper, &lower,
-        ))
+        crate::linalg::sym_rows::expand_upper(&self.ops_upper[k])
     }
 
     /// Reuses this hierarchy, built for an earlier matrix, for `a`: the fine rows are the

@@ -87,6 +87,7 @@ use super::status::{agree_in_step, test_failure_in};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::sym_csr::SymmetricBlockCsr;
+use crate::linalg::sym_rows::expand_upper;
 use crate::linalg::{ops, CgError, CgParams, Preconditioner};
 use crate::multigrid::hierarchy::smooth_prolongator;
 use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
@@ -370,34 +371,6 @@ fn sum_in_rank_order<const D: usize>(trip: &[f64], n: usize) -> BlockCsr<D> {
     }
     for r in 0..n {
         a.row_ptr[r + 1] += a.row_ptr[r];
-    }
-    a
-}
-
-/// The whole symmetric matrix from its upper block triangle `u` (diagonal blocks whole):
-/// row r's blocks left of the diagonal are the transposed blocks above it in column r.
-fn symmetric_from_upper<const D: usize>(u: &BlockCsr<D>) -> BlockCsr<D> {
-    let lower = transpose(u);
-    let mut a = BlockCsr::<D> {
-        n: u.n,
-        ncols: u.n,
-        row_ptr: Vec::with_capacity(u.n + 1),
-        col: Vec::with_capacity(2 * u.col.len()),
-        val: Vec::with_capacity(2 * u.col.len()),
-    };
-    a.row_ptr.push(0);
-    for r in 0..u.n {
-        for e in lower.row_ptr[r]..lower.row_ptr[r + 1] {
-            if (lower.col[e] as usize) < r {
-                a.col.push(lower.col[e]);
-                a.val.push(lower.val[e]);
-            }
-        }
-        a.col
-            .extend_from_slice(&u.col[u.row_ptr[r]..u.row_ptr[r + 1]]);
-        a.val
-            .extend_from_slice(&u.val[u.row_ptr[r]..u.row_ptr[r + 1]]);
-        a.row_ptr.push(a.col.len());
     }
     a
 }
@@ -918,7 +891,11 @@ impl<const D: usize> DistMultigrid<D> {
             drop(part);
             if rank == 0 {
                 traffic.root_build_bytes = (trip.len() * 8) as u64;
-                let a2 = symmetric_from_upper(&sum_in_rank_order::<D>(&trip, level2_cells.len()));
+                // The parts are upper triangles: A₂'s full rows from the sum's triangle.
+                let a2 = expand_upper(&SymmetricBlockCsr::new(&sum_in_rank_order::<D>(
+                    &trip,
+                    level2_cells.len(),
+                )));
                 drop(trip);
                 // Levels 2..L as one process coarsens level 2 (its cells shifted once more,
                 // the parameters two levels).
