@@ -1304,6 +1304,20 @@ fn gather_indices_fit<const D: usize>(rows: usize) -> bool {
     rows.saturating_mul(D) <= i32::MAX as usize
 }
 
+/// d − period · round(d / period), the nearest image along a periodic axis, with
+/// `Domain::separation`'s shortcut: for the pairs within half a period (nearly all) round
+/// gives ±0 and the result is d + 0, the same bits without the call to `round`, which the
+/// baseline x86-64 target makes a libm call (14 % of a fully periodic 3D run's profile).
+#[inline(always)]
+pub fn nearest_image(d: f64, period: f64) -> f64 {
+    let q = d / period;
+    if q.abs() < 0.5 {
+        d + 0.0
+    } else {
+        d - period * q.round()
+    }
+}
+
 /// x_j − x_i under the periodic axes (the formula of `Domain::separation`, so the same bits).
 #[inline(always)]
 fn separation<const D: usize, const WRAP: bool>(
@@ -1314,7 +1328,7 @@ fn separation<const D: usize, const WRAP: bool>(
     std::array::from_fn(|k| {
         let mut d = b[k] - a[k];
         if WRAP && period[k] > 0.0 {
-            d -= period[k] * (d / period[k]).round();
+            d = nearest_image(d, period[k]);
         }
         d
     })
@@ -1384,7 +1398,7 @@ fn short_row<T: Stored, const D: usize, const WRAP: bool>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::ShortList;
+    use super::{nearest_image, ShortList};
     use crate::vecd::Vector;
     use std::arch::x86_64::*;
 
@@ -1452,7 +1466,7 @@ mod avx2 {
             for k in 0..D {
                 let mut d = pos[c][k] - pi[k];
                 if WRAP && period[k] > 0.0 {
-                    d -= period[k] * (d / period[k]).round();
+                    d = nearest_image(d, period[k]);
                 }
                 dx[k] = d;
                 dot += d * xs[c][k];
@@ -1527,7 +1541,7 @@ mod avx2 {
             for k in 0..D {
                 let mut d = f64::from(pos[c][k]) - pi[k];
                 if WRAP && period[k] > 0.0 {
-                    d -= period[k] * (d / period[k]).round();
+                    d = nearest_image(d, period[k]);
                 }
                 dx[k] = d;
                 dot += d * xs[c][k];
@@ -1686,7 +1700,7 @@ mod avx2 {
                         for k in 0..D {
                             let mut dk = f64::from(pos[m][k]) - pi[k];
                             if WRAP && period[k] > 0.0 {
-                                dk -= period[k] * (dk / period[k]).round();
+                                dk = nearest_image(dk, period[k]);
                             }
                             dx[k] = dk;
                             dot += dk * xs[m][k];

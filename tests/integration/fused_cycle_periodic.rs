@@ -127,3 +127,31 @@ fn fused_simd_kernel_wraps_like_portable() {
         "kernels differ by {rel:.2e} across periodic sides"
     );
 }
+
+/// The kernels' minimum image skips `round` within half a period: the same bits as
+/// d − p·round(d/p) everywhere, signed zeros and the half-period ties included.
+#[test]
+fn nearest_image_is_the_rounding_formula_bit_for_bit() {
+    use mph::physics::matrix_free::nearest_image;
+    let formula = |d: f64, p: f64| d - p * (d / p).round();
+    let mut rng = Rng::new(11);
+    for &p in &[0.024, 1.0, 3.0e-3, 0.7] {
+        let mut values = vec![0.0, -0.0, 0.5 * p, -0.5 * p, p, -p, 1.5 * p, -2.5 * p];
+        values.extend((0..20_000).map(|_| 3.0 * p * rng.symmetric()));
+        // Just inside and outside half a period.
+        for k in 1..50 {
+            let h = 0.5 * p;
+            values.extend([
+                h - k as f64 * f64::EPSILON * h,
+                -(h + k as f64 * f64::EPSILON * h),
+            ]);
+        }
+        for d in values {
+            assert_eq!(
+                nearest_image(d, p).to_bits(),
+                formula(d, p).to_bits(),
+                "d = {d:e}, period {p}"
+            );
+        }
+    }
+}
