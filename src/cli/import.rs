@@ -13,6 +13,10 @@ use crate::io::mph_implicit::{
     looks_like_grid, looks_like_params, parse_grid, Grid, GridParticle, Params,
 };
 use crate::io::particle_list::write_particle_list;
+use crate::linalg::Precision;
+use crate::multigrid::{material_contrast, MultigridOverrides, MultigridParams};
+use crate::simulation::InitialGuess;
+use crate::solver::{Method, OperatorMode};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -381,6 +385,15 @@ pub fn convert(
         blocks.push(block);
         lists.push((file, list.clone()));
     }
+    // The fluid types' contrast decides the 3D operator, as it does for the shipped cases.
+    let contrast = material_contrast(
+        by_type
+            .keys()
+            .filter(|&&k| k <= 1)
+            .map(|&k| (viscosity[k as usize].0.unwrap_or(0.0), lambda[k as usize])),
+    );
+    let (solver, multigrid, note) = recommended_solver(dim, ratio_p, ratio_v, contrast);
+    notes.push(note);
     let case = Case {
         name: Some(name.to_string()),
         dimension: dim,
@@ -395,11 +408,8 @@ pub fn convert(
         verlet_skin_ratio: crate::neighbor::VERLET_SKIN_RATIO,
         attraction_radius_ratio: if with_tension { ratio_a } else { 3.5 },
         wetting,
-        solver: SolverParams {
-            method: crate::solver::Method::SaChebMgcg,
-            ..SolverParams::default()
-        },
-        multigrid: Default::default(),
+        solver,
+        multigrid,
         guards: Default::default(),
         output: Default::default(),
         domain: Some(DomainSpec {
@@ -412,6 +422,57 @@ pub fn convert(
         overlap: Default::default(),
     };
     Ok(Converted { case, lists, notes })
+}
+
+/// The solver of an imported case: `mph`'s recommended one for its dimension, as the shipped
+/// cases set it, not the reference code's choices (an imported case is run to be compared, and
+/// the comparison should be with `mph` at its best). With the note that says so and how to
+/// get the reference's initial guess back.
+///
+/// - Both dimensions: `sa-cheb-mgcg`, tolerance 1e-6 (the reference's stopping rule), the
+///   quadratic initial guess 3uₙ − 3uₙ₋₁ + uₙ₋₂ (the reference starts from uₙ: ~20 % more
+///   iterations, docs/solver.md).
+/// - 3D, one material or a contrast below the multigrid's threshold: the matrix-free operator
+///   with the unsmoothed first transfer it needs, and the cycle's viscous operator within h_p
+///   (`cases/dam_break_3d.toml`: 1.7× faster steps and 2.5× less memory than the assembled A,
+///   docs/performance.md).
+/// - 3D above the threshold: A assembled as its upper triangle with f32 cycle values
+///   (`cases/inclusions_3d.toml`), because the contrast responses (rigid-body deflation, the
+///   inclusions' blocks) read the assembled A.
+fn recommended_solver(
+    dim: usize,
+    ratio_p: f64,
+    ratio_v: f64,
+    contrast: f64,
+) -> (SolverParams, MultigridOverrides, String) {
+    let mut solver = SolverParams {
+        method: Method::SaChebMgcg,
+        initial_guess: InitialGuess::Quadratic,
+        ..SolverParams::default()
+    };
+    let mut multigrid = MultigridOverrides::default();
+    let threshold = MultigridParams::smoothed_chebyshev().contrast_threshold;
+    let what = if dim == 3 && contrast < threshold {
+        solver.operator = OperatorMode::MatrixFree;
+        multigrid.smooth_fine_transfer = Some(false);
+        if ratio_p < ratio_v {
+            multigrid.cycle_viscosity_radius_ratio = Some(ratio_p);
+        }
+        "the 3D matrix-free operator (solver.operator = \"matrix-free\")"
+    } else if dim == 3 {
+        solver.operator = OperatorMode::AssembledUpper;
+        multigrid.precision = Some(Precision::F32);
+        "the assembled upper triangle for the materials' contrast \
+         (solver.operator = \"assembled-upper\")"
+    } else {
+        "the assembled operator"
+    };
+    let note = format!(
+        "solver: mph's recommended settings, sa-cheb-mgcg with {what} and the quadratic \
+         initial guess; the reference code starts each solve from the previous velocity \
+         (add --set solver.initial_guess=previous to compare iteration by iteration)"
+    );
+    (solver, multigrid, note)
 }
 
 /// `mph import PARAMS.data PARTICLES.grid --out DIR`: writes `DIR/case.toml` and

@@ -18,7 +18,6 @@ const NATIVE_SET: &[&str] = &[
     "spacing=2e-3",
     "time_step=2e-3",
     "domain={min=[-0.03,-0.03],max=[0.09,0.07],periodic=[true,true]}",
-    "solver.initial_guess=previous",
 ];
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -469,5 +468,107 @@ fn surface_tension_keys_are_imported() {
         s.notes.iter().any(|n| n.contains("InteractionRatio")),
         "{:?}",
         s.notes
+    );
+}
+
+// A 3D pair imports into mph's recommended 3D solver (the shipped 3D case's: matrix-free
+// operator, unsmoothed first transfer, the cycle's viscous operator within h_p, the
+// quadratic guess), and the imported case runs bit-identically to the shipped case on the
+// same particles and periodic box. With a contrast over the threshold it gets the
+// assembled upper triangle that the contrast responses need.
+#[test]
+fn imported_3d_case_gets_the_recommended_3d_solver() {
+    use mph::case::Coord;
+    use mph::simulation::InitialGuess;
+    use mph::solver::OperatorMode;
+    let dir = temp_dir("three_d");
+    let native_set = ["spacing=4e-3", "time_step=1e-3"];
+    export_grid(&ExportOptions {
+        input: PathBuf::from("cases/dam_break_3d.toml"),
+        overrides: native_set.iter().map(|s| s.to_string()).collect(),
+        out: dir.join("cube.grid"),
+        ..Default::default()
+    })
+    .expect("export");
+    let data = std::fs::read_to_string(DATA)
+        .unwrap()
+        .replace("Dt                  0.002", "Dt                  0.001")
+        .replace("Gravity             0.0 -10.0 0.0", "Gravity 0.0 0.0 -10.0");
+    std::fs::write(dir.join("cube.data"), &data).unwrap();
+    let s = import(&dir.join("cube.data"), &dir.join("cube.grid"), &dir.join("case"))
+        .expect("import");
+    assert_eq!(s.dimension, 3);
+    let case = load_case(&s.case_path, &[]).expect("load");
+    assert_eq!(case.solver.operator, OperatorMode::MatrixFree);
+    assert_eq!(case.solver.initial_guess, InitialGuess::Quadratic);
+    assert_eq!(case.multigrid.smooth_fine_transfer, Some(false));
+    assert_eq!(case.multigrid.cycle_viscosity_radius_ratio, Some(1.75));
+
+    // The shipped case on the imported box runs to the same bits.
+    let domain = case.domain.as_ref().expect("a periodic box");
+    let values = |c: &[Coord]| -> String {
+        let v: Vec<String> = c
+            .iter()
+            .map(|c| match c {
+                Coord::Value(v) => format!("{v:e}"),
+                other => panic!("a number, not {other:?}"),
+            })
+            .collect();
+        v.join(",")
+    };
+    let box_set = format!(
+        "domain={{min=[{}],max=[{}],periodic=[true,true,true]}}",
+        values(&domain.min),
+        values(&domain.max)
+    );
+    let short = ["end_time=0.003", "output_interval=0"];
+    run_case(&s.case_path, &dir.join("imported"), &short);
+    let mut native: Vec<&str> = native_set.to_vec();
+    native.extend_from_slice(&short);
+    native.push(&box_set);
+    native.push("verlet_skin_ratio=0.3");
+    run_case(
+        Path::new("cases/dam_break_3d.toml"),
+        &dir.join("native"),
+        &native,
+    );
+    let (a, b) = (
+        physics_columns(&dir.join("imported")),
+        physics_columns(&dir.join("native")),
+    );
+    assert_eq!(a.len(), 4);
+    assert_eq!(a, b, "imported and native 3D runs differ");
+
+    // Near-rigid fluid type 1 next to type 0: the contrast needs the assembled A.
+    let contrast = data.replace(
+        "ShearViscosity      10.0   10.0",
+        "ShearViscosity      10.0   1.0e6",
+    );
+    assert_ne!(contrast, data);
+    std::fs::write(dir.join("contrast.data"), &contrast).unwrap();
+    let grid = std::fs::read_to_string(dir.join("cube.grid")).unwrap();
+    // Half the fluid becomes type 1 (the grid's lines: `type x y z vx vy vz`).
+    let mut fluid = 0;
+    let relabelled: Vec<String> = grid
+        .lines()
+        .map(|l| {
+            if l.starts_with("0 ") {
+                fluid += 1;
+                if fluid % 2 == 0 {
+                    return format!("1{}", &l[1..]);
+                }
+            }
+            l.to_string()
+        })
+        .collect();
+    assert!(fluid > 0, "the grid lists fluid particles as type 0");
+    std::fs::write(dir.join("two.grid"), relabelled.join("\n") + "\n").unwrap();
+    let s = import(&dir.join("contrast.data"), &dir.join("two.grid"), &dir.join("c2"))
+        .expect("import");
+    let case = load_case(&s.case_path, &[]).expect("load");
+    assert_eq!(case.solver.operator, OperatorMode::AssembledUpper);
+    assert_eq!(
+        case.multigrid.precision,
+        Some(mph::linalg::Precision::F32)
     );
 }
