@@ -306,13 +306,29 @@ impl<const D: usize> Coarsening<D> {
         }
     }
 
+    /// The block rows of a coarse level at or below which it is solved directly:
+    /// `coarsest_size` counts aggregates, and an affine level has 1 + D nodes (block rows)
+    /// per aggregate. Why not block rows: with affine modes the last coarsening (~64
+    /// aggregates into ~20) gave the worst coarse correction of the hierarchy, and the level
+    /// above it is nearly dense (44–100 % of its blocks nonzero at l = 0.04–0.01 in
+    /// `cases/inclusions_2d.toml`), so smoothing it cost several dense products per visit
+    /// where the direct solve costs about one; stopping there saves 17–43 % of the
+    /// iterations and a third of a step's time (docs/solver.md, "Material contrast in 2D:
+    /// time per step (session 16)"). Constant modes: one node per aggregate, unchanged.
+    fn direct_rows(&self, params: &MultigridParams) -> usize {
+        match self.affine {
+            Some(_) => params.coarsest_size.saturating_mul(AffineModes::<D>::MODES),
+            None => params.coarsest_size,
+        }
+    }
+
     /// Levels 2, 3, …: 2^d cells merge, from the last coarse operator, until a level is
-    /// small enough for the direct solve.
+    /// small enough for the direct solve ([`Self::direct_rows`]).
     fn coarsen(&mut self, params: &MultigridParams) {
         loop {
             let current = self.ops.last().expect("level 1 is built");
             let k = self.levels.len();
-            if current.n <= params.coarsest_size || k >= params.max_levels {
+            if current.n <= self.direct_rows(params) || k >= params.max_levels {
                 break;
             }
             let (agg, coarse_cells) = aggregate(&self.node_cells, 1);
