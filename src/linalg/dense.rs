@@ -3,11 +3,14 @@
 //! contiguous sweeps, f32 or f64 entries, AVX2 kernels). These are a few hundred unknowns at
 //! most, where a plain factorisation is as fast as anything and needs no dependency.
 
-/// L with A = L Lᵀ, stored row-major as the lower triangle of an n×n array.
+/// L with A = L Lᵀ, stored row-major as the lower triangle of an n×n array, or packed
+/// ([`Cholesky::factor_packed`]).
 #[derive(Debug, Clone, Default)]
 pub struct Cholesky {
     n: usize,
     l: Vec<f64>,
+    /// The packed f64 factor and the kernel of its solves, instead of `l` (then empty).
+    packed: Option<(PackedCholesky<f64>, TriangularKernel)>,
 }
 
 /// The matrix is not (numerically) positive definite: pivot `index` was `pivot`.
@@ -43,7 +46,51 @@ impl Cholesky {
                 row_i[j] = s / d;
             }
         }
-        Ok(Self { n, l: a })
+        Ok(Self {
+            n,
+            l: a,
+            packed: None,
+        })
+    }
+
+    /// The factor of the same matrix (given as for [`Self::factor`]) kept as a
+    /// [`PackedCholesky<f64>`]: factored and solved with the fastest kernel of this CPU
+    /// (four rows at a time in AVX2 + FMA, both sweeps contiguous). The solves are ~7× faster
+    /// than the row-major ones on a 378-unknown level (perf of a whole run: 0.79 → 0.12 s),
+    /// whose sequential sums are one dependent chain per row, and equal them to round-off,
+    /// not bit for bit (the sums are split into partial sums):
+    /// what the multigrid uses for an affine hierarchy's coarsest level (up to 384 block
+    /// rows in 2D, (1 + D)² times the dense work of a constant one), while the constant
+    /// hierarchies keep [`Self::factor`] and their results to the bit.
+    pub fn factor_packed(a: Vec<f64>, n: usize) -> Result<Self, NotPositiveDefinite> {
+        Self::factor_packed_with(TriangularKernel::best(), a, n)
+    }
+
+    /// [`Self::factor_packed`] with `kernel` (which must be available on this CPU): how the
+    /// tests compare the kernels.
+    pub fn factor_packed_with(
+        kernel: TriangularKernel,
+        a: Vec<f64>,
+        n: usize,
+    ) -> Result<Self, NotPositiveDefinite> {
+        assert_eq!(a.len(), n * n);
+        let mut lower = vec![0.0; packed_row_start(n)];
+        for i in 0..n {
+            let start = packed_row_start(i);
+            lower[start..start + i + 1].copy_from_slice(&a[i * n..i * n + i + 1]);
+        }
+        drop(a);
+        let factor = PackedCholesky::<f64>::factor_with(kernel, &mut lower, n)?;
+        Ok(Self {
+            n,
+            l: Vec::new(),
+            packed: Some((factor, kernel)),
+        })
+    }
+
+    /// Whether this factor is the packed one ([`Self::factor_packed`]).
+    pub fn is_packed(&self) -> bool {
+        self.packed.is_some()
     }
 
     pub fn size(&self) -> usize {
@@ -52,6 +99,10 @@ impl Cholesky {
 
     /// Solves A x = b in place.
     pub fn solve_in_place(&self, b: &mut [f64]) {
+        if let Some((factor, kernel)) = &self.packed {
+            factor.solve_in_place(*kernel, b);
+            return;
+        }
         let n = self.n;
         let l = &self.l;
         for i in 0..n {
@@ -589,6 +640,6 @@ mod avx2 {
 impl Cholesky {
     /// Heap bytes of the dense factor.
     pub fn heap_bytes(&self) -> usize {
-        crate::memory::vec_bytes(&self.l)
+        crate::memory::vec_bytes(&self.l) + self.packed.as_ref().map_or(0, |(f, _)| f.heap_bytes())
     }
 }

@@ -322,6 +322,18 @@ impl<const D: usize> Coarsening<D> {
         }
     }
 
+    /// The dense factor of the coarsest coarse level (`a`: its n × n matrix): packed for the
+    /// AVX2 solves on an affine hierarchy, whose coarsest level is up to (1 + D) times the
+    /// rows of a constant one ([`Self::direct_rows`]), so its solve was 8 % of a step; the
+    /// row-major factor otherwise, which keeps the constant hierarchies (the dam breaks)
+    /// to the bit ([`Cholesky::factor_packed`]).
+    fn factor_coarsest(&self, a: Vec<f64>, n: usize) -> Result<Cholesky, NotPositiveDefinite> {
+        match self.affine {
+            Some(_) => Cholesky::factor_packed(a, n),
+            None => Cholesky::factor(a, n),
+        }
+    }
+
     /// Levels 2, 3, …: 2^d cells merge, from the last coarse operator, until a level is
     /// small enough for the direct solve ([`Self::direct_rows`]).
     fn coarsen(&mut self, params: &MultigridParams) {
@@ -435,7 +447,7 @@ impl<const D: usize> Multigrid<D> {
             h.coarsen(params);
         }
         let coarse = match h.ops.last() {
-            Some(c) => Cholesky::factor(dense(c), c.scalar_rows())?,
+            Some(c) => h.factor_coarsest(dense(c), c.scalar_rows())?,
             None => Cholesky::factor(dense(a), a.scalar_rows())?,
         };
         let mut mg = h.finish(coarse, params);

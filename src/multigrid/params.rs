@@ -82,7 +82,8 @@ pub struct MultigridParams {
     /// A₁ = P₀ᵀ A P₀ is a block sum of A over pairs of cells, which can be formed while the
     /// rows of A are streamed, without ever storing A (see [`Self::fine_matrix_free`]).
     pub smooth_fine_transfer: bool,
-    /// Solve directly once a level has at most this many block rows.
+    /// Solve directly once a level has at most this many block rows — on an affine level
+    /// (`coarse_modes = "affine"`) this many aggregates, (1 + D) block rows each.
     pub coarsest_size: usize,
     pub max_levels: usize,
     /// Lanczos steps for the spectral estimates λ_max(D⁻¹A) (power iterations for patches).

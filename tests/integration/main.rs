@@ -6,6 +6,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod affine_coarsest;
 mod assembled_cycle_precision;
 mod canonical_order;
 mod case_input;

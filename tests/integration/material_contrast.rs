@@ -358,12 +358,14 @@ fn the_shipped_default_meets_the_iteration_bound_under_contrast() {
 }
 
 /// The new default's cycle (patch smoother, affine modes, W-cycle, Chebyshev on the cells) is
-/// symmetric positive definite: yᵀBx = xᵀBy, xᵀBx > 0 on random vectors, two and five levels.
+/// symmetric positive definite: yᵀBx = xᵀBy, xᵀBx > 0 on random vectors, two and five levels
+/// (`coarsest_size = 2`: it counts aggregates on the affine levels since session 16, and 8 of
+/// them stop one level earlier than the 8 block rows that gave five levels before).
 #[test]
 fn the_shipped_default_under_contrast_is_spd() {
     let sys = load();
     let n = sys.a.n * 2;
-    for coarsest in [128, 8] {
+    for coarsest in [128, 2] {
         let params = shipped_default_under_contrast(coarsest);
         assert!(params.patch_smoother && params.cycle == Cycle::W);
         let mut mg = Multigrid::build_at_positions(
@@ -374,7 +376,7 @@ fn the_shipped_default_under_contrast_is_spd() {
             &params,
         )
         .unwrap();
-        assert!(mg.levels.len() >= if coarsest == 8 { 4 } else { 1 });
+        assert!(mg.levels.len() >= if coarsest == 2 { 4 } else { 1 });
         let mut pre = MgPreconditioner {
             fine: &sys.a,
             mg: &mut mg,
