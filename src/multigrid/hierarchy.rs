@@ -312,9 +312,10 @@ impl<const D: usize> Coarsening<D> {
     /// aggregates into ~20) gave the worst coarse correction of the hierarchy, and the level
     /// above it is nearly dense (44–100 % of its blocks nonzero at l = 0.04–0.01 in
     /// `cases/inclusions_2d.toml`), so smoothing it cost several dense products per visit
-    /// where the direct solve costs about one; stopping there saves 17–43 % of the
-    /// iterations and a third of a step's time (docs/solver.md, "Material contrast in 2D:
-    /// time per step (session 16)"). Constant modes: one node per aggregate, unchanged.
+    /// where the direct solve costs about one; stopping there saved 17–43 % of the
+    /// iterations on dumped systems and 23–28 % of a step's CPU time (docs/solver.md,
+    /// "Material contrast in 2D: time per step (session 16)"). Constant modes: one node per
+    /// aggregate, unchanged.
     fn direct_rows(&self, params: &MultigridParams) -> usize {
         match self.affine {
             Some(_) => params.coarsest_size.saturating_mul(AffineModes::<D>::MODES),
