@@ -917,6 +917,7 @@ fn level1_check<const D: usize>(
         mine.len(),
         a1.n
     );
+    let mut level2_failures = 0u64;
     if let Some(rho) = dm.level1_rho() {
         let one = Spectrum::of(&a1, mgp.spectral_iterations).rho;
         let rho_rel = (rho - one).abs() / one;
@@ -983,6 +984,9 @@ fn level1_check<const D: usize>(
                 ranks_values.root_build_bytes
             ));
         }
+        // Level 2 on the ranks, formed from level 1 on the ranks before the cycle changes.
+        let (f, level2_line) = level2_check(world, &dm, &a1, &coarse_cells, mgp)?;
+        level2_failures = f;
         dm.run_level1_on_ranks(world, false)
             .map_err(|e| Stop::Failed(format!("levels 1..L on rank 0: {e}")))?;
         let mut z_root = vec![f64::NAN; n];
@@ -1017,6 +1021,7 @@ fn level1_check<const D: usize>(
             ranks_values.root_build_bytes,
             root_values.a1_bytes,
         );
+        line += &level2_line;
     } else {
         line += "; level 1 is the coarsest (no level 2: it stays on rank 0)";
     }
@@ -1024,7 +1029,165 @@ fn level1_check<const D: usize>(
     if rank == 0 {
         println!("hierarchy below level 1 (rank 0):\n{}", dm.description);
     }
-    Ok(failures)
+    Ok(failures + level2_failures)
+}
+
+/// Level 2 on the ranks (docs/parallel.md "Level 2 on the ranks (session 16)"): the ranks'
+/// parts of A₂ formed again from level 1 on the ranks and sent to the level-2 owners
+/// (`dist_level2`) instead of rank 0. Every aggregate's row is on exactly one rank, every
+/// owned row has one process's pattern and its blocks to 1e-13 of A₂'s largest entry, the
+/// distributed product y₂ = A₂x₂ is one process's to 1e-12 relative and the Lanczos bound
+/// of D₂⁻¹A₂ on the ranks one process's to 1e-12. Prints the assembly's bytes (what each
+/// rank received, against rank 0's gather of the parts) and one `mgcg level 2:` line per
+/// rank; returns the failures.
+fn level2_check<const D: usize>(
+    world: &impl Communicator,
+    dm: &DistMultigrid<D>,
+    a1: &mph::linalg::BlockCsr<D>,
+    coarse_cells: &[[u32; D]],
+    mgp: &MultigridParams,
+) -> Result<(u64, String), Stop> {
+    use mph::parallel::dist_level1::{level2_aggregates, TAG_P1_COUNT, TAG_P1_ROWS};
+    use mph::parallel::dist_level2::{level2_owners, Level2Rows};
+    use mph::parallel::status::agree_in_step;
+    let (rank, size) = (world.rank(), world.size());
+    let mut failures = 0u64;
+    let mut fail = |what: String| {
+        eprintln!("mph-dist-check: rank {rank} of {size}: mgcg level 2: {what}");
+        failures += 1;
+    };
+    let Some((l1, owner1)) = dm.level1() else {
+        return Err(Stop::Failed("no level 1 on the ranks for level 2".into()));
+    };
+    let part = l1.level2_part(world, |c, n, s| {
+        dist_multigrid::exchange_variable(c, n, s, (TAG_P1_COUNT, TAG_P1_ROWS))
+    });
+    let part = agree_in_step(world, part, "the parts of A2").map_err(Stop::Failed)?;
+    let (level2, cells2) = level2_aggregates(coarse_cells);
+    let owner2 = level2_owners(&level2, cells2.len(), owner1);
+    let rows2 = Level2Rows::<D>::assemble(world, &part.triplets, &owner2);
+    let mut rows2 =
+        agree_in_step(world, rows2, "A2's rows on their owners").map_err(Stop::Failed)?;
+    // One process's A₂ on every rank (its hierarchy of the streamed A₁).
+    let shifted_cells: Vec<[u32; D]> = coarse_cells.iter().map(|c| c.map(|v| v >> 1)).collect();
+    let one = Multigrid::build(a1, &shifted_cells, &dist_multigrid::shifted_params(mgp))
+        .map_err(|e| Stop::Failed(format!("one-process hierarchy of A1: {e:?}")))?;
+    if one.ops_upper.is_empty() {
+        return Err(Stop::Failed(
+            "one process's hierarchy has no level 2".into(),
+        ));
+    }
+    let one_a2 = one.coarse_operator(0);
+    let mut counted = 0u64;
+    world.all_reduce_into(
+        &(rows2.owned.len() as u64),
+        &mut counted,
+        SystemOperation::sum(),
+    );
+    if counted as usize != one_a2.n {
+        fail(format!(
+            "the ranks own {counted} level-2 rows, one process's A2 has {}",
+            one_a2.n
+        ));
+    }
+    // Every owned row against one process's row, relative to A₂'s largest entry.
+    let largest = one_a2
+        .val
+        .iter()
+        .flat_map(|b| b.as_flattened().iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut dev = 0.0f64;
+    for (g, row) in rows2.global_rows() {
+        let range = one_a2.row_ptr[g as usize]..one_a2.row_ptr[g as usize + 1];
+        if row.len() != range.len()
+            || row
+                .iter()
+                .zip(range.clone())
+                .any(|(e, k)| e.0 != one_a2.col[k])
+        {
+            dev = f64::INFINITY;
+            continue;
+        }
+        for ((_, b), k) in row.iter().zip(range) {
+            for (u, v) in b.as_flattened().iter().zip(one_a2.val[k].as_flattened()) {
+                dev = dev.max((u - v).abs());
+            }
+        }
+    }
+    let mut dev_all = 0.0f64;
+    world.all_reduce_into(&dev, &mut dev_all, SystemOperation::max());
+    let rows_rel = dev_all / largest.max(f64::MIN_POSITIVE);
+    if rows_rel.is_nan() || rows_rel > 1e-13 {
+        fail(format!(
+            "the owned rows of A2 differ from one process's by {rows_rel:.3e} (relative; \
+             infinite: another pattern)"
+        ));
+    }
+    // The distributed product against one process's.
+    let x2: Vec<f64> = (0..one_a2.n * D)
+        .map(|k| (0.43 * k as f64).cos() + 0.1 * (k % D) as f64)
+        .collect();
+    let mut y2 = vec![0.0; one_a2.n * D];
+    one_a2.spmv(&x2, &mut y2);
+    let pick = |v: &[f64]| -> Vec<f64> {
+        rows2
+            .owned
+            .iter()
+            .flat_map(|&g| v[g as usize * D..g as usize * D + D].iter().copied())
+            .collect()
+    };
+    let (x_mine, y_one) = (pick(&x2), pick(&y2));
+    let mut y_ranks = vec![f64::NAN; rows2.size()];
+    rows2.product(world, &x_mine, &mut y_ranks);
+    let mut d = [0.0f64; 2];
+    for (u, v) in y_ranks.iter().zip(&y_one) {
+        d[0] = d[0].max(if u.is_finite() {
+            (u - v).abs()
+        } else {
+            f64::INFINITY
+        });
+        d[1] = d[1].max(v.abs());
+    }
+    let mut d_all = [0.0f64; 2];
+    world.all_reduce_into(&d[..], &mut d_all[..], SystemOperation::max());
+    let product_rel = d_all[0] / d_all[1].max(f64::MIN_POSITIVE);
+    if product_rel.is_nan() || product_rel > 1e-12 {
+        fail(format!(
+            "the distributed A2 product differs from one process's by {product_rel:.3e}"
+        ));
+    }
+    let rho = rows2.spectral_bound(world, mgp.spectral_iterations);
+    let one_rho = Spectrum::of(&one_a2, mgp.spectral_iterations).rho;
+    let rho_rel = (rho - one_rho).abs() / one_rho;
+    if rho_rel.is_nan() || rho_rel > 1e-12 {
+        fail(format!(
+            "level-2 rho {rho:e} on the ranks, {one_rho:e} on one process"
+        ));
+    }
+    let mut most = 0u64;
+    world.all_reduce_into(
+        &(rows2.received_bytes as u64),
+        &mut most,
+        SystemOperation::max(),
+    );
+    println!(
+        "rank {rank} of {size}: mgcg level 2: {} aggregates here, {} in all, {} ghosts; A2 \
+         rows deviation {rows_rel:.3e}; A2 product deviation {product_rel:.3e}; level-2 rho \
+         {rho:.6} (one process {one_rho:.6}, deviation {rho_rel:.3e}); assembly: received \
+         {} B, sent {} B (most any rank received {most} B); level-2 halo {} B per exchange; \
+         {failures} failures",
+        rows2.owned.len(),
+        one_a2.n,
+        rows2.ghosts.len(),
+        rows2.received_bytes,
+        rows2.sent_bytes,
+        rows2.halo_bytes(),
+    );
+    let line = format!(
+        "; level 2 on the ranks: assembly received {} B",
+        rows2.received_bytes
+    );
+    Ok((failures, line))
 }
 
 /// The row exchanges of the solve alone.

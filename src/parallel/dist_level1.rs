@@ -474,8 +474,8 @@ pub struct ForeignCells {
 }
 
 /// Sends `sends[k]` to `to[k]` and receives `recvs[k]` (sized by the caller) from
-/// `from[k]`, all non-blocking.
-fn swap<C: Communicator, T: Equivalence>(
+/// `from[k]`, all non-blocking (also level 2's assembly, `super::dist_level2`).
+pub fn swap<C: Communicator, T: Equivalence>(
     comm: &C,
     to: &[i32],
     sends: &[Vec<T>],

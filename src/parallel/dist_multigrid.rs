@@ -458,7 +458,7 @@ fn order_key<const D: usize>(c: &[u32; D]) -> [u32; D] {
 
 /// Sends `sends[k]` to `neighbours[k]` and receives theirs (lengths first, with the tags
 /// `(count, values)`), non-blocking.
-fn exchange_variable<C: Communicator>(
+pub fn exchange_variable<C: Communicator>(
     comm: &C,
     neighbours: &[i32],
     sends: &[Vec<f64>],
@@ -1231,6 +1231,12 @@ impl<const D: usize> DistMultigrid<D> {
     /// the ranks.
     pub fn touched(&self) -> usize {
         self.touched.len()
+    }
+
+    /// Level 1 on the ranks (3D with a level 2) and the level-1 owner of every cell: what
+    /// level 2 on the ranks is formed from (`super::dist_level2`, the check).
+    pub fn level1(&self) -> Option<(&Level1<D>, &[u32])> {
+        self.level1.as_ref().map(|l| (l, &self.level1_owner[..]))
     }
 
     /// Whether this solve's cycle runs level 1 on the ranks (3D with a level 2).

@@ -11,6 +11,8 @@ pub mod decomposition;
 #[cfg(feature = "mpi")]
 pub mod dist_level1;
 #[cfg(feature = "mpi")]
+pub mod dist_level2;
+#[cfg(feature = "mpi")]
 pub mod dist_multigrid;
 #[cfg(feature = "mpi")]
 pub mod distributed;
