@@ -1123,6 +1123,50 @@ fn level2_check<const D: usize>(
              infinite: another pattern)"
         ));
     }
+    // Every owned row against rank 0's A₂ (the gathered parts summed there): the same bits.
+    let mut packed: Vec<f64> = match dm.level2_operator() {
+        Some(a2) if rank == 0 => {
+            let mut v: Vec<f64> = vec![a2.n as f64];
+            v.extend(a2.row_ptr.iter().map(|&p| p as f64));
+            v.extend(a2.col.iter().map(|&c| c as f64));
+            v.extend(a2.val.iter().flat_map(|b| b.as_flattened().iter().copied()));
+            v
+        }
+        _ => Vec::new(),
+    };
+    let mut len = packed.len() as u64;
+    let root = world.process_at_rank(0);
+    root.broadcast_into(&mut len);
+    packed.resize(len as usize + 1, 0.0);
+    root.broadcast_into(&mut packed[..]);
+    let mut bit_rows = 0u64;
+    if len > 0 {
+        let n = packed[0] as usize;
+        let ptr = |i: usize| packed[1 + i] as usize;
+        let nnz = ptr(n);
+        let (cols, vals) = (1 + n + 1, 1 + n + 1 + nnz);
+        for (g, row) in rows2.global_rows() {
+            let g = g as usize;
+            let same = g < n
+                && row.len() == ptr(g + 1) - ptr(g)
+                && row.iter().zip(ptr(g)..ptr(g + 1)).all(|((c, b), k)| {
+                    packed[cols + k] as u32 == *c
+                        && b.as_flattened()
+                            .iter()
+                            .enumerate()
+                            .all(|(m, v)| v.to_bits() == packed[vals + k * D * D + m].to_bits())
+                });
+            bit_rows += u64::from(same);
+        }
+    }
+    let mut bit_rows_all = 0u64;
+    world.all_reduce_into(&bit_rows, &mut bit_rows_all, SystemOperation::sum());
+    if bit_rows_all as usize != one_a2.n {
+        fail(format!(
+            "{bit_rows_all} of {} level-2 rows are rank 0's rows of A2 bit for bit",
+            one_a2.n
+        ));
+    }
     // The distributed product against one process's.
     let x2: Vec<f64> = (0..one_a2.n * D)
         .map(|k| (0.43 * k as f64).cos() + 0.1 * (k % D) as f64)
@@ -1172,7 +1216,7 @@ fn level2_check<const D: usize>(
     );
     println!(
         "rank {rank} of {size}: mgcg level 2: {} aggregates here, {} in all, {} ghosts; A2 \
-         rows deviation {rows_rel:.3e}; A2 product deviation {product_rel:.3e}; level-2 rho \
+         rows deviation {rows_rel:.3e}, rows equal to rank 0's bit for bit {bit_rows_all}; A2 product deviation {product_rel:.3e}; level-2 rho \
          {rho:.6} (one process {one_rho:.6}, deviation {rho_rel:.3e}); assembly: received \
          {} B, sent {} B (most any rank received {most} B); level-2 halo {} B per exchange; \
          {failures} failures",

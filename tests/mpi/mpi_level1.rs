@@ -15,6 +15,10 @@
 //!   1e-13 of its largest entry), and what rank 0 received at the build is exactly the
 //!   parts' bytes. Then three steps advanced with migration and the kept hierarchy take
 //!   the one-process iterations ±1 with level 1 staying on the ranks.
+//! - Level 2 on the ranks (`dist_level2`, the same runs): A₂'s rows assembled on their
+//!   owners are one process's rows to 1e-13 and rank 0's summed rows bit for bit, every
+//!   aggregate on one rank; the distributed A₂ product and its Lanczos bound are one
+//!   process's to 1e-12; rank 0 receives fewer bytes than its gather of the parts.
 #![cfg(feature = "mpi")]
 
 use crate::common::{mpirun, shipped_case};
@@ -59,6 +63,45 @@ fn level1_lines(out: &str, np: usize) -> Vec<&str> {
         assert!(l.ends_with(" 0 failures"), "np = {np}: {l}");
     }
     lines
+}
+
+/// The check's level-2 lines (`dist_level2`, one per rank): every aggregate's row of A₂ on
+/// exactly one rank, each one process's row (same pattern, blocks to 1e-13 of A₂'s largest
+/// entry) and rank 0's row of the gathered sum bit for bit, the distributed product one
+/// process's to 1e-12 and the Lanczos bound to 1e-12; on several ranks rank 0 receives
+/// fewer bytes at the assembly than its gather of the parts (`gathered`).
+fn level2_on_the_ranks(out: &str, np: usize, gathered: f64) {
+    let lines: Vec<&str> = out
+        .lines()
+        .filter(|l| l.contains(": mgcg level 2: "))
+        .collect();
+    assert_eq!(lines.len(), np, "np = {np}:\n{out}");
+    let total = number(lines[0], "here, ");
+    let owned: f64 = lines.iter().map(|l| number(l, "mgcg level 2: ")).sum();
+    assert_eq!(owned, total, "np = {np}: {lines:?}");
+    assert!(total > 1.0, "{}", lines[0]);
+    for l in &lines {
+        assert!(l.ends_with(" 0 failures"), "np = {np}: {l}");
+        assert!(number(l, "A2 rows deviation ") < 1e-13, "np = {np}: {l}");
+        assert_eq!(number(l, "bit for bit "), total, "np = {np}: {l}");
+        assert!(number(l, "A2 product deviation ") < 1e-12, "np = {np}: {l}");
+        assert!(number(l, "(one process ") > 0.0, "{l}");
+        assert!(number(l, ", deviation ") < 1e-12, "np = {np}: {l}");
+        // One rank has no one to receive from; several ranks all exchange.
+        let received = number(l, "assembly: received ");
+        assert_eq!(received == 0.0, np == 1, "np = {np}: {l}");
+    }
+    let root = lines
+        .iter()
+        .find(|l| l.starts_with("rank 0 "))
+        .expect("rank 0's level-2 line");
+    if np > 1 {
+        assert!(
+            number(root, "assembly: received ") < gathered,
+            "np = {np}: {root} (the gather: {gathered} B)"
+        );
+    }
+    eprintln!("np = {np}: {root}");
 }
 
 #[test]
@@ -127,6 +170,7 @@ fn level_1_on_the_ranks_is_the_rank_0_cycle_and_takes_the_one_process_iterations
             "np = {np}: {root}"
         );
         eprintln!("np = {np}: {root}");
+        level2_on_the_ranks(&out, np, number(root, "rank 0 received "));
     }
     // Steps with migration (twice the shipped Δt/l) and the shipped kept hierarchy: the
     // one-process iterations, and level 1 stays on the ranks after the particles moved
