@@ -37,8 +37,9 @@
 //! matrix-free multigrid) the one-step check is level 1's on the ranks instead
 //! (`level1_check`: the distributed A₁ product against one process's A₁, the level-1
 //! bound, the cycle with level 1 on the ranks against level 1 on rank 0, and A₂ summed on
-//! rank 0 from the ranks' parts against one process's A₂ with no A₁ sent at the build);
-//! `--advance K`
+//! rank 0 from the ranks' parts against one process's A₂ with no A₁ sent at the build;
+//! `level2_check`: A₂'s rows assembled on their level-2 owners against one process's A₂
+//! and rank 0's bits, their distributed product and Lanczos bound); `--advance K`
 //! compares the iterations and velocities with `Simulation::step` as in 2D.
 //! Exits 0 if every check passed on every rank, 1 if one failed, 2 on bad input on any rank
 //! (every rank agrees on the status before it communicates, so none waits for a rank that
