@@ -82,6 +82,7 @@ use super::distributed::{CycleOperator, GlobalReduction, LocalSet, LocalSystem};
 use super::exact_cg::{exact_jacobi_cg, exact_pcg, inverse_diagonal};
 use super::halo::{displacements, gather_to_root, global_dot, sendable};
 use super::kept_rows::KeptRows;
+use super::owned_product::OwnedRows;
 use super::row_messages::{pack_rows, read_row};
 use super::status::{agree_in_step, test_failure_in};
 use crate::linalg::block_csr::{Block, BlockCsr};
@@ -501,8 +502,10 @@ fn exchange_variable<C: Communicator>(
 
 /// Level 0's operator on this rank's owned rows.
 enum FineRows<const D: usize> {
-    /// The assembled rows (columns the local rows of the `LocalSystem`): 2D.
-    Assembled(BlockCsr<D>),
+    /// The assembled rows (columns the local rows of the `LocalSystem`) as full block rows,
+    /// which the build reads (dropped once it is done), and split for the product
+    /// (`OwnedRows`: the owned-owned triangle and the ghost columns): 2D.
+    Assembled(BlockCsr<D>, OwnedRows<D>),
     /// The `LocalSystem`'s matrix-free operator: CG multiplies by A, the cycle by its copy
     /// Â ([`LocalSystem::apply_for_preconditioner`]): 3D.
     MatrixFree,
@@ -510,7 +513,7 @@ enum FineRows<const D: usize> {
 
 impl<const D: usize> Default for FineRows<D> {
     fn default() -> Self {
-        FineRows::Assembled(BlockCsr::default())
+        FineRows::Assembled(BlockCsr::default(), OwnedRows::default())
     }
 }
 
@@ -524,7 +527,7 @@ impl<const D: usize> FineRows<D> {
         y: &mut [f64],
     ) {
         match self {
-            FineRows::Assembled(a) => a.spmv(sys.local_x(comm, x), y),
+            FineRows::Assembled(_, rows) => rows.product(x, sys.local_x(comm, x), y),
             FineRows::MatrixFree => sys.apply(comm, x, y),
         }
     }
@@ -538,7 +541,7 @@ impl<const D: usize> FineRows<D> {
         y: &mut [f64],
     ) {
         match self {
-            FineRows::Assembled(a) => a.spmv(sys.local_x(comm, x), y),
+            FineRows::Assembled(_, rows) => rows.product(x, sys.local_x(comm, x), y),
             FineRows::MatrixFree => sys.apply_for_preconditioner(comm, x, y),
         }
     }
@@ -581,7 +584,9 @@ impl<const D: usize> Level0<D> {
             }
             FineRows::MatrixFree
         } else {
-            FineRows::Assembled(assembled_owned_rows(sys, set, model))
+            let a_owned = assembled_owned_rows(sys, set, model);
+            let rows = OwnedRows::new(&a_owned, &sys.owned_rows, sys.fluid.rows());
+            FineRows::Assembled(a_owned, rows)
         };
         let rank = comm.rank();
         let n_owned = sys.owned_rows.len();
@@ -667,7 +672,7 @@ impl<const D: usize> Level0<D> {
         // Level 0's spectrum, on the ranks: the one-process Lanczos start, exact sums, the
         // diagonal and the product of the operator the cycle smooths with.
         let diag = match &level.fine {
-            FineRows::Assembled(a_owned) => assembled_diagonal(a_owned, &sys.owned_rows, rank),
+            FineRows::Assembled(a_owned, _) => assembled_diagonal(a_owned, &sys.owned_rows, rank),
             FineRows::MatrixFree => Ok(sys.owned_cycle_diagonal()),
         };
         // A local error (a bug) is agreed on before the Lanczos steps' exchanges.
@@ -837,7 +842,7 @@ impl<const D: usize> DistMultigrid<D> {
             .and_then(|a| test_failure_in(rank as usize, step, Some("multigrid")).map(|()| a));
         let agg_local = agree_in_step(comm, agg_local, "the multigrid's aggregates")?;
         let part = match &level.fine {
-            FineRows::Assembled(a_owned) => assembled_coarse_part(
+            FineRows::Assembled(a_owned, _) => assembled_coarse_part(
                 comm,
                 sys,
                 a_owned,
@@ -1014,6 +1019,10 @@ impl<const D: usize> DistMultigrid<D> {
     /// Level 0's parts the cycle keeps.
     fn take_level0(&mut self, level: Level0<D>) {
         self.fine = level.fine;
+        // The full rows were the build's; the products use the split rows.
+        if let FineRows::Assembled(a_owned, _) = &mut self.fine {
+            *a_owned = BlockCsr::default();
+        }
         self.global_rows = level.global_rows;
         self.owned_cells = level.owned_cells;
     }

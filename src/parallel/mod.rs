@@ -25,6 +25,7 @@ pub mod launch;
 #[cfg(feature = "mpi")]
 pub mod migrate;
 pub mod output;
+pub mod owned_product;
 #[cfg(feature = "mpi")]
 pub mod row_messages;
 #[cfg(feature = "mpi")]

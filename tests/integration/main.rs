@@ -27,6 +27,7 @@ mod material_contrast;
 mod matrix_free;
 mod multigrid;
 mod neighbour_lists;
+mod owned_product;
 mod partition;
 mod patch_smoother;
 mod physics;
