@@ -505,7 +505,7 @@ enum FineRows<const D: usize> {
     /// The assembled rows (columns the local rows of the `LocalSystem`) as full block rows,
     /// which the build reads (dropped once it is done), and split for the product
     /// (`OwnedRows`: the owned-owned triangle and the ghost columns): 2D.
-    Assembled(BlockCsr<D>, OwnedRows<D>),
+    Assembled(BlockCsr<D>, Box<OwnedRows<D>>),
     /// The `LocalSystem`'s matrix-free operator: CG multiplies by A, the cycle by its copy
     /// Â ([`LocalSystem::apply_for_preconditioner`]): 3D.
     MatrixFree,
@@ -513,7 +513,7 @@ enum FineRows<const D: usize> {
 
 impl<const D: usize> Default for FineRows<D> {
     fn default() -> Self {
-        FineRows::Assembled(BlockCsr::default(), OwnedRows::default())
+        FineRows::Assembled(BlockCsr::default(), Box::default())
     }
 }
 
@@ -585,7 +585,7 @@ impl<const D: usize> Level0<D> {
             FineRows::MatrixFree
         } else {
             let a_owned = assembled_owned_rows(sys, set, model);
-            let rows = OwnedRows::new(&a_owned, &sys.owned_rows, sys.fluid.rows());
+            let rows = Box::new(OwnedRows::new(&a_owned, &sys.owned_rows, sys.fluid.rows()));
             FineRows::Assembled(a_owned, rows)
         };
         let rank = comm.rank();
