@@ -495,8 +495,12 @@ fn imported_3d_case_gets_the_recommended_3d_solver() {
         .replace("Dt                  0.002", "Dt                  0.001")
         .replace("Gravity             0.0 -10.0 0.0", "Gravity 0.0 0.0 -10.0");
     std::fs::write(dir.join("cube.data"), &data).unwrap();
-    let s = import(&dir.join("cube.data"), &dir.join("cube.grid"), &dir.join("case"))
-        .expect("import");
+    let s = import(
+        &dir.join("cube.data"),
+        &dir.join("cube.grid"),
+        &dir.join("case"),
+    )
+    .expect("import");
     assert_eq!(s.dimension, 3);
     let case = load_case(&s.case_path, &[]).expect("load");
     assert_eq!(case.solver.operator, OperatorMode::MatrixFree);
@@ -563,12 +567,13 @@ fn imported_3d_case_gets_the_recommended_3d_solver() {
         .collect();
     assert!(fluid > 0, "the grid lists fluid particles as type 0");
     std::fs::write(dir.join("two.grid"), relabelled.join("\n") + "\n").unwrap();
-    let s = import(&dir.join("contrast.data"), &dir.join("two.grid"), &dir.join("c2"))
-        .expect("import");
+    let s = import(
+        &dir.join("contrast.data"),
+        &dir.join("two.grid"),
+        &dir.join("c2"),
+    )
+    .expect("import");
     let case = load_case(&s.case_path, &[]).expect("load");
     assert_eq!(case.solver.operator, OperatorMode::AssembledUpper);
-    assert_eq!(
-        case.multigrid.precision,
-        Some(mph::linalg::Precision::F32)
-    );
+    assert_eq!(case.multigrid.precision, Some(mph::linalg::Precision::F32));
 }
