@@ -1081,7 +1081,7 @@ fn level2_check<const D: usize>(
     let one_a2 = one.coarse_operator(0);
     let mut counted = 0u64;
     world.all_reduce_into(
-        &(rows2.owned.len() as u64),
+        &(rows2.rows.owned.len() as u64),
         &mut counted,
         SystemOperation::sum(),
     );
@@ -1176,6 +1176,7 @@ fn level2_check<const D: usize>(
     one_a2.spmv(&x2, &mut y2);
     let pick = |v: &[f64]| -> Vec<f64> {
         rows2
+            .rows
             .owned
             .iter()
             .flat_map(|&g| v[g as usize * D..g as usize * D + D].iter().copied())
@@ -1202,6 +1203,7 @@ fn level2_check<const D: usize>(
         ));
     }
     let rho = rows2.spectral_bound(world, mgp.spectral_iterations);
+    let rho = agree_in_step(world, rho, "the level-2 bound").map_err(Stop::Failed)?;
     let one_rho = Spectrum::of(&one_a2, mgp.spectral_iterations).rho;
     let rho_rel = (rho - one_rho).abs() / one_rho;
     if rho_rel.is_nan() || rho_rel > 1e-12 {
@@ -1221,9 +1223,9 @@ fn level2_check<const D: usize>(
          {rho:.6} (one process {one_rho:.6}, deviation {rho_rel:.3e}); assembly: received \
          {} B, sent {} B (most any rank received {most} B); level-2 halo {} B per exchange; \
          {failures} failures",
-        rows2.owned.len(),
+        rows2.rows.owned.len(),
         one_a2.n,
-        rows2.ghosts.len(),
+        rows2.rows.ghosts.len(),
         rows2.received_bytes,
         rows2.sent_bytes,
         rows2.halo_bytes(),

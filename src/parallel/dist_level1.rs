@@ -36,29 +36,20 @@
 //! increasing (row, column) order; rank 0 adds them in rank order and mirrors the triangle,
 //! so A₁ and the P₁ of other ranks' cells never leave their ranks.
 
-use super::halo::{global_dot, HaloPlan};
+use super::halo::HaloPlan;
+use super::halo_rows::{inverse, HaloRows};
 use super::row_messages::{pack_rows, read_row};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::{multiply, transpose};
 use crate::linalg::ops;
 use crate::multigrid::hierarchy::{aggregate, smooth_prolongator};
-use crate::multigrid::smoother::{lanczos_max, lanczos_start, Smoother, SmootherWork, Spectrum};
+use crate::multigrid::smoother::{Smoother, SmootherWork, Spectrum};
 use crate::multigrid::MultigridParams;
 use mpi::traits::*;
 use std::collections::HashMap;
 
 /// The rows of A₁ of this rank's cells and their halo: the distributed product.
-pub struct Level1Rows<const D: usize> {
-    /// One-process index of each owned cell, increasing.
-    pub owned: Vec<u32>,
-    /// One-process index of each ghost cell, in the halo's slot order.
-    pub ghosts: Vec<u32>,
-    /// The owned rows; columns the local cells (owned, then ghosts).
-    a: BlockCsr<D>,
-    halo: HaloPlan,
-    /// x on the local cells, the exchange's buffer.
-    local_x: Vec<[f64; D]>,
-}
+pub type Level1Rows<const D: usize> = HaloRows<D>;
 
 impl<const D: usize> Level1Rows<D> {
     /// From this rank's coarse rows as (row, column, D×D block) triplets of the one-process
@@ -145,71 +136,24 @@ impl<const D: usize> Level1Rows<D> {
         while a.row_ptr.len() < n_owned + 1 {
             a.row_ptr.push(a.col.len());
         }
-        let local_x = vec![[0.0; D]; a.ncols];
-        Ok(Self {
-            owned,
-            ghosts,
-            a,
-            halo,
-            local_x,
-        })
+        Ok(Self::from_parts(owned, ghosts, a, halo))
     }
 
-    /// Scalar rows of the owned cells.
-    pub fn size(&self) -> usize {
-        self.owned.len() * D
-    }
-
-    /// y = A₁ x on the owned cells (x on the owned cells): one exchange of the ghost cells'
-    /// values, then the owned rows. Collective.
-    pub fn product<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
-        let n = self.owned.len();
-        for (slot, v) in self.local_x[..n].iter_mut().zip(x.chunks_exact(D)) {
-            slot.copy_from_slice(v);
-        }
-        self.halo.exchange(comm, &mut self.local_x);
-        self.a.spmv(self.local_x.as_flattened(), y);
-    }
-
-    /// The scalar diagonal of the owned rows.
-    pub fn diagonal(&self) -> Result<Vec<f64>, String> {
-        let mut diag = Vec::with_capacity(self.size());
-        for k in 0..self.a.n {
-            // The columns are in the one-process order, not the local one: a linear search.
-            let range = self.a.row_ptr[k]..self.a.row_ptr[k + 1];
-            let at = self.a.col[range.clone()]
-                .iter()
-                .position(|&c| c as usize == k)
-                .map(|e| range.start + e)
-                .ok_or_else(|| format!("level-1 cell {} has no diagonal block", self.owned[k]))?;
-            diag.extend((0..D).map(|c| self.a.val[at][c][c]));
-        }
-        Ok(diag)
-    }
-
-    /// Bytes of one exchange this rank receives (the ghost cells' values).
-    pub fn halo_bytes(&self) -> usize {
-        self.halo.recv_bytes(D)
+    /// The scalar diagonal of the owned rows, the missing block named.
+    pub fn level1_diagonal(&self) -> Result<Vec<f64>, String> {
+        self.diagonal()
+            .map_err(|g| format!("level-1 cell {g} has no diagonal block"))
     }
 
     /// The owned rows as (row, column, D×D block) triplets of the one-process cells, rows
     /// increasing and each row's columns in the one-process order: what the build streamed
     /// (`Self::new`'s input), for the path that gathers A₁ on rank 0.
     pub fn triplets(&self) -> Vec<f64> {
-        let n = self.owned.len();
         let mut out = Vec::with_capacity(self.a.col.len() * (2 + D * D));
-        for (k, &g) in self.owned.iter().enumerate() {
-            for e in self.a.row_ptr[k]..self.a.row_ptr[k + 1] {
-                let c = self.a.col[e] as usize;
-                let global = if c < n {
-                    self.owned[c]
-                } else {
-                    self.ghosts[c - n]
-                };
-                out.push(g as f64);
-                out.push(global as f64);
-                out.extend(self.a.val[e].iter().flatten());
-            }
+        for (g, c, b) in self.global_entries() {
+            out.push(g as f64);
+            out.push(c as f64);
+            out.extend(b.iter().flatten());
         }
         out
     }
@@ -268,26 +212,11 @@ impl<const D: usize> Level1<D> {
         n_level2: usize,
         params: &MultigridParams,
     ) -> Result<Self, String> {
-        let diag = rows.diagonal();
+        let diag = rows.level1_diagonal();
         let diag = super::status::agree_in_step(comm, diag, "the level-1 diagonal")?;
-        let inv_diag: Vec<f64> = diag
-            .iter()
-            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
-            .collect();
-        let start: Vec<f64> = rows
-            .owned
-            .iter()
-            .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
-            .collect();
+        let inv_diag = inverse(&diag);
         let n_global = level2.len() * D;
-        let rho = lanczos_max(
-            n_global,
-            &mut |x, y| rows.product(comm, x, y),
-            &inv_diag,
-            start,
-            &mut |x, y| global_dot(comm, x, y),
-            params.spectral_iterations,
-        );
+        let rho = rows.spectral_bound(comm, &inv_diag, n_global, params.spectral_iterations);
         let spectrum = Spectrum { inv_diag, rho };
         let smoother = Smoother::from_spectrum(params, &spectrum);
         // P₁'s tentative rows on the local cells (owned, then ghosts).

@@ -26,10 +26,10 @@
 //! order, so a row's product sums in one process's order.
 
 use super::dist_level1::swap;
-use super::halo::{global_dot, HaloPlan};
+use super::halo::HaloPlan;
+use super::halo_rows::{inverse, HaloRows};
 use crate::linalg::block_csr::{Block, BlockCsr};
 use crate::linalg::block_ops::transpose_block;
-use crate::multigrid::smoother::{lanczos_max, lanczos_start};
 use mpi::traits::*;
 use std::collections::HashMap;
 
@@ -54,15 +54,9 @@ pub fn level2_owners(level2: &[u32], n_level2: usize, owner1: &[u32]) -> Vec<u32
 
 /// The owned rows of A₂ and their halo: the distributed product.
 pub struct Level2Rows<const D: usize> {
-    /// One-process index of each owned aggregate, increasing.
-    pub owned: Vec<u32>,
-    /// One-process index of each ghost aggregate, in the halo's slot order.
-    pub ghosts: Vec<u32>,
-    /// The owned rows; columns the local aggregates (owned, then ghosts), in the
-    /// one-process column order within a row.
-    a: BlockCsr<D>,
-    halo: HaloPlan,
-    local_x: Vec<[f64; D]>,
+    /// The owned aggregates' rows (columns the local aggregates, owned then ghosts, in the
+    /// one-process column order within a row) and their halo.
+    pub rows: HaloRows<D>,
     /// Scalar rows of A₂ over all ranks.
     n_global: usize,
     /// Bytes of A₂'s entries this rank received from other ranks at the assembly (its own
@@ -256,13 +250,8 @@ impl<const D: usize> Level2Rows<D> {
             }
             a.row_ptr.push(a.col.len());
         }
-        let local_x = vec![[0.0; D]; a.ncols];
         Ok(Self {
-            owned,
-            ghosts,
-            a,
-            halo,
-            local_x,
+            rows: HaloRows::from_parts(owned, ghosts, a, halo),
             n_global: owner2.len() * D,
             received_bytes,
             sent_bytes,
@@ -271,86 +260,50 @@ impl<const D: usize> Level2Rows<D> {
 
     /// Scalar rows of the owned aggregates.
     pub fn size(&self) -> usize {
-        self.owned.len() * D
+        self.rows.size()
     }
 
     /// y = A₂ x on the owned aggregates (x on the owned aggregates): one exchange of the
     /// ghosts' values, then the owned rows. Collective.
     pub fn product<C: Communicator>(&mut self, comm: &C, x: &[f64], y: &mut [f64]) {
-        let n = self.owned.len();
-        for (slot, v) in self.local_x[..n].iter_mut().zip(x.chunks_exact(D)) {
-            slot.copy_from_slice(v);
-        }
-        self.halo.exchange(comm, &mut self.local_x);
-        self.a.spmv(self.local_x.as_flattened(), y);
-    }
-
-    /// The scalar diagonal of the owned rows (every owned row has its diagonal block:
-    /// [`Self::assemble`] checks it).
-    pub fn diagonal(&self) -> Vec<f64> {
-        let mut diag = Vec::with_capacity(self.size());
-        for k in 0..self.a.n {
-            let range = self.a.row_ptr[k]..self.a.row_ptr[k + 1];
-            let at = self.a.col[range.clone()]
-                .iter()
-                .position(|&c| c as usize == k)
-                .map_or(range.start, |e| range.start + e);
-            diag.extend((0..D).map(|c| self.a.val[at][c][c]));
-        }
-        diag
+        self.rows.product(comm, x, y)
     }
 
     /// The Lanczos estimate of ρ(D₂⁻¹A₂) on the ranks: one process's start vector of the
     /// level-2 scalar rows, the distributed product, exact global sums, so one process's
-    /// estimate to round-off. Collective.
-    pub fn spectral_bound<C: Communicator>(&mut self, comm: &C, iterations: usize) -> f64 {
-        let inv_diag: Vec<f64> = self
+    /// estimate to round-off. Every owned row has its diagonal block ([`Self::assemble`]
+    /// checks it), so the error is the aggregate's, should that ever change. Collective.
+    pub fn spectral_bound<C: Communicator>(
+        &mut self,
+        comm: &C,
+        iterations: usize,
+    ) -> Result<f64, String> {
+        let diag = self
+            .rows
             .diagonal()
-            .iter()
-            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
-            .collect();
-        let start: Vec<f64> = self
-            .owned
-            .iter()
-            .flat_map(|&g| (0..D).map(move |c| lanczos_start(g as usize * D + c)))
-            .collect();
-        let n_global = self.n_global;
-        lanczos_max(
-            n_global,
-            &mut |x, y| self.product(comm, x, y),
-            &inv_diag,
-            start,
-            &mut |x, y| global_dot(comm, x, y),
-            iterations,
-        )
+            .map_err(|g| format!("level-2 aggregate {g} has no diagonal block"))?;
+        let inv_diag = inverse(&diag);
+        Ok(self
+            .rows
+            .spectral_bound(comm, &inv_diag, self.n_global, iterations))
     }
 
     /// Bytes of one exchange this rank receives (the ghost aggregates' values).
     pub fn halo_bytes(&self) -> usize {
-        self.halo.recv_bytes(D)
+        self.rows.halo_bytes()
     }
 
     /// The owned rows as (row, (column, block) pairs) of the one-process aggregates, rows
     /// increasing and each row's columns in the one-process order: for the comparison with
     /// one process's A₂.
     pub fn global_rows(&self) -> Vec<(u32, Vec<(u32, Block<D>)>)> {
-        let n = self.owned.len();
-        (0..n)
-            .map(|k| {
-                let range = self.a.row_ptr[k]..self.a.row_ptr[k + 1];
-                let row = range
-                    .map(|e| {
-                        let c = self.a.col[e] as usize;
-                        let g = if c < n {
-                            self.owned[c]
-                        } else {
-                            self.ghosts[c - n]
-                        };
-                        (g, self.a.val[e])
-                    })
-                    .collect();
-                (self.owned[k], row)
-            })
-            .collect()
+        let mut out: Vec<(u32, Vec<(u32, Block<D>)>)> = Vec::new();
+        for (g, c, b) in self.rows.global_entries() {
+            match out.last_mut() {
+                Some((row, entries)) if *row == g => entries.push((c, *b)),
+                _ => out.push((g, vec![(c, *b)])),
+            }
+        }
+        out
     }
 }

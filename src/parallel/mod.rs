@@ -20,6 +20,8 @@ pub mod exact_cg;
 pub mod exact_sum;
 #[cfg(feature = "mpi")]
 pub mod halo;
+#[cfg(feature = "mpi")]
+pub mod halo_rows;
 pub mod hilbert;
 #[cfg(feature = "mpi")]
 pub mod kept_rows;
