@@ -397,3 +397,49 @@ pub fn fresh_neighbors<const D: usize>(
     );
     fresh
 }
+
+/// A random SPD matrix (row-major): M Mᵀ + n I, then scaled on both sides by s_i =
+/// 10^(graded·u_i), u_i ∈ [−1, 1] (a patch straddling a material interface has rows a
+/// thousand times apart). Returns the matrix and the scaling.
+pub fn random_spd(rng: &mut Rng, n: usize, graded: f64) -> (Vec<f64>, Vec<f64>) {
+    let m = rng.vector(n * n, 1.0);
+    let s: Vec<f64> = (0..n)
+        .map(|_| 10f64.powf(graded * (2.0 * rng.uniform() - 1.0)))
+        .collect();
+    let mut a = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            let mut v = if i == j { n as f64 } else { 0.0 };
+            for k in 0..n {
+                v += m[i * n + k] * m[j * n + k];
+            }
+            a[i * n + j] = s[i] * v * s[j];
+        }
+    }
+    (a, s)
+}
+
+/// Asserts that a preconditioner B is symmetric and positive on `rounds` pairs of random
+/// vectors (seed `seed`): yᵀBx = xᵀBy to 1e-9 of √(xᵀBx · yᵀBy), and xᵀBx, yᵀBy > 0.
+pub fn assert_symmetric_positive(
+    pre: &mut dyn mph::linalg::Preconditioner,
+    n: usize,
+    seed: u64,
+    rounds: usize,
+    what: &str,
+) {
+    let mut rng = Rng::new(seed);
+    for _ in 0..rounds {
+        let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
+        let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
+        pre.apply(&x, &mut bx);
+        pre.apply(&y, &mut by);
+        let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
+        let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
+        assert!(
+            (ybx - xby).abs() <= 1e-9 * scale,
+            "{what}: not symmetric ({ybx} vs {xby})"
+        );
+        assert!(dot(&x, &bx) > 0.0 && dot(&y, &by) > 0.0, "{what}: xᵀBx ≤ 0");
+    }
+}

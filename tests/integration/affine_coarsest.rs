@@ -7,9 +7,9 @@
 //! and on the high-contrast fixture it needs no more iterations than the deeper hierarchy
 //! the old rule built.
 
-use crate::common::{dot, Rng};
+use crate::common::{assert_symmetric_positive, dot, random_spd, Rng};
 use mph::linalg::dense::{Cholesky, TriangularKernel};
-use mph::linalg::{cg, CgParams, CgWorkspace, Preconditioner};
+use mph::linalg::{cg, CgParams, CgWorkspace};
 use mph::multigrid::affine::AffineModes;
 use mph::multigrid::{CoarseModes, Cycle, MgPreconditioner, Multigrid, MultigridParams};
 use mph::solve_system::{read_dump, DumpedSystem};
@@ -75,25 +75,6 @@ fn coarsening_stops_at_coarsest_size_aggregates() {
     }
 }
 
-/// A random SPD matrix (row-major): M Mᵀ + n I scaled on both sides by 10^(±graded).
-fn random_spd(rng: &mut Rng, n: usize, graded: f64) -> Vec<f64> {
-    let m = rng.vector(n * n, 1.0);
-    let s: Vec<f64> = (0..n)
-        .map(|_| 10f64.powf(graded * (2.0 * rng.uniform() - 1.0)))
-        .collect();
-    let mut a = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            let mut v = if i == j { n as f64 } else { 0.0 };
-            for k in 0..n {
-                v += m[i * n + k] * m[j * n + k];
-            }
-            a[i * n + j] = s[i] * v * s[j];
-        }
-    }
-    a
-}
-
 /// The packed factor's solve equals the row-major one to round-off (both kernels, sizes
 /// around the kernels' block lengths and up to an affine coarsest level's), solves A x = b
 /// to round-off, and refuses an indefinite matrix as the row-major one does.
@@ -108,7 +89,7 @@ fn the_packed_coarse_factor_solves_as_the_row_major_one() {
     let mut rng = Rng::new(11);
     for n in [1, 2, 3, 4, 5, 16, 17, 63, 200, 390] {
         for graded in [0.0, 2.0] {
-            let a = random_spd(&mut rng, n, graded);
+            let (a, _) = random_spd(&mut rng, n, graded);
             let x: Vec<f64> = rng.vector(n, 1.0);
             let b: Vec<f64> = (0..n)
                 .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
@@ -162,17 +143,7 @@ fn the_direct_affine_coarsest_level_keeps_the_cycle_spd_and_the_iterations() {
             fine: &sys.a,
             mg: &mut mg,
         };
-        let mut rng = Rng::new(7);
-        for _ in 0..4 {
-            let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
-            let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
-            pre.apply(&x, &mut bx);
-            pre.apply(&y, &mut by);
-            let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
-            let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
-            assert!((ybx - xby).abs() <= 1e-9 * scale, "not symmetric");
-            assert!(dot(&x, &bx) > 0.0, "xᵀBx ≤ 0");
-        }
+        assert_symmetric_positive(&mut pre, n, 7, 4, "the affine cycle");
         let mut x = sys.x0.clone();
         let cg_params = CgParams {
             tolerance: 1e-6,

@@ -381,20 +381,7 @@ fn the_shipped_default_under_contrast_is_spd() {
             fine: &sys.a,
             mg: &mut mg,
         };
-        let mut rng = Rng::new(11);
-        for _ in 0..6 {
-            let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
-            let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
-            pre.apply(&x, &mut bx);
-            pre.apply(&y, &mut by);
-            let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
-            let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
-            assert!(
-                (ybx - xby).abs() <= 1e-9 * scale,
-                "coarsest {coarsest}: not symmetric ({ybx} vs {xby})"
-            );
-            assert!(dot(&x, &bx) > 0.0 && dot(&y, &by) > 0.0, "xᵀBx ≤ 0");
-        }
+        common::assert_symmetric_positive(&mut pre, n, 11, 6, &format!("coarsest {coarsest}"));
     }
 }
 

@@ -4,7 +4,7 @@
 //! smoother built with single-precision factors on the high-contrast fixture: symmetric,
 //! positive definite, and the same with either kernel.
 
-use crate::common::{dot, Rng};
+use crate::common::{dot, random_spd, Rng};
 use mph::linalg::dense::{
     packed_row_start, Cholesky, FactorEntry, PackedCholesky, TriangularKernel,
 };
@@ -23,27 +23,6 @@ fn kernels() -> Vec<TriangularKernel> {
         eprintln!("no AVX2 + FMA on this CPU: only the portable kernel is checked");
     }
     k
-}
-
-/// A random SPD matrix (row-major): M Mᵀ + n I, then scaled on both sides by s_i =
-/// 10^(graded·u_i), u_i ∈ [−1, 1] (a patch straddling a material interface has rows a
-/// thousand times apart). Returns the matrix and the scaling.
-fn random_spd(rng: &mut Rng, n: usize, graded: f64) -> (Vec<f64>, Vec<f64>) {
-    let m = rng.vector(n * n, 1.0);
-    let s: Vec<f64> = (0..n)
-        .map(|_| 10f64.powf(graded * (2.0 * rng.uniform() - 1.0)))
-        .collect();
-    let mut a = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            let mut v = if i == j { n as f64 } else { 0.0 };
-            for k in 0..n {
-                v += m[i * n + k] * m[j * n + k];
-            }
-            a[i * n + j] = s[i] * v * s[j];
-        }
-    }
-    (a, s)
 }
 
 /// The packed lower triangle (with the diagonal) of a row-major matrix.
