@@ -9,9 +9,9 @@
 
 use crate::common;
 
-use crate::common::{dot, Rng};
+use crate::common::dot;
 use mph::linalg::block_csr::BlockCsr;
-use mph::linalg::{cg, CgParams, CgWorkspace, Preconditioner};
+use mph::linalg::{cg, CgParams, CgWorkspace};
 use mph::multigrid::affine::AffineModes;
 use mph::multigrid::hierarchy::aggregate;
 use mph::multigrid::{
@@ -158,24 +158,11 @@ fn the_affine_cycle_is_spd_and_converges() {
                 "{label}: {} nodes, {cells} cells",
                 mg.sizes[1].0
             );
-            let mut rng = Rng::new(5);
             let mut pre = MgPreconditioner {
                 fine: &sys.a,
                 mg: &mut mg,
             };
-            for _ in 0..4 {
-                let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
-                let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
-                pre.apply(&x, &mut bx);
-                pre.apply(&y, &mut by);
-                let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
-                let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
-                assert!(
-                    (ybx - xby).abs() <= 1e-9 * scale,
-                    "{label}: not symmetric ({ybx} vs {xby})"
-                );
-                assert!(dot(&x, &bx) > 0.0, "{label}: xᵀBx ≤ 0");
-            }
+            common::assert_symmetric_positive(&mut pre, n, 5, 4, &label);
             let mut x = sys.x0.clone();
             let cg_params = CgParams {
                 tolerance: TOLERANCE,

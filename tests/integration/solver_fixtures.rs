@@ -4,7 +4,7 @@
 //! and converge far faster than plain CG, and the solution must satisfy the system when its
 //! residual is recomputed independently of the solver.
 
-use crate::common::{dot, Rng};
+use crate::common::dot;
 use mph::linalg::block_csr::BlockCsr;
 use mph::linalg::{cg, CgParams, CgWorkspace, Identity, Preconditioner};
 use mph::multigrid::{Cycle, MgPreconditioner, Multigrid, MultigridParams, SmootherKind};
@@ -63,21 +63,8 @@ fn pcg<const D: usize>(sys: &DumpedSystem<D>, pre: &mut dyn Preconditioner) -> u
 /// yᵀBx = xᵀBy and xᵀBx > 0 on random vectors: what CG needs of a preconditioner.
 fn assert_spd<const D: usize>(a: &BlockCsr<D>, mg: &mut Multigrid<D>, label: &str) {
     let n = a.n * D;
-    let mut rng = Rng::new(17);
     let mut pre = MgPreconditioner { fine: a, mg };
-    for _ in 0..4 {
-        let (x, y) = (rng.vector(n, 1.0), rng.vector(n, 1.0));
-        let (mut bx, mut by) = (vec![0.0; n], vec![0.0; n]);
-        pre.apply(&x, &mut bx);
-        pre.apply(&y, &mut by);
-        let (ybx, xby) = (dot(&y, &bx), dot(&x, &by));
-        let scale = (dot(&x, &bx) * dot(&y, &by)).sqrt();
-        assert!(
-            (ybx - xby).abs() <= 1e-9 * scale,
-            "{label}: cycle not symmetric ({ybx} vs {xby})"
-        );
-        assert!(dot(&x, &bx) > 0.0, "{label}: xᵀBx ≤ 0");
-    }
+    crate::common::assert_symmetric_positive(&mut pre, n, 17, 4, &format!("{label}: cycle"));
 }
 
 /// Every combination on one fixture; returns (label, iterations) for the report.
